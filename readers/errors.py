@@ -1,0 +1,32 @@
+"""The readers' one error type.
+
+Every exception raised by a third-party library while reading (mcap, rosbags, zstandard,
+lz4, struct, protobuf, json, sqlite3, ...) is wrapped into :class:`ReaderError` with
+``raise ReaderError(...) from err``. The message names the file and, where known, the
+topic and the offending value; the CLI prints it as one line and exits 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class ReaderError(Exception):
+    """A recording could not be read, or does not hold what the reader needs.
+
+    Parameters
+    ----------
+    path:
+        The file or directory being read.
+    what:
+        What is wrong, in a few words (no trailing period).
+    topic:
+        The topic concerned, if any.
+    """
+
+    def __init__(self, path: str | Path, what: str, *, topic: str | None = None) -> None:
+        self.path = str(path)
+        self.what = what
+        self.topic = topic
+        where = f"{self.path}: {topic}: " if topic else f"{self.path}: "
+        super().__init__(f"{where}{what}")

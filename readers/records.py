@@ -1,0 +1,189 @@
+"""Frozen records that cross from the readers into the scorer, the report and the CLI.
+
+Conventions (the same everywhere in bgrerun):
+
+- times are ``int`` nanoseconds (``numpy.int64`` arrays);
+- quaternions are ``x, y, z, w`` (ROS, scipy, Rerun), unit norm;
+- a segment's pose is the camera in the segment's frame: ``X_seg = R(q) X_cam + position``;
+- all coordinates are ``float64``.
+
+Nothing here imports from ``bgrerun``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+PoseDirection = Literal["camera-in-segment", "segment-in-camera"]
+PointsMode = Literal["latest", "union"]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True, slots=True)
+class TopicInfo:
+    """One topic (channel) of a recording, as ``bgrerun inspect`` lists it.
+
+    Attributes
+    ----------
+    topic:
+        Topic name as stored (ROS 1 bags may have names without a leading slash).
+    type:
+        Message type in ROS 2 spelling (``geometry_msgs/msg/PoseStamped``) or the
+        foxglove schema name (``foxglove.PoseInFrame``).
+    encoding:
+        Message encoding: ``cdr``, ``ros1``, ``json`` or ``protobuf``.
+    count:
+        Number of messages on the topic.
+    """
+
+    topic: str
+    type: str
+    encoding: str
+    count: int
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentSpec:
+    """An explicit segment mapping: ``--segment NAME=POSE_TOPIC[,POINTS_TOPIC]``."""
+
+    name: str
+    pose_topic: str
+    points_topic: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ReadOptions:
+    """How to turn a recording into segments.
+
+    Attributes
+    ----------
+    segments:
+        Explicit mapping; empty means auto-detection (``docs/input-layout.md``).
+    camera_frame:
+        Child frame of the camera in TF (``/tf``, ``/tf_static``).
+    pose_direction:
+        ``camera-in-segment`` (the default) or ``segment-in-camera`` (COLMAP style,
+        world-to-camera); the latter is inverted on reading.
+    points_mode:
+        When a points topic carries several clouds: use the ``latest`` one, or the ``union``.
+    """
+
+    segments: tuple[SegmentSpec, ...] = ()
+    camera_frame: str = "camera"
+    pose_direction: PoseDirection = "camera-in-segment"
+    points_mode: PointsMode = "latest"
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentTrack:
+    """One motion segment: the camera's pose in the segment's reconstruction, and its points.
+
+    Attributes
+    ----------
+    name:
+        Segment name (letters, digits, ``_``, ``-``).
+    pose_topic:
+        Topic the poses came from (for TF: ``/tf``).
+    points_topic:
+        Topic the points came from, or ``None``.
+    frame_id:
+        The segment's frame id as written in the recording.
+    stamps_ns:
+        ``(N,)`` int64, strictly increasing.
+    quat_xyzw:
+        ``(N, 4)`` float64, unit quaternions, camera orientation in the segment frame.
+    position:
+        ``(N, 3)`` float64, camera centre in the segment frame.
+    points:
+        ``(P, 3)`` float64, the segment's 3D points in its frame (``P`` may be 0).
+    """
+
+    name: str
+    pose_topic: str
+    points_topic: str | None
+    frame_id: str
+    stamps_ns: I64
+    quat_xyzw: F64
+    position: F64
+    points: F64 = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def __post_init__(self) -> None:
+        n = self.stamps_ns.shape[0]
+        if self.stamps_ns.shape != (n,):
+            msg = f"segment {self.name!r}: stamps_ns must be (N,), got {self.stamps_ns.shape}"
+            raise ValueError(msg)
+        if self.quat_xyzw.shape != (n, 4):
+            msg = f"segment {self.name!r}: quat_xyzw must be ({n}, 4), got {self.quat_xyzw.shape}"
+            raise ValueError(msg)
+        if self.position.shape != (n, 3):
+            msg = f"segment {self.name!r}: position must be ({n}, 3), got {self.position.shape}"
+            raise ValueError(msg)
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            msg = f"segment {self.name!r}: points must be (P, 3), got {self.points.shape}"
+            raise ValueError(msg)
+
+    @property
+    def frames(self) -> int:
+        """Number of pose samples."""
+        return int(self.stamps_ns.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentDetection:
+    """What segment discovery made of one candidate, and why.
+
+    ``taken`` candidates became a :class:`SegmentTrack`; the others say in ``reason``
+    why not (wrong type, no camera frame, too few samples, ...).
+    """
+
+    name: str | None
+    pose_topic: str | None
+    points_topic: str | None
+    taken: bool
+    reason: str
+    frames: int = 0
+    points: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Provenance:
+    """Where a recording came from.
+
+    ``container`` is one of ``mcap``, ``ros1bag``, ``ros2bag``; ``profile`` tells the
+    flavour (``ros2``, ``ros1``, ``json``, ``protobuf``, ``sqlite3``, ``mcap``, ...).
+    """
+
+    path: str
+    container: str
+    profile: str
+    topics: tuple[TopicInfo, ...]
+    start_ns: int | None
+    end_ns: int | None
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A whole multi-body recording as the scorer sees it."""
+
+    provenance: Provenance
+    segments: tuple[SegmentTrack, ...]
+    detections: tuple[SegmentDetection, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+    def segment(self, name: str) -> SegmentTrack:
+        """The segment called ``name`` (``KeyError`` if absent)."""
+        for s in self.segments:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Segment names, in recording order."""
+        return tuple(s.name for s in self.segments)
