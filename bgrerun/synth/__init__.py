@@ -1,0 +1,21 @@
+"""Simulated multi-body scenes with ground truth (used by tests, benchmarks and the demo)."""
+
+from bgrerun.synth.scene import (
+    NOISE_TIERS,
+    BodyMotion,
+    CameraMotion,
+    NoiseModel,
+    Scene,
+    SceneTruth,
+    reconstruct,
+)
+
+__all__ = [
+    "NOISE_TIERS",
+    "BodyMotion",
+    "CameraMotion",
+    "NoiseModel",
+    "Scene",
+    "SceneTruth",
+    "reconstruct",
+]
