@@ -1,0 +1,244 @@
+"""The result of an analysis, and its JSON (schema ``bgrerun.analysis/1``).
+
+The JSON contract, relied on by other tools::
+
+    {"schema": "bgrerun.analysis/1", "input", "segments": [...], "background": name|null,
+     "decided": bool, "confidence": float, "co_moving": [[names]],
+     "criteria": {"independence"|"heading"|"planarity"|"rotation_independence"|"rank":
+                  {"background": name|null, "informative": bool, "margin": float,
+                   "scores": {h: float}}},
+     "hypotheses": {h: {"objects": {k: {"relative_scale": float, ...per-criterion detail}}}}}
+
+Keys beyond these are additions (``pick``, ``probabilities``, ``reasons``, ``combiner``,
+``warnings``, per-criterion ``reasons``) and may grow; the ones above do not change within
+``/1``. Non-finite numbers are written as ``null``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from bgrerun.criteria.base import CriterionResult, F64, PairScore
+
+if TYPE_CHECKING:
+    from bgrerun.bodies import Bodies
+    from bgrerun.family import PairFamily, Track
+    from bgrerun.verdict import CombinerModel, Verdict
+    from readers.records import Recording
+
+SCHEMA = "bgrerun.analysis/1"
+
+
+@dataclass(frozen=True, slots=True)
+class ScaleChoice:
+    """An object's relative scale under one hypothesis: the factor that brings its
+    reconstruction (in the recording's units) into the background's units; ``None`` when
+    unobservable. ``source`` names the criterion (or co-moving fit) it comes from."""
+
+    m: float | None
+    source: str
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentSummary:
+    """A segment as the analysis saw it."""
+
+    name: str
+    pose_topic: str
+    points_topic: str | None
+    frames: int
+    points: int
+    outliers: int
+    static: bool
+    scored: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Evidence:
+    """The criteria on the frames seen so far.
+
+    Attributes
+    ----------
+    stamps_ns:
+        ``(T,)`` the end stamp of each prefix.
+    frames:
+        ``(T,)`` how many distinct stamps each prefix holds.
+    scores:
+        ``scores[criterion][hypothesis]`` ``(T,)``, NaN where not computable yet.
+    probabilities:
+        ``probabilities[hypothesis]`` ``(T,)`` of the combiner.
+    """
+
+    stamps_ns: np.ndarray
+    frames: np.ndarray
+    scores: dict[str, dict[str, F64]]
+    probabilities: dict[str, F64]
+
+
+@dataclass(frozen=True, eq=False)
+class Analysis:
+    """Everything the scorer found, for the JSON, the report and the annotation."""
+
+    input: str
+    recording: Recording
+    segments: tuple[SegmentSummary, ...]
+    tracks: dict[str, Track]
+    bodies: Bodies
+    hypotheses: tuple[str, ...]
+    families: dict[tuple[str, str], PairFamily]
+    criteria: dict[str, CriterionResult]
+    verdict: Verdict
+    scales: dict[str, dict[str, ScaleChoice]]
+    evidence: Evidence | None
+    model: CombinerModel
+    warnings: tuple[str, ...]
+    seconds: float
+
+    # ------------------------------------------------------------------ geometry
+
+    def object_path(self, h: str, k: str, m: float | None = None) -> tuple[np.ndarray, F64]:
+        """Centroid path of segment ``k`` in ``h``'s frame, in ``h``'s recording units.
+
+        Returns ``(stamps_ns (M,), path (M, 3))``; ``m`` (recording units) defaults to the
+        chosen relative scale. Raises ``KeyError`` if the pair was not scored.
+        """
+        fam = self.families[(h, k)]
+        if m is None:
+            choice = self.scales.get(h, {}).get(k)
+            m = choice.m if choice is not None and choice.m is not None else fam.to_raw
+        x = fam.x(m / fam.to_raw)
+        th = self.tracks[h]
+        return fam.stamps_ns, np.asarray(x * th.scale + th.centroid, dtype=np.float64)
+
+    @property
+    def background(self) -> str | None:
+        """The background's representative segment, or ``None`` when undecided."""
+        return self.verdict.background
+
+    # ------------------------------------------------------------------ JSON
+
+    def to_json(self) -> dict[str, Any]:
+        """The analysis as a JSON-ready dict (schema ``bgrerun.analysis/1``)."""
+        crit: dict[str, Any] = {}
+        for name, res in self.criteria.items():
+            crit[name] = {
+                "background": res.background,
+                "informative": bool(res.informative),
+                "margin": _num(res.margin),
+                "scores": {h: _num(v) for h, v in res.scores.items()},
+                "reasons": list(res.reasons),
+                **({"extra": {k: {h: _num(v) for h, v in d.items()}
+                              for k, d in res.extra.items()}} if res.extra else {}),
+            }
+        hyps: dict[str, Any] = {}
+        for h in self.hypotheses:
+            objects: dict[str, Any] = {}
+            for k, choice in self.scales.get(h, {}).items():
+                entry: dict[str, Any] = {
+                    "relative_scale": _num(choice.m),
+                    "scale_from": choice.source,
+                }
+                fam = self.families.get((h, k))
+                if fam is not None:
+                    entry["frames"] = fam.frames
+                for name, res in self.criteria.items():
+                    p = res.pairs.get((h, k))
+                    if p is not None:
+                        entry[name] = _pair_json(p)
+                objects[k] = entry
+            hyps[h] = {
+                "probability": _num(self.verdict.probabilities.get(h)),
+                "objects": objects,
+            }
+        return {
+            "schema": SCHEMA,
+            "input": self.input,
+            "segments": [
+                {"name": s.name, "pose_topic": s.pose_topic, "points_topic": s.points_topic,
+                 "frames": s.frames, "points": s.points, "outliers_dropped": s.outliers,
+                 "static_camera": s.static, "scored": s.scored}
+                for s in self.segments
+            ],
+            "background": self.verdict.background,
+            "decided": bool(self.verdict.decided),
+            "confidence": _num(self.verdict.confidence),
+            "pick": self.verdict.pick,
+            "method": self.verdict.method,
+            "reasons": list(self.verdict.reasons),
+            "co_moving": [list(g) for g in self.bodies.co_moving],
+            "probabilities": {h: _num(v) for h, v in self.verdict.probabilities.items()},
+            "criteria": crit,
+            "hypotheses": hyps,
+            "combiner": {
+                "weights": {k: _num(v) for k, v in self.model.named_weights().items()},
+                "threshold": self.model.threshold,
+                "fitted_on": self.model.fitted_on,
+            },
+            "warnings": list(self.warnings),
+            "seconds": round(self.seconds, 4),
+        }
+
+    # ------------------------------------------------------------------ text
+
+    def summary_lines(self) -> list[str]:
+        """A short human-readable summary (what the CLI prints)."""
+        v = self.verdict
+        lines: list[str] = []
+        if v.decided:
+            lines.append(f"background: {v.background}  (confidence {v.confidence:.2f}, "
+                         f"{v.method})")
+        else:
+            lines.append(f"background: undecided  (best guess {v.pick}, confidence "
+                         f"{v.confidence:.2f})")
+        lines.extend(f"  {r}" for r in v.reasons)
+        for g in self.bodies.co_moving:
+            lines.append(f"one body: {', '.join(g)}")
+        if self.criteria:
+            lines.append("criteria:")
+            width = max(len(n) for n in self.criteria)
+            for name, res in self.criteria.items():
+                pick = res.background or "-"
+                state = "informative" if res.informative else "not informative"
+                extra = f"  ({'; '.join(res.reasons)})" if res.reasons else ""
+                lines.append(f"  {name:<{width}}  {pick:<14} margin {res.margin:6.3f}  "
+                             f"{state}{extra}")
+        target = v.background or v.pick
+        if target and target in self.scales and self.scales[target]:
+            lines.append(f"relative scales under {target}:")
+            for k, choice in self.scales[target].items():
+                m = "unobservable" if choice.m is None else f"{choice.m:.6g}"
+                lines.append(f"  {k}: {m}  ({choice.source})")
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
+        return lines
+
+
+def _num(v: float | None) -> float | None:
+    if v is None:
+        return None
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def _pair_json(p: PairScore) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "value": _num(p.value),
+        "m": _num(p.m),
+        "informative": bool(p.informative),
+    }
+    if p.reasons:
+        out["reasons"] = list(p.reasons)
+    for key, val in p.detail.items():
+        if isinstance(val, bool | int | str) or val is None:
+            out[key] = val
+        elif isinstance(val, float):
+            out[key] = _num(val)
+        elif isinstance(val, list):
+            out[key] = [_num(x) if isinstance(x, float) else x for x in val]
+    if p.histogram is not None:
+        out["histogram_samples"] = p.histogram.samples
+    return out

@@ -1,0 +1,170 @@
+"""Segments that are one body, and segments whose camera does not move.
+
+- Over-segmentation: two segments whose camera paths agree up to one similarity
+  (``R_a = Q R_b``, ``t_a = s Q t_b + d`` for constant ``s, Q, d``) move rigidly together:
+  a background split in two, or several estimates of one camera path. They are one body.
+- Static camera: a segment in which the camera pose does not change. With a static camera
+  the relative scale is unobservable, but the background is the segment whose camera pose
+  is constant.
+
+numpy only, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bgrerun.family import F64, Track, rotation_log
+from readers.pairing import pair_tracks
+
+#: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
+CO_MOVING_ROTATION_DEG = 3.0
+#: Largest RMS residual of the similarity fit, relative to the RMS spread of the path.
+CO_MOVING_RESIDUAL = 0.05
+#: A camera is static when its normalised RMS motion and rotation stay below these.
+STATIC_MOTION = 0.01
+STATIC_ROTATION_DEG = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Similarity:
+    """``t_a = scale * Q t_b + offset`` between two co-moving segments (normalised units).
+
+    ``scale_raw`` is the same scale in the recording's units: the factor that brings
+    ``b``'s reconstruction into ``a``'s units.
+    """
+
+    a: str
+    b: str
+    scale: float
+    scale_raw: float
+    rotation_dev_deg: float
+    residual: float
+    frames: int
+
+
+def mean_rotation(r: F64) -> F64:
+    """Chordal mean of rotation matrices ``(N, 3, 3)``."""
+    u, _, vt = np.linalg.svd(r.sum(axis=0))
+    d = np.sign(np.linalg.det(u @ vt))
+    return np.asarray(u @ np.diag([1.0, 1.0, d]) @ vt, dtype=np.float64)
+
+
+def fit_similarity(a: Track, b: Track, *, min_frames: int,
+                   tolerance_ns: int | None = None) -> Similarity | None:
+    """The similarity taking ``b``'s camera path onto ``a``'s, or ``None`` without enough
+    common frames."""
+    paired = pair_tracks(a.as_segment(), b.as_segment(), tolerance_ns=tolerance_ns)
+    if paired.frames < min_frames:
+        return None
+    ra, rb = a.rot[paired.index_a], b.rot[paired.index_b]
+    ta, tb = a.pos[paired.index_a], b.pos[paired.index_b]
+    rel = np.einsum("nij,nkj->nik", ra, rb)
+    q = mean_rotation(rel)
+    dev = np.rad2deg(np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", q, rel)), axis=1))
+    qtb = tb @ q.T
+    ac = ta - ta.mean(axis=0)
+    bc = qtb - qtb.mean(axis=0)
+    den = float(np.sum(bc * bc))
+    spread = float(np.sqrt(np.mean(np.sum(ac * ac, axis=1))))
+    if den < 1e-18 or spread < 1e-12:
+        return Similarity(a.name, b.name, float("nan"), float("nan"),
+                          float(np.percentile(dev, 90)), float("inf"), paired.frames)
+    s = float(np.sum(ac * bc)) / den
+    resid = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1)))) / spread
+    return Similarity(
+        a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
+        rotation_dev_deg=float(np.percentile(dev, 90)), residual=resid, frames=paired.frames,
+    )
+
+
+def is_static(track: Track) -> bool:
+    """Whether the camera does not move in this segment."""
+    return track.motion < STATIC_MOTION and track.rotation_deg < STATIC_ROTATION_DEG
+
+
+@dataclass(frozen=True, eq=False)
+class Bodies:
+    """The segments grouped into rigid bodies.
+
+    Attributes
+    ----------
+    groups:
+        Every body as a tuple of segment names, the representative first.
+    similarities:
+        For every non-representative member, its similarity to the representative.
+    static:
+        Segments whose camera pose is constant.
+    """
+
+    groups: tuple[tuple[str, ...], ...]
+    similarities: dict[str, Similarity]
+    static: tuple[str, ...]
+
+    @property
+    def representatives(self) -> tuple[str, ...]:
+        """One segment per body."""
+        return tuple(g[0] for g in self.groups)
+
+    @property
+    def co_moving(self) -> tuple[tuple[str, ...], ...]:
+        """The bodies made of more than one segment."""
+        return tuple(g for g in self.groups if len(g) > 1)
+
+    def group_of(self, name: str) -> tuple[str, ...]:
+        """The body holding segment ``name``."""
+        for g in self.groups:
+            if name in g:
+                return g
+        raise KeyError(name)
+
+
+def find_bodies(tracks: dict[str, Track], *, min_frames: int,
+                tolerance_ns: int | None = None) -> Bodies:
+    """Group segments into bodies (union-find over co-moving pairs).
+
+    The representative of a group is the member with the most frames (then most points,
+    then name). Static segments only group with each other.
+    """
+    names = list(tracks)
+    parent = {n: n for n in names}
+
+    def find(x: str) -> str:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    static = tuple(n for n in names if is_static(tracks[n]))
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            if (a in static) != (b in static):
+                continue
+            if a in static and b in static:
+                parent[find(b)] = find(a)
+                continue
+            sim = fit_similarity(tracks[a], tracks[b], min_frames=min_frames,
+                                 tolerance_ns=tolerance_ns)
+            if (sim is not None and sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
+                    and sim.residual < CO_MOVING_RESIDUAL and sim.scale > 0):
+                parent[find(b)] = find(a)
+    members: dict[str, list[str]] = {}
+    for n in names:
+        members.setdefault(find(n), []).append(n)
+    groups: list[tuple[str, ...]] = []
+    sims: dict[str, Similarity] = {}
+    for group in members.values():
+        order = sorted(group, key=lambda n: (-tracks[n].frames, not tracks[n].has_points, n))
+        rep = order[0]
+        groups.append(tuple(order))
+        for other in order[1:]:
+            if other in static:
+                continue
+            sim = fit_similarity(tracks[rep], tracks[other], min_frames=2,
+                                 tolerance_ns=tolerance_ns)
+            if sim is not None:
+                sims[other] = sim
+    groups.sort(key=lambda g: names.index(g[0]))
+    return Bodies(groups=tuple(groups), similarities=sims, static=static)

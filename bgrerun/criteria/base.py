@@ -1,0 +1,209 @@
+"""Result types shared by the criteria, and small numeric helpers.
+
+Every criterion scores each (hypothesis ``h``, segment ``k``) pair into a
+:class:`PairScore`, then aggregates the pairs of each hypothesis into one score
+(lower is better for every criterion) in a :class:`CriterionResult`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Curve:
+    """A criterion's value over the relative scale.
+
+    Attributes
+    ----------
+    log_m:
+        ``(G,)`` natural log of the normalised relative scale (the search grid).
+    value:
+        ``(G,)`` criterion value at each grid point.
+    to_raw:
+        Multiply ``exp(log_m)`` by this to get the relative scale in recording units.
+    """
+
+    log_m: F64
+    value: F64
+    to_raw: float
+
+    @property
+    def m_raw(self) -> F64:
+        """``(G,)`` the grid as relative scales in the recording's units."""
+        return np.asarray(np.exp(self.log_m) * self.to_raw, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class Histogram:
+    """Heading candidates of relative scale, binned in ``log m`` (recording units)."""
+
+    edges_log_m: F64
+    counts: F64
+    samples: int
+    attempts: int
+
+
+@dataclass(frozen=True, eq=False)
+class PairScore:
+    """One criterion's verdict on one (hypothesis, segment) pair.
+
+    Attributes
+    ----------
+    value:
+        The pair's score (lower: ``k`` moves more simply seen from ``h``).
+    m:
+        The relative scale chosen by this criterion, in the recording's units, or ``None``
+        (criteria that need no scale).
+    informative:
+        Whether this pair can tell anything (optimum inside the search range, enough motion).
+    reasons:
+        Why not informative, in words.
+    curve:
+        The value over ``m``, when the criterion has one.
+    histogram:
+        Heading candidates, for the heading criterion.
+    detail:
+        Extra numbers for the JSON (per criterion).
+    """
+
+    value: float
+    m: float | None = None
+    informative: bool = True
+    reasons: tuple[str, ...] = ()
+    curve: Curve | None = None
+    histogram: Histogram | None = None
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class CriterionResult:
+    """One criterion over every hypothesis.
+
+    Attributes
+    ----------
+    name:
+        ``independence``, ``heading``, ``planarity``, ``rotation_independence`` or ``rank``.
+    scores:
+        Per hypothesis, the aggregated score (lower is better).
+    background:
+        The hypothesis this criterion picks, or ``None`` when it is not informative.
+    informative:
+        Whether this criterion can tell anything in this scene.
+    margin:
+        How clearly the pick beats the runner-up: ``log(score_2 / score_1)`` (>= 0).
+    reasons:
+        What made it degenerate, in words.
+    pairs:
+        Every (hypothesis, segment) pair's score.
+    extra:
+        Additional per-hypothesis numbers (e.g. the paper's measure next to ours).
+    """
+
+    name: str
+    scores: dict[str, float]
+    background: str | None
+    informative: bool
+    margin: float
+    reasons: tuple[str, ...]
+    pairs: dict[tuple[str, str], PairScore]
+    extra: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+def interior_minima(values: F64, *, edge: int) -> list[int]:
+    """Indices of the grid's local minima at least ``edge`` points from either end."""
+    v = np.where(np.isfinite(values), values, np.inf)
+    n = v.shape[0]
+    if n < 3:
+        return []
+    inner = np.arange(1, n - 1)
+    is_min = (v[inner] <= v[inner - 1]) & (v[inner] <= v[inner + 1]) & np.isfinite(v[inner])
+    idx = inner[is_min]
+    return [int(i) for i in idx if edge <= i < n - edge]
+
+
+def bounded_refine(
+    func: Callable[[float], float], grid: F64, values: F64, *, span: int = 1, edge: int = 4
+) -> tuple[float, float, bool]:
+    """Refine the deepest interior grid minimum with bounded Brent.
+
+    The ends of the ``log m`` range are asymptotes (``m -> 0`` gives the camera path itself,
+    ``m -> inf`` the camera seen from the object), so the minimum is taken over local
+    minima at least ``edge`` grid points inside the range; when there is none, the global
+    minimum is returned and flagged as on the bound.
+
+    Parameters
+    ----------
+    func:
+        Objective of ``log m``.
+    grid, values:
+        The grid and the objective on it.
+    span:
+        Grid steps on each side of the minimum that bound the refinement.
+    edge:
+        Grid points at each end that do not count as interior.
+
+    Returns
+    -------
+    (log_m, value, on_bound):
+        The refined minimiser, its value, and whether the optimum lies on the edge of the
+        search range (the criterion then says nothing about ``m``).
+    """
+    finite = np.isfinite(values)
+    if not np.any(finite):
+        return float(grid[len(grid) // 2]), float("inf"), True
+    v = np.where(finite, values, np.inf)
+    minima = interior_minima(v, edge=edge)
+    if minima:
+        i = min(minima, key=lambda j: v[j])
+        on_bound = False
+    else:
+        i = int(np.argmin(v))
+        on_bound = True
+    lo = grid[max(i - span, 0)]
+    hi = grid[min(i + span, len(grid) - 1)]
+    best_x, best_v = float(grid[i]), float(v[i])
+    if hi > lo:
+        res = minimize_scalar(func, bounds=(float(lo), float(hi)), method="bounded",
+                              options={"xatol": 1e-4})
+        if np.isfinite(res.fun) and res.fun < best_v:
+            best_x, best_v = float(res.x), float(res.fun)
+    return best_x, best_v, on_bound
+
+
+def margin_of(scores: dict[str, float], *, floor: float) -> tuple[str | None, float]:
+    """The best (lowest) hypothesis and ``log((s2 + floor) / (s1 + floor))``."""
+    finite = {h: s for h, s in scores.items() if np.isfinite(s)}
+    if not finite:
+        return None, 0.0
+    order = sorted(finite, key=lambda h: finite[h])
+    best = order[0]
+    if len(order) < 2:
+        return best, 0.0
+    s1, s2 = finite[order[0]], finite[order[1]]
+    return best, float(np.log((s2 + floor) / (s1 + floor)))
+
+
+def rv_coefficient(sxy: F64, sxx: F64, syy: F64) -> F64:
+    """RV coefficient from (stacks of) 3x3 cross- and auto-covariances, in ``[0, 1]``.
+
+    ``RV = tr(S_xy S_yx) / sqrt(tr(S_xx^2) tr(S_yy^2))``; works on ``(..., 3, 3)``.
+    """
+    num = np.einsum("...ij,...ij->...", sxy, sxy)
+    den = np.sqrt(np.einsum("...ij,...ij->...", sxx, sxx) * np.einsum("...ij,...ij->...", syy, syy))
+    return np.asarray(num / np.maximum(den, 1e-300), dtype=np.float64)
+
+
+def centred_cov(x: F64, y: F64) -> F64:
+    """Cross-covariance ``(3, 3)`` of centred ``x`` and ``y`` ``(M, 3)``."""
+    xc = x - x.mean(axis=0)
+    yc = y - y.mean(axis=0)
+    return np.asarray(xc.T @ yc / max(x.shape[0], 1), dtype=np.float64)

@@ -1,0 +1,191 @@
+"""Criterion 2: the heading constraint (paper 3.2, non-accidentalness), asymmetric.
+
+Cars, people and bikes move along their own frontal axis: the velocity in the body frame
+keeps one direction, ``R_o(q) R_o(p)^T v(p) ∥ v(q)`` (paper Eq. 7). With
+``v(m) = a - m b`` (``a``, ``b`` the smoothed derivatives of ``t`` and ``u``) and the body
+frame velocity ``w(m) = R_o^T v(m) = A - m B``, two frames ``p, q`` give ``l w(p) = w(q)``:
+linear in ``(l, l m, m)``, a 3x3 system. A sample is kept when ``m > 0``, ``l > 0``, the
+system is well conditioned, the implied ``l m`` agrees with ``l`` times ``m``, and the body
+turned by at least a few degrees between ``p`` and ``q``.
+
+RANSAC-style random sampling over hundreds of frame pairs fills a histogram in ``log m``;
+peak mass and spread describe it (paper Figs. 4, 5). The score is the heading residual
+``1 - lambda_max`` of the speed-weighted scatter of unit body-frame velocities, refined
+from the histogram peak (or the grid minimum when no pair turned enough).
+
+The asymmetry is the point: an object obeying heading seen from the background complies;
+the background seen from the object does not, once the object turns (paper Fig. 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.criteria.base import (
+    F64,
+    CriterionResult,
+    Curve,
+    Histogram,
+    PairScore,
+    margin_of,
+)
+from bgrerun.family import LOG_M_RANGE, PairFamily, rotation_log
+
+NAME = "heading"
+FLOOR = 0.005
+#: Minimum rotation of the body between the two frames of a sample, degrees.
+MIN_PAIR_ANGLE_DEG = 7.0
+#: The body must turn at least this much over the common frames for heading to tell.
+MIN_TURN_DEG = 15.0
+#: Frames used for the residual curve over the grid (the refinement uses all).
+CURVE_FRAMES = 1500
+BIN_WIDTH = 0.05
+PEAK_HALF_WIDTH = 0.1
+
+
+def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
+    """``1 - lambda_max`` of the speed-weighted scatter of unit ``A - m B``, per ``log m``."""
+    m = np.exp(log_m)[:, None, None]
+    w = a_body[None] - m * b_body[None]  # (G, n, 3)
+    speed = np.linalg.norm(w, axis=2)
+    wt = 1.0 / np.maximum(speed, 1e-300)
+    s = np.einsum("gni,gnj,gn->gij", w, w, wt)
+    total = np.maximum(speed.sum(axis=1), 1e-300)
+    s /= total[:, None, None]
+    lam = np.linalg.eigvalsh(s)[:, -1]
+    return np.asarray(1.0 - lam, dtype=np.float64)
+
+
+def candidates(
+    a_body: F64, b_body: F64, rot: F64, rng: np.random.Generator, *, samples: int
+) -> tuple[F64, int]:
+    """Two-frame relative-scale candidates ``log m`` (normalised) and how many were tried."""
+    n = a_body.shape[0]
+    if n < 4:
+        return np.zeros(0), 0
+    tries = samples * 4
+    p = rng.integers(0, n, size=tries)
+    q = rng.integers(0, n, size=tries)
+    rel = np.einsum("nji,njk->nik", rot[p], rot[q])
+    ang = np.rad2deg(np.linalg.norm(rotation_log(rel), axis=1))
+    keep = ang >= MIN_PAIR_ANGLE_DEG
+    p, q = p[keep][:samples], q[keep][:samples]
+    if p.size == 0:
+        return np.zeros(0), 0
+    mat = np.stack([a_body[p], -b_body[p], b_body[q]], axis=2)  # (S, 3, 3)
+    rhs = a_body[q]
+    det = np.linalg.det(mat)
+    scale = np.prod(np.linalg.norm(mat, axis=1), axis=1)
+    good = np.abs(det) > 1e-6 * np.maximum(scale, 1e-300)
+    sol = np.full((mat.shape[0], 3), np.nan)
+    if np.any(good):
+        sol[good] = np.linalg.solve(mat[good], rhs[good][:, :, None])[:, :, 0]
+    l_, lm_, m_ = sol[:, 0], sol[:, 1], sol[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        consistent = np.abs(lm_ - l_ * m_) <= 0.25 * np.abs(l_ * m_)
+        ok = good & (m_ > 0) & (l_ > 0) & consistent & np.isfinite(m_)
+        out = np.log(m_[ok])
+    inside = (out > LOG_M_RANGE[0]) & (out < LOG_M_RANGE[1])
+    return np.asarray(out[inside], dtype=np.float64), int(p.size)
+
+
+def _peak(samples: F64) -> tuple[float, float, float]:
+    """Mode, peak mass (fraction within +-PEAK_HALF_WIDTH) and robust spread near the mode."""
+    if samples.size == 0:
+        return float("nan"), 0.0, float("nan")
+    edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH)
+    counts, _ = np.histogram(samples, bins=edges)
+    kernel = np.array([1.0, 2.0, 3.0, 2.0, 1.0])
+    smooth = np.convolve(counts, kernel / kernel.sum(), mode="same")
+    i = int(np.argmax(smooth))
+    mode = 0.5 * (edges[i] + edges[i + 1])
+    near = samples[np.abs(samples - mode) <= PEAK_HALF_WIDTH]
+    if near.size:
+        mode = float(np.median(near))
+    mass = float(np.mean(np.abs(samples - mode) <= PEAK_HALF_WIDTH))
+    wide = samples[np.abs(samples - mode) <= 0.5]
+    spread = float(1.4826 * np.median(np.abs(wide - mode))) if wide.size else float("nan")
+    return mode, mass, spread
+
+
+def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
+               *, samples: int = 400) -> PairScore:
+    """Heading compliance of ``fam.k`` under hypothesis ``fam.h``."""
+    from scipy.optimize import minimize_scalar
+
+    idx = np.flatnonzero(fam.vel_ok)
+    if idx.size < 10:
+        return PairScore(value=float("nan"), informative=False,
+                         reasons=("too few frames with velocities",))
+    rot = fam.r_o[idx]
+    a_body = np.einsum("nji,nj->ni", rot, fam.a[idx])
+    b_body = np.einsum("nji,nj->ni", rot, fam.b[idx])
+    ref = rot[idx.size // 2]
+    turn = float(np.rad2deg(np.linalg.norm(
+        rotation_log(np.einsum("ji,njk->nik", ref, rot)), axis=1).max()))
+    cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
+    mode, mass, spread = _peak(cand)
+    stride = max(1, idx.size // CURVE_FRAMES)
+    curve = residual(a_body[::stride], b_body[::stride], grid)
+
+    def f(lm: float) -> float:
+        return float(residual(a_body, b_body, np.array([lm]))[0])
+
+    if np.isfinite(mode):
+        lo, hi = mode - 0.3, mode + 0.3
+    else:
+        i = int(np.argmin(curve))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    res = minimize_scalar(f, bounds=(float(lo), float(hi)), method="bounded",
+                          options={"xatol": 1e-4})
+    lm, val = float(res.x), float(res.fun)
+    i = int(np.argmin(curve))
+    if curve[i] < val - 0.02:
+        # the histogram peak is not where the residual is smallest: trust the residual
+        lm2, val2 = float(grid[i]), float(curve[i])
+        r2 = minimize_scalar(f, bounds=(float(grid[max(i - 1, 0)]),
+                                        float(grid[min(i + 1, grid.size - 1)])),
+                             method="bounded", options={"xatol": 1e-4})
+        lm, val = (float(r2.x), float(r2.fun)) if r2.fun < val2 else (lm2, val2)
+    reasons: list[str] = []
+    informative = True
+    if turn < MIN_TURN_DEG:
+        reasons.append(f"the object turns by only {turn:.0f} degrees")
+        informative = False
+    if cand.size < 20:
+        reasons.append("fewer than 20 two-frame candidates")
+    edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH) + np.log(fam.to_raw)
+    counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
+    return PairScore(
+        value=val,
+        m=float(np.exp(lm) * fam.to_raw),
+        informative=informative,
+        reasons=tuple(reasons),
+        curve=Curve(log_m=grid, value=curve, to_raw=fam.to_raw),
+        histogram=Histogram(edges_log_m=edges, counts=counts.astype(np.float64),
+                            samples=int(cand.size), attempts=attempts),
+        detail={"residual": val, "peak_mass": mass, "spread": spread,
+                "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
+                "samples": int(cand.size), "turn_deg": turn},
+    )
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the mean heading residual over its segments."""
+    scores: dict[str, float] = {}
+    best_obj: dict[str, float] = {}
+    for h in hypotheses:
+        own = [p.value for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        scores[h] = float(np.mean(own)) if own else float("nan")
+        best_obj[h] = float(np.min(own)) if own else float("nan")
+    best, margin = margin_of(scores, floor=FLOOR)
+    reasons: list[str] = []
+    turning = [p for p in pairs.values() if p.informative]
+    if not turning:
+        reasons.append("no object turns enough for heading to tell")
+    informative = best is not None and bool(turning)
+    return CriterionResult(
+        name=NAME, scores=scores, background=best if informative else None,
+        informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
+        extra={"min": best_obj},
+    )

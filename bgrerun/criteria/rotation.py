@@ -1,0 +1,89 @@
+"""Criterion 4: rotation independence (the paper's future work), needs no scale.
+
+Under the true background, the camera's and an object's angular velocities are
+independent. Under a wrong hypothesis ``h`` (an object ``o`` taken as the world) every
+rotation is seen relative to ``o``: the camera's angular velocity becomes about
+``omega_c - omega_o`` and every other segment's carries ``-omega_o`` too, so they are
+coupled. The measure is the RV coefficient between the camera's and the segment's
+angular velocities (over a lag of a few frames, in ``h``'s frame), averaged over segments.
+Beside it, ``energy``: the mean angular speed of the camera and the segments seen from ``h``
+(the background is the frame in which everything turns least: under a wrong ``h`` every
+other motion gains ``-omega_o``).
+
+It fails when objects barely rotate (nothing to couple) and is weak when the camera and
+the objects turn together (driving).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.criteria.base import F64, CriterionResult, PairScore, centred_cov, margin_of, rv_coefficient
+from bgrerun.family import PairFamily, rotation_log
+
+NAME = "rotation_independence"
+FLOOR = 0.02
+CENTRED = True
+#: Objects rotating slower than this (RMS, degrees per second) tell nothing.
+MIN_RATE_DEG_S = 2.0
+
+
+def angular_velocity(rot: F64, stamps_ns: F64, lag: int) -> tuple[F64, F64]:
+    """Spatial angular velocities ``(M - lag, 3)`` (rad/s) and their validity mask."""
+    if rot.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    d = np.einsum("nij,nkj->nik", rot[lag:], rot[:-lag])
+    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
+    period = float(np.median(dt)) if dt.size else 1.0
+    ok = (dt > 0) & (dt <= 2.0 * period)
+    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
+def score_pair(fam: PairFamily, *, lag: int = 3) -> PairScore:
+    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
+    wc, okc = angular_velocity(fam.r_h, fam.stamps_ns.astype(np.float64), lag)
+    wo, _ = angular_velocity(fam.r_o, fam.stamps_ns.astype(np.float64), lag)
+    if int(okc.sum()) < 10:
+        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+    wc, wo = wc[okc], wo[okc]
+    if CENTRED:
+        rv = float(rv_coefficient(centred_cov(wc, wo), centred_cov(wc, wc), centred_cov(wo, wo)))
+    else:
+        n = wc.shape[0]
+        rv = float(rv_coefficient(wc.T @ wo / n, wc.T @ wc / n, wo.T @ wo / n))
+    rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
+    rate_c = float(np.rad2deg(np.sqrt(np.mean(np.sum(wc * wc, axis=1)))))
+    reasons: list[str] = []
+    informative = True
+    if rate_o < MIN_RATE_DEG_S:
+        reasons.append(f"the segment rotates at only {rate_o:.1f} deg/s")
+        informative = False
+    if rate_c < MIN_RATE_DEG_S:
+        reasons.append(f"the camera rotates at only {rate_c:.1f} deg/s")
+        informative = False
+    return PairScore(value=rv, informative=informative, reasons=tuple(reasons),
+                     detail={"rv": rv, "rate_deg_s": rate_o, "camera_rate_deg_s": rate_c})
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the mean angular-velocity RV over its segments."""
+    scores: dict[str, float] = {}
+    energy: dict[str, float] = {}
+    for h in hypotheses:
+        mine = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        scores[h] = float(np.mean([p.value for p in mine])) if mine else float("nan")
+        energy[h] = (float(np.mean([p.detail["rate_deg_s"] for p in mine])
+                           + np.mean([p.detail["camera_rate_deg_s"] for p in mine]))
+                     if mine else float("nan"))
+    best, margin = margin_of(scores, floor=FLOOR)
+    reasons: list[str] = []
+    moving = [p for p in pairs.values() if p.informative]
+    if not moving:
+        reasons.append("nothing rotates enough for rotation independence to tell")
+    informative = best is not None and bool(moving)
+    return CriterionResult(
+        name=NAME, scores=scores, background=best if informative else None,
+        informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
+        extra={"energy": energy},
+    )

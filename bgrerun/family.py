@@ -1,0 +1,308 @@
+"""The one-parameter family of object paths for every (hypothesis, segment) pair.
+
+Notation (``docs/method.md``): under hypothesis ``h`` (segment ``h`` is the static
+background, its frame is the world, its scale 1), for another segment ``k`` over their
+common frames,
+
+- ``R_o(i) = R_h(i) R_k(i)^T``: the object's rotation in the world (exact);
+- ``u(i) = R_o(i) (t_k(i) - c_k)`` with ``c_k`` the centroid of ``k``'s points;
+- ``x(m, i) = t_h(i) - m u(i)``: the centroid's world path at relative scale ``m``.
+
+Each track is first normalised (centroid at the origin, median camera-to-centroid
+distance 1), so ``m`` is searched on the same wide log range for every pair; results are
+converted back to the recording's units with :attr:`PairFamily.to_raw`.
+
+This module is numpy/scipy only and does no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_filter
+
+from bgrerun.errors import ScoringError
+from readers.pairing import pair_tracks
+from readers.records import SegmentTrack
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+Bool = NDArray[np.bool_]
+
+#: ``log m`` search range (normalised units), as the method recommends.
+LOG_M_RANGE = (np.log(1e-3), np.log(1e3))
+
+
+def quat_to_matrix(q: F64) -> F64:
+    """Rotation matrices ``(N, 3, 3)`` from unit quaternions ``(N, 4)`` ``x, y, z, w``."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    out = np.empty((q.shape[0], 3, 3))
+    out[:, 0, 0] = 1 - 2 * (yy + zz)
+    out[:, 0, 1] = 2 * (xy - wz)
+    out[:, 0, 2] = 2 * (xz + wy)
+    out[:, 1, 0] = 2 * (xy + wz)
+    out[:, 1, 1] = 1 - 2 * (xx + zz)
+    out[:, 1, 2] = 2 * (yz - wx)
+    out[:, 2, 0] = 2 * (xz - wy)
+    out[:, 2, 1] = 2 * (yz + wx)
+    out[:, 2, 2] = 1 - 2 * (xx + yy)
+    return out
+
+
+def rotation_log(r: F64) -> F64:
+    """Rotation vectors ``(N, 3)`` of rotation matrices ``(N, 3, 3)`` (angle in radians)."""
+    tr = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    ang = np.arccos(tr)
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]],
+                    axis=1)
+    s = np.sin(ang)
+    small = s < 1e-7
+    factor = np.where(small, 0.5, ang / (2.0 * np.where(small, 1.0, s)))
+    out = axis * factor[:, None]
+    # near pi the antisymmetric part vanishes: fall back to the diagonal
+    near_pi = ang > np.pi - 1e-4
+    if np.any(near_pi):
+        rp = r[near_pi]
+        diag = np.clip((np.diagonal(rp, axis1=1, axis2=2) + 1.0) / 2.0, 0.0, None)
+        ax = np.sqrt(diag)
+        ax[:, 1] *= np.where(rp[:, 0, 1] + rp[:, 1, 0] >= 0, 1.0, -1.0)
+        ax[:, 2] *= np.where(rp[:, 0, 2] + rp[:, 2, 0] >= 0, 1.0, -1.0)
+        out[near_pi] = ax * ang[near_pi, None]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """A segment prepared for scoring.
+
+    Attributes
+    ----------
+    name:
+        Segment name.
+    stamps_ns:
+        ``(N,)`` stamps of the kept samples.
+    rot:
+        ``(N, 3, 3)`` camera -> segment rotations.
+    pos:
+        ``(N, 3)`` normalised camera centres ``(t - centroid) / scale``.
+    centroid:
+        ``(3,)`` centroid of the segment's points (raw units); the segment origin without points.
+    scale:
+        Median camera-to-centroid distance (raw units): the normalisation.
+    outliers:
+        Number of samples dropped as gross outliers.
+    has_points:
+        Whether the centroid comes from points.
+    motion:
+        Normalised camera motion in the segment: RMS distance of the camera centre from its
+        mean (0 for a static camera).
+    rotation_deg:
+        Largest rotation of the camera from its median orientation, degrees.
+    """
+
+    name: str
+    stamps_ns: I64
+    rot: F64
+    pos: F64
+    centroid: F64
+    scale: float
+    outliers: int
+    has_points: bool
+    motion: float
+    rotation_deg: float
+
+    @property
+    def frames(self) -> int:
+        """Number of kept samples."""
+        return int(self.stamps_ns.shape[0])
+
+    def as_segment(self) -> SegmentTrack:
+        """The kept samples as a :class:`SegmentTrack` (for pairing); positions normalised."""
+        from scipy.spatial.transform import Rotation
+
+        return SegmentTrack(
+            name=self.name, pose_topic="", points_topic=None, frame_id=self.name,
+            stamps_ns=self.stamps_ns, quat_xyzw=Rotation.from_matrix(self.rot).as_quat(),
+            position=self.pos,
+        )
+
+
+def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0) -> Bool:
+    """Samples whose position departs from a running median by more than ``k`` robust sigmas."""
+    n = pos.shape[0]
+    if n < 2 * window + 1:
+        return np.zeros(n, dtype=bool)
+    from scipy.ndimage import median_filter
+
+    med = median_filter(pos, size=(window, 1), mode="nearest")
+    r = np.linalg.norm(pos - med, axis=1)
+    mad = np.median(r) + 1e-12
+    return np.asarray(r > k * 1.4826 * mad + 1e-9, dtype=bool)
+
+
+def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
+    """Normalise a segment and drop gross outlier poses.
+
+    Raises
+    ------
+    ScoringError
+        Non-finite values or zero quaternions.
+    """
+    if not (np.all(np.isfinite(seg.position)) and np.all(np.isfinite(seg.quat_xyzw))):
+        msg = f"segment {seg.name!r} holds non-finite poses"
+        raise ScoringError(msg)
+    norms = np.linalg.norm(seg.quat_xyzw, axis=1)
+    if np.any(norms < 1e-6):
+        msg = f"segment {seg.name!r} holds zero quaternions"
+        raise ScoringError(msg)
+    q = seg.quat_xyzw / norms[:, None]
+    has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
+    centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
+    rel = seg.position - centroid
+    scale = float(np.median(np.linalg.norm(rel, axis=1))) if seg.frames else 1.0
+    if not np.isfinite(scale) or scale <= 1e-12:
+        # a camera sitting on the centroid (or no usable samples): fall back to the spread
+        spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
+        scale = spread if spread > 1e-12 else 1.0
+    pos = rel / scale
+    keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
+    rot = quat_to_matrix(q[keep])
+    pos = pos[keep]
+    motion = float(np.sqrt(np.mean(np.sum((pos - pos.mean(axis=0)) ** 2, axis=1)))) if len(pos) else 0.0
+    if rot.shape[0]:
+        ref = rot[rot.shape[0] // 2]
+        ang = np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", ref, rot)), axis=1)
+        rotation_deg = float(np.rad2deg(ang.max()))
+    else:
+        rotation_deg = 0.0
+    return Track(
+        name=seg.name,
+        stamps_ns=seg.stamps_ns[keep],
+        rot=rot,
+        pos=pos,
+        centroid=centroid,
+        scale=scale,
+        outliers=int((~keep).sum()),
+        has_points=has_points,
+        motion=motion,
+        rotation_deg=rotation_deg,
+    )
+
+
+def derivative(x: F64, stamps_ns: I64, *, window: int = 9) -> tuple[F64, Bool]:
+    """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
+
+    Frames are split into runs at gaps larger than 2.5 median periods; runs shorter than the
+    window get no derivative. Returns the derivative ``(M, D)`` and a validity mask ``(M,)``.
+    """
+    m = x.shape[0]
+    out = np.zeros_like(x)
+    valid = np.zeros(m, dtype=bool)
+    if m < 5:
+        return out, valid
+    dt_all = np.diff(stamps_ns).astype(np.float64) * 1e-9
+    period = float(np.median(dt_all)) if dt_all.size else 1.0
+    breaks = np.flatnonzero(dt_all > 2.5 * period) + 1
+    starts = np.concatenate([[0], breaks])
+    ends = np.concatenate([breaks, [m]])
+    for s, e in zip(starts, ends, strict=True):
+        n = int(e - s)
+        w = min(window, n if n % 2 == 1 else n - 1)
+        if w < 5:
+            continue
+        out[s:e] = savgol_filter(x[s:e], w, 2, deriv=1, delta=period, axis=0)
+        valid[s:e] = True
+        # the ends of a run are less reliable: drop half a window at each side
+        valid[s : s + w // 4] = False
+        valid[e - w // 4 : e] = False
+    return out, valid
+
+
+@dataclass(frozen=True, eq=False)
+class PairFamily:
+    """Hypothesis ``h`` and segment ``k`` over their common frames (normalised units).
+
+    Attributes
+    ----------
+    h, k:
+        Segment names.
+    stamps_ns:
+        ``(M,)`` common stamps.
+    t:
+        ``(M, 3)`` camera centre in ``h``'s frame.
+    u:
+        ``(M, 3)`` ``R_o (t_k - c_k)`` (normalised by ``k``'s scale).
+    r_o:
+        ``(M, 3, 3)`` object rotation in ``h``'s frame.
+    r_h:
+        ``(M, 3, 3)`` camera rotation in ``h``'s frame.
+    a, b:
+        ``(M, 3)`` time derivatives of ``t`` and ``u`` (per second).
+    vel_ok:
+        ``(M,)`` where ``a`` and ``b`` are valid.
+    to_raw:
+        ``m_raw = m * to_raw``: converts a normalised relative scale into the recording's units
+        (``scale_h / scale_k``).
+    """
+
+    h: str
+    k: str
+    stamps_ns: I64
+    t: F64
+    u: F64
+    r_o: F64
+    r_h: F64
+    a: F64
+    b: F64
+    vel_ok: Bool
+    to_raw: float
+
+    @property
+    def frames(self) -> int:
+        """Common frames ``M``."""
+        return int(self.stamps_ns.shape[0])
+
+    def x(self, m: float) -> F64:
+        """The centroid path ``t - m u`` ``(M, 3)`` at normalised relative scale ``m``."""
+        return np.asarray(self.t - m * self.u, dtype=np.float64)
+
+
+def pair_family(
+    th: Track,
+    tk: Track,
+    *,
+    tolerance_ns: int | None = None,
+    interpolate: bool = False,
+    window: int = 9,
+) -> PairFamily:
+    """Build the family for hypothesis ``th`` and segment ``tk`` over their common frames."""
+    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tolerance_ns,
+                         interpolate=interpolate)
+    ia = paired.index_a
+    r_h = th.rot[ia]
+    t = th.pos[ia]
+    if interpolate:
+        r_k = quat_to_matrix(paired.quat_b)
+        t_k = paired.pos_b
+    else:
+        r_k = tk.rot[paired.index_b]
+        t_k = tk.pos[paired.index_b]
+    r_o = np.einsum("nij,nkj->nik", r_h, r_k)
+    u = np.einsum("nij,nj->ni", r_o, t_k)
+    stamps = paired.stamps_ns
+    both = np.concatenate([t, u], axis=1)
+    d, ok = derivative(both, stamps, window=window)
+    return PairFamily(
+        h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+        a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,
+    )
+
+
+def log_grid(points: int = 241) -> F64:
+    """The ``log m`` grid over :data:`LOG_M_RANGE`."""
+    return np.linspace(LOG_M_RANGE[0], LOG_M_RANGE[1], points)

@@ -1,0 +1,208 @@
+"""One verdict from the criteria, with a calibrated confidence.
+
+A conditional-logit combiner: for each hypothesis ``h`` and each feature ``j`` (a
+criterion's score, or an extra such as the rotation energy), the feature value is how
+much worse ``h`` is than the best hypothesis on it,
+``z_j(h) = log(s_j(h) + floor_j) - min_h' log(s_j(h') + floor_j)`` (0 for that feature's
+pick), split into an informative and an uninformative copy by the criterion's own
+degeneracy flags. Then
+
+    P(h) = softmax_h( - sum_j w_j z_j(h) )
+
+The weights ``w`` are fitted by maximum likelihood on simulated scenes
+(``benchmarks/fit_combiner.py``) and checked on other seeds and on the Argoverse-derived
+real-motion scenes; they ship in ``combiner.json`` and are printed in the report. The
+confidence is ``P`` of the pick; below :attr:`CombinerModel.threshold` the verdict is
+undecided (``background: null``), as it is when no criterion is informative.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from bgrerun.criteria.base import CriterionResult, F64
+
+#: Each feature: (criterion, where the per-hypothesis values come from, floor).
+#: ``scores`` is the criterion's own score; anything else names an entry of ``extra``.
+FEATURES: tuple[tuple[str, str, float], ...] = (
+    ("independence", "scores", 0.02),
+    ("independence", "paper", 0.05),
+    ("heading", "scores", 0.005),
+    ("heading", "min", 0.002),
+    ("planarity", "scores", 1e-3),
+    ("planarity", "mean_log", 0.0),
+    ("rotation_independence", "scores", 0.02),
+    ("rotation_independence", "energy", 0.5),
+    ("rank", "scores", 0.05),
+)
+
+
+def feature_names() -> list[str]:
+    """Names of the model's inputs, ``<criterion>.<source>.<informative|degenerate>``."""
+    out: list[str] = []
+    for crit, src, _ in FEATURES:
+        out.append(f"{crit}.{src}.informative")
+        out.append(f"{crit}.{src}.degenerate")
+    return out
+
+
+def _values(res: CriterionResult, src: str) -> dict[str, float]:
+    return res.scores if src == "scores" else res.extra.get(src, {})
+
+
+def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) -> F64:
+    """``(H, F)`` features: per hypothesis, how much worse than the best on each feature."""
+    cols: list[F64] = []
+    for crit, src, floor in FEATURES:
+        res = criteria.get(crit)
+        z = np.zeros(len(hypotheses))
+        if res is not None:
+            vals = _values(res, src)
+            raw = np.array([vals.get(h, np.nan) for h in hypotheses], dtype=float)
+            if src == "mean_log":
+                logv = raw
+            else:
+                logv = np.log(np.maximum(raw, 0.0) + floor) if floor > 0 else np.log(raw)
+            if np.any(np.isfinite(logv)):
+                worst = np.nanmax(np.where(np.isfinite(logv), logv, np.nan))
+                logv = np.where(np.isfinite(logv), logv, worst)
+                z = logv - logv.min()
+        informative = 1.0 if (res is not None and res.informative) else 0.0
+        cols.append(z * informative)
+        cols.append(z * (1.0 - informative))
+    return np.stack(cols, axis=1)
+
+
+@dataclass(frozen=True, slots=True)
+class CombinerModel:
+    """Weights of the combiner and the undecided threshold.
+
+    Attributes
+    ----------
+    weights:
+        One per :func:`feature_names` entry.
+    threshold:
+        The smallest confidence that is reported as decided.
+    fitted_on:
+        Free text: which scenes the weights were fitted on.
+    calibration:
+        Reliability table measured on held-out scenes: rows ``[low, high, count, accuracy]``.
+    """
+
+    weights: tuple[float, ...]
+    threshold: float
+    fitted_on: str = ""
+    calibration: tuple[tuple[float, float, int, float], ...] = ()
+
+    def named_weights(self) -> dict[str, float]:
+        """Weights by feature name."""
+        return dict(zip(feature_names(), self.weights, strict=True))
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "features": feature_names(),
+            "weights": list(self.weights),
+            "threshold": self.threshold,
+            "fitted_on": self.fitted_on,
+            "calibration": [list(r) for r in self.calibration],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> CombinerModel:
+        """Inverse of :meth:`to_json`; the feature list must match this version's."""
+        if list(data.get("features", [])) != feature_names():
+            msg = "combiner weights were fitted for other features"
+            raise ValueError(msg)
+        return cls(
+            weights=tuple(float(w) for w in data["weights"]),
+            threshold=float(data["threshold"]),
+            fitted_on=str(data.get("fitted_on", "")),
+            calibration=tuple(
+                (float(r[0]), float(r[1]), int(r[2]), float(r[3]))
+                for r in data.get("calibration", [])
+            ),
+        )
+
+
+def default_model() -> CombinerModel:
+    """The shipped model (``bgrerun/combiner.json``)."""
+    text = resources.files("bgrerun").joinpath("combiner.json").read_text(encoding="utf-8")
+    return CombinerModel.from_json(json.loads(text))
+
+
+def probabilities(features: F64, weights: F64) -> F64:
+    """Softmax over hypotheses of ``-features @ weights``."""
+    logit = -(features @ weights)
+    logit -= logit.max()
+    p = np.exp(logit)
+    return np.asarray(p / p.sum(), dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class Verdict:
+    """The combined decision.
+
+    Attributes
+    ----------
+    background:
+        The background's representative segment, or ``None`` when undecided.
+    decided:
+        Whether a background is named.
+    confidence:
+        Probability that the pick is right (calibrated on simulation).
+    pick:
+        The most probable hypothesis, also when undecided.
+    probabilities:
+        Per hypothesis.
+    method:
+        ``combiner``, ``static-camera`` or ``single-body``.
+    reasons:
+        What the decision rests on, or why it is undecided.
+    """
+
+    background: str | None
+    decided: bool
+    confidence: float
+    pick: str | None
+    probabilities: dict[str, float]
+    method: str
+    reasons: tuple[str, ...] = field(default=())
+
+
+def combine(
+    criteria: dict[str, CriterionResult], hypotheses: list[str], model: CombinerModel
+) -> Verdict:
+    """Combine the criteria into a verdict with the model's weights."""
+    feats = feature_matrix(criteria, hypotheses)
+    p = probabilities(feats, np.asarray(model.weights, dtype=float))
+    i = int(np.argmax(p))
+    pick = hypotheses[i]
+    conf = float(p[i])
+    probs = {h: float(v) for h, v in zip(hypotheses, p, strict=True)}
+    informative = [c for c, r in criteria.items() if r.informative]
+    reasons: list[str] = []
+    agree = [c for c in informative if criteria[c].background == pick]
+    disagree = [c for c in informative if criteria[c].background not in (None, pick)]
+    if agree:
+        reasons.append("supported by " + ", ".join(agree))
+    if disagree:
+        reasons.append("contradicted by " + ", ".join(
+            f"{c} ({criteria[c].background})" for c in disagree))
+    decided = True
+    if not informative:
+        reasons.append("no criterion is informative in this scene")
+        decided = False
+    elif conf < model.threshold:
+        reasons.append(f"confidence {conf:.2f} is below the decision threshold "
+                       f"{model.threshold:.2f}")
+        decided = False
+    return Verdict(
+        background=pick if decided else None, decided=decided, confidence=conf, pick=pick,
+        probabilities=probs, method="combiner", reasons=tuple(reasons),
+    )
