@@ -1362,8 +1362,10 @@ def write_recording(
     -----
     Every message is stamped with its segment's stamps (integer nanoseconds; MCAP log and
     publish time, ROS bag time = the message stamp), and messages of all topics are
-    written merged in stamp order (ties: segment order, poses before points), as a
-    recorder would. Segments keep their own stamps; nothing is resampled.
+    written merged in stamp order (ties: pose topics, TF, points, others; each in segment
+    order), as a recorder would. Segments keep their own stamps; nothing is resampled.
+    Non-finite values in ``mcap-json`` come out as the ``NaN`` / ``Infinity`` tokens of
+    Python's ``json``.
     """
     target = Path(path)
     segs = list(segments)

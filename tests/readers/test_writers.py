@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -470,7 +472,7 @@ def expected_topics(
     segs: Sequence[SegmentTrack], pose_type: str, points_type: str, *, points_repeat: int = 1
 ) -> dict[str, int]:
     counts: dict[str, int] = defaultdict(int)
-    if pose_type in TF_TYPES:
+    if pose_type in TF_TYPES and segs:
         stamps = np.concatenate([s.stamps_ns for s in segs])
         grouped = pose_type != "FrameTransform"
         counts["/tf"] = int(np.unique(stamps).shape[0]) if grouped else int(stamps.shape[0])
@@ -821,7 +823,9 @@ def test_compressions(
         used = {c.compression for c in summary.chunk_indexes}
         assert used == {"" if compression == "none" else compression}
     elif layout == "ros1bag":
-        assert (compression.encode() in path.read_bytes()) or compression == "none"
+        raw = path.read_bytes()
+        used = {c for c in ("none", "bz2", "lz4") if b"compression=" + c.encode() in raw}
+        assert used == {compression}
     else:
         meta = (path / "metadata.yaml").read_text()
         if layout == "ros2bag-sqlite3":
@@ -864,10 +868,7 @@ def test_tf_static_ungrouped_and_distractors(
             latching = {c.topic: c.ext.latching for c in r.connections}
         assert latching["/tf_static"] == 1
     if layout == "ros2bag-sqlite3":
-        assert (
-            "durability: 1" in (path / "metadata.yaml").read_text()
-            or "transient_local" in (path / "metadata.yaml").read_text()
-        )
+        assert "durability: transient_local" in (path / "metadata.yaml").read_text()
 
 
 def test_tf_grouped_by_stamp(tmp_path: Path, segments: list[SegmentTrack]) -> None:
@@ -1026,13 +1027,26 @@ def test_rerun_reads_ros2_mcap(tmp_path: Path, segments: list[SegmentTrack]) -> 
         if any(n.startswith("InstancePoses3D:") for n in names):
             rows[str(chunk.entity_path)] += chunk.num_rows
     assert dict(rows) == {f"/sfm/{s.name}/camera_pose": s.frames for s in segments}
-    # ros2_reflection decodes the float64 values exactly
+    # ros2_reflection decodes every field, float64 exact
     car = segments[1]
     reflected = rrc.McapReader(
         path, decoders=["ros2_reflection"], include_topic_regex=["car-1/camera_pose"]
     )
-    total = sum(c.num_rows for c in reflected.stream() if "car-1" in str(c.entity_path))
-    assert total >= car.frames
+    messages = []
+    for chunk in reflected.stream():
+        batch = chunk.to_record_batch()
+        if "geometry_msgs.msg.PoseStamped:message" in batch.schema.names:
+            for row in batch.column("geometry_msgs.msg.PoseStamped:message").to_pylist():
+                messages.extend(row)
+    messages.sort(key=lambda m: (m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"]))
+    assert [stamp_ns(SimpleNamespace(**m["header"]["stamp"])) for m in messages] == list(
+        car.stamps_ns
+    )
+    assert {m["header"]["frame_id"] for m in messages} == {"car-1"}
+    got_pos = [[m["pose"]["position"][a] for a in "xyz"] for m in messages]
+    got_quat = [[m["pose"]["orientation"][a] for a in "xyzw"] for m in messages]
+    np.testing.assert_array_equal(got_pos, car.position)
+    np.testing.assert_array_equal(got_quat, car.quat_xyzw)
 
 
 @pytest.mark.parametrize(
@@ -1246,3 +1260,41 @@ def test_larger_recording_is_quick(tmp_path: Path) -> None:
     dec = read_back(path, "mcap-ros2")
     check_poses(dec, segs, "TFMessage")
     check_clouds(dec, segs, "xyzi-padded")
+
+
+@st.composite
+def random_segments(draw: st.DrawFn) -> list[SegmentTrack]:
+    """0 to 3 segments with arbitrary (colliding, irregular) stamps and few points."""
+    n_segments = draw(st.integers(0, 3))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    segs = []
+    for k in range(n_segments):
+        stamps = draw(st.lists(st.integers(0, 50), min_size=1, max_size=12, unique=True))
+        frames = np.array(sorted(stamps))
+        segs.append(make_segment(rng, f"s{k}", frames, draw(st.integers(0, 5))))
+    return segs
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    segs=random_segments(),
+    pose_type=st.sampled_from(["PoseStamped", "TFMessage", "Path"]),
+    group=st.booleans(),
+)
+def test_property_counts_and_order(segs: list[SegmentTrack], pose_type: str, group: bool) -> None:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_recording(
+            Path(tmp) / "x.mcap", segs, pose_type=pose_type, tf_group_by_stamp=group
+        )
+        dec = read_back(path, "mcap-ros2")
+        order = mcap_file_order(path)
+    assert order == sorted(order)
+    expected = expected_topics(segs, pose_type, "PointCloud2")
+    if pose_type == "TFMessage" and not group:
+        expected["/tf"] = sum(s.frames for s in segs)
+    assert dict(dec.counts) == {k: v for k, v in expected.items() if v}
+    check_poses(dec, segs, pose_type)
+    check_clouds(dec, segs)
