@@ -217,7 +217,7 @@ class Av2Log:
     path:
         The log directory.
     ego_stamps_ns:
-        ``(N,)`` int64, strictly increasing ego pose stamps (~170 Hz... 10 Hz).
+        ``(N,)`` int64, strictly increasing ego pose stamps (about 170 Hz).
     ego_quat_xyzw:
         ``(N, 4)`` ego orientation in the city (ego -> city).
     ego_position:
@@ -883,7 +883,7 @@ def _build_scene(
             )
         )
         parts.append(
-            f"{c.kind} {c.track.category.lower()} {name} moved {c.track.displacement_m:.0f} m "
+            f"{c.track.category.lower()} {name} moved {c.track.displacement_m:.0f} m "
             f"at {c.track.speed_mps:.1f} m/s, {c.common} frames at {c.depth_m:.0f} m"
         )
     order = rng.permutation(len(bodies))
@@ -989,7 +989,8 @@ def av2_scenes(
       ``min_displacement_m``), of a category that can move, annotated on at least
       ``min_common_frames`` frames, at a median camera distance <= ``max_range_m`` and
       with a median ``num_interior_pts`` >= ``min_interior_pts``. Body frame = cuboid
-      frame; points on the cuboid surface, ``4 num_interior_pts`` of them (30 to 600);
+      frame; points on the cuboid surface, ``4 num_interior_pts`` of them (30 to 600,
+      more for the object that outnumbers the background, see below);
       ``visible`` = annotated; ``heading`` and ``planar`` set. No two of them co-move.
 
     The first scene takes the longest-tracked vehicle and non-vehicle (pedestrian, bike)
