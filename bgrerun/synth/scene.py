@@ -244,13 +244,14 @@ def reconstruct(
         t_rel = r_body.inv().apply(camera.position - body.position)
         # the body's scene points as seen: depth scale for the noise
         centroid_body = body.points_body.mean(axis=0) if body.points_body.shape[0] else np.zeros(3)
-        depth = float(np.median(np.linalg.norm(t_rel - centroid_body, axis=1)))
+        vis = np.asarray(body.visible, dtype=bool)
+        depth = (float(np.median(np.linalg.norm(t_rel[vis] - centroid_body, axis=1)))
+                 if vis.any() else 1.0)
         depth = max(depth, 1e-6)
         s_k = float(np.exp(rng.uniform(lo, hi)))
         q_k = random_rotation(rng)
         d_k = rng.normal(0.0, 3.0, size=3) * s_k
         scales[body.name] = s_k
-        vis = np.asarray(body.visible, dtype=bool)
         idx = np.flatnonzero(vis)
         t_seg = t_rel[idx]
         r_seg = r_rel[idx]
