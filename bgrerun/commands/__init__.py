@@ -9,6 +9,6 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from bgrerun.commands import inspect
+from bgrerun.commands import analyze, inspect
 
-COMMANDS: tuple[ModuleType, ...] = (inspect,)
+COMMANDS: tuple[ModuleType, ...] = (inspect, analyze)

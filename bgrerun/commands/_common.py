@@ -115,3 +115,88 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="several clouds on one points topic: use the latest (default) or their union",
     )
+
+
+def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:
+    """The scorer options shared by ``analyze``, ``annotate`` and ``batch``."""
+    group = parser.add_argument_group("scoring")
+    group.add_argument(
+        "--tolerance-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="stamps of two segments closer than this are one frame "
+        "(default: a quarter of the shorter median period)",
+    )
+    group.add_argument(
+        "--interpolate",
+        action="store_true",
+        help="resample segments at the hypothesis' stamps (linear + SLERP) instead of "
+        "matching stamps; for segments stamped by different clocks or rates",
+    )
+    group.add_argument(
+        "--min-frames",
+        type=int,
+        default=20,
+        metavar="N",
+        help="fewest common frames for two segments to be compared (default: 20)",
+    )
+    group.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the heading criterion's random sampling (default: 0)",
+    )
+
+
+def reader_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The reader options of a parsed namespace as keyword arguments of ``run``."""
+    return {
+        "segments": tuple(args.segment),
+        "mapping": args.mapping,
+        "camera_frame": args.camera_frame,
+        "pose_direction": args.pose_direction,
+        "points_mode": args.points_mode,
+    }
+
+
+def scorer_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The scorer options of a parsed namespace as keyword arguments of ``run``."""
+    return {
+        "tolerance_ms": args.tolerance_ms,
+        "interpolate": args.interpolate,
+        "min_frames": args.min_frames,
+        "seed": args.seed,
+    }
+
+
+class Progress:
+    """A one-line progress display on stderr, shown only on a terminal and only for work
+    that has taken more than ``after`` seconds."""
+
+    def __init__(self, label: str, *, after: float = 1.0, stream: IO[str] | None = None) -> None:
+        import time
+
+        self._time = time.monotonic
+        self._start = self._time()
+        self._after = after
+        self._label = label
+        self._stream = stream or sys.stderr
+        self._shown = False
+        self._tty = bool(getattr(self._stream, "isatty", lambda: False)())
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        """Report ``done`` of ``total`` for ``stage``."""
+        if not self._tty or self._time() - self._start < self._after:
+            return
+        pct = f"{100.0 * done / total:5.1f}%" if total else ""
+        elapsed = self._time() - self._start
+        self._stream.write(f"\r{self._label}: {stage} {pct}  {elapsed:5.1f}s \x1b[K")
+        self._stream.flush()
+        self._shown = True
+
+    def done(self) -> None:
+        """Clear the line."""
+        if self._shown:
+            self._stream.write("\r\x1b[K")
+            self._stream.flush()

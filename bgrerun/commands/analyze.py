@@ -1,0 +1,151 @@
+"""``bgrerun analyze PATH``: which segment is the background, each object's relative scale,
+how sure we are; JSON (``bgrerun.analysis/1``) and a Rerun report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from bgrerun.commands._common import (
+    Progress,
+    add_reader_arguments,
+    add_scorer_arguments,
+    atomic_output,
+    guarded,
+    reader_kwargs,
+    scorer_kwargs,
+)
+
+DESCRIPTION = """\
+Decide which motion segment of a multi-body SfM recording is the static background.
+
+For every background hypothesis, each other segment's relative scale is solved under five
+motion criteria (independence from the camera, heading, planarity, rotation independence,
+rank); a combiner fitted on simulated scenes turns them into one verdict with a calibrated
+confidence, or 'undecided' when the evidence is weak or contradictory.
+
+Exit status: 0 whether decided or not; 2 on bad input (one line on stderr, nothing written).
+"""
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``analyze``."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "analyze",
+        help="find the background segment, relative scales and confidence",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    out = p.add_argument_group("output")
+    out.add_argument("--json", metavar="OUT", help="write the analysis JSON to OUT ('-': stdout)")
+    out.add_argument("--rrd", metavar="OUT.rrd", help="write the Rerun report to OUT.rrd")
+    out.add_argument("--spawn", action="store_true", help="open the report in a Rerun viewer")
+    out.add_argument("--connect", metavar="URL", nargs="?", const="",
+                     help="send the report to a running viewer (default URL: Rerun's)")
+    out.add_argument("--quiet", action="store_true", help="print no summary")
+    add_reader_arguments(p)
+    add_scorer_arguments(p)
+    p.set_defaults(handler=lambda a: run(
+        path=a.path, json_out=a.json, rrd=a.rrd, spawn=a.spawn, connect=a.connect,
+        quiet=a.quiet, **reader_kwargs(a), **scorer_kwargs(a),
+    ))
+
+
+def analyze_path(
+    path: str,
+    *,
+    segments: Sequence[str] = (),
+    mapping: str | None = None,
+    camera_frame: str | None = None,
+    pose_direction: str | None = None,
+    points_mode: str | None = None,
+    tolerance_ms: float | None = None,
+    interpolate: bool = False,
+    min_frames: int = 20,
+    seed: int = 0,
+    evidence: bool = False,
+    progress: Any = None,
+) -> Any:
+    """Read and score one recording; returns a :class:`bgrerun.analysis.Analysis`.
+
+    Raises :class:`readers.ReaderError` or :class:`bgrerun.errors.ScoringError`.
+    """
+    from bgrerun.errors import ScoringError
+    from bgrerun.scorer import ScoreOptions, analyze
+    from readers import open_recording
+    from readers.options import build_options
+
+    opts = build_options(segments=segments, mapping=mapping, camera_frame=camera_frame,
+                         pose_direction=pose_direction, points_mode=points_mode)
+    rec = open_recording(path, opts)
+    if min_frames < 3:
+        msg = "--min-frames must be at least 3"
+        raise ScoringError(msg)
+    score = ScoreOptions(
+        tolerance_ns=None if tolerance_ms is None else round(tolerance_ms * 1e6),
+        interpolate=interpolate, min_common_frames=min_frames, seed=seed, evidence=evidence,
+    )
+    if len(rec.segments) < 2:
+        why = "; ".join(d.reason for d in rec.detections if not d.taken) or "no pose topics"
+        msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
+               f"at least two are needed ({why})")
+        raise ScoringError(msg)
+    return analyze(rec, score, progress=progress)
+
+
+def run(
+    *,
+    path: str,
+    json_out: str | None = None,
+    rrd: str | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+    quiet: bool = False,
+    segments: Sequence[str] = (),
+    mapping: str | None = None,
+    camera_frame: str | None = None,
+    pose_direction: str | None = None,
+    points_mode: str | None = None,
+    tolerance_ms: float | None = None,
+    interpolate: bool = False,
+    min_frames: int = 20,
+    seed: int = 0,
+) -> int:
+    """Analyse ``path``; write the JSON and/or the report; print a summary. Exit code."""
+
+    def work() -> int:
+        progress = Progress("analyze")
+        want_report = bool(rrd or spawn or connect is not None)
+        try:
+            analysis = analyze_path(
+                path, segments=segments, mapping=mapping, camera_frame=camera_frame,
+                pose_direction=pose_direction, points_mode=points_mode,
+                tolerance_ms=tolerance_ms, interpolate=interpolate, min_frames=min_frames,
+                seed=seed, evidence=want_report, progress=progress,
+            )
+        finally:
+            progress.done()
+        doc = analysis.to_json()
+        if json_out == "-":
+            json.dump(doc, sys.stdout, indent=2, allow_nan=False)
+            sys.stdout.write("\n")
+        elif json_out:
+            with atomic_output(json_out) as fh:
+                json.dump(doc, fh, indent=2, allow_nan=False)
+                fh.write("\n")
+        if want_report:
+            from bgrerun.report import emit_report
+
+            emit_report(analysis, rrd=rrd, spawn=spawn, connect=connect)
+        if not quiet and json_out != "-":
+            print("\n".join(analysis.summary_lines()))
+            for target in (json_out, rrd):
+                if target:
+                    print(f"wrote {target}")
+        return 0
+
+    return guarded(work, path=path)
