@@ -118,27 +118,45 @@ class CriterionResult:
     extra: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
-def interior_minima(values: F64, *, edge: int) -> list[int]:
-    """Indices of the grid's local minima at least ``edge`` points from either end."""
+def dips(values: F64, *, floor: float, min_ratio: float = 1.5) -> list[tuple[int, float]]:
+    """Local minima of a curve that are real dips, with their prominence ratio.
+
+    A local minimum ``i`` is a dip when the curve rises on both sides of it, somewhere
+    before the ends, to at least ``min_ratio`` times its value (``floor`` added to both, so
+    that noise on a flat curve near zero is not a dip). The ends of the ``log m`` range are
+    asymptotes (``m -> 0`` gives the camera path itself, ``m -> inf`` the camera seen from
+    the object) and never count.
+
+    Returns ``[(index, ratio), ...]``.
+    """
     v = np.where(np.isfinite(values), values, np.inf)
     n = v.shape[0]
     if n < 3:
         return []
     inner = np.arange(1, n - 1)
-    is_min = (v[inner] <= v[inner - 1]) & (v[inner] <= v[inner + 1]) & np.isfinite(v[inner])
-    idx = inner[is_min]
-    return [int(i) for i in idx if edge <= i < n - edge]
+    is_min = (v[inner] <= v[inner - 1]) & (v[inner] < v[inner + 1]) & np.isfinite(v[inner])
+    fin = np.where(np.isfinite(v), v, -np.inf)
+    left_max = np.maximum.accumulate(fin)
+    right_max = np.maximum.accumulate(fin[::-1])[::-1]
+    out: list[tuple[int, float]] = []
+    for i in inner[is_min]:
+        lo = min(left_max[i - 1], right_max[i + 1])
+        ratio = float((lo + floor) / (v[i] + floor))
+        if ratio >= min_ratio:
+            out.append((int(i), ratio))
+    return out
 
 
 def bounded_refine(
-    func: Callable[[float], float], grid: F64, values: F64, *, span: int = 1, edge: int = 4
+    func: Callable[[float], float],
+    grid: F64,
+    values: F64,
+    *,
+    floor: float,
+    span: int = 1,
+    min_ratio: float = 1.5,
 ) -> tuple[float, float, bool]:
-    """Refine the deepest interior grid minimum with bounded Brent.
-
-    The ends of the ``log m`` range are asymptotes (``m -> 0`` gives the camera path itself,
-    ``m -> inf`` the camera seen from the object), so the minimum is taken over local
-    minima at least ``edge`` grid points inside the range; when there is none, the global
-    minimum is returned and flagged as on the bound.
+    """Refine the deepest dip of a curve over ``log m`` with bounded Brent.
 
     Parameters
     ----------
@@ -146,24 +164,27 @@ def bounded_refine(
         Objective of ``log m``.
     grid, values:
         The grid and the objective on it.
+    floor:
+        The criterion's noise floor (see :func:`dips`).
     span:
         Grid steps on each side of the minimum that bound the refinement.
-    edge:
-        Grid points at each end that do not count as interior.
+    min_ratio:
+        How much the curve must rise on both sides of a dip.
 
     Returns
     -------
     (log_m, value, on_bound):
-        The refined minimiser, its value, and whether the optimum lies on the edge of the
-        search range (the criterion then says nothing about ``m``).
+        The refined minimiser and its value; when the curve has no dip, its global minimum
+        (often on an end of the range) with ``on_bound`` true: the criterion then says
+        nothing about ``m``.
     """
     finite = np.isfinite(values)
     if not np.any(finite):
         return float(grid[len(grid) // 2]), float("inf"), True
     v = np.where(finite, values, np.inf)
-    minima = interior_minima(v, edge=edge)
-    if minima:
-        i = min(minima, key=lambda j: v[j])
+    found = dips(v, floor=floor, min_ratio=min_ratio)
+    if found:
+        i = min((j for j, _ in found), key=lambda j: v[j])
         on_bound = False
     else:
         i = int(np.argmin(v))

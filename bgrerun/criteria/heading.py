@@ -41,6 +41,8 @@ MIN_TURN_DEG = 15.0
 CURVE_FRAMES = 1500
 BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
+#: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
+LEVER_ARM = True
 
 
 def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
@@ -54,6 +56,59 @@ def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
     s /= total[:, None, None]
     lam = np.linalg.eigvalsh(s)[:, -1]
     return np.asarray(1.0 - lam, dtype=np.float64)
+
+
+def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
+    """Body-frame angular velocities ``(n, 3)`` (rad/s): central differences over ``lag``."""
+    n = rot.shape[0]
+    out = np.zeros((n, 3))
+    if n <= 2 * lag:
+        return out
+    rel = np.einsum("nji,njk->nik", rot[:-2 * lag], rot[2 * lag:])
+    dt = (stamps_ns[2 * lag:] - stamps_ns[:-2 * lag]) * 1e-9
+    out[lag:-lag] = rotation_log(rel) / np.maximum(dt, 1e-12)[:, None]
+    out[:lag] = out[lag]
+    out[-lag:] = out[-lag - 1]
+    return out
+
+
+def _skew(w: F64) -> F64:
+    z = np.zeros(w.shape[0])
+    return np.stack([np.stack([z, -w[:, 2], w[:, 1]], 1),
+                     np.stack([w[:, 2], z, -w[:, 0]], 1),
+                     np.stack([-w[:, 1], w[:, 0], z], 1)], 1)
+
+
+def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
+                  *, iterations: int = 6) -> tuple[float, F64]:
+    """Heading with a lever arm: the point that obeys heading (a car's rear axle) is not the
+    centroid but ``r`` away from it in the body frame, so the centroid's body-frame
+    velocity is ``s(i) f + omega_b(i) x r``. Alternates the heading direction ``f`` (the
+    principal direction) and the linear least squares for ``(m, r)`` perpendicular to it.
+
+    Returns ``(log m, r (3,))``; ``r`` is in the hypothesis' normalised units.
+    """
+    m = float(np.exp(log_m0))
+    r = np.zeros(3)
+    om = _skew(omega)  # (n, 3, 3): om @ r = omega x r
+    for _ in range(iterations):
+        w = a_body - m * b_body - np.einsum("nij,j->ni", om, r)
+        speed = np.linalg.norm(w, axis=1)
+        s = np.einsum("ni,nj,n->ij", w, w, 1.0 / np.maximum(speed, 1e-300))
+        f = np.linalg.eigh(s)[1][:, -1]
+        p = np.eye(3) - np.outer(f, f)
+        # p (A - m B - om r) = 0  ->  [p B, p om] [m, r] = p A
+        pa = a_body @ p.T
+        pb = b_body @ p.T
+        pom = np.einsum("ij,njk->nik", p, om)
+        design = np.concatenate([pb[:, :, None], pom], axis=2).reshape(-1, 4)
+        rhs = pa.reshape(-1)
+        weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
+        sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
+        if not np.all(np.isfinite(sol)) or sol[0] <= 0:
+            break
+        m, r = float(sol[0]), sol[1:]
+    return float(np.log(m)), r
 
 
 def candidates(
@@ -147,6 +202,17 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                                         float(grid[min(i + 1, grid.size - 1)])),
                              method="bounded", options={"xatol": 1e-4})
         lm, val = (float(r2.x), float(r2.fun)) if r2.fun < val2 else (lm2, val2)
+    # the score stays the plain residual (a lever arm would let wrong hypotheses fit
+    # too); the lever arm only sharpens the relative scale
+    lever = np.zeros(3)
+    lm_scale = lm
+    if LEVER_ARM and turn >= MIN_TURN_DEG:
+        omega = body_rates(rot, fam.stamps_ns[idx].astype(np.float64))
+        lm2, arm = lever_arm_fit(a_body, b_body, omega, lm)
+        if LOG_M_RANGE[0] < lm2 < LOG_M_RANGE[1] and abs(lm2 - lm) < 1.0:
+            a_fix = a_body - np.einsum("nij,j->ni", _skew(omega), arm)
+            if float(residual(a_fix, b_body, np.array([lm2]))[0]) < val:
+                lm_scale, lever = lm2, arm
     reasons: list[str] = []
     informative = True
     if turn < MIN_TURN_DEG:
@@ -158,7 +224,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
     return PairScore(
         value=val,
-        m=float(np.exp(lm) * fam.to_raw),
+        m=float(np.exp(lm_scale) * fam.to_raw),
         informative=informative,
         reasons=tuple(reasons),
         curve=Curve(log_m=grid, value=curve, to_raw=fam.to_raw),
@@ -166,7 +232,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                             samples=int(cand.size), attempts=attempts),
         detail={"residual": val, "peak_mass": mass, "spread": spread,
                 "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
-                "samples": int(cand.size), "turn_deg": turn},
+                "samples": int(cand.size), "turn_deg": turn,
+                "lever_arm": float(np.linalg.norm(lever)),
+                "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
     )
 
 

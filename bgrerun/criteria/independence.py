@@ -36,6 +36,7 @@ NAME = "independence"
 #: Added to the scores before taking log ratios in the margin.
 FLOOR = 0.02
 CENTRED = True
+PAPER_FLOOR = 0.05
 
 
 def _rv_curve(saa: F64, sab: F64, sbb: F64, log_m: F64) -> F64:
@@ -71,7 +72,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_rv(lm: float) -> float:
         return float(_rv_curve(saa, sab, sbb, np.array([lm]))[0])
 
-    lm, val, on_bound = bounded_refine(f_rv, grid, rv)
+    lm, val, on_bound = bounded_refine(f_rv, grid, rv, floor=FLOOR)
     # the paper's measure on positions
     tc = fam.t - fam.t.mean(axis=0)
     uc = fam.u - fam.u.mean(axis=0)
@@ -84,7 +85,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_paper(lmp: float) -> float:
         return float(_paper_curve(ctt, ctu, cuu, np.array([lmp]))[0])
 
-    lmp, valp, bound_p = bounded_refine(f_paper, grid, paper)
+    lmp, valp, bound_p = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR)
     if on_bound:
         reasons.append("velocity correlation is lowest on the edge of the scale range")
     return PairScore(

@@ -27,6 +27,8 @@ from bgrerun.family import LOG_M_RANGE, PairFamily
 
 NAME = "planarity"
 FLOOR = 1e-3
+#: Noise floor of a dip in the non-planarity curve.
+DIP_FLOOR = 1e-4
 #: A path whose non-planarity stays below this is called planar.
 PLANAR = 0.02
 #: Plane normals closer than this (degrees) count as parallel.
@@ -89,17 +91,16 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f(lm: float) -> float:
         return float(_nonplanarity(scatter(ctt, ctu, cuu, np.array([lm])))[0][0])
 
-    lm, val, on_bound = bounded_refine(f, grid, ratio)
+    lm, val, on_bound = bounded_refine(f, grid, ratio, floor=DIP_FLOOR)
     lm0 = svd_init(fam)
-    if lm0 is not None and grid[4] <= lm0 <= grid[-5]:
-        step = float(grid[1] - grid[0])
+    step = float(grid[1] - grid[0])
+    if lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
         from scipy.optimize import minimize_scalar
 
         res = minimize_scalar(f, bounds=(lm0 - 2 * step, lm0 + 2 * step), method="bounded",
                               options={"xatol": 1e-5})
         if np.isfinite(res.fun) and res.fun < val:
             lm, val = float(res.x), float(res.fun)
-            on_bound = False
     s_best = scatter(ctt, ctu, cuu, np.array([lm]))[0]
     w, vecs = np.linalg.eigh(s_best)
     normal = vecs[:, 0]

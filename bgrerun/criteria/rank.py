@@ -43,7 +43,7 @@ def score_pair(fam: PairFamily, grid: F64, *, lag: int = 3) -> PairScore:
     def f(lm: float) -> float:
         return float(effective_rank(scatter(ctt, ctu, cuu, np.array([lm])))[0])
 
-    lm, pos_rank, on_bound = bounded_refine(f, grid, er)
+    lm, pos_rank, on_bound = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
     wo, ok = angular_velocity(fam.r_o, fam.stamps_ns.astype(np.float64), lag)
     wo = wo[ok]
     if wo.shape[0] >= 5:
