@@ -194,8 +194,10 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     )
 
 
-def derivative(x: F64, stamps_ns: I64, *, window: int = 9) -> tuple[F64, Bool]:
+def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
     """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
+
+    The window spans about ``window_s`` seconds (an odd number of frames, at least 5).
 
     Frames are split into runs at gaps larger than 2.5 median periods; runs shorter than the
     window get no derivative. Returns the derivative ``(M, D)`` and a validity mask ``(M,)``.
@@ -207,6 +209,7 @@ def derivative(x: F64, stamps_ns: I64, *, window: int = 9) -> tuple[F64, Bool]:
         return out, valid
     dt_all = np.diff(stamps_ns).astype(np.float64) * 1e-9
     period = float(np.median(dt_all)) if dt_all.size else 1.0
+    window = max(5, int(round(window_s / max(period, 1e-9))) | 1)
     breaks = np.flatnonzero(dt_all > 2.5 * period) + 1
     starts = np.concatenate([[0], breaks])
     ends = np.concatenate([breaks, [m]])
@@ -278,7 +281,7 @@ def pair_family(
     *,
     tolerance_ns: int | None = None,
     interpolate: bool = False,
-    window: int = 9,
+    window_s: float = 2.0,
 ) -> PairFamily:
     """Build the family for hypothesis ``th`` and segment ``tk`` over their common frames."""
     paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tolerance_ns,
@@ -296,7 +299,7 @@ def pair_family(
     u = np.einsum("nij,nj->ni", r_o, t_k)
     stamps = paired.stamps_ns
     both = np.concatenate([t, u], axis=1)
-    d, ok = derivative(both, stamps, window=window)
+    d, ok = derivative(both, stamps, window_s=window_s)
     return PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,

@@ -58,6 +58,8 @@ class ScoreOptions:
         How many prefixes the evidence is computed on.
     drop_outliers:
         Drop gross outlier poses before scoring.
+    velocity_window_s:
+        Span of the Savitzky-Golay window of the velocities, seconds.
     """
 
     tolerance_ns: int | None = None
@@ -70,6 +72,7 @@ class ScoreOptions:
     evidence: bool = False
     evidence_steps: int = 16
     drop_outliers: bool = True
+    velocity_window_s: float = 2.0
 
 
 def _score_pairs(
@@ -260,7 +263,7 @@ def analyze(
             if h == k:
                 continue
             fam = pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
-                              interpolate=opts.interpolate)
+                              interpolate=opts.interpolate, window_s=opts.velocity_window_s)
             if fam.frames < opts.min_common_frames:
                 short.append(f"{h}/{k}: {fam.frames}")
                 continue
