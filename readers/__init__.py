@@ -1,9 +1,16 @@
 """Readers: recordings (MCAP, ROS 1 bags, ROS 2 bags) into typed multi-body records.
 
 Nothing in this package imports from ``bgrerun``.
+
+Entry points: :func:`open_recording` (path -> :class:`Recording`), :func:`inspect_recording`
+(the same, for ``bgrerun inspect``), :func:`load_mapping` (TOML -> :class:`ReadOptions`),
+:func:`parse_segment_arg` (``NAME=POSE_TOPIC[,POINTS_TOPIC]`` -> :class:`SegmentSpec`),
+:func:`build_options` (CLI-style values -> :class:`ReadOptions`).
 """
 
+from readers.api import inspect_recording, open_recording
 from readers.errors import ReaderError
+from readers.options import build_options, load_mapping, parse_segment_arg
 from readers.pairing import PairedFrames, pair_tracks
 from readers.records import (
     Provenance,
@@ -25,5 +32,10 @@ __all__ = [
     "SegmentSpec",
     "SegmentTrack",
     "TopicInfo",
+    "build_options",
+    "inspect_recording",
+    "load_mapping",
+    "open_recording",
     "pair_tracks",
+    "parse_segment_arg",
 ]

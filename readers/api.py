@@ -1,0 +1,181 @@
+"""The readers' entry points: a path in, a :class:`~readers.records.Recording` out."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import struct
+import zlib
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+
+from readers import msgtypes as mt
+from readers.assemble import build_track
+from readers.collect import Collector
+from readers.discover import discover
+from readers.errors import ReaderError
+from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
+from readers.sources import open_source
+
+
+@cache
+def third_party_errors() -> tuple[type[BaseException], ...]:
+    """Every exception type a damaged recording can raise from the libraries we use."""
+    errors: list[type[BaseException]] = [
+        OSError,
+        EOFError,
+        ValueError,  # includes UnicodeDecodeError, json.JSONDecodeError, CRCValidationError
+        KeyError,
+        IndexError,
+        TypeError,
+        OverflowError,
+        RuntimeError,  # lz4
+        MemoryError,
+        AssertionError,  # rosbags.rosbag1 asserts on mismatching index entries
+        struct.error,
+        zlib.error,
+        sqlite3.Error,
+        json.JSONDecodeError,
+    ]
+    from mcap.exceptions import McapError
+
+    errors.append(McapError)
+    import zstandard
+
+    errors.append(zstandard.ZstdError)
+    from rosbags.rosbag1 import ReaderError as Bag1Error
+    from rosbags.rosbag2 import ReaderError as Bag2Error
+
+    errors += [Bag1Error, Bag2Error]
+    from google.protobuf.message import DecodeError
+
+    errors.append(DecodeError)
+    from ruamel.yaml.error import YAMLError
+
+    errors.append(YAMLError)
+    return tuple(errors)
+
+
+def _describe(err: BaseException) -> str:
+    text = " ".join(str(err).split()) or type(err).__name__
+    if isinstance(err, FileNotFoundError):
+        return f"file not found: {err.filename or text}"
+    if isinstance(err, PermissionError):
+        return "permission denied"
+    if isinstance(err, sqlite3.Error):
+        return f"unreadable sqlite3 database ({text})"
+    if isinstance(err, MemoryError):
+        return "corrupt length field (would need more memory than available)"
+    return f"corrupt or unreadable recording ({type(err).__name__}: {text})"
+
+
+def _why_none(rec_topics: int, detections: list[SegmentDetection], pose_topics: int) -> str:
+    if rec_topics == 0:
+        return "no segment found: the recording holds no topics"
+    if pose_topics == 0 and not detections:
+        kinds = ", ".join(mt.short_name(t) for t, k in mt.KINDS.items() if k != "points")
+        return f"no segment found: no pose topics (types {kinds})"
+    reasons = "; ".join(
+        f"{d.pose_topic or d.points_topic}: {d.reason}" for d in detections[:5]
+    )
+    more = f" (and {len(detections) - 5} more)" if len(detections) > 5 else ""
+    return f"no segment found: {reasons}{more}"
+
+
+def _read(
+    path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None
+) -> Recording:
+    source = open_source(path)
+    collector = Collector(path, options)
+    result = source.scan(collector.select, progress)
+    poses, points = collector.finish()
+    found = discover(path, result.topics, poses, points, options, collector.unsupported)
+    warnings = list(result.warnings) + collector.warnings + found.warnings
+    tracks = []
+    detections: list[SegmentDetection] = []
+    for take in found.takes:
+        track = build_track(path, take, direction=options.pose_direction, warnings=warnings)
+        tracks.append(track)
+        reason = take.reason
+        if take.points is not None:
+            reason += f"; {take.points_reason}"
+        else:
+            reason += "; no points topic"
+        detections.append(
+            SegmentDetection(
+                name=take.name,
+                pose_topic=take.pose_topic,
+                points_topic=track.points_topic,
+                taken=True,
+                reason=reason,
+                frames=track.frames,
+                points=int(track.points.shape[0]),
+            )
+        )
+    detections += found.detections
+    if not tracks:
+        n_pose = sum(1 for t in result.topics if mt.kind_of(t.type) not in (None, "points"))
+        warnings.append(_why_none(len(result.topics), found.detections, n_pose))
+    provenance = Provenance(
+        path=str(path),
+        container=source.container,
+        profile=result.profile,
+        topics=tuple(result.topics),
+        start_ns=result.start_ns,
+        end_ns=result.end_ns,
+    )
+    return Recording(
+        provenance=provenance,
+        segments=tuple(tracks),
+        detections=tuple(detections),
+        warnings=tuple(warnings),
+    )
+
+
+def open_recording(
+    path: str | Path,
+    options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> Recording:
+    """Read a recording into one multi-body record.
+
+    Parameters
+    ----------
+    path:
+        MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``).
+    options:
+        Segment mapping and conventions (:class:`~readers.records.ReadOptions`).
+    progress:
+        Called as ``progress(done, total)`` now and then (bytes or messages).
+
+    Returns
+    -------
+    Recording
+        Segments (possibly none: ``detections`` and ``warnings`` say why), provenance,
+        detections with reasons, warnings.
+
+    Raises
+    ------
+    ReaderError
+        Anything wrong with the input; every third-party exception is wrapped.
+    """
+    p = Path(path)
+    try:
+        return _read(p, options, progress)
+    except ReaderError:
+        raise
+    except third_party_errors() as err:
+        raise ReaderError(p, _describe(err)) from err
+
+
+def inspect_recording(
+    path: str | Path,
+    options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
+) -> Recording:
+    """What :func:`open_recording` makes of a recording; ``detections`` tell why.
+
+    The same full read (so frame and point counts are those the scorer gets).
+    """
+    return open_recording(path, options)

@@ -1,0 +1,135 @@
+"""Decoded samples to a validated :class:`~readers.records.SegmentTrack`.
+
+- stamps: ``header.stamp`` (foxglove ``timestamp``); the log time where a message has no
+  stamp, and for a whole topic whose stamps are all zero;
+- non-finite positions or quaternions and zero quaternions: :class:`ReaderError` naming the
+  file, topic and sample;
+- quaternions normalised (silently when near unit, with a warning otherwise);
+- ``segment-in-camera`` poses inverted;
+- stamps sorted (stable) and exact duplicates dropped (first kept), with counts in warnings.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from readers.discover import Take
+from readers.errors import ReaderError
+from readers.records import F64, PoseDirection, SegmentTrack
+
+NEAR_UNIT = 1e-3
+"""Quaternions whose norm differs from 1 by more than this are reported."""
+ZERO_NORM = 1e-12
+
+
+def invert(quat_xyzw: F64, position: F64) -> tuple[F64, F64]:
+    """Inverse poses: ``q^-1`` and ``-R(q)^T t`` for ``(N, 4)`` unit quaternions, ``(N, 3)``."""
+    q = quat_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
+    u = q[:, :3]
+    w = q[:, 3:4]
+    # rotate -t by q (the conjugate): v' = v + 2 w (u x v) + 2 u x (u x v)
+    v = -position
+    uv = np.cross(u, v)
+    rotated = v + 2.0 * w * uv + 2.0 * np.cross(u, uv)
+    return np.ascontiguousarray(q), np.ascontiguousarray(rotated)
+
+
+def build_track(
+    path: Path,
+    take: Take,
+    *,
+    direction: PoseDirection,
+    warnings: list[str],
+) -> SegmentTrack:
+    """The segment of ``take``; problems raise, oddities go to ``warnings``."""
+    stamps_l, quat_l, pos_l, msg_l, idx_l, topic_l = [], [], [], [], [], []
+    for k, part in enumerate(take.parts):
+        t = part.topic
+        rows = part.rows
+        stamp = t.stamp[rows]
+        stamped = t.stamped[rows]
+        if not bool(stamped.all()):
+            stamp = np.where(stamped, stamp, t.log_time[rows])
+        elif stamp.shape[0] > 1 and not bool(stamp.any()):
+            stamp = t.log_time[rows]
+            warnings.append(
+                f"{t.topic}: all {stamp.shape[0]} stamps are zero; the log times are used"
+            )
+        stamps_l.append(stamp)
+        quat_l.append(t.quat[rows])
+        pos_l.append(t.pos[rows])
+        msg_l.append(t.msg[rows])
+        idx_l.append(t.index[rows])
+        topic_l.append(np.full(rows.shape[0], k, dtype=np.int64))
+    stamps = np.concatenate(stamps_l).astype(np.int64)
+    quat = np.concatenate(quat_l)
+    pos = np.concatenate(pos_l)
+    msg = np.concatenate(msg_l)
+    idx = np.concatenate(idx_l)
+    src = np.concatenate(topic_l)
+
+    def where(i: int) -> tuple[str, str]:
+        part = take.parts[int(src[i])]
+        kind = part.topic.kind
+        detail = f"message {int(msg[i])}"
+        if kind in ("tf", "path"):
+            detail += f", item {int(idx[i])}"
+        return part.topic.topic, f"sample {i} ({detail})"
+
+    finite = np.isfinite(pos).all(axis=1) & np.isfinite(quat).all(axis=1)
+    if not bool(finite.all()):
+        i = int(np.argmax(~finite))
+        topic, at = where(i)
+        raise ReaderError(
+            path,
+            f"segment {take.name!r}: non-finite pose at {at}: position {pos[i].tolist()}, "
+            f"quaternion {quat[i].tolist()}",
+            topic=topic,
+        )
+    norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
+    zero = norms < ZERO_NORM
+    if bool(zero.any()):
+        i = int(np.argmax(zero))
+        topic, at = where(i)
+        raise ReaderError(path, f"segment {take.name!r}: zero quaternion at {at}", topic=topic)
+    far = np.abs(norms - 1.0) > NEAR_UNIT
+    if bool(far.any()):
+        worst = float(np.max(np.abs(norms - 1.0)))
+        warnings.append(
+            f"{take.pose_topic}: {int(far.sum())} of {norms.shape[0]} quaternions far from "
+            f"unit norm (up to |norm - 1| = {worst:.3g}); normalised"
+        )
+    quat = quat / norms[:, None]
+    if direction == "segment-in-camera":
+        quat, pos = invert(quat, pos)
+
+    n = stamps.shape[0]
+    if n > 1:
+        unsorted = int((np.diff(stamps) < 0).sum())
+        if unsorted:
+            order = np.argsort(stamps, kind="stable")
+            stamps, quat, pos = stamps[order], quat[order], pos[order]
+            warnings.append(f"{take.pose_topic}: stamps out of order at {unsorted} places; sorted")
+        dup = np.zeros(n, dtype=bool)
+        dup[1:] = stamps[1:] == stamps[:-1]
+        if bool(dup.any()):
+            ndup = int(dup.sum())
+            keep = ~dup
+            stamps, quat, pos = stamps[keep], quat[keep], pos[keep]
+            warnings.append(
+                f"{take.pose_topic}: {ndup} samples with duplicate stamps dropped "
+                f"(segment {take.name!r}, {int(keep.sum())} kept)"
+            )
+    pts = take.points.points if take.points is not None else np.zeros((0, 3))
+    return SegmentTrack(
+        name=take.name,
+        pose_topic=take.pose_topic,
+        points_topic=take.points.topic if take.points is not None else None,
+        frame_id=take.frame_id,
+        stamps_ns=np.ascontiguousarray(stamps, dtype=np.int64),
+        quat_xyzw=np.ascontiguousarray(quat, dtype=np.float64),
+        position=np.ascontiguousarray(pos, dtype=np.float64),
+        points=np.ascontiguousarray(pts, dtype=np.float64),
+    )

@@ -1,0 +1,164 @@
+"""Reader options from the command line and from TOML mapping files.
+
+A mapping file uses the CLI flags' names (dashes or underscores)::
+
+    camera-frame = "camera"
+    pose-direction = "segment-in-camera"
+    points-mode = "union"
+    segment = ["car=/car/pose,/car/points", "world=/world/pose"]
+
+    # or, equivalently, one table per segment
+    [segments.car]
+    pose = "/car/pose"
+    points = "/car/points"
+
+Flags given on the command line win over the file; ``--segment`` flags replace the file's
+segments.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, cast, get_args
+
+from readers.discover import valid_name
+from readers.errors import ReaderError
+from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
+
+_DIRECTIONS = get_args(PoseDirection)
+_MODES = get_args(PointsMode)
+_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode")
+
+
+def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
+    """``NAME=POSE_TOPIC[,POINTS_TOPIC]`` as a :class:`SegmentSpec`.
+
+    Raises
+    ------
+    ReaderError
+        Malformed text (the error's "file" is ``source``, e.g. ``--segment``).
+    """
+    name, sep, rest = text.partition("=")
+    name = name.strip()
+    topics = [t.strip() for t in rest.split(",")] if sep else []
+    if not sep or not name or not topics or not topics[0] or len(topics) > 2:
+        raise ReaderError(
+            source, f"expected NAME=POSE_TOPIC[,POINTS_TOPIC], got {text!r}"
+        )
+    if not valid_name(name):
+        raise ReaderError(
+            source, f"segment name {name!r} may only hold letters, digits, '_' and '-'"
+        )
+    points = topics[1] if len(topics) == 2 and topics[1] else None
+    return SegmentSpec(name=name, pose_topic=topics[0], points_topic=points)
+
+
+def _key(raw: str) -> str:
+    return raw.replace("_", "-")
+
+
+def _str(path: Path, key: str, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise ReaderError(path, f"{key} must be a non-empty string, got {value!r}")
+    return value
+
+
+def load_mapping(toml_path: str | Path) -> ReadOptions:
+    """A :class:`ReadOptions` from a TOML mapping file (see the module docstring).
+
+    Raises
+    ------
+    ReaderError
+        Missing or unreadable file, invalid TOML, unknown keys or values.
+    """
+    path = Path(toml_path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ReaderError(path, "mapping file not found") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ReaderError(path, f"cannot read mapping file: {err}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ReaderError(path, f"invalid TOML: {err}") from err
+    return _from_doc(path, doc)
+
+
+def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
+    norm = {_key(k): v for k, v in doc.items()}
+    unknown = sorted(set(norm) - set(_KEYS))
+    if unknown:
+        raise ReaderError(path, f"unknown keys {unknown}; expected some of {list(_KEYS)}")
+    specs: list[SegmentSpec] = []
+    seg = norm.get("segment", [])
+    if isinstance(seg, str):
+        seg = [seg]
+    if not isinstance(seg, list):
+        raise ReaderError(path, "segment must be a list of 'NAME=POSE_TOPIC[,POINTS]' strings")
+    for item in seg:
+        if not isinstance(item, str):
+            raise ReaderError(path, f"segment entries must be strings, got {item!r}")
+        specs.append(parse_segment_arg(item, source=str(path)))
+    tables = norm.get("segments", {})
+    if not isinstance(tables, dict):
+        raise ReaderError(path, "segments must be a table of segment tables")
+    for name, body in tables.items():
+        if isinstance(body, str):
+            body = {"pose": body}
+        if not isinstance(body, dict):
+            raise ReaderError(path, f"segments.{name} must be a table with pose and points")
+        extra = sorted(set(body) - {"pose", "points", "pose_topic", "points_topic"})
+        if extra:
+            raise ReaderError(path, f"segments.{name}: unknown keys {extra}")
+        pose = body.get("pose", body.get("pose_topic"))
+        points = body.get("points", body.get("points_topic"))
+        if not valid_name(name):
+            raise ReaderError(path, f"segment name {name!r} may only hold letters, digits, "
+                              "'_' and '-'")
+        specs.append(
+            SegmentSpec(
+                name=name,
+                pose_topic=_str(path, f"segments.{name}.pose", pose),
+                points_topic=None if points is None else _str(path, f"segments.{name}.points",
+                                                               points),
+            )
+        )
+    opts: dict[str, Any] = {"segments": tuple(specs)}
+    if "camera-frame" in norm:
+        opts["camera_frame"] = _str(path, "camera-frame", norm["camera-frame"])
+    if "pose-direction" in norm:
+        value = norm["pose-direction"]
+        if value not in _DIRECTIONS:
+            raise ReaderError(path, f"pose-direction must be one of {list(_DIRECTIONS)}, "
+                              f"got {value!r}")
+        opts["pose_direction"] = value
+    if "points-mode" in norm:
+        value = norm["points-mode"]
+        if value not in _MODES:
+            raise ReaderError(path, f"points-mode must be one of {list(_MODES)}, got {value!r}")
+        opts["points_mode"] = value
+    return ReadOptions(**opts)
+
+
+def build_options(
+    *,
+    segments: Sequence[str] = (),
+    mapping: str | Path | None = None,
+    camera_frame: str | None = None,
+    pose_direction: str | None = None,
+    points_mode: str | None = None,
+) -> ReadOptions:
+    """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
+    base = load_mapping(mapping) if mapping else ReadOptions()
+    specs = tuple(parse_segment_arg(s) for s in segments) if segments else base.segments
+    if pose_direction is not None and pose_direction not in _DIRECTIONS:
+        raise ReaderError("--pose-direction", f"must be one of {list(_DIRECTIONS)}")
+    if points_mode is not None and points_mode not in _MODES:
+        raise ReaderError("--points-mode", f"must be one of {list(_MODES)}")
+    return ReadOptions(
+        segments=specs,
+        camera_frame=camera_frame or base.camera_frame,
+        pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
+        points_mode=cast(PointsMode, points_mode or base.points_mode),
+    )

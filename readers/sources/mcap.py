@@ -1,0 +1,353 @@
+"""MCAP files (any profile), read with a lean record walker instead of ``mcap``'s reader.
+
+The file is streamed once, front to back, in blocks. Chunks are decompressed (zstd, lz4 or
+none) and their CRC checked; inside a chunk the Python loop only notes where each message
+record starts, and channel ids, log times and payload offsets are then gathered with numpy
+and handed per channel to the sinks. The data section CRC (DataEnd) and the summary CRC
+(Footer) are checked when the writer stored them, and the file must end with the magic.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import zlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+from readers.decode.vector import Buffer, gather
+from readers.errors import ReaderError
+from readers.msgtypes import normalise_type
+from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, TopicCounter
+
+MAGIC = b"\x89MCAP0\r\n"
+_REC = struct.Struct("<BQ")
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_BLOCK = 1 << 22
+_MAX_CHUNK = 1 << 34
+
+OP_HEADER = 0x01
+OP_FOOTER = 0x02
+OP_SCHEMA = 0x03
+OP_CHANNEL = 0x04
+OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
+OP_DATA_END = 0x0F
+
+_DT_U16 = np.dtype("<u2")
+_DT_U64 = np.dtype("<u8")
+
+
+def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
+    if pos + 4 > end:
+        raise ValueError("string length past the record end")
+    (ln,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if pos + ln > end:
+        raise ValueError("string past the record end")
+    return bytes(buf[pos : pos + ln]).decode("utf-8"), pos + ln
+
+
+def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        out: bytes = lz4.frame.decompress(bytes(data))
+        return out
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+class _Walker:
+    """State of one scan: schemas, channels, sinks, counts."""
+
+    def __init__(self, path: Path, select: Select) -> None:
+        self.path = path
+        self.select = select
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, ChannelDesc] = {}
+        self.sinks: dict[int, Sink | None] = {}
+        self.counts: dict[int, int] = {}
+        self.counter = TopicCounter()
+        self.profile = ""
+        self.encodings: dict[str, int] = {}
+
+    def fail(self, what: str) -> ReaderError:
+        return ReaderError(self.path, what)
+
+    # ------------------------------------------------------------------ records
+
+    def schema(self, buf: Buffer, pos: int, end: int) -> None:
+        (sid,) = _U16.unpack_from(buf, pos)
+        name, p = _string(buf, pos + 2, end)
+        encoding, p = _string(buf, p, end)
+        if p + 4 > end:
+            raise ValueError("schema data length past the record end")
+        (ln,) = _U32.unpack_from(buf, p)
+        if p + 4 + ln > end:
+            raise ValueError("schema data past the record end")
+        self.schemas.setdefault(sid, (name, encoding, bytes(buf[p + 4 : p + 4 + ln])))
+
+    def channel(self, buf: Buffer, pos: int, end: int) -> None:
+        if pos + 4 > end:
+            raise ValueError("channel record too short")
+        cid, sid = struct.unpack_from("<HH", buf, pos)
+        topic, p = _string(buf, pos + 4, end)
+        encoding, p = _string(buf, p, end)
+        if cid in self.channels:
+            return
+        if sid != 0 and sid not in self.schemas:
+            raise self.fail(f"channel {cid} ({topic}) refers to unknown schema {sid}")
+        name, schema_enc, data = self.schemas.get(sid, ("", "", b""))
+        desc = ChannelDesc(
+            topic=topic,
+            type=normalise_type(name),
+            encoding=encoding,
+            schema_name=name,
+            schema_encoding=schema_enc,
+            schema_data=data,
+        )
+        self.channels[cid] = desc
+        self.counts[cid] = 0
+        self.sinks[cid] = self.select(desc)
+
+    def header(self, buf: Buffer, pos: int, end: int) -> None:
+        self.profile, _ = _string(buf, pos, end)
+
+    def messages(self, buf: Buffer, positions: list[int]) -> None:
+        """Dispatch the message records starting at ``positions`` of ``buf``."""
+        if not positions:
+            return
+        pos = np.array(positions, dtype=np.int64)
+        lens = gather(buf, pos + 1, _DT_U64)[:, 0].astype(np.int64)
+        short = lens < 22
+        if bool(short.any()):
+            raise self.fail(f"message record of {int(lens[np.argmax(short)])} bytes is too short")
+        chans = gather(buf, pos + 9, _DT_U16)[:, 0].astype(np.int64)
+        logs = gather(buf, pos + 15, _DT_U64)[:, 0].astype(np.int64)
+        offs = pos + 31
+        plen = lens - 22
+        ids = np.unique(chans)
+        for cid in ids.tolist():
+            if cid not in self.channels:
+                raise self.fail(f"message on unknown channel {cid}")
+        self.counter.span(logs)
+        for cid in ids.tolist():
+            if ids.shape[0] == 1:
+                o, n, t = offs, plen, logs
+            else:
+                mask = chans == cid
+                o, n, t = offs[mask], plen[mask], logs[mask]
+            self.counts[cid] += int(o.shape[0])
+            sink = self.sinks[cid]
+            if sink is not None:
+                sink.feed(buf, o, n, t)
+
+    def walk(self, buf: Buffer, start: int, end: int) -> None:
+        """All records of a decompressed chunk."""
+        unpack = _REC.unpack_from
+        positions: list[int] = []
+        append = positions.append
+        pos = start
+        limit = end - 9
+        while pos <= limit:
+            op, ln = unpack(buf, pos)
+            if op == OP_MESSAGE:
+                append(pos)
+            elif op == OP_SCHEMA:
+                self.schema(buf, pos + 9, min(end, pos + 9 + ln))
+            elif op == OP_CHANNEL:
+                self.channel(buf, pos + 9, min(end, pos + 9 + ln))
+            pos += 9 + ln
+        if pos != end:
+            raise self.fail("chunk records do not add up to the chunk size (corrupt chunk)")
+        self.messages(buf, positions)
+
+    def chunk(self, body: memoryview, offset: int) -> None:
+        end = len(body)
+        if end < 32:
+            raise self.fail(f"chunk at offset {offset} is too short")
+        _t0, _t1, usize, ucrc = struct.unpack_from("<QQQI", body, 0)
+        compression, p = _string(body, 28, end)
+        if p + 8 > end:
+            raise self.fail(f"chunk at offset {offset} is truncated")
+        (rlen,) = _U64.unpack_from(body, p)
+        p += 8
+        if p + rlen != end:
+            raise self.fail(f"chunk at offset {offset}: records length does not match")
+        if usize > _MAX_CHUNK:
+            raise self.fail(f"chunk at offset {offset} claims {usize} uncompressed bytes")
+        data = _decompress(compression, body[p:end], usize)
+        if len(data) != usize:
+            raise self.fail(
+                f"chunk at offset {offset} decompressed to {len(data)} bytes, expected {usize}"
+            )
+        if ucrc and zlib.crc32(data) != ucrc:
+            raise self.fail(f"chunk at offset {offset}: CRC mismatch (corrupt data)")
+        self.walk(data, 0, usize)
+
+    def result(self) -> ScanResult:
+        for cid, desc in self.channels.items():
+            self.counter.add(desc, self.counts[cid])
+        profile = self.profile
+        if not profile:
+            encs = {d.encoding for cid, d in self.channels.items() if self.counts[cid]}
+            profile = encs.pop() if len(encs) == 1 else ""
+        return ScanResult(
+            profile=profile,
+            topics=self.counter.topics(),
+            start_ns=self.counter.start,
+            end_ns=self.counter.end,
+        )
+
+
+class _Blocks:
+    """Front-to-back buffered reading of the top-level records, with a running CRC."""
+
+    def __init__(self, f: BinaryIO, size: int, path: Path) -> None:
+        self.f = f
+        self.size = size
+        self.path = path
+        self.buf = b""
+        self.pos = 0
+        self.base = len(MAGIC)  # file offset of buf[0]
+        self.crc = zlib.crc32(MAGIC)
+        self.crc_from = 0
+
+    def offset(self) -> int:
+        return self.base + self.pos
+
+    def ensure(self, need: int, on_flush: Callable[[], None]) -> bool:
+        """Make ``need`` bytes available at ``pos``; ``False`` at a clean end of file."""
+        if len(self.buf) - self.pos >= need:
+            return True
+        on_flush()
+        self.crc = zlib.crc32(memoryview(self.buf)[self.crc_from : self.pos], self.crc)
+        rest = self.buf[self.pos :]
+        self.base += self.pos
+        want = max(_BLOCK, need - len(rest))
+        more = self.f.read(want)
+        self.buf = rest + more
+        self.pos = 0
+        self.crc_from = 0
+        return len(self.buf) >= need
+
+    def crc_upto(self, pos: int) -> int:
+        return zlib.crc32(memoryview(self.buf)[self.crc_from : pos], self.crc)
+
+
+class McapSource:
+    """An MCAP file (ROS 2, ROS 1, JSON or protobuf payloads)."""
+
+    container = "mcap"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
+        """Stream the file; see the module docstring."""
+        with open(self.path, "rb") as f:
+            return scan_mcap(self.path, f, select, progress)
+
+
+def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None) -> ScanResult:
+    """Scan an open MCAP file."""
+    size = os.fstat(f.fileno()).st_size
+    if size == 0:
+        raise ReaderError(path, "empty file (0 bytes)")
+    head = f.read(len(MAGIC))
+    if head != MAGIC:
+        if MAGIC.startswith(head):
+            raise ReaderError(path, "truncated MCAP file (incomplete magic)")
+        raise ReaderError(path, "not an MCAP file (bad magic bytes)")
+    walker = _Walker(path, select)
+    blocks = _Blocks(f, size, path)
+    pending: list[int] = []
+
+    def flush() -> None:
+        if pending:
+            walker.messages(blocks.buf, pending)
+            pending.clear()
+
+    footer_seen = False
+    while True:
+        if not blocks.ensure(9, flush):
+            raise ReaderError(path, f"truncated MCAP file (ends at offset {blocks.offset()} "
+                                    "without a footer)")
+        start = blocks.offset()
+        op, ln = _REC.unpack_from(blocks.buf, blocks.pos)
+        if start + 9 + ln > size:
+            raise ReaderError(
+                path,
+                f"truncated or corrupt MCAP file: record at offset {start} (opcode 0x{op:02x}) "
+                f"claims {ln} bytes, past the end of the file ({size} bytes)",
+            )
+        if not blocks.ensure(9 + ln, flush):
+            raise ReaderError(path, f"truncated MCAP file (record at offset {start})")
+        p = blocks.pos + 9
+        end = p + ln
+        buf = blocks.buf
+        if op == OP_MESSAGE:
+            pending.append(blocks.pos)
+        else:
+            flush()
+            if op == OP_CHUNK:
+                walker.chunk(memoryview(buf)[p:end], start)
+                if progress is not None:
+                    progress(start + 9 + ln, size)
+            elif op == OP_SCHEMA:
+                walker.schema(buf, p, end)
+            elif op == OP_CHANNEL:
+                walker.channel(buf, p, end)
+            elif op == OP_HEADER:
+                walker.header(buf, p, end)
+            elif op == OP_DATA_END:
+                if ln < 4:
+                    raise ReaderError(path, "corrupt DataEnd record")
+                (want,) = _U32.unpack_from(buf, p)
+                got = blocks.crc_upto(blocks.pos)
+                if want and want != got:
+                    raise ReaderError(path, "data section CRC mismatch (corrupt file)")
+            elif op == OP_FOOTER:
+                if ln < 20:
+                    raise ReaderError(path, "corrupt footer record")
+                summary_start, _summary_offset, summary_crc = struct.unpack_from(
+                    "<QQI", buf, p
+                )
+                _check_summary(path, f, summary_start, summary_crc, start, size)
+                footer_seen = True
+        blocks.pos = end
+        if footer_seen:
+            break
+    f.seek(size - len(MAGIC))
+    if start + 9 + ln + len(MAGIC) != size or f.read(len(MAGIC)) != MAGIC:
+        raise ReaderError(path, "MCAP file does not end with the magic after its footer")
+    if progress is not None:
+        progress(size, size)
+    return walker.result()
+
+
+def _check_summary(
+    path: Path, f: BinaryIO, summary_start: int, summary_crc: int, footer_at: int, size: int
+) -> None:
+    if not summary_crc or not summary_start:
+        return
+    if summary_start > footer_at:
+        raise ReaderError(path, "footer points past itself (corrupt footer)")
+    here = f.tell()
+    f.seek(summary_start)
+    data = f.read(footer_at + 1 + 8 + 8 + 8 - summary_start)
+    f.seek(here)
+    if zlib.crc32(data) != summary_crc:
+        raise ReaderError(path, "summary section CRC mismatch (corrupt file)")
+    del size

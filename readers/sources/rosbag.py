@@ -1,0 +1,492 @@
+"""ROS 1 bags (via ``rosbags.rosbag1``) and ROS 2 bags (sqlite3 read directly; MCAP storage
+through :mod:`readers.sources.mcap`).
+
+ROS 1: a front-to-back walk of the bag's records (chunks none/bz2/lz4); each chunk's
+payloads go to the vectorised decoders as one batch. ROS 2 sqlite3: the ``messages`` table is
+read with :mod:`sqlite3` in bulk (read-only, immutable: the file is never touched), one
+query per selected topic, blobs joined into batches. Per-message zstd compression
+(``compression_mode: message``) is undone per blob; file compression is undone into a
+temporary copy.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import struct
+import shutil
+import sqlite3
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from readers.decode.vector import Buffer
+from readers.errors import ReaderError
+from readers.msgtypes import normalise_type
+from readers.sources.base import (
+    ChannelDesc,
+    Progress,
+    ScanResult,
+    Select,
+    Sink,
+    TopicCounter,
+)
+from readers.sources.mcap import McapSource
+
+BATCH = 16384
+
+
+def _flush(sink: Sink, blobs: list[bytes], stamps: list[int]) -> None:
+    if not blobs:
+        return
+    lengths = np.fromiter((len(b) for b in blobs), dtype=np.int64, count=len(blobs))
+    offsets = np.zeros(len(blobs), dtype=np.int64)
+    np.cumsum(lengths[:-1], out=offsets[1:])
+    buf = b"".join(blobs)
+    sink.feed(buf, offsets, lengths, np.array(stamps, dtype=np.int64))
+    blobs.clear()
+    stamps.clear()
+
+
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<II")
+_OP_MSG = 2
+_OP_BAG_HEADER = 3
+_OP_INDEX = 4
+_OP_CHUNK = 5
+_OP_CHUNK_INFO = 6
+_OP_CONNECTION = 7
+
+
+def _fields(buf: Buffer, start: int, end: int) -> dict[bytes, bytes]:
+    """The ``name=value`` fields of a ROS 1 bag record header."""
+    out: dict[bytes, bytes] = {}
+    pos = start
+    while pos < end:
+        if pos + 4 > end:
+            raise ValueError("record header field length cut off")
+        (n,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if pos + n > end:
+            raise ValueError("record header field runs past the header")
+        name, sep, value = bytes(buf[pos : pos + n]).partition(b"=")
+        if not sep:
+            raise ValueError("record header field without '='")
+        out[name] = value
+        pos += n
+    return out
+
+
+def _op(fields: dict[bytes, bytes]) -> int:
+    op = fields.get(b"op")
+    if op is None or len(op) != 1:
+        raise ValueError("record without an op field")
+    return op[0]
+
+
+def _u32(fields: dict[bytes, bytes], name: bytes) -> int:
+    v = fields.get(name)
+    if v is None or len(v) != 4:
+        raise ValueError(f"record field {name.decode()!r} missing or malformed")
+    return int(_U32.unpack(v)[0])
+
+
+def _bag_decompress(compression: str, data: bytes, size: int | None) -> bytes:
+    if compression == "none":
+        out = data
+    elif compression == "bz2":
+        import bz2
+
+        out = bz2.decompress(data)
+    elif compression == "lz4":
+        import lz4.frame
+
+        out = lz4.frame.decompress(data)
+    else:
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+    if size is not None and len(out) != size:
+        raise ValueError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
+    return out
+
+
+class Ros1BagSource:
+    """A ROS 1 bag (version 2.0, chunks none/bz2/lz4), walked front to back.
+
+    Chunks are read in file order (not in the index's time order, which re-reads chunks
+    of interleaved bags); inside a chunk the walk notes each message's connection, time
+    and payload span, and the payloads are handed to the sinks per connection. An
+    unindexed bag reads the same way; connections come from the chunks and the index.
+    """
+
+    container = "ros1bag"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, what: str) -> ReaderError:
+        return ReaderError(self.path, what)
+
+    def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
+        """Stream the bag."""
+        self.descs: dict[int, ChannelDesc] = {}
+        self.sinks: dict[int, Sink | None] = {}
+        self.counts: dict[int, int] = {}
+        self.select = select
+        self.counter = TopicCounter()
+        with open(self.path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            magic = f.read(len(ROSBAG1_MAGIC))
+            if magic != ROSBAG1_MAGIC:
+                raise self.fail("not a ROS 1 bag (version 2.0 magic missing)")
+            pos = len(ROSBAG1_MAGIC)
+            index_pos = 0
+            first = True
+            while pos < size:
+                fields, data, end = self._record(f, pos, size)
+                op = _op(fields)
+                if first:
+                    if op != _OP_BAG_HEADER:
+                        raise self.fail("ROS 1 bag without a bag header record")
+                    v = fields.get(b"index_pos")
+                    index_pos = int.from_bytes(v, "little") if v and len(v) == 8 else 0
+                    if index_pos and (index_pos < end or index_pos > size):
+                        raise self.fail(f"bag header index position {index_pos} is outside "
+                                        "the file (truncated or corrupt)")
+                    first = False
+                elif op == _OP_CHUNK:
+                    compression = fields.get(b"compression", b"").decode("ascii")
+                    usize = _u32(fields, b"size")
+                    self._chunk(_bag_decompress(compression, data, usize), pos)
+                    if progress is not None:
+                        progress(end, size)
+                elif op == _OP_CONNECTION:
+                    self._connection(fields, data)
+                elif op == _OP_MSG:
+                    self._messages(data_msgs=[(fields, data)])
+                pos = end
+            if first:
+                raise self.fail("ROS 1 bag without a bag header record")
+        for cid, desc in self.descs.items():
+            self.counter.add(desc, self.counts.get(cid, 0))
+        if progress is not None:
+            progress(size, size)
+        return ScanResult(
+            profile="ros1",
+            topics=self.counter.topics(),
+            start_ns=self.counter.start,
+            end_ns=self.counter.end,
+        )
+
+    def _record(self, f: BinaryIO, pos: int, size: int) -> tuple[dict[bytes, bytes], bytes, int]:
+        f.seek(pos)
+        head = f.read(4)
+        if len(head) < 4:
+            raise self.fail(f"truncated ROS 1 bag (record at offset {pos})")
+        (hl,) = _U32.unpack(head)
+        if pos + 8 + hl > size:
+            raise self.fail(f"truncated or corrupt ROS 1 bag: record header at offset {pos} "
+                            f"claims {hl} bytes past the end of the file")
+        header = f.read(hl + 4)
+        fields = _fields(header, 0, hl)
+        (dl,) = _U32.unpack_from(header, hl)
+        end = pos + 8 + hl + dl
+        if end > size:
+            raise self.fail(f"truncated or corrupt ROS 1 bag: record at offset {pos} claims "
+                            f"{dl} data bytes past the end of the file")
+        data = f.read(dl)
+        return fields, data, end
+
+    def _connection(self, fields: dict[bytes, bytes], data: Buffer) -> None:
+        cid = _u32(fields, b"conn")
+        if cid in self.descs:
+            return
+        topic = fields.get(b"topic", b"").decode("utf-8")
+        info = _fields(data, 0, len(data))
+        type_name = info.get(b"type", b"").decode("utf-8")
+        desc = ChannelDesc(
+            topic=topic,
+            type=normalise_type(type_name),
+            encoding="ros1",
+            schema_name=type_name,
+            schema_encoding="ros1msg",
+            schema_data=info.get(b"message_definition", b""),
+        )
+        self.descs[cid] = desc
+        self.counts[cid] = 0
+        self.sinks[cid] = self.select(desc)
+
+    def _chunk(self, data: bytes, at: int) -> None:
+        n = len(data)
+        pos = 0
+        conns: list[int] = []
+        times: list[int] = []
+        offs: list[int] = []
+        lens: list[int] = []
+        unpack = _U32.unpack_from
+        while pos < n:
+            if pos + 4 > n:
+                raise self.fail(f"chunk at offset {at}: record cut off")
+            (hl,) = unpack(data, pos)
+            hs = pos + 4
+            he = hs + hl
+            if he + 4 > n:
+                raise self.fail(f"chunk at offset {at}: record header runs past the chunk")
+            fields = _fields(data, hs, he)
+            (dl,) = unpack(data, he)
+            ds = he + 4
+            de = ds + dl
+            if de > n:
+                raise self.fail(f"chunk at offset {at}: record data runs past the chunk")
+            op = _op(fields)
+            if op == _OP_MSG:
+                conns.append(_u32(fields, b"conn"))
+                t = fields.get(b"time")
+                if t is None or len(t) != 8:
+                    raise self.fail(f"chunk at offset {at}: message without a valid time")
+                sec, nsec = _TIME.unpack(t)
+                times.append(sec * 1_000_000_000 + nsec)
+                offs.append(ds)
+                lens.append(dl)
+            elif op == _OP_CONNECTION:
+                self._connection(fields, memoryview(data)[ds:de])
+            pos = de
+        self._dispatch(data, conns, times, offs, lens)
+
+    def _messages(self, data_msgs: list[tuple[dict[bytes, bytes], bytes]]) -> None:
+        for fields, payload in data_msgs:
+            t = fields.get(b"time", b"")
+            if len(t) != 8:
+                raise self.fail("message without a valid time")
+            sec, nsec = _TIME.unpack(t)
+            self._dispatch(payload, [_u32(fields, b"conn")], [sec * 1_000_000_000 + nsec],
+                           [0], [len(payload)])
+
+    def _dispatch(
+        self, buf: Buffer, conns: list[int], times: list[int], offs: list[int], lens: list[int]
+    ) -> None:
+        if not conns:
+            return
+        c = np.array(conns, dtype=np.int64)
+        t = np.array(times, dtype=np.int64)
+        o = np.array(offs, dtype=np.int64)
+        ln = np.array(lens, dtype=np.int64)
+        self.counter.span(t)
+        ids = np.unique(c).tolist()
+        for cid in ids:
+            if cid not in self.descs:
+                raise self.fail(f"message on unknown connection {cid}")
+        for cid in ids:
+            if len(ids) == 1:
+                sel = (o, ln, t)
+            else:
+                m = c == cid
+                sel = (o[m], ln[m], t[m])
+            self.counts[cid] += int(sel[0].shape[0])
+            sink = self.sinks[cid]
+            if sink is not None:
+                sink.feed(buf, sel[0], sel[1], sel[2])
+
+
+# ---------------------------------------------------------------------------- ROS 2
+
+
+def _connect(path: Path) -> sqlite3.Connection:
+    uri = f"{path.resolve().as_uri()}?mode=ro&immutable=1"
+    return sqlite3.connect(uri, uri=True)
+
+
+def _zstd_message_decompressor() -> Any:
+    import zstandard
+
+    return zstandard.ZstdDecompressor()
+
+
+def scan_db3(
+    path: Path,
+    report: Path,
+    select: Select,
+    counter: TopicCounter,
+    *,
+    message_compression: bool = False,
+    progress: Progress | None = None,
+) -> None:
+    """Scan one rosbag2 sqlite3 database into ``counter`` and the sinks.
+
+    ``report`` is the path named in errors (the bag directory or the ``.db3``).
+    """
+    con = _connect(path)
+    try:
+        cur = con.cursor()
+        tables = {r[0] for r in cur.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if not {"topics", "messages"} <= tables:
+            raise ReaderError(report, "sqlite3 database without rosbag2 topics/messages tables")
+        cols = [r[1] for r in cur.execute("PRAGMA table_info(topics)")]
+        rows = cur.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
+        counts = dict(
+            cur.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
+        )
+        lo, hi = cur.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
+        counter.span_values(lo, hi)
+        defs: dict[str, str] = {}
+        if "message_definitions" in tables:
+            with contextlib.suppress(sqlite3.Error):
+                defs = dict(
+                    cur.execute(
+                        "SELECT topic_type, encoded_message_definition FROM message_definitions"
+                    ).fetchall()
+                )
+        del cols
+        selected: list[tuple[int, Sink, int]] = []
+        for tid, name, type_name, fmt in rows:
+            desc = ChannelDesc(
+                topic=str(name),
+                type=normalise_type(str(type_name)),
+                encoding=str(fmt),
+                schema_name=str(type_name),
+                schema_encoding="ros2msg",
+                schema_data=defs.get(str(type_name), "").encode(),
+            )
+            counter.add(desc, int(counts.get(tid, 0)))
+            sink = select(desc)
+            if sink is not None:
+                selected.append((int(tid), sink, int(counts.get(tid, 0))))
+        total = sum(n for _t, _s, n in selected)
+        done = 0
+        dctx = _zstd_message_decompressor() if message_compression else None
+        for tid, sink, _n in selected:
+            q = con.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY id",
+                            (tid,))
+            while True:
+                batch = q.fetchmany(BATCH)
+                if not batch:
+                    break
+                stamps = [r[0] for r in batch]
+                if dctx is not None:
+                    blobs = [dctx.decompress(r[1]) for r in batch]
+                else:
+                    blobs = [r[1] for r in batch]
+                _flush(sink, blobs, stamps)
+                done += len(batch)
+                if progress is not None:
+                    progress(done, total)
+    finally:
+        con.close()
+
+
+class Ros2Db3Source:
+    """One rosbag2 sqlite3 database given directly (``x.db3``, no metadata needed)."""
+
+    container = "ros2bag"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
+        """Scan the database."""
+        counter = TopicCounter()
+        scan_db3(self.path, self.path, select, counter, progress=progress)
+        return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
+
+
+def _metadata(path: Path) -> dict[str, Any]:
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        raise ReaderError(path, "ROS 2 bag directory without metadata.yaml")
+    try:
+        doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
+    except (YAMLError, UnicodeDecodeError) as err:
+        raise ReaderError(path, f"metadata.yaml is not valid YAML: {err}") from err
+    if not isinstance(doc, dict) or not isinstance(doc.get("rosbag2_bagfile_information"), dict):
+        raise ReaderError(path, "metadata.yaml has no rosbag2_bagfile_information")
+    info: dict[str, Any] = doc["rosbag2_bagfile_information"]
+    return info
+
+
+@contextlib.contextmanager
+def _decompressed(files: list[Path], fmt: str) -> Iterator[list[Path]]:
+    """File-compressed bag files, decompressed into a temporary directory."""
+    if fmt != "zstd":
+        raise ValueError(f"unsupported compression format {fmt!r}")
+    import zstandard
+
+    with tempfile.TemporaryDirectory(prefix="bgrerun-") as tmp:
+        out: list[Path] = []
+        for f in files:
+            target = Path(tmp) / (f.stem if f.suffix == ".zstd" else f.name)
+            with f.open("rb") as src, target.open("wb") as dst:
+                reader = zstandard.ZstdDecompressor().stream_reader(src)
+                shutil.copyfileobj(reader, dst)
+            out.append(target)
+        yield out
+
+
+class Ros2BagSource:
+    """A rosbag2 directory with ``metadata.yaml`` (sqlite3 or MCAP storage)."""
+
+    container = "ros2bag"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.info = _metadata(path)
+        storage = self.info.get("storage_identifier")
+        if storage not in ("sqlite3", "mcap"):
+            raise ReaderError(path, f"unsupported rosbag2 storage {storage!r}")
+        self.storage = str(storage)
+        files = self.info.get("relative_file_paths")
+        if not isinstance(files, list) or not files:
+            raise ReaderError(path, "metadata.yaml lists no relative_file_paths")
+        self.files = [path / Path(str(f)).name for f in files]
+        missing = [f.name for f in self.files if not f.is_file()]
+        if missing:
+            raise ReaderError(path, f"bag files listed in metadata.yaml are missing: {missing}")
+        mode = str(self.info.get("compression_mode") or "").lower()
+        self.compression_mode = "" if mode in ("", "none") else mode
+        self.compression_format = str(self.info.get("compression_format") or "")
+        if self.compression_mode not in ("", "file", "message"):
+            raise ReaderError(path, f"unsupported compression mode {mode!r}")
+        if self.compression_mode and self.compression_format != "zstd":
+            raise ReaderError(path, f"unsupported compression {self.compression_format!r}")
+
+    def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
+        """Scan every storage file in order."""
+        with contextlib.ExitStack() as stack:
+            files = self.files
+            if self.compression_mode == "file":
+                files = stack.enter_context(_decompressed(files, self.compression_format))
+            if self.storage == "sqlite3":
+                counter = TopicCounter()
+                for f in files:
+                    scan_db3(
+                        f,
+                        self.path,
+                        select,
+                        counter,
+                        message_compression=self.compression_mode == "message",
+                        progress=progress,
+                    )
+                return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
+            if self.compression_mode == "message":
+                raise ReaderError(self.path, "per-message compression of MCAP storage is not "
+                                  "supported")
+            merged = TopicCounter()
+            shared: dict[tuple[str, str, str], Sink | None] = {}
+
+            def select_once(desc: ChannelDesc) -> Sink | None:
+                key = (desc.topic, desc.type, desc.encoding)
+                if key not in shared:
+                    shared[key] = select(desc)
+                return shared[key]
+
+            for f in files:
+                res = McapSource(f).scan(select_once, progress)
+                for t in res.topics:
+                    merged.add(ChannelDesc(t.topic, t.type, t.encoding), t.count)
+                merged.span_values(res.start_ns, res.end_ns)
+            return ScanResult("mcap", merged.topics(), merged.start, merged.end)
