@@ -9,6 +9,6 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from bgrerun.commands import analyze, inspect
+from bgrerun.commands import analyze, annotate, inspect
 
-COMMANDS: tuple[ModuleType, ...] = (inspect, analyze)
+COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate)
