@@ -261,3 +261,89 @@ class Base:
     segments: Any
     mcap: Path
     analysis: Any
+
+
+# --------------------------------------------------------------------------------------
+# JSON Schema validation: the ``jsonschema`` package (a dev dependency) when installed, else
+# a small validator of the keywords the bgrerun schemas use, so the checks always run.
+
+_JSON_TYPES: dict[str, tuple[type, ...]] = {
+    "object": (dict,), "array": (list,), "string": (str,), "boolean": (bool,),
+    "integer": (int,), "number": (int, float), "null": (type(None),),
+}
+_KNOWN = {"$schema", "$id", "$defs", "$ref", "title", "description", "type", "const",
+          "required", "properties", "additionalProperties", "items", "minimum", "maximum"}
+
+
+def _errors(doc: Any, schema: dict[str, Any], root: dict[str, Any], at: str) -> list[str]:
+    unknown = set(schema) - _KNOWN
+    if unknown:
+        return [f"{at}: keyword(s) {sorted(unknown)} not supported by the fallback validator"]
+    if "$ref" in schema:
+        ref = schema["$ref"]
+        assert ref.startswith("#/$defs/"), ref
+        return _errors(doc, root["$defs"][ref.split("/")[-1]], root, at)
+    out: list[str] = []
+    if "type" in schema:
+        kinds = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+        ok = any(isinstance(doc, _JSON_TYPES[k]) and not (
+            isinstance(doc, bool) and k in ("integer", "number")) for k in kinds)
+        if not ok:
+            return [f"{at}: {doc!r} is not of type {kinds}"]
+    if "const" in schema and doc != schema["const"]:
+        out.append(f"{at}: {doc!r} != {schema['const']!r}")
+    is_num = isinstance(doc, int | float) and not isinstance(doc, bool)
+    if "minimum" in schema and is_num and doc < schema["minimum"]:
+        out.append(f"{at}: {doc} < {schema['minimum']}")
+    if "maximum" in schema and is_num and doc > schema["maximum"]:
+        out.append(f"{at}: {doc} > {schema['maximum']}")
+    if isinstance(doc, dict):
+        out += [f"{at}: missing {k!r}" for k in schema.get("required", []) if k not in doc]
+        props = schema.get("properties", {})
+        extra = schema.get("additionalProperties", True)
+        for k, v in doc.items():
+            if k in props:
+                out += _errors(v, props[k], root, f"{at}/{k}")
+            elif extra is False:
+                out.append(f"{at}: unexpected {k!r}")
+            elif isinstance(extra, dict):
+                out += _errors(v, extra, root, f"{at}/{k}")
+    if isinstance(doc, list) and "items" in schema:
+        for i, v in enumerate(doc):
+            out += _errors(v, schema["items"], root, f"{at}/{i}")
+    return out
+
+
+def schema_errors(doc: Any, schema: dict[str, Any]) -> list[str]:
+    """Why ``doc`` does not validate against ``schema`` (empty: valid)."""
+    try:
+        import jsonschema
+    except ImportError:
+        return _errors(doc, schema, schema, "")
+    validator = jsonschema.Draft202012Validator(schema)
+    return [e.message for e in validator.iter_errors(doc)]
+
+
+def check_schema(schema: dict[str, Any]) -> None:
+    """Raise if ``schema`` is not a valid draft 2020-12 JSON Schema (fallback: the keywords
+    are known and every ``$ref`` resolves)."""
+    try:
+        import jsonschema
+    except ImportError:
+        assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+
+        def walk(node: Any) -> None:
+            if isinstance(node, dict):
+                if "$ref" in node:
+                    assert node["$ref"].split("/")[-1] in schema["$defs"], node["$ref"]
+                for key, value in node.items():
+                    if key in ("properties", "$defs"):
+                        for sub in value.values():
+                            walk(sub)
+                    elif key in ("items", "additionalProperties"):
+                        walk(value)
+                    else:
+                        assert key in _KNOWN, key
+        walk(schema)
+        return
+    jsonschema.Draft202012Validator.check_schema(schema)
