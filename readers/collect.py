@@ -5,7 +5,8 @@ The :class:`Collector` picks, per channel, a decoder by type and encoding and a 
 - pose-like topics (one or more poses per message): decoded batch by batch into arrays;
 - whole-trajectory topics (Path, PosesInFrame) and point topics in ``latest`` mode: only
   the bytes of the latest message (by stamp) are kept and decoded at the end;
-- point topics in ``union`` mode: every cloud decoded as it comes.
+- point topics in ``union`` mode: every cloud decoded as it comes; the union keeps each
+  distinct point once.
 
 With an explicit mapping only the mapped topics are decoded; otherwise every topic of a
 known type is (discovery decides afterwards which become segments).
@@ -402,7 +403,12 @@ def _union(desc: ChannelDesc, sink: UnionSink) -> PointsTopic:
     clouds = sink.clouds
     if not clouds:
         return PointsTopic(desc.topic, desc.type, 0, "", np.zeros((0, 3)), 0, None)
-    pts = np.concatenate([c.points for c in clouds]) if clouds else np.zeros((0, 3))
+    pts = np.concatenate([c.points for c in clouds])
+    if len(clouds) > 1 and pts.shape[0]:
+        # a set union: points repeated in several clouds count once (first kept, order kept)
+        _, first = np.unique(pts, axis=0, return_index=True)
+        if first.shape[0] < pts.shape[0]:
+            pts = pts[np.sort(first)]
     latest = max(range(len(clouds)), key=lambda i: (clouds[i].stamp, i))
     return PointsTopic(
         desc.topic,

@@ -1,19 +1,186 @@
-"""``bgrerun inspect PATH``: what a recording holds and which segments were detected (placeholder
-until the readers land; owned by the readers work)."""
+"""``bgrerun inspect PATH``: what a recording holds and which segments were detected, and why.
+
+Like ``mcap info`` for our purpose: container, time span, every topic with type, encoding and
+message count, the segments (pose topic, points topic, frames, points) and every candidate
+that was or was not taken, with the reason. Exit 0 for every readable recording (also one
+without segments: then it says why), 2 for unreadable input (one stderr line).
+
+``--json OUT`` writes the ``bgrerun.inspect/1`` document (atomically); ``--json -`` writes
+it to stdout and nothing else.
+"""
 
 from __future__ import annotations
 
 import argparse
-from typing import Any
+import json
+import sys
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from typing import Any, TextIO
+
+from bgrerun.commands._common import add_reader_arguments, atomic_output, guarded
+from readers import Recording, build_options, inspect_recording
+
+SCHEMA = "bgrerun.inspect/1"
 
 
 def add_parser(sub: Any) -> None:
     """Register ``inspect``."""
-    p: argparse.ArgumentParser = sub.add_parser("inspect", help="list topics and detected segments")
-    p.add_argument("path")
-    p.set_defaults(handler=lambda a: run(path=a.path))
+    p: argparse.ArgumentParser = sub.add_parser(
+        "inspect",
+        help="list topics and detected segments",
+        description="List a recording's topics and the segments detected in it, with the "
+        "reason each candidate was or was not taken.",
+    )
+    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    p.add_argument(
+        "--json",
+        dest="json_out",
+        metavar="OUT",
+        default=None,
+        help="also write the bgrerun.inspect/1 JSON document to OUT ('-': stdout only)",
+    )
+    add_reader_arguments(p)
+    p.set_defaults(
+        handler=lambda a: run(
+            path=a.path,
+            json_out=a.json_out,
+            segment=a.segment,
+            mapping=a.mapping,
+            camera_frame=a.camera_frame,
+            pose_direction=a.pose_direction,
+            points_mode=a.points_mode,
+        )
+    )
 
 
-def run(*, path: str) -> int:
-    """Not implemented yet."""
-    raise NotImplementedError(path)
+def to_json(rec: Recording) -> dict[str, Any]:
+    """The ``bgrerun.inspect/1`` document of a recording."""
+    prov = rec.provenance
+    return {
+        "schema": SCHEMA,
+        "input": prov.path,
+        "container": prov.container,
+        "profile": prov.profile,
+        "start_ns": prov.start_ns,
+        "end_ns": prov.end_ns,
+        "topics": [
+            {"topic": t.topic, "type": t.type, "encoding": t.encoding, "count": t.count}
+            for t in prov.topics
+        ],
+        "segments": [
+            {
+                "name": s.name,
+                "pose_topic": s.pose_topic,
+                "points_topic": s.points_topic,
+                "frames": s.frames,
+                "points": int(s.points.shape[0]),
+            }
+            for s in rec.segments
+        ],
+        "detections": [
+            {
+                "name": d.name,
+                "pose_topic": d.pose_topic,
+                "points_topic": d.points_topic,
+                "taken": d.taken,
+                "reason": d.reason,
+                "frames": d.frames,
+                "points": d.points,
+            }
+            for d in rec.detections
+        ],
+        "warnings": list(rec.warnings),
+    }
+
+
+def _stamp(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    when = datetime.fromtimestamp(ns / 1e9, tz=UTC)
+    return f"{when:%Y-%m-%d %H:%M:%S.%f}"[:-3] + " UTC"
+
+
+def _table(rows: Sequence[Sequence[str]], out: TextIO, indent: str = "  ") -> None:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        cells = [c.ljust(w) if i < len(r) - 1 else c for i, (c, w) in enumerate(zip(r, widths,
+                                                                                   strict=True))]
+        print(indent + "  ".join(cells).rstrip(), file=out)
+
+
+def render(rec: Recording, out: TextIO) -> None:
+    """The human-readable report."""
+    prov = rec.provenance
+    print(f"file:       {prov.path}", file=out)
+    profile = f" (profile {prov.profile})" if prov.profile else ""
+    print(f"container:  {prov.container}{profile}", file=out)
+    if prov.start_ns is not None and prov.end_ns is not None:
+        span = (prov.end_ns - prov.start_ns) / 1e9
+        print(f"time span:  {_stamp(prov.start_ns)} .. {_stamp(prov.end_ns)} ({span:.3f} s)",
+              file=out)
+    else:
+        print("time span:  - (no messages)", file=out)
+    total = sum(t.count for t in prov.topics)
+    print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
+    if prov.topics:
+        rows = [("TOPIC", "TYPE", "ENCODING", "COUNT")]
+        rows += [(t.topic, t.type, t.encoding, str(t.count)) for t in prov.topics]
+        _table(rows, out)
+    print(f"segments:   {len(rec.segments)}", file=out)
+    if rec.segments:
+        rows = [("NAME", "POSE TOPIC", "POINTS TOPIC", "FRAMES", "POINTS")]
+        rows += [
+            (s.name, s.pose_topic, s.points_topic or "-", str(s.frames), str(s.points.shape[0]))
+            for s in rec.segments
+        ]
+        _table(rows, out)
+    if rec.detections:
+        print("detections:", file=out)
+        rows = [("", "SEGMENT", "TOPIC", "REASON")]
+        for d in rec.detections:
+            topic = d.pose_topic or "-"
+            if d.points_topic:
+                topic = f"{topic} + {d.points_topic}" if d.pose_topic else d.points_topic
+            rows.append(("taken" if d.taken else "not taken", d.name or "-", topic, d.reason))
+        _table(rows, out)
+    if rec.warnings:
+        print("warnings:", file=out)
+        for w in rec.warnings:
+            print(f"  - {w}", file=out)
+
+
+def run(
+    *,
+    path: str,
+    json_out: str | None = None,
+    segment: Sequence[str] = (),
+    mapping: str | None = None,
+    camera_frame: str | None = None,
+    pose_direction: str | None = None,
+    points_mode: str | None = None,
+) -> int:
+    """Inspect ``path``; returns the exit status (0 readable, 2 unreadable)."""
+
+    def work() -> int:
+        options = build_options(
+            segments=segment,
+            mapping=mapping,
+            camera_frame=camera_frame,
+            pose_direction=pose_direction,
+            points_mode=points_mode,
+        )
+        rec = inspect_recording(path, options)
+        doc = to_json(rec)
+        if json_out == "-":
+            json.dump(doc, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+            return 0
+        if json_out is not None:
+            with atomic_output(json_out) as handle:
+                json.dump(doc, handle, indent=2)
+                handle.write("\n")
+        render(rec, sys.stdout)
+        return 0
+
+    return guarded(work, path=path)
