@@ -447,7 +447,7 @@ def _explicit(
                 raise ReaderError(path, f"segment {spec.name!r}: {ptopic} cannot be decoded",
                                   topic=ptopic)
             take.points = pt
-            take.points_reason = "explicit mapping"
+            take.points_reason = f"points from {ptopic}"
         takes.append(take)
     mapped = {t.pose_topic for t in takes}
     for info in topics:
