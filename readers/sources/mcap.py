@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from readers.decode.vector import Buffer, gather
 from readers.errors import ReaderError
@@ -30,6 +31,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _BLOCK = 1 << 22
 _MAX_CHUNK = 1 << 34
+_RUN = 1 << 14
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -124,11 +126,11 @@ class _Walker:
     def header(self, buf: Buffer, pos: int, end: int) -> None:
         self.profile, _ = _string(buf, pos, end)
 
-    def messages(self, buf: Buffer, positions: list[int]) -> None:
+    def messages(self, buf: Buffer, positions: list[int] | NDArray[np.int64]) -> None:
         """Dispatch the message records starting at ``positions`` of ``buf``."""
-        if not positions:
+        if len(positions) == 0:
             return
-        pos = np.array(positions, dtype=np.int64)
+        pos = np.asarray(positions, dtype=np.int64)
         lens = gather(buf, pos + 1, _DT_U64)[:, 0].astype(np.int64)
         short = lens < 22
         if bool(short.any()):
@@ -154,15 +156,45 @@ class _Walker:
                 sink.feed(buf, o, n, t)
 
     def walk(self, buf: Buffer, start: int, end: int) -> None:
-        """All records of a decompressed chunk."""
+        """All records of a decompressed chunk.
+
+        The loop notes message record offsets. Runs of equal-size message records (one
+        type, frame ids of one length: the common case) are found with numpy: after two
+        records of one size, the next offsets are predicted at a fixed stride and checked
+        vectorised, so the Python loop only sees the records that break a run.
+        """
         unpack = _REC.unpack_from
-        positions: list[int] = []
-        append = positions.append
+        runs: list[NDArray[np.int64]] = []
+        singles: list[int] = []
+        append = singles.append
+        a = np.frombuffer(buf, dtype=np.uint8)
         pos = start
         limit = end - 9
+        prev = -1
+        backoff = 0
+        message = OP_MESSAGE
         while pos <= limit:
             op, ln = unpack(buf, pos)
-            if op == OP_MESSAGE:
+            if op == message:
+                if ln == prev and backoff <= 0:
+                    stride = 9 + ln
+                    count = min((end - pos) // stride, _RUN)
+                    if count >= 8:
+                        cand = pos + stride * np.arange(count, dtype=np.int64)
+                        ok = (a[cand] == message) & (
+                            gather(buf, cand + 1, _DT_U64)[:, 0] == ln
+                        )
+                        good = count if bool(ok.all()) else int(np.argmin(ok))
+                        if good > 1:
+                            if singles:
+                                runs.append(np.array(singles, dtype=np.int64))
+                                singles.clear()
+                            runs.append(cand[:good])
+                            pos += stride * good
+                            continue
+                    backoff = 16
+                backoff -= 1
+                prev = ln
                 append(pos)
             elif op == OP_SCHEMA:
                 self.schema(buf, pos + 9, min(end, pos + 9 + ln))
@@ -171,7 +203,10 @@ class _Walker:
             pos += 9 + ln
         if pos != end:
             raise self.fail("chunk records do not add up to the chunk size (corrupt chunk)")
-        self.messages(buf, positions)
+        if singles:
+            runs.append(np.array(singles, dtype=np.int64))
+        if runs:
+            self.messages(buf, np.concatenate(runs) if len(runs) > 1 else runs[0])
 
     def chunk(self, body: memoryview, offset: int) -> None:
         end = len(body)

@@ -36,7 +36,7 @@ from readers.sources.base import (
 )
 from readers.sources.mcap import McapSource
 
-BATCH = 16384
+BATCH = 32768
 
 
 def _flush(sink: Sink, blobs: list[bytes], stamps: list[int]) -> None:
@@ -326,9 +326,6 @@ def scan_db3(
             raise ReaderError(report, "sqlite3 database without rosbag2 topics/messages tables")
         cols = [r[1] for r in cur.execute("PRAGMA table_info(topics)")]
         rows = cur.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
-        counts = dict(
-            cur.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
-        )
         lo, hi = cur.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
         counter.span_values(lo, hi)
         defs: dict[str, str] = {}
@@ -340,7 +337,8 @@ def scan_db3(
                     ).fetchall()
                 )
         del cols
-        selected: list[tuple[int, Sink, int]] = []
+        selected: dict[int, Sink] = {}
+        descs: dict[int, ChannelDesc] = {}
         for tid, name, type_name, fmt in rows:
             desc = ChannelDesc(
                 topic=str(name),
@@ -350,29 +348,57 @@ def scan_db3(
                 schema_encoding="ros2msg",
                 schema_data=defs.get(str(type_name), "").encode(),
             )
-            counter.add(desc, int(counts.get(tid, 0)))
+            descs[int(tid)] = desc
             sink = select(desc)
             if sink is not None:
-                selected.append((int(tid), sink, int(counts.get(tid, 0))))
-        total = sum(n for _t, _s, n in selected)
+                selected[int(tid)] = sink
+        total = 0
+        counts: dict[int, int] = dict.fromkeys(descs, 0)
         done = 0
         dctx = _zstd_message_decompressor() if message_compression else None
-        for tid, sink, _n in selected:
-            q = con.execute("SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY id",
-                            (tid,))
+        if selected:
+            where = ""
+            if len(selected) < len(rows):
+                where = f" WHERE topic_id IN ({', '.join(str(t) for t in selected)})"
+            q = con.execute(f"SELECT topic_id, timestamp, data FROM messages{where} ORDER BY id")
             while True:
                 batch = q.fetchmany(BATCH)
                 if not batch:
                     break
-                stamps = [r[0] for r in batch]
+                tids, stamps, blobs = zip(*batch, strict=True)
                 if dctx is not None:
-                    blobs = [dctx.decompress(r[1]) for r in batch]
-                else:
-                    blobs = [r[1] for r in batch]
-                _flush(sink, blobs, stamps)
-                done += len(batch)
+                    blobs = tuple(dctx.decompress(b) for b in blobs)
+                n = len(blobs)
+                lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+                offsets = np.zeros(n, dtype=np.int64)
+                np.cumsum(lengths[:-1], out=offsets[1:])
+                buf = b"".join(blobs)
+                tid = np.fromiter(tids, dtype=np.int64, count=n)
+                ts = np.fromiter(stamps, dtype=np.int64, count=n)
+                ids = np.unique(tid).tolist()
+                for t in ids:
+                    if t not in selected:
+                        raise ReaderError(report, f"message of unknown topic id {t}")
+                    if len(ids) == 1:
+                        counts[t] += n
+                        selected[t].feed(buf, offsets, lengths, ts)
+                    else:
+                        m = tid == t
+                        counts[t] += int(m.sum())
+                        selected[t].feed(buf, offsets[m], lengths[m], ts[m])
+                done += n
                 if progress is not None:
-                    progress(done, total)
+                    progress(done, max(done, total))
+        others = [t for t in descs if t not in selected]
+        if others:
+            # counts of the other topics: one GROUP BY scan that does not read the blobs
+            q = con.execute(
+                "SELECT topic_id, COUNT(*) FROM messages WHERE topic_id IN "
+                f"({', '.join(str(t) for t in others)}) GROUP BY topic_id"
+            )
+            counts.update({int(t): int(c) for t, c in q})
+        for tid, desc in descs.items():
+            counter.add(desc, counts.get(tid, 0))
     finally:
         con.close()
 

@@ -1,0 +1,122 @@
+"""Readers benchmark: ``open_recording`` against rosbags ``AnyReader`` + ``deserialize``.
+
+Writes (seeded) a ROS 2 MCAP (zstd chunks) and a ROS 2 bag (sqlite3) with 8 segments x
+25,000 ``geometry_msgs/PoseStamped`` (200,000 messages, default layout
+``/sfm/<seg>/camera_pose``), then times, alternating, several repetitions of
+
+- ``readers.open_recording(path)``: file -> validated :class:`Recording`;
+- rosbags: ``AnyReader([path])`` over the same topics, ``deserialize`` every message and
+  collect stamps, positions and quaternions into numpy arrays per topic.
+
+Prints messages/s for each and the ratio. Usage::
+
+    PYTHONPATH=. python benchmarks/bench_readers.py [--segments 8] [--frames 25000] [--reps 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from readers import open_recording
+from readers.records import SegmentTrack
+from readers.writers import write_recording
+
+
+def make_segments(n_segments: int, frames: int, seed: int) -> list[SegmentTrack]:
+    """Random segments sharing one clock (30 Hz, ns jitter)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    base = 1_700_000_000_000_000_000
+    for k in range(n_segments):
+        q = rng.normal(size=(frames, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        stamps = base + np.arange(frames, dtype=np.int64) * 33_333_333 + k
+        out.append(
+            SegmentTrack(
+                name=f"seg_{k:02d}",
+                pose_topic="",
+                points_topic=None,
+                frame_id=f"seg_{k:02d}",
+                stamps_ns=stamps,
+                quat_xyzw=q,
+                position=rng.normal(size=(frames, 3)),
+            )
+        )
+    return out
+
+
+def read_ours(path: Path) -> int:
+    """Messages read through ``open_recording``."""
+    rec = open_recording(path)
+    return sum(s.frames for s in rec.segments)
+
+
+def read_rosbags(path: Path) -> int:
+    """Messages read through rosbags ``AnyReader`` + ``deserialize``, collected as arrays."""
+    from rosbags.highlevel import AnyReader
+
+    cols: dict[str, list[tuple[int, float, float, float, float, float, float, float]]] = {}
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic.endswith("/camera_pose")]
+        for conn, _t, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            p, q = m.pose.position, m.pose.orientation
+            cols.setdefault(conn.topic, []).append(
+                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                 p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+            )
+    total = 0
+    for rows in cols.values():
+        stamps = np.array([r[0] for r in rows], dtype=np.int64)
+        vals = np.array([r[1:] for r in rows], dtype=np.float64)
+        assert stamps.shape[0] == vals.shape[0]
+        total += int(stamps.shape[0])
+    return total
+
+
+def main() -> None:
+    """Run the benchmark."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--segments", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=25_000)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    segs = make_segments(args.segments, args.frames, args.seed)
+    n = args.segments * args.frames
+    with tempfile.TemporaryDirectory(prefix="bench-readers-") as tmp:
+        files = {
+            "ROS 2 MCAP (zstd)": write_recording(Path(tmp) / "bench.mcap", segs,
+                                                 layout="mcap-ros2", points_type="none"),
+            "ROS 2 bag (sqlite3)": write_recording(Path(tmp) / "bench_bag", segs,
+                                                   layout="ros2bag-sqlite3",
+                                                   points_type="none"),
+        }
+        print(f"{n} PoseStamped messages ({args.segments} segments x {args.frames}), "
+              f"{args.reps} alternating repetitions, median")
+        for label, path in files.items():
+            ours: list[float] = []
+            theirs: list[float] = []
+            for _ in range(args.reps):
+                t0 = time.perf_counter()
+                got = read_ours(path)
+                ours.append(time.perf_counter() - t0)
+                assert got == n, got
+                t0 = time.perf_counter()
+                got = read_rosbags(path)
+                theirs.append(time.perf_counter() - t0)
+                assert got == n, got
+            a, b = statistics.median(ours), statistics.median(theirs)
+            print(f"{label:22s} open_recording {n / a:>10,.0f} msg/s ({a:.3f} s)   "
+                  f"rosbags AnyReader+deserialize {n / b:>9,.0f} msg/s ({b:.3f} s)   "
+                  f"ratio {b / a:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
