@@ -10,6 +10,13 @@ from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
+import zstandard
+from google.protobuf.message import DecodeError
+from mcap.exceptions import McapError
+from rosbags.rosbag1 import ReaderError as Bag1Error
+from rosbags.rosbag2 import ReaderError as Bag2Error
+from ruamel.yaml.error import YAMLError
+
 from readers import msgtypes as mt
 from readers.assemble import build_track
 from readers.collect import Collector
@@ -38,22 +45,7 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
         sqlite3.Error,
         json.JSONDecodeError,
     ]
-    from mcap.exceptions import McapError
-
-    errors.append(McapError)
-    import zstandard
-
-    errors.append(zstandard.ZstdError)
-    from rosbags.rosbag1 import ReaderError as Bag1Error
-    from rosbags.rosbag2 import ReaderError as Bag2Error
-
-    errors += [Bag1Error, Bag2Error]
-    from google.protobuf.message import DecodeError
-
-    errors.append(DecodeError)
-    from ruamel.yaml.error import YAMLError
-
-    errors.append(YAMLError)
+    errors += [McapError, zstandard.ZstdError, Bag1Error, Bag2Error, DecodeError, YAMLError]
     return tuple(errors)
 
 
@@ -90,7 +82,9 @@ def _read(
     collector = Collector(path, options)
     result = source.scan(collector.select, progress)
     poses, points = collector.finish()
-    found = discover(path, result.topics, poses, points, options, collector.unsupported)
+    found = discover(
+        path, result.topics, poses, points, options, unsupported=collector.unsupported
+    )
     warnings = list(result.warnings) + collector.warnings + found.warnings
     tracks = []
     detections: list[SegmentDetection] = []

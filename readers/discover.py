@@ -217,6 +217,7 @@ def discover(
     poses: dict[str, PoseTopic],
     points: dict[str, PointsTopic],
     options: ReadOptions,
+    *,
     unsupported: dict[str, str],
 ) -> Discovery:
     """Decide the segments; see the module docstring."""

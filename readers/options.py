@@ -103,9 +103,8 @@ def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
     tables = norm.get("segments", {})
     if not isinstance(tables, dict):
         raise ReaderError(path, "segments must be a table of segment tables")
-    for name, body in tables.items():
-        if isinstance(body, str):
-            body = {"pose": body}
+    for name, raw in tables.items():
+        body = {"pose": raw} if isinstance(raw, str) else raw
         if not isinstance(body, dict):
             raise ReaderError(path, f"segments.{name} must be a table with pose and points")
         extra = sorted(set(body) - {"pose", "points", "pose_topic", "points_topic"})

@@ -124,7 +124,7 @@ def render(rec: Recording, out: TextIO) -> None:
     total = sum(t.count for t in prov.topics)
     print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
     if prov.topics:
-        rows = [("TOPIC", "TYPE", "ENCODING", "COUNT")]
+        rows: list[tuple[str, ...]] = [("TOPIC", "TYPE", "ENCODING", "COUNT")]
         rows += [(t.topic, t.type, t.encoding, str(t.count)) for t in prov.topics]
         _table(rows, out)
     print(f"segments:   {len(rec.segments)}", file=out)

@@ -16,6 +16,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from google.protobuf.descriptor_pb2 import FileDescriptorProto, FileDescriptorSet
+from google.protobuf.descriptor_pool import DescriptorPool
+from google.protobuf.message import DecodeError as PbDecodeError
+from google.protobuf.message_factory import GetMessageClass
 
 from readers import msgtypes as mt
 from readers.decode.batch import PoseBatch, empty_batch
@@ -47,11 +51,6 @@ def json_parser() -> Callable[[Buffer], Parsed]:
 
 def protobuf_parser(schema_name: str, schema_data: bytes) -> Callable[[Buffer], Parsed]:
     """Parser of protobuf payloads, from the schema's serialised ``FileDescriptorSet``."""
-    from google.protobuf.descriptor_pb2 import FileDescriptorProto, FileDescriptorSet
-    from google.protobuf.descriptor_pool import DescriptorPool
-    from google.protobuf.message import DecodeError as PbDecodeError
-    from google.protobuf.message_factory import GetMessageClass
-
     try:
         fds = FileDescriptorSet.FromString(schema_data)
         pool = DescriptorPool()
@@ -191,6 +190,7 @@ class _Rows:
     def add(
         self,
         msg: int,
+        *,
         index: int,
         stamp: int | None,
         frame: str,
@@ -249,20 +249,23 @@ class FoxglovePoseDecoder:
             try:
                 obj = self.parse(view[o : o + n])
                 if tn == mt.FG_POSE_IN_FRAME:
-                    rows.add(i, 0, _time(obj, "timestamp"), _str(obj, "frame_id"), None,
-                             _pose(_field(obj, "pose")))
+                    rows.add(i, index=0, stamp=_time(obj, "timestamp"),
+                             frame=_str(obj, "frame_id"), child=None,
+                             pose=_pose(_field(obj, "pose")))
                 elif tn == mt.FG_FRAME_TRANSFORM:
                     parent, child, pose = _transform(obj)
-                    rows.add(i, 0, _time(obj, "timestamp"), parent, child, pose)
+                    rows.add(i, index=0, stamp=_time(obj, "timestamp"), frame=parent,
+                             child=child, pose=pose)
                 elif tn == mt.FG_FRAME_TRANSFORMS:
                     for k, tr in enumerate(_seq(obj, "transforms")):
                         parent, child, pose = _transform(tr)
-                        rows.add(i, k, _time(tr, "timestamp"), parent, child, pose)
+                        rows.add(i, index=k, stamp=_time(tr, "timestamp"), frame=parent,
+                                 child=child, pose=pose)
                 elif tn == mt.FG_POSES_IN_FRAME:
                     stamp = _time(obj, "timestamp")
                     frame = _str(obj, "frame_id")
                     for k, p in enumerate(_seq(obj, "poses")):
-                        rows.add(i, k, stamp, frame, None, _pose(p))
+                        rows.add(i, index=k, stamp=stamp, frame=frame, child=None, pose=_pose(p))
                 else:  # pragma: no cover - the registry only builds known types
                     raise DecodeError(f"no decoder for {tn}")
             except DecodeError as err:

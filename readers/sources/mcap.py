@@ -16,7 +16,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+import lz4.frame
 import numpy as np
+import zstandard
 from numpy.typing import NDArray
 
 from readers.decode.vector import Buffer, gather
@@ -59,12 +61,8 @@ def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
     if compression == "":
         return data
     if compression == "zstd":
-        import zstandard
-
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if compression == "lz4":
-        import lz4.frame
-
         out: bytes = lz4.frame.decompress(bytes(data))
         return out
     raise ValueError(f"unsupported chunk compression {compression!r}")
@@ -295,7 +293,9 @@ class McapSource:
             return scan_mcap(self.path, f, select, progress)
 
 
-def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None) -> ScanResult:
+def scan_mcap(
+    path: Path, f: BinaryIO, select: Select, progress: Progress | None = None
+) -> ScanResult:
     """Scan an open MCAP file."""
     size = os.fstat(f.fileno()).st_size
     if size == 0:
@@ -359,7 +359,8 @@ def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None
                 summary_start, _summary_offset, summary_crc = struct.unpack_from(
                     "<QQI", buf, p
                 )
-                _check_summary(path, f, summary_start, summary_crc, start, size)
+                _check_summary(path, f, summary_start=summary_start,
+                               summary_crc=summary_crc, footer_at=start)
                 footer_seen = True
         blocks.pos = end
         if footer_seen:
@@ -373,7 +374,7 @@ def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None
 
 
 def _check_summary(
-    path: Path, f: BinaryIO, summary_start: int, summary_crc: int, footer_at: int, size: int
+    path: Path, f: BinaryIO, *, summary_start: int, summary_crc: int, footer_at: int
 ) -> None:
     if not summary_crc or not summary_start:
         return
@@ -385,4 +386,3 @@ def _check_summary(
     f.seek(here)
     if zlib.crc32(data) != summary_crc:
         raise ReaderError(path, "summary section CRC mismatch (corrupt file)")
-    del size

@@ -11,17 +11,22 @@ temporary copy.
 
 from __future__ import annotations
 
+import bz2
 import contextlib
 import os
-import struct
 import shutil
 import sqlite3
+import struct
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import lz4.frame
 import numpy as np
+import zstandard
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
 
 from readers.decode.vector import Buffer
 from readers.errors import ReaderError
@@ -99,12 +104,8 @@ def _bag_decompress(compression: str, data: bytes, size: int | None) -> bytes:
     if compression == "none":
         out = data
     elif compression == "bz2":
-        import bz2
-
         out = bz2.decompress(data)
     elif compression == "lz4":
-        import lz4.frame
-
         out = lz4.frame.decompress(data)
     else:
         raise ValueError(f"unsupported chunk compression {compression!r}")
@@ -300,8 +301,6 @@ def _connect(path: Path) -> sqlite3.Connection:
 
 
 def _zstd_message_decompressor() -> Any:
-    import zstandard
-
     return zstandard.ZstdDecompressor()
 
 
@@ -419,9 +418,6 @@ class Ros2Db3Source:
 
 
 def _metadata(path: Path) -> dict[str, Any]:
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import YAMLError
-
     meta = path / "metadata.yaml"
     if not meta.is_file():
         raise ReaderError(path, "ROS 2 bag directory without metadata.yaml")
@@ -440,7 +436,6 @@ def _decompressed(files: list[Path], fmt: str) -> Iterator[list[Path]]:
     """File-compressed bag files, decompressed into a temporary directory."""
     if fmt != "zstd":
         raise ValueError(f"unsupported compression format {fmt!r}")
-    import zstandard
 
     with tempfile.TemporaryDirectory(prefix="bgrerun-") as tmp:
         out: list[Path] = []

@@ -283,7 +283,7 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[Path, bytes]]
     value=st.integers(min_value=1, max_value=2**32 - 1),
 )
 def test_mangled_files_only_raise_reader_error(
-    corpus: list[tuple[Path, bytes]], tmp_path: Path, which: int, how: str, where: float,
+    corpus: list[tuple[Path, bytes]], tmp_path: Path, *, which: int, how: str, where: float,
     value: int,
 ) -> None:
     src, data = corpus[which % len(corpus)]
@@ -309,4 +309,7 @@ def test_mangled_files_only_raise_reader_error(
     try:
         open_recording(path)
     except ReaderError as err:
-        assert str(err).startswith(str(path))
+        message = str(err)
+    else:
+        return
+    assert message.startswith(str(path))

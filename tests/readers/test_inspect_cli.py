@@ -23,7 +23,7 @@ def test_json_contract(tmp_path: Path, segments: list[SegmentTrack],
     out = tmp_path / "out" / "inspect.json"
     assert main(["inspect", str(rec), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert KEYS <= set(doc)
+    assert set(doc) >= KEYS
     assert doc["schema"] == "bgrerun.inspect/1"
     assert doc["input"] == str(rec)
     assert doc["container"] == "mcap"

@@ -189,12 +189,10 @@ def test_nav2_odometry_matches_rosbags(real: Path) -> None:
     assert "already taken from /odom" in tf_det.reason
     with AnyReader([path]) as reader:
         conns = [c for c in reader.connections if c.topic == "/odom"]
-        pos = [
-            (lambda m: (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z))(
-                reader.deserialize(raw, conns[0].msgtype)
-            )
-            for _c, _t, raw in reader.messages(connections=conns)
-        ]
+        pos = []
+        for _c, _t, raw in reader.messages(connections=conns):
+            p = reader.deserialize(raw, conns[0].msgtype).pose.pose.position
+            pos.append((p.x, p.y, p.z))
     np.testing.assert_array_equal(odom.position, np.array(pos))
 
 

@@ -86,6 +86,7 @@ def test_every_compression(
 def test_cloud_layouts(
     tmp_path: Path,
     segments: list[SegmentTrack],
+    *,
     layout: str,
     cloud_layout: str,
     big_endian: bool,
