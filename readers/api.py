@@ -90,6 +90,8 @@ def _read(
     detections: list[SegmentDetection] = []
     for take in found.takes:
         track = build_track(path, take, direction=options.pose_direction, warnings=warnings)
+        for part in take.parts:
+            warnings.extend(f"{part.topic.topic}: {note}" for note in part.topic.notes)
         tracks.append(track)
         reason = take.reason
         if take.points is not None:

@@ -411,9 +411,16 @@ class Ros2Db3Source:
         self.path = path
 
     def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
-        """Scan the database."""
+        """Scan the database (honouring per-message compression if a ``metadata.yaml``
+        beside it says so)."""
         counter = TopicCounter()
-        scan_db3(self.path, self.path, select, counter, progress=progress)
+        compressed = False
+        if (self.path.parent / "metadata.yaml").is_file():
+            info = _metadata(self.path.parent)
+            mode = str(info.get("compression_mode") or "").lower()
+            compressed = mode == "message" and info.get("compression_format") == "zstd"
+        scan_db3(self.path, self.path, select, counter, message_compression=compressed,
+                 progress=progress)
         return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
 
 

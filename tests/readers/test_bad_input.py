@@ -274,7 +274,7 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[Path, bytes]]
     return [(p, p.read_bytes()) for p in _corpus(base)]
 
 
-@settings(max_examples=250, deadline=None,
+@settings(max_examples=600, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(
     which=st.integers(min_value=0, max_value=1000),

@@ -179,6 +179,21 @@ def test_ros2bag_versions_and_bare_db3(
     assert rec.provenance.container == "ros2bag"
 
 
+def test_bare_db3_with_message_compression(tmp_path: Path, segments: list[SegmentTrack]) -> None:
+    path = write_recording(tmp_path / "bag", segments, layout="ros2bag-sqlite3",
+                           compression="zstd")
+    (db3,) = path.glob("*.db3")
+    assert_same(open_recording(db3), segments)
+
+
+def test_poses_in_frame_warns_about_missing_stamps(tmp_path: Path,
+                                                  segments: list[SegmentTrack]) -> None:
+    path = write_recording(tmp_path / "p.mcap", segments, layout="mcap-json",
+                           pose_type="PosesInFrame", points_type="none")
+    rec = open_recording(path)
+    assert any("no per-pose stamps" in w for w in rec.warnings)
+
+
 @pytest.mark.parametrize("split", [False, True])
 def test_points_latest_and_union(
     tmp_path: Path, segments: list[SegmentTrack], split: bool
