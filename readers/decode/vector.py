@@ -39,9 +39,10 @@ class DecodeError(Exception):
 def gather(buf: Buffer, pos: I64, dtype: np.dtype[Any], count: int = 1) -> NDArray[Any]:
     """``(N, count)`` values of ``dtype`` read at byte offsets ``pos`` of ``buf``.
 
-    Offsets are grouped by their remainder modulo the item size, so each group is one
-    fancy index into a typed view of the buffer (``count`` indices per message, not
-    ``count * itemsize``). The caller guarantees the bytes are in range.
+    Offsets at a constant stride (equal-size messages written in turn) are read through
+    one strided view. Otherwise they are grouped by their remainder modulo the item size,
+    so each group is one fancy index into a typed view of the buffer (``count`` indices
+    per message, not ``count * itemsize``). The caller guarantees the bytes are in range.
     """
     n = pos.shape[0]
     size = dtype.itemsize
@@ -49,6 +50,16 @@ def gather(buf: Buffer, pos: I64, dtype: np.dtype[Any], count: int = 1) -> NDArr
     if n == 0:
         return out
     total = len(buf)
+    if n > 1:
+        step = int(pos[1] - pos[0])
+        if step > 0 and bool((np.diff(pos) == step).all()):
+            # an arithmetic progression (runs of equal-size records): one strided view
+            view = np.ndarray(
+                shape=(n, count), dtype=dtype, buffer=buf, offset=int(pos[0]),
+                strides=(step, size),
+            )
+            out[:] = view
+            return out
     steps = np.arange(count, dtype=np.int64)
     rem = pos % size
     first = int(rem[0])
