@@ -306,8 +306,15 @@ def _auto(
                 )
             )
 
+    takes.sort(key=_first_log_time)
     _match_points(takes, points, detections)
     return Discovery(takes=takes, detections=detections)
+
+
+def _first_log_time(take: Take) -> int:
+    """Recording order: the log time of a segment's first sample."""
+    times = [int(p.topic.log_time[p.rows].min()) for p in take.parts if p.rows.shape[0]]
+    return min(times) if times else 2**63 - 1
 
 
 def _match_points(

@@ -131,19 +131,30 @@ def test_segment_in_camera_is_inverted(
     assert not np.allclose(plain.segment("world").position, segments[0].position, atol=1e-6)
 
 
-def test_tf_static_segments_and_distractors(tmp_path: Path, segments: list[SegmentTrack]) -> None:
+@pytest.mark.parametrize(
+    ("layout", "pose_type"),
+    [("mcap-ros2", "TFMessage"), ("ros1bag", "TFMessage"), ("mcap-json", "FrameTransform"),
+     ("mcap-protobuf", "FrameTransforms"), ("ros2bag-sqlite3", "PoseStamped")],
+)
+def test_tf_static_segments_and_distractors(
+    tmp_path: Path, segments: list[SegmentTrack], layout: str, pose_type: str
+) -> None:
+    fox = layout in ("mcap-json", "mcap-protobuf")
+    tf = pose_type != "PoseStamped"
     path = write_recording(
-        tmp_path / "tf.mcap", segments, pose_type="TFMessage", tf_static_segments=["world"],
-        distractors=True,
+        target(tmp_path, layout), segments, layout=layout, pose_type=pose_type,
+        points_type="PointCloud" if fox else "PointCloud2",
+        tf_static_segments=["world"] if tf else (), distractors=True,
     )
     rec = open_recording(path)
     assert_same(rec, segments)
-    assert rec.segment("world").pose_topic == "/tf_static"
-    assert rec.segment("car_1").pose_topic == "/tf"
-    world_base = [d for d in rec.detections if not d.taken and d.name == "world"
+    if tf:
+        assert rec.segment("world").pose_topic == "/tf_static"
+        assert rec.segment("car_1").pose_topic == "/tf"
+    distractor = [d for d in rec.detections if not d.taken and d.name == "world"
                   and "'base_link'" in d.reason]
-    assert world_base, rec.detections
-    assert "not the camera frame" in world_base[0].reason
+    assert distractor, rec.detections
+    assert "not the camera frame" in distractor[0].reason
     # /sfm/status is a std_msgs/String: not a candidate, not listed
     assert not any(d.pose_topic == "/sfm/status" for d in rec.detections)
 
