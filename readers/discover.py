@@ -217,6 +217,7 @@ def discover(
     poses: dict[str, PoseTopic],
     points: dict[str, PointsTopic],
     options: ReadOptions,
+    *,
     unsupported: dict[str, str],
 ) -> Discovery:
     """Decide the segments; see the module docstring."""
@@ -305,8 +306,15 @@ def _auto(
                 )
             )
 
+    takes.sort(key=_first_log_time)
     _match_points(takes, points, detections)
     return Discovery(takes=takes, detections=detections)
+
+
+def _first_log_time(take: Take) -> int:
+    """Recording order: the log time of a segment's first sample."""
+    times = [int(p.topic.log_time[p.rows].min()) for p in take.parts if p.rows.shape[0]]
+    return min(times) if times else 2**63 - 1
 
 
 def _match_points(
@@ -447,7 +455,7 @@ def _explicit(
                 raise ReaderError(path, f"segment {spec.name!r}: {ptopic} cannot be decoded",
                                   topic=ptopic)
             take.points = pt
-            take.points_reason = "explicit mapping"
+            take.points_reason = f"points from {ptopic}"
         takes.append(take)
     mapped = {t.pose_topic for t in takes}
     for info in topics:

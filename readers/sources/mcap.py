@@ -16,7 +16,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+import lz4.frame
 import numpy as np
+import zstandard
+from numpy.typing import NDArray
 
 from readers.decode.vector import Buffer, gather
 from readers.errors import ReaderError
@@ -30,6 +33,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _BLOCK = 1 << 22
 _MAX_CHUNK = 1 << 34
+_RUN = 1 << 14
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -57,12 +61,8 @@ def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
     if compression == "":
         return data
     if compression == "zstd":
-        import zstandard
-
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if compression == "lz4":
-        import lz4.frame
-
         out: bytes = lz4.frame.decompress(bytes(data))
         return out
     raise ValueError(f"unsupported chunk compression {compression!r}")
@@ -124,11 +124,11 @@ class _Walker:
     def header(self, buf: Buffer, pos: int, end: int) -> None:
         self.profile, _ = _string(buf, pos, end)
 
-    def messages(self, buf: Buffer, positions: list[int]) -> None:
+    def messages(self, buf: Buffer, positions: list[int] | NDArray[np.int64]) -> None:
         """Dispatch the message records starting at ``positions`` of ``buf``."""
-        if not positions:
+        if len(positions) == 0:
             return
-        pos = np.array(positions, dtype=np.int64)
+        pos = np.asarray(positions, dtype=np.int64)
         lens = gather(buf, pos + 1, _DT_U64)[:, 0].astype(np.int64)
         short = lens < 22
         if bool(short.any()):
@@ -154,15 +154,45 @@ class _Walker:
                 sink.feed(buf, o, n, t)
 
     def walk(self, buf: Buffer, start: int, end: int) -> None:
-        """All records of a decompressed chunk."""
+        """All records of a decompressed chunk.
+
+        The loop notes message record offsets. Runs of equal-size message records (one
+        type, frame ids of one length: the common case) are found with numpy: after two
+        records of one size, the next offsets are predicted at a fixed stride and checked
+        vectorised, so the Python loop only sees the records that break a run.
+        """
         unpack = _REC.unpack_from
-        positions: list[int] = []
-        append = positions.append
+        runs: list[NDArray[np.int64]] = []
+        singles: list[int] = []
+        append = singles.append
+        a = np.frombuffer(buf, dtype=np.uint8)
         pos = start
         limit = end - 9
+        prev = -1
+        backoff = 0
+        message = OP_MESSAGE
         while pos <= limit:
             op, ln = unpack(buf, pos)
-            if op == OP_MESSAGE:
+            if op == message:
+                if ln == prev and backoff <= 0:
+                    stride = 9 + ln
+                    count = min((end - pos) // stride, _RUN)
+                    if count >= 8:
+                        cand = pos + stride * np.arange(count, dtype=np.int64)
+                        ok = (a[cand] == message) & (
+                            gather(buf, cand + 1, _DT_U64)[:, 0] == ln
+                        )
+                        good = count if bool(ok.all()) else int(np.argmin(ok))
+                        if good > 1:
+                            if singles:
+                                runs.append(np.array(singles, dtype=np.int64))
+                                singles.clear()
+                            runs.append(cand[:good])
+                            pos += stride * good
+                            continue
+                    backoff = 16
+                backoff -= 1
+                prev = ln
                 append(pos)
             elif op == OP_SCHEMA:
                 self.schema(buf, pos + 9, min(end, pos + 9 + ln))
@@ -171,7 +201,10 @@ class _Walker:
             pos += 9 + ln
         if pos != end:
             raise self.fail("chunk records do not add up to the chunk size (corrupt chunk)")
-        self.messages(buf, positions)
+        if singles:
+            runs.append(np.array(singles, dtype=np.int64))
+        if runs:
+            self.messages(buf, np.concatenate(runs) if len(runs) > 1 else runs[0])
 
     def chunk(self, body: memoryview, offset: int) -> None:
         end = len(body)
@@ -260,7 +293,9 @@ class McapSource:
             return scan_mcap(self.path, f, select, progress)
 
 
-def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None) -> ScanResult:
+def scan_mcap(
+    path: Path, f: BinaryIO, select: Select, progress: Progress | None = None
+) -> ScanResult:
     """Scan an open MCAP file."""
     size = os.fstat(f.fileno()).st_size
     if size == 0:
@@ -324,7 +359,8 @@ def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None
                 summary_start, _summary_offset, summary_crc = struct.unpack_from(
                     "<QQI", buf, p
                 )
-                _check_summary(path, f, summary_start, summary_crc, start, size)
+                _check_summary(path, f, summary_start=summary_start,
+                               summary_crc=summary_crc, footer_at=start)
                 footer_seen = True
         blocks.pos = end
         if footer_seen:
@@ -338,7 +374,7 @@ def scan_mcap(path: Path, f: BinaryIO, select: Select, progress: Progress | None
 
 
 def _check_summary(
-    path: Path, f: BinaryIO, summary_start: int, summary_crc: int, footer_at: int, size: int
+    path: Path, f: BinaryIO, *, summary_start: int, summary_crc: int, footer_at: int
 ) -> None:
     if not summary_crc or not summary_start:
         return
@@ -350,4 +386,3 @@ def _check_summary(
     f.seek(here)
     if zlib.crc32(data) != summary_crc:
         raise ReaderError(path, "summary section CRC mismatch (corrupt file)")
-    del size
