@@ -28,10 +28,13 @@ MCAP input
     way); chunk boundaries (the input's largest chunk size is the output's chunk threshold,
     the first chunk's compression, zstd / lz4 / none, is the output's; an unchunked input
     stays unchunked); the summary section and indexes are always written complete (also
-    when the input had none) and CRCs are on (chunk, data section, summary); attachments
-    and metadata move to just before the chunk open when they were met; the header's
-    library gets `` + bgrerun <version>`` appended (it names who wrote the file). Records
-    the Python mcap reader does not know (user opcodes >= 0x80) are dropped.
+    when the input had none) and CRCs are on (chunk, data section, summary); an attachment
+    or metadata record met while a chunk is being filled is written before that chunk
+    (its order among attachments and among metadata records is kept); the header's
+    library gets `` + bgrerun <version>`` appended (it names who wrote the file; pass
+    ``library_suffix=False`` to :func:`copy_mcap` to keep it). Records the Python mcap
+    reader does not know (user opcodes >= 0x80) are dropped; messages outside chunks in
+    an otherwise chunked file go into chunks.
 
 ROS 1 bag, ROS 2 bag directory or ``.db3`` input
     The output is a sidecar MCAP (empty profile) with the two channels above and the
@@ -680,8 +683,7 @@ class _Copier:
             schema_id = self.schemas[rec.schema_id][1]
         else:
             raise ReaderError(self.path, f"corrupt MCAP (channel {rec.topic!r} refers to "
-                              f"schema id {rec.schema_id}, not defined before it)",
-                              topic=None)
+                              f"schema id {rec.schema_id}, not defined before it)")
         new = self.open().register_channel(
             topic=rec.topic, message_encoding=rec.message_encoding, schema_id=schema_id,
             metadata=dict(rec.metadata),
