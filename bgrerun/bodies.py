@@ -20,12 +20,16 @@ from bgrerun.family import F64, Track, rotation_log
 from readers.pairing import pair_tracks
 
 #: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
-CO_MOVING_ROTATION_DEG = 3.0
-#: Largest RMS residual of the similarity fit, relative to the RMS spread of the path.
-CO_MOVING_RESIDUAL = 0.05
-#: A camera is static when its normalised RMS motion and rotation stay below these.
-STATIC_MOTION = 0.01
-STATIC_ROTATION_DEG = 1.0
+CO_MOVING_ROTATION_DEG = 4.0
+#: Largest RMS residual of the similarity fit, in units of the camera's median distance to
+#: the segment's centroid (simulated: at most 0.05 for one body with 1.2 % pose noise and
+#: 3 % scale drift; at least 0.086 for two bodies that do not rotate relative to each other).
+CO_MOVING_RESIDUAL = 0.06
+#: A camera is static when its normalised RMS motion and rotation stay below these, and its
+#: motion is below STATIC_RELATIVE times the median motion seen in the other segments.
+STATIC_MOTION = 0.03
+STATIC_ROTATION_DEG = 2.0
+STATIC_RELATIVE = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +47,7 @@ class Similarity:
     rotation_dev_deg: float
     residual: float
     frames: int
+    residual_abs: float = float("nan")
 
 
 def mean_rotation(r: F64) -> F64:
@@ -73,16 +78,21 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
         return Similarity(a.name, b.name, float("nan"), float("nan"),
                           float(np.percentile(dev, 90)), float("inf"), paired.frames)
     s = float(np.sum(ac * bc)) / den
-    resid = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1)))) / spread
+    rms = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1))))
     return Similarity(
         a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
-        rotation_dev_deg=float(np.percentile(dev, 90)), residual=resid, frames=paired.frames,
+        rotation_dev_deg=float(np.percentile(dev, 90)), residual=rms / spread,
+        frames=paired.frames, residual_abs=rms,
     )
 
 
-def is_static(track: Track) -> bool:
-    """Whether the camera does not move in this segment."""
-    return track.motion < STATIC_MOTION and track.rotation_deg < STATIC_ROTATION_DEG
+def is_static(track: Track, others: list[Track] | None = None) -> bool:
+    """Whether the camera does not move in this segment (compared with ``others``)."""
+    if not (track.motion < STATIC_MOTION and track.rotation_deg < STATIC_ROTATION_DEG):
+        return False
+    if not others:
+        return True
+    return track.motion < STATIC_RELATIVE * float(np.median([o.motion for o in others]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,7 +147,9 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
             x = parent[x]
         return x
 
-    static = tuple(n for n in names if is_static(tracks[n]))
+    static = tuple(
+        n for n in names if is_static(tracks[n], [tracks[o] for o in names if o != n])
+    )
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             if (a in static) != (b in static):
@@ -148,7 +160,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
             sim = fit_similarity(tracks[a], tracks[b], min_frames=min_frames,
                                  tolerance_ns=tolerance_ns)
             if (sim is not None and sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
-                    and sim.residual < CO_MOVING_RESIDUAL and sim.scale > 0):
+                    and sim.residual_abs < CO_MOVING_RESIDUAL and sim.scale > 0):
                 parent[find(b)] = find(a)
     members: dict[str, list[str]] = {}
     for n in names:

@@ -99,10 +99,10 @@ class Track:
     has_points:
         Whether the centroid comes from points.
     motion:
-        Normalised camera motion in the segment: RMS distance of the camera centre from its
-        mean (0 for a static camera).
+        Normalised camera motion in the segment: RMS distance of the (median-smoothed)
+        camera centre from its mean (0 for a static camera).
     rotation_deg:
-        Largest rotation of the camera from its median orientation, degrees.
+        90th percentile of the camera's rotation from its mean orientation, degrees.
     """
 
     name: str
@@ -145,6 +145,22 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0) -> Bool:
     return np.asarray(r > k * 1.4826 * mad + 1e-9, dtype=bool)
 
 
+def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
+    """RMS spread of the median-smoothed camera centres, and the 90th percentile of the
+    camera's rotation from its mean orientation (degrees): robust to pose noise."""
+    if pos.shape[0] == 0:
+        return 0.0, 0.0
+    from scipy.ndimage import median_filter
+
+    size = min(7, pos.shape[0])
+    smooth = median_filter(pos, size=(size, 1), mode="nearest")
+    motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
+    u, _, vt = np.linalg.svd(rot.sum(axis=0))
+    mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+    ang = np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", mean, rot)), axis=1)
+    return motion, float(np.rad2deg(np.percentile(ang, 90)))
+
+
 def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     """Normalise a segment and drop gross outlier poses.
 
@@ -173,13 +189,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
     rot = quat_to_matrix(q[keep])
     pos = pos[keep]
-    motion = float(np.sqrt(np.mean(np.sum((pos - pos.mean(axis=0)) ** 2, axis=1)))) if len(pos) else 0.0
-    if rot.shape[0]:
-        ref = rot[rot.shape[0] // 2]
-        ang = np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", ref, rot)), axis=1)
-        rotation_deg = float(np.rad2deg(ang.max()))
-    else:
-        rotation_deg = 0.0
+    motion, rotation_deg = _robust_motion(pos, rot)
     return Track(
         name=seg.name,
         stamps_ns=seg.stamps_ns[keep],
