@@ -103,6 +103,8 @@ class Track:
         camera centre from its mean (0 for a static camera).
     rotation_deg:
         90th percentile of the camera's rotation from its mean orientation, degrees.
+    quat_xyzw:
+        ``(N, 4)`` the kept orientations as unit quaternions (the same as ``rot``).
     """
 
     name: str
@@ -115,6 +117,7 @@ class Track:
     has_points: bool
     motion: float
     rotation_deg: float
+    quat_xyzw: F64
 
     @property
     def frames(self) -> int:
@@ -123,12 +126,9 @@ class Track:
 
     def as_segment(self) -> SegmentTrack:
         """The kept samples as a :class:`SegmentTrack` (for pairing); positions normalised."""
-        from scipy.spatial.transform import Rotation
-
         return SegmentTrack(
             name=self.name, pose_topic="", points_topic=None, frame_id=self.name,
-            stamps_ns=self.stamps_ns, quat_xyzw=Rotation.from_matrix(self.rot).as_quat(),
-            position=self.pos,
+            stamps_ns=self.stamps_ns, quat_xyzw=self.quat_xyzw, position=self.pos,
         )
 
 
@@ -201,6 +201,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         has_points=has_points,
         motion=motion,
         rotation_deg=rotation_deg,
+        quat_xyzw=q[keep],
     )
 
 
@@ -228,7 +229,7 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
         w = min(window, n if n % 2 == 1 else n - 1)
         if w < 5:
             continue
-        out[s:e] = savgol_filter(x[s:e], w, 2, deriv=1, delta=period, axis=0)
+        out[s:e] = savgol_filter(x[s:e], w, 2, deriv=1, delta=period, axis=0, mode="nearest")
         valid[s:e] = True
         # the ends of a run are less reliable: drop half a window at each side
         valid[s : s + w // 4] = False

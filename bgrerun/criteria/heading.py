@@ -39,6 +39,8 @@ MIN_PAIR_ANGLE_DEG = 7.0
 MIN_TURN_DEG = 15.0
 #: Frames used for the residual curve over the grid (the refinement uses all).
 CURVE_FRAMES = 1500
+#: Frames used at all (uniform subsample of longer pairs).
+MAX_FRAMES = 3000
 BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
 #: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
@@ -46,14 +48,16 @@ LEVER_ARM = True
 
 
 def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
-    """``1 - lambda_max`` of the speed-weighted scatter of unit ``A - m B``, per ``log m``."""
+    """``1 - lambda_max`` of the speed-weighted scatter of unit ``A - m B``, per ``log m``.
+
+    With ``w = A - m B`` the scatter is ``sum_n w w^T / |w| / sum_n |w|``.
+    """
     m = np.exp(log_m)[:, None, None]
     w = a_body[None] - m * b_body[None]  # (G, n, 3)
-    speed = np.linalg.norm(w, axis=2)
-    wt = 1.0 / np.maximum(speed, 1e-300)
-    s = np.einsum("gni,gnj,gn->gij", w, w, wt)
-    total = np.maximum(speed.sum(axis=1), 1e-300)
-    s /= total[:, None, None]
+    speed = np.sqrt(np.einsum("gni,gni->gn", w, w))
+    scaled = w / np.sqrt(np.maximum(speed, 1e-300))[:, :, None]
+    s = np.matmul(scaled.transpose(0, 2, 1), scaled)
+    s /= np.maximum(speed.sum(axis=1), 1e-300)[:, None, None]
     lam = np.linalg.eigvalsh(s)[:, -1]
     return np.asarray(1.0 - lam, dtype=np.float64)
 
@@ -169,6 +173,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     from scipy.optimize import minimize_scalar
 
     idx = np.flatnonzero(fam.vel_ok)
+    if idx.size > MAX_FRAMES:
+        # velocities are smoothed over seconds: a uniform subsample loses nothing
+        idx = idx[:: int(np.ceil(idx.size / MAX_FRAMES))]
     if idx.size < 10:
         return PairScore(value=float("nan"), informative=False,
                          reasons=("too few frames with velocities",))
@@ -192,7 +199,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         i = int(np.argmin(curve))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
     res = minimize_scalar(f, bounds=(float(lo), float(hi)), method="bounded",
-                          options={"xatol": 1e-4})
+                          options={"xatol": 1e-3})
     lm, val = float(res.x), float(res.fun)
     i = int(np.argmin(curve))
     if curve[i] < val - 0.02:

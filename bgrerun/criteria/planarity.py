@@ -57,16 +57,15 @@ def covariances(fam: PairFamily) -> tuple[F64, F64, F64]:
     return tc.T @ tc / n, tc.T @ uc / n, uc.T @ uc / n
 
 
-def svd_init(fam: PairFamily) -> float | None:
-    """``log m0`` from the plane fit linear in ``(n, m n)``, or ``None`` if not usable."""
-    tc = fam.t - fam.t.mean(axis=0)
-    uc = fam.u - fam.u.mean(axis=0)
-    a = np.concatenate([tc, -uc], axis=1)
+def svd_init(ctt: F64, ctu: F64, cuu: F64) -> float | None:
+    """``log m0`` from the plane fit linear in ``(n, m n)``: the smallest right singular
+    vector of the centred ``[t, -u]`` (here from its 6x6 scatter), or ``None`` if not usable."""
+    big = np.block([[ctt, -ctu], [-ctu.T, cuu]])
     try:
-        _, _, vt = np.linalg.svd(a, full_matrices=False)
+        _, vecs = np.linalg.eigh(big)
     except np.linalg.LinAlgError:
         return None
-    v = vt[-1]
+    v = vecs[:, 0]
     n1, n2 = v[:3], v[3:]
     den = float(n1 @ n1)
     if den < 1e-12:
@@ -92,7 +91,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
         return float(_nonplanarity(scatter(ctt, ctu, cuu, np.array([lm])))[0][0])
 
     lm, val, on_bound = bounded_refine(f, grid, ratio, floor=DIP_FLOOR)
-    lm0 = svd_init(fam)
+    lm0 = svd_init(ctt, ctu, cuu)
     step = float(grid[1] - grid[0])
     if lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
         from scipy.optimize import minimize_scalar
