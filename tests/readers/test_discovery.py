@@ -184,3 +184,39 @@ def test_cli_flags_override_the_mapping(tmp_path: Path) -> None:
                           points_mode="union")
     assert opts2 == ReadOptions((SegmentSpec("b", "/b", "/c"),), "other", "segment-in-camera",
                                 "union")
+
+
+def test_log_time_where_no_stamp(tmp_path: Path) -> None:
+    import json
+
+    from mcap.writer import Writer
+
+    p = tmp_path / "j.mcap"
+    with p.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="tests")
+        sid = w.register_schema("foxglove.PoseInFrame", "jsonschema", b"{}")
+        cid = w.register_channel("/sfm/a/camera_pose", "json", sid)
+        for i in range(4):
+            msg: dict[str, object] = {"frame_id": "a", "pose": {
+                "position": {"x": i, "y": 0, "z": 0},
+                "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}}
+            if i == 2:
+                msg["timestamp"] = {"sec": 0, "nsec": 2500}
+            w.add_message(cid, log_time=1000 * (i + 1), data=json.dumps(msg).encode(),
+                          publish_time=0)
+        w.finish()
+    rec = open_recording(p)
+    s = rec.segment("a")
+    np.testing.assert_array_equal(s.stamps_ns, [1000, 2000, 2500, 4000])
+    np.testing.assert_array_equal(s.position[:, 0], [0, 1, 2, 3])
+    assert rec.provenance.profile == "json"
+
+
+def test_all_zero_stamps_use_log_times(tmp_path: Path) -> None:
+    msgs = [pose_stamped_cdr(0, "a", (i, 0, 0), (0, 0, 0, 1)) for i in range(3)]
+    p = write_pose_mcap(tmp_path / "z.mcap", {"/sfm/a/camera_pose": msgs},
+                        log_times={"/sfm/a/camera_pose": [10, 20, 30]})
+    rec = open_recording(p)
+    np.testing.assert_array_equal(rec.segment("a").stamps_ns, [10, 20, 30])
+    assert any("stamps are zero" in w for w in rec.warnings)
