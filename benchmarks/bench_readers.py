@@ -8,7 +8,7 @@ Writes (seeded) a ROS 2 MCAP (zstd chunks) and a ROS 2 bag (sqlite3) with 8 segm
 - rosbags: ``AnyReader([path])`` over the same topics, ``deserialize`` every message and
   collect stamps, positions and quaternions into numpy arrays per topic.
 
-Prints messages/s for each and the ratio. Usage::
+Prints messages/s for each (wall and CPU time, medians) and the ratio. Usage::
 
     PYTHONPATH=. python benchmarks/bench_readers.py [--segments 8] [--frames 25000] [--reps 5]
 """
@@ -19,6 +19,7 @@ import argparse
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -101,21 +102,30 @@ def main() -> None:
         print(f"{n} PoseStamped messages ({args.segments} segments x {args.frames}), "
               f"{args.reps} alternating repetitions, median")
         for label, path in files.items():
-            ours: list[float] = []
-            theirs: list[float] = []
+            ours: list[tuple[float, float]] = []
+            theirs: list[tuple[float, float]] = []
             for _ in range(args.reps):
-                t0 = time.perf_counter()
-                got = read_ours(path)
-                ours.append(time.perf_counter() - t0)
-                assert got == n, got
-                t0 = time.perf_counter()
-                got = read_rosbags(path)
-                theirs.append(time.perf_counter() - t0)
-                assert got == n, got
-            a, b = statistics.median(ours), statistics.median(theirs)
-            print(f"{label:22s} open_recording {n / a:>10,.0f} msg/s ({a:.3f} s)   "
-                  f"rosbags AnyReader+deserialize {n / b:>9,.0f} msg/s ({b:.3f} s)   "
-                  f"ratio {b / a:.1f}x")
+                ours.append(_timed(read_ours, path, n))
+                theirs.append(_timed(read_rosbags, path, n))
+            a = statistics.median(t[0] for t in ours)
+            b = statistics.median(t[0] for t in theirs)
+            ca = statistics.median(t[1] for t in ours)
+            cb = statistics.median(t[1] for t in theirs)
+            print(f"{label}")
+            print(f"  open_recording                 {n / a:>10,.0f} msg/s wall ({a:.3f} s), "
+                  f"{n / ca:>10,.0f} msg/s CPU ({ca:.3f} s)")
+            print(f"  rosbags AnyReader+deserialize  {n / b:>10,.0f} msg/s wall ({b:.3f} s), "
+                  f"{n / cb:>10,.0f} msg/s CPU ({cb:.3f} s)")
+            print(f"  ratio {b / a:.1f}x wall, {cb / ca:.1f}x CPU")
+
+
+def _timed(read: Callable[[Path], int], path: Path, n: int) -> tuple[float, float]:
+    """Wall and CPU seconds of one read (CPU time is less disturbed by other processes)."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    got = read(path)
+    w1, c1 = time.perf_counter(), time.process_time()
+    assert got == n, got
+    return w1 - w0, c1 - c0
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ topic is missing or of the wrong type.
 from __future__ import annotations
 
 import re
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -471,8 +470,3 @@ def _explicit(
                 )
             )
     return Discovery(takes=takes, detections=detections)
-
-
-def frame_summary(counter: Counter[str]) -> str:
-    """``'a' (3), 'b' (1)`` for messages."""
-    return ", ".join(f"{k!r} ({v})" for k, v in counter.most_common())

@@ -8,10 +8,7 @@ message and its point data gathered with strided numpy views.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-from numpy.typing import NDArray
 
 from readers import msgtypes as mt
 from readers.decode.batch import (
@@ -223,18 +220,4 @@ def decode_pointcloud2(buf: Buffer, offset: int, length: int, *, cdr: bool) -> C
         big_endian=big,
         point_step=point_step,
         row_step=row_step,
-    )
-
-
-PerMessage = Callable[[Buffer, int, int], PoseBatch]
-
-
-def stamps_of(buf: Buffer, offsets: I64, lengths: I64, *, cdr: bool) -> NDArray[np.int64]:
-    """Header stamps of a batch of messages that start with a header."""
-    return np.array(
-        [
-            message_stamp(buf, int(o), int(n), cdr=cdr)
-            for o, n in zip(offsets.tolist(), lengths.tolist(), strict=True)
-        ],
-        dtype=np.int64,
     )

@@ -44,18 +44,6 @@ from readers.sources.mcap import McapSource
 BATCH = 32768
 
 
-def _flush(sink: Sink, blobs: list[bytes], stamps: list[int]) -> None:
-    if not blobs:
-        return
-    lengths = np.fromiter((len(b) for b in blobs), dtype=np.int64, count=len(blobs))
-    offsets = np.zeros(len(blobs), dtype=np.int64)
-    np.cumsum(lengths[:-1], out=offsets[1:])
-    buf = b"".join(blobs)
-    sink.feed(buf, offsets, lengths, np.array(stamps, dtype=np.int64))
-    blobs.clear()
-    stamps.clear()
-
-
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<II")
