@@ -221,7 +221,7 @@ def discover(
 ) -> Discovery:
     """Decide the segments; see the module docstring."""
     if options.segments:
-        return _explicit(path, topics, poses, points, options)
+        return _explicit(path, topics, poses, points, options, unsupported=unsupported)
     return _auto(poses, points, options, unsupported)
 
 
@@ -391,6 +391,8 @@ def _explicit(
     poses: dict[str, PoseTopic],
     points: dict[str, PointsTopic],
     options: ReadOptions,
+    *,
+    unsupported: dict[str, str],
 ) -> Discovery:
     camera = strip_frame(options.camera_frame)
     types = {t.topic: t.type for t in topics}
@@ -414,7 +416,8 @@ def _explicit(
             )
         t = poses.get(topic)
         if t is None:
-            raise ReaderError(path, f"segment {spec.name!r}: {topic} cannot be decoded",
+            why = unsupported.get(topic, "no decoder")
+            raise ReaderError(path, f"segment {spec.name!r}: {topic} cannot be decoded ({why})",
                               topic=topic)
         if _is_tf(t):
             pairs = _tf_pairs([t])
@@ -451,8 +454,11 @@ def _explicit(
                 )
             pt = points.get(ptopic)
             if pt is None:
-                raise ReaderError(path, f"segment {spec.name!r}: {ptopic} cannot be decoded",
-                                  topic=ptopic)
+                why = unsupported.get(ptopic, "no decoder")
+                raise ReaderError(
+                    path, f"segment {spec.name!r}: {ptopic} cannot be decoded ({why})",
+                    topic=ptopic,
+                )
             take.points = pt
             take.points_reason = f"points from {ptopic}"
         takes.append(take)
