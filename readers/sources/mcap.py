@@ -61,7 +61,15 @@ def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
     if compression == "":
         return data
     if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        raw = bytes(data)
+        known = zstandard.frame_content_size(raw)
+        if known >= 0:
+            if known != size:
+                raise ValueError(f"zstd frame holds {known} bytes, the chunk header says {size}")
+            return zstandard.ZstdDecompressor().decompress(raw)
+        # no size in the frame: stream, so a corrupt header size allocates nothing
+        out_z: bytes = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+        return out_z
     if compression == "lz4":
         out: bytes = lz4.frame.decompress(bytes(data))
         return out
