@@ -10,6 +10,7 @@ from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
+import apsw
 import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
@@ -43,6 +44,7 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
         struct.error,
         zlib.error,
         sqlite3.Error,
+        apsw.Error,
         json.JSONDecodeError,
     ]
     errors += [McapError, zstandard.ZstdError, Bag1Error, Bag2Error, DecodeError, YAMLError]
@@ -55,7 +57,7 @@ def _describe(err: BaseException) -> str:
         return f"file not found: {err.filename or text}"
     if isinstance(err, PermissionError):
         return "permission denied"
-    if isinstance(err, sqlite3.Error):
+    if isinstance(err, sqlite3.Error | apsw.Error):
         return f"unreadable sqlite3 database ({text})"
     if isinstance(err, MemoryError):
         return "corrupt length field (would need more memory than available)"

@@ -3,8 +3,9 @@ through :mod:`readers.sources.mcap`).
 
 ROS 1: a front-to-back walk of the bag's records (chunks none/bz2/lz4); each chunk's
 payloads go to the vectorised decoders as one batch. ROS 2 sqlite3: the ``messages`` table is
-read with :mod:`sqlite3` in bulk (read-only, immutable: the file is never touched), one
-query per selected topic, blobs joined into batches. Per-message zstd compression
+read in bulk with ``apsw`` (the SQLite binding rosbags itself uses; read-only and
+immutable, so the file is never touched), one scan of the table in row order, the blobs of
+each batch joined into one buffer. Per-message zstd compression
 (``compression_mode: message``) is undone per blob; file compression is undone into a
 temporary copy.
 """
@@ -13,15 +14,16 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import itertools
 import os
 import shutil
-import sqlite3
 import struct
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import apsw
 import lz4.frame
 import numpy as np
 import zstandard
@@ -283,9 +285,9 @@ class Ros1BagSource:
 # ---------------------------------------------------------------------------- ROS 2
 
 
-def _connect(path: Path) -> sqlite3.Connection:
+def _connect(path: Path) -> apsw.Connection:
     uri = f"{path.resolve().as_uri()}?mode=ro&immutable=1"
-    return sqlite3.connect(uri, uri=True)
+    return apsw.Connection(uri, flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
 
 
 def _zstd_message_decompressor() -> Any:
@@ -311,19 +313,23 @@ def scan_db3(
         tables = {r[0] for r in cur.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not {"topics", "messages"} <= tables:
             raise ReaderError(report, "sqlite3 database without rosbag2 topics/messages tables")
-        cols = [r[1] for r in cur.execute("PRAGMA table_info(topics)")]
-        rows = cur.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
-        lo, hi = cur.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
-        counter.span_values(lo, hi)
+        rows: list[tuple[Any, ...]] = list(
+            cur.execute("SELECT id, name, type, serialization_format FROM topics")
+        )
+        span: list[tuple[Any, ...]] = list(
+            cur.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages")
+        )
+        lo, hi = span[0] if span else (None, None)
+        counter.span_values(None if lo is None else int(lo), None if hi is None else int(hi))
         defs: dict[str, str] = {}
         if "message_definitions" in tables:
-            with contextlib.suppress(sqlite3.Error):
-                defs = dict(
-                    cur.execute(
+            with contextlib.suppress(apsw.Error):
+                defs = {
+                    str(k): str(v)
+                    for k, v in cur.execute(
                         "SELECT topic_type, encoded_message_definition FROM message_definitions"
-                    ).fetchall()
-                )
-        del cols
+                    )
+                }
         selected: dict[int, Sink] = {}
         descs: dict[int, ChannelDesc] = {}
         for tid, name, type_name, fmt in rows:
@@ -349,7 +355,7 @@ def scan_db3(
                 where = f" WHERE topic_id IN ({', '.join(str(t) for t in selected)})"
             q = con.execute(f"SELECT topic_id, timestamp, data FROM messages{where} ORDER BY id")
             while True:
-                batch = q.fetchmany(BATCH)
+                batch = list(itertools.islice(q, BATCH))
                 if not batch:
                     break
                 tids, stamps, blobs = zip(*batch, strict=True)
