@@ -14,8 +14,6 @@ import apsw
 import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
-from rosbags.rosbag1 import ReaderError as Bag1Error
-from rosbags.rosbag2 import ReaderError as Bag2Error
 from ruamel.yaml.error import YAMLError
 
 from readers import msgtypes as mt
@@ -40,14 +38,13 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
         OverflowError,
         RuntimeError,  # lz4
         MemoryError,
-        AssertionError,  # rosbags.rosbag1 asserts on mismatching index entries
         struct.error,
         zlib.error,
         sqlite3.Error,
         apsw.Error,
         json.JSONDecodeError,
     ]
-    errors += [McapError, zstandard.ZstdError, Bag1Error, Bag2Error, DecodeError, YAMLError]
+    errors += [McapError, zstandard.ZstdError, DecodeError, YAMLError]
     return tuple(errors)
 
 

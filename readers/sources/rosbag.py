@@ -1,5 +1,5 @@
-"""ROS 1 bags (via ``rosbags.rosbag1``) and ROS 2 bags (sqlite3 read directly; MCAP storage
-through :mod:`readers.sources.mcap`).
+"""ROS 1 bags (a record walker of our own) and ROS 2 bags (sqlite3 read directly; MCAP
+storage through :mod:`readers.sources.mcap`).
 
 ROS 1: a front-to-back walk of the bag's records (chunks none/bz2/lz4); each chunk's
 payloads go to the vectorised decoders as one batch. ROS 2 sqlite3: the ``messages`` table is
