@@ -121,3 +121,20 @@ def test_real_inspect(real: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert {s["name"]: s["frames"] for s in doc["segments"]} == {
         "groundtruth": 12765, "ORB-SLAM": 8362, "S-PTAM": 5439}
     assert all(d["taken"] for d in doc["detections"])
+
+
+def test_mcap_without_messages(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.writer import Writer
+
+    p = tmp_path / "empty.mcap"
+    with p.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        w.finish()
+    assert main(["inspect", str(p), "--json", "-"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["topics"] == []
+    assert doc["segments"] == []
+    assert doc["start_ns"] is None
+    assert doc["end_ns"] is None
+    assert doc["warnings"] == ["no segment found: the recording holds no topics"]
