@@ -10,11 +10,10 @@ from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
+import apsw
 import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
-from rosbags.rosbag1 import ReaderError as Bag1Error
-from rosbags.rosbag2 import ReaderError as Bag2Error
 from ruamel.yaml.error import YAMLError
 
 from readers import msgtypes as mt
@@ -39,13 +38,13 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
         OverflowError,
         RuntimeError,  # lz4
         MemoryError,
-        AssertionError,  # rosbags.rosbag1 asserts on mismatching index entries
         struct.error,
         zlib.error,
         sqlite3.Error,
+        apsw.Error,
         json.JSONDecodeError,
     ]
-    errors += [McapError, zstandard.ZstdError, Bag1Error, Bag2Error, DecodeError, YAMLError]
+    errors += [McapError, zstandard.ZstdError, DecodeError, YAMLError]
     return tuple(errors)
 
 
@@ -55,7 +54,7 @@ def _describe(err: BaseException) -> str:
         return f"file not found: {err.filename or text}"
     if isinstance(err, PermissionError):
         return "permission denied"
-    if isinstance(err, sqlite3.Error):
+    if isinstance(err, sqlite3.Error | apsw.Error):
         return f"unreadable sqlite3 database ({text})"
     if isinstance(err, MemoryError):
         return "corrupt length field (would need more memory than available)"
