@@ -66,9 +66,9 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
         return None
     ra, rb = a.rot[paired.index_a], b.rot[paired.index_b]
     ta, tb = a.pos[paired.index_a], b.pos[paired.index_b]
-    rel = np.einsum("nij,nkj->nik", ra, rb)
+    rel = ra @ rb.transpose(0, 2, 1)
     q = mean_rotation(rel)
-    dev = np.rad2deg(np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", q, rel)), axis=1))
+    dev = np.rad2deg(np.linalg.norm(rotation_log(q.T @ rel), axis=1))
     qtb = tb @ q.T
     ac = ta - ta.mean(axis=0)
     bc = qtb - qtb.mean(axis=0)

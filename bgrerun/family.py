@@ -18,10 +18,12 @@ This module is numpy/scipy only and does no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
+from scipy.ndimage import convolve1d
+from scipy.signal import savgol_coeffs
 
 from bgrerun.errors import ScoringError
 from readers.pairing import pair_tracks
@@ -157,7 +159,7 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
     motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
-    ang = np.linalg.norm(rotation_log(np.einsum("ji,njk->nik", mean, rot)), axis=1)
+    ang = np.linalg.norm(rotation_log(mean.T @ rot), axis=1)
     return motion, float(np.rad2deg(np.percentile(ang, 90)))
 
 
@@ -205,23 +207,49 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     )
 
 
+#: Lag (frames) of the angular velocities.
+OMEGA_LAG = 3
+
+
+def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
+    """Spatial angular velocities ``(M - lag, 3)`` (rad/s) of rotations ``(M, 3, 3)`` over
+    ``lag`` frames, and where they are valid (the lag spans no gap)."""
+    if rot.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    d = rot[lag:] @ rot[:-lag].transpose(0, 2, 1)
+    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
+    period = float(np.median(dt)) if dt.size else 1.0
+    ok = (dt > 0) & (dt <= 2.0 * period)
+    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
+@lru_cache(maxsize=64)
+def _sg_kernel(window: int, period_ns: int) -> F64:
+    """Savitzky-Golay first-derivative kernel (order 2) for convolution."""
+    return np.asarray(savgol_coeffs(window, 2, deriv=1, delta=period_ns * 1e-9, use="conv"),
+                      dtype=np.float64)
+
+
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
     """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
 
     The window spans about ``window_s`` seconds (an odd number of frames, at least 5).
-
-    Frames are split into runs at gaps larger than 2.5 median periods; runs shorter than the
-    window get no derivative. Returns the derivative ``(M, D)`` and a validity mask ``(M,)``.
+    Frames are split into runs at gaps longer than five median periods (a few dropped
+    frames inside a run are ignored); runs shorter than five frames get no derivative, and
+    a quarter window at each end of a run is marked invalid. Returns the derivative
+    ``(M, D)`` and a validity mask ``(M,)``.
     """
     m = x.shape[0]
     out = np.zeros_like(x)
     valid = np.zeros(m, dtype=bool)
     if m < 5:
         return out, valid
-    dt_all = np.diff(stamps_ns).astype(np.float64) * 1e-9
-    period = float(np.median(dt_all)) if dt_all.size else 1.0
-    window = max(5, int(round(window_s / max(period, 1e-9))) | 1)
-    breaks = np.flatnonzero(dt_all > 2.5 * period) + 1
+    dt_all = np.diff(stamps_ns)
+    period = int(np.median(dt_all)) if dt_all.size else 1
+    period = max(period, 1)
+    window = max(5, int(round(window_s / (period * 1e-9))) | 1)
+    breaks = np.flatnonzero(dt_all > 5 * period) + 1
     starts = np.concatenate([[0], breaks])
     ends = np.concatenate([breaks, [m]])
     for s, e in zip(starts, ends, strict=True):
@@ -229,9 +257,8 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
         w = min(window, n if n % 2 == 1 else n - 1)
         if w < 5:
             continue
-        out[s:e] = savgol_filter(x[s:e], w, 2, deriv=1, delta=period, axis=0, mode="nearest")
+        out[s:e] = convolve1d(x[s:e], _sg_kernel(w, period), axis=0, mode="nearest")
         valid[s:e] = True
-        # the ends of a run are less reliable: drop half a window at each side
         valid[s : s + w // 4] = False
         valid[e - w // 4 : e] = False
     return out, valid
@@ -259,6 +286,11 @@ class PairFamily:
         ``(M, 3)`` time derivatives of ``t`` and ``u`` (per second).
     vel_ok:
         ``(M,)`` where ``a`` and ``b`` are valid.
+    omega_h, omega_o:
+        ``(M - lag, 3)`` spatial angular velocities (rad/s) of the camera and of the object
+        in ``h``'s frame, over :data:`OMEGA_LAG` frames.
+    omega_ok:
+        ``(M - lag,)`` where those are valid (no gap).
     to_raw:
         ``m_raw = m * to_raw``: converts a normalised relative scale into the recording's units
         (``scale_h / scale_k``).
@@ -275,6 +307,9 @@ class PairFamily:
     b: F64
     vel_ok: Bool
     to_raw: float
+    omega_h: F64
+    omega_o: F64
+    omega_ok: Bool
 
     @property
     def frames(self) -> int:
@@ -306,14 +341,17 @@ def pair_family(
     else:
         r_k = tk.rot[paired.index_b]
         t_k = tk.pos[paired.index_b]
-    r_o = np.einsum("nij,nkj->nik", r_h, r_k)
-    u = np.einsum("nij,nj->ni", r_o, t_k)
+    r_o = r_h @ r_k.transpose(0, 2, 1)
+    u = (r_o @ t_k[:, :, None])[:, :, 0]
     stamps = paired.stamps_ns
     both = np.concatenate([t, u], axis=1)
     d, ok = derivative(both, stamps, window_s=window_s)
+    omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)
+    omega_o, _ = angular_velocity(r_o, stamps, OMEGA_LAG)
     return PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,
+        omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok,
     )
 
 

@@ -24,7 +24,7 @@ from bgrerun.bodies import Bodies, find_bodies
 from bgrerun.criteria import CRITERIA, heading, independence, planarity, rank, rotation
 from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError
-from bgrerun.family import PairFamily, Track, log_grid, pair_family, prepare_track
+from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.verdict import CombinerModel, Verdict, combine, default_model
 from readers.records import Recording
 
@@ -65,8 +65,8 @@ class ScoreOptions:
     tolerance_ns: int | None = None
     interpolate: bool = False
     min_common_frames: int = 20
-    grid_points: int = 241
-    heading_grid_points: int = 81
+    grid_points: int = 161
+    heading_grid_points: int = 61
     heading_samples: int = 400
     seed: int = 0
     evidence: bool = False
@@ -133,9 +133,11 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
 
 def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
     n = int(np.searchsorted(fam.stamps_ns, end_ns, side="right"))
+    nw = max(n - OMEGA_LAG, 0)
     return replace(
         fam, stamps_ns=fam.stamps_ns[:n], t=fam.t[:n], u=fam.u[:n], r_o=fam.r_o[:n],
         r_h=fam.r_h[:n], a=fam.a[:n], b=fam.b[:n], vel_ok=fam.vel_ok[:n],
+        omega_h=fam.omega_h[:nw], omega_o=fam.omega_o[:nw], omega_ok=fam.omega_ok[:nw],
     )
 
 

@@ -225,6 +225,6 @@ def rv_coefficient(sxy: F64, sxx: F64, syy: F64) -> F64:
 
 def centred_cov(x: F64, y: F64) -> F64:
     """Cross-covariance ``(3, 3)`` of centred ``x`` and ``y`` ``(M, 3)``."""
-    xc = x - x.mean(axis=0)
-    yc = y - y.mean(axis=0)
-    return np.asarray(xc.T @ yc / max(x.shape[0], 1), dtype=np.float64)
+    n = max(x.shape[0], 1)
+    return np.asarray((x.T @ y) / n - np.outer(x.sum(axis=0) / n, y.sum(axis=0) / n),
+                      dtype=np.float64)

@@ -38,9 +38,9 @@ MIN_PAIR_ANGLE_DEG = 7.0
 #: The body must turn at least this much over the common frames for heading to tell.
 MIN_TURN_DEG = 15.0
 #: Frames used for the residual curve over the grid (the refinement uses all).
-CURVE_FRAMES = 1500
+CURVE_FRAMES = 500
 #: Frames used at all (uniform subsample of longer pairs).
-MAX_FRAMES = 3000
+MAX_FRAMES = 2000
 BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
 #: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
@@ -54,7 +54,7 @@ def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
     """
     m = np.exp(log_m)[:, None, None]
     w = a_body[None] - m * b_body[None]  # (G, n, 3)
-    speed = np.sqrt(np.einsum("gni,gni->gn", w, w))
+    speed = np.sqrt((w * w).sum(axis=2))
     scaled = w / np.sqrt(np.maximum(speed, 1e-300))[:, :, None]
     s = np.matmul(scaled.transpose(0, 2, 1), scaled)
     s /= np.maximum(speed.sum(axis=1), 1e-300)[:, None, None]
@@ -68,7 +68,7 @@ def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
     out = np.zeros((n, 3))
     if n <= 2 * lag:
         return out
-    rel = np.einsum("nji,njk->nik", rot[:-2 * lag], rot[2 * lag:])
+    rel = rot[:-2 * lag].transpose(0, 2, 1) @ rot[2 * lag:]
     dt = (stamps_ns[2 * lag:] - stamps_ns[:-2 * lag]) * 1e-9
     out[lag:-lag] = rotation_log(rel) / np.maximum(dt, 1e-12)[:, None]
     out[:lag] = out[lag]
@@ -96,15 +96,15 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     r = np.zeros(3)
     om = _skew(omega)  # (n, 3, 3): om @ r = omega x r
     for _ in range(iterations):
-        w = a_body - m * b_body - np.einsum("nij,j->ni", om, r)
+        w = a_body - m * b_body - om @ r
         speed = np.linalg.norm(w, axis=1)
-        s = np.einsum("ni,nj,n->ij", w, w, 1.0 / np.maximum(speed, 1e-300))
+        s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
         f = np.linalg.eigh(s)[1][:, -1]
         p = np.eye(3) - np.outer(f, f)
         # p (A - m B - om r) = 0  ->  [p B, p om] [m, r] = p A
         pa = a_body @ p.T
         pb = b_body @ p.T
-        pom = np.einsum("ij,njk->nik", p, om)
+        pom = p @ om
         design = np.concatenate([pb[:, :, None], pom], axis=2).reshape(-1, 4)
         rhs = pa.reshape(-1)
         weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
@@ -125,7 +125,7 @@ def candidates(
     tries = samples * 4
     p = rng.integers(0, n, size=tries)
     q = rng.integers(0, n, size=tries)
-    rel = np.einsum("nji,njk->nik", rot[p], rot[q])
+    rel = rot[p].transpose(0, 2, 1) @ rot[q]
     ang = np.rad2deg(np.linalg.norm(rotation_log(rel), axis=1))
     keep = ang >= MIN_PAIR_ANGLE_DEG
     p, q = p[keep][:samples], q[keep][:samples]
@@ -180,11 +180,11 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         return PairScore(value=float("nan"), informative=False,
                          reasons=("too few frames with velocities",))
     rot = fam.r_o[idx]
-    a_body = np.einsum("nji,nj->ni", rot, fam.a[idx])
-    b_body = np.einsum("nji,nj->ni", rot, fam.b[idx])
+    a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
+    b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
     ref = rot[idx.size // 2]
     turn = float(np.rad2deg(np.linalg.norm(
-        rotation_log(np.einsum("ji,njk->nik", ref, rot)), axis=1).max()))
+        rotation_log(ref.T @ rot), axis=1).max()))
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
     mode, mass, spread = _peak(cand)
     stride = max(1, idx.size // CURVE_FRAMES)
@@ -217,7 +217,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         omega = body_rates(rot, fam.stamps_ns[idx].astype(np.float64))
         lm2, arm = lever_arm_fit(a_body, b_body, omega, lm)
         if LOG_M_RANGE[0] < lm2 < LOG_M_RANGE[1] and abs(lm2 - lm) < 1.0:
-            a_fix = a_body - np.einsum("nij,j->ni", _skew(omega), arm)
+            a_fix = a_body - _skew(omega) @ arm
             if float(residual(a_fix, b_body, np.array([lm2]))[0]) < val:
                 lm_scale, lever = lm2, arm
     reasons: list[str] = []

@@ -17,7 +17,6 @@ import numpy as np
 
 from bgrerun.criteria.base import F64, CriterionResult, PairScore, bounded_refine, margin_of
 from bgrerun.criteria.planarity import covariances, scatter
-from bgrerun.criteria.rotation import angular_velocity
 from bgrerun.family import PairFamily
 
 NAME = "rank"
@@ -33,7 +32,7 @@ def effective_rank(s: F64) -> F64:
     return np.asarray(np.exp(ent), dtype=np.float64)
 
 
-def score_pair(fam: PairFamily, grid: F64, *, lag: int = 3) -> PairScore:
+def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
     if fam.frames < 8:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
@@ -44,8 +43,7 @@ def score_pair(fam: PairFamily, grid: F64, *, lag: int = 3) -> PairScore:
         return float(effective_rank(scatter(ctt, ctu, cuu, np.array([lm])))[0])
 
     lm, pos_rank, on_bound = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
-    wo, ok = angular_velocity(fam.r_o, fam.stamps_ns.astype(np.float64), lag)
-    wo = wo[ok]
+    wo = fam.omega_o[fam.omega_ok]
     if wo.shape[0] >= 5:
         rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])
     else:

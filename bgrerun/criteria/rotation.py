@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from bgrerun.criteria.base import F64, CriterionResult, PairScore, centred_cov, margin_of, rv_coefficient
-from bgrerun.family import PairFamily, rotation_log
+from bgrerun.family import PairFamily
 
 NAME = "rotation_independence"
 FLOOR = 0.02
@@ -28,22 +28,9 @@ CENTRED = True
 MIN_RATE_DEG_S = 2.0
 
 
-def angular_velocity(rot: F64, stamps_ns: F64, lag: int) -> tuple[F64, F64]:
-    """Spatial angular velocities ``(M - lag, 3)`` (rad/s) and their validity mask."""
-    if rot.shape[0] <= lag:
-        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    d = np.einsum("nij,nkj->nik", rot[lag:], rot[:-lag])
-    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
-    period = float(np.median(dt)) if dt.size else 1.0
-    ok = (dt > 0) & (dt <= 2.0 * period)
-    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
-    return w, ok
-
-
-def score_pair(fam: PairFamily, *, lag: int = 3) -> PairScore:
+def score_pair(fam: PairFamily) -> PairScore:
     """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
-    wc, okc = angular_velocity(fam.r_h, fam.stamps_ns.astype(np.float64), lag)
-    wo, _ = angular_velocity(fam.r_o, fam.stamps_ns.astype(np.float64), lag)
+    wc, okc, wo = fam.omega_h, fam.omega_ok, fam.omega_o
     if int(okc.sum()) < 10:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
     wc, wo = wc[okc], wo[okc]
