@@ -134,8 +134,10 @@ class Track:
         )
 
 
-def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0) -> Bool:
-    """Samples whose position departs from a running median by more than ``k`` robust sigmas."""
+def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02) -> Bool:
+    """Samples whose position departs from a running median by more than ``k`` robust
+    sigmas and by more than ``floor`` (normalised units: a fraction of the median
+    camera-to-centroid distance), so that a smooth, noise-free path loses nothing."""
     n = pos.shape[0]
     if n < 2 * window + 1:
         return np.zeros(n, dtype=bool)
@@ -143,8 +145,8 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0) -> Bool:
 
     med = median_filter(pos, size=(window, 1), mode="nearest")
     r = np.linalg.norm(pos - med, axis=1)
-    mad = np.median(r) + 1e-12
-    return np.asarray(r > k * 1.4826 * mad + 1e-9, dtype=bool)
+    mad = float(np.median(r))
+    return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
 
 def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
@@ -224,10 +226,14 @@ def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
     return w, ok
 
 
+#: Polynomial order of the Savitzky-Golay velocity filter.
+SG_ORDER = 2
+
+
 @lru_cache(maxsize=64)
-def _sg_kernel(window: int, period_ns: int) -> F64:
-    """Savitzky-Golay first-derivative kernel (order 2) for convolution."""
-    return np.asarray(savgol_coeffs(window, 2, deriv=1, delta=period_ns * 1e-9, use="conv"),
+def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
+    """Savitzky-Golay first-derivative kernel for convolution."""
+    return np.asarray(savgol_coeffs(window, order, deriv=1, delta=period_ns * 1e-9, use="conv"),
                       dtype=np.float64)
 
 
@@ -257,7 +263,8 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
         w = min(window, n if n % 2 == 1 else n - 1)
         if w < 5:
             continue
-        out[s:e] = convolve1d(x[s:e], _sg_kernel(w, period), axis=0, mode="nearest")
+        order = min(SG_ORDER, w - 2)
+        out[s:e] = convolve1d(x[s:e], _sg_kernel(w, period, order), axis=0, mode="nearest")
         valid[s:e] = True
         valid[s : s + w // 4] = False
         valid[e - w // 4 : e] = False

@@ -1,0 +1,154 @@
+"""Each criterion on scenes where we know what it must say."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.criteria import heading, independence, planarity, rank, rotation
+from bgrerun.criteria.base import dips
+from bgrerun.family import log_grid, pair_family, prepare_track
+from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.synth.generators import Recipe, make_scene
+
+GRID = log_grid(161)
+
+
+def _families(scene):  # type: ignore[no-untyped-def]
+    tracks = {s.name: prepare_track(s) for s in scene.recording.segments}
+    return {(h, k): pair_family(tracks[h], tracks[k]) for h in tracks for k in tracks if h != k}
+
+
+def test_heading_recovers_the_scale_of_turning_bodies() -> None:
+    errors = []
+    for seed in range(4):
+        scene = make_scene("street", rng=np.random.default_rng(seed), noise="clean")
+        fams = _families(scene)
+        bg = scene.truth.background
+        for k, m_true in scene.truth.relative_scale.items():
+            p = heading.score_pair(fams[(bg, k)], GRID, np.random.default_rng(0))
+            assert p.informative
+            assert p.histogram is not None and p.histogram.samples > 20
+            errors.append(abs(np.log(p.m / m_true)))
+    assert np.median(errors) < 0.05, errors
+
+
+def test_heading_is_asymmetric() -> None:
+    """An object obeying heading complies seen from the background; the background seen
+    from the object does not."""
+    scene = make_scene("street", rng=np.random.default_rng(1), noise="clean")
+    fams = _families(scene)
+    bg = scene.truth.background
+    rng = np.random.default_rng(0)
+    for k in scene.truth.relative_scale:
+        right = heading.score_pair(fams[(bg, k)], GRID, rng).value
+        wrong = heading.score_pair(fams[(k, bg)], GRID, rng).value
+        assert right < 0.2 * wrong, (k, right, wrong)
+
+
+def _straight_scene():  # type: ignore[no-untyped-def]
+    """A hand-held camera and a car driving dead straight (it never turns)."""
+    from bgrerun.synth.generators import background_points, box_points, handheld_camera, yaw_quat
+    from bgrerun.synth.scene import BodyMotion, reconstruct
+
+    rng = np.random.default_rng(7)
+    t = np.arange(300) / 15.0
+    n = t.size
+    pos = np.column_stack([-15 + 6.0 * t, np.full(n, 5.0), np.full(n, 0.75)])
+    car = BodyMotion("car", "car", yaw_quat(np.zeros(n)), pos, box_points(rng, (4.5, 1.8, 1.5), 400),
+                     np.ones(n, bool), heading=True, planar=True)
+    cam = handheld_camera(rng, t, target=lambda: pos)
+    bg = BodyMotion("background", "background", np.tile([0.0, 0, 0, 1], (n, 1)), np.zeros((n, 3)),
+                    background_points(rng, 800), np.ones(n, bool))
+    return reconstruct(cam, [bg, car], background="background", rng=rng)
+
+
+def test_heading_says_when_nothing_turns() -> None:
+    scene = _straight_scene()
+    fams = _families(scene)
+    for f in fams.values():
+        p = heading.score_pair(f, GRID, np.random.default_rng(0))
+        assert not p.informative
+        assert any("turns by only" in r for r in p.reasons)
+    res = analyze(scene.recording).criteria["heading"]
+    assert not res.informative and res.background is None
+
+
+def test_planarity_recovers_the_stairs_plane() -> None:
+    found = 0
+    for seed in range(6):
+        scene = make_scene("stairs", rng=np.random.default_rng(seed), noise="clean")
+        fams = _families(scene)
+        bg = scene.truth.background
+        p = planarity.score_pair(fams[(bg, "stairs")], GRID)
+        if p.informative:
+            found += 1
+            assert p.value < 1e-3
+            assert abs(np.log(p.m / scene.truth.relative_scale["stairs"])) < 0.05
+    assert found >= 4
+
+
+def test_planarity_reports_its_degenerate_cases() -> None:
+    two = make_scene(Recipe("one", "hand-held", ("car",), ""), rng=np.random.default_rng(0),
+                     noise="clean")
+    res = analyze(two.recording).criteria["planarity"]
+    assert not res.informative
+    assert any("one moving object" in r for r in res.reasons)
+    ground = analyze(make_scene("driving", rng=np.random.default_rng(0), noise="clean").recording)
+    pl = ground.criteria["planarity"]
+    assert not pl.informative
+    assert any("parallel planes" in r or "planar" in r for r in pl.reasons)
+    table = planarity.table(pl, list(ground.hypotheses))
+    assert len(table) == len(ground.hypotheses)
+    assert all(table[i][i] is None for i in range(len(table)))
+
+
+def test_independence_curves_and_paper_measure() -> None:
+    scene = make_scene("playground", rng=np.random.default_rng(4), noise="clean")
+    fams = _families(scene)
+    bg = scene.truth.background
+    for k in scene.truth.relative_scale:
+        p = independence.score_pair(fams[(bg, k)], GRID)
+        assert p.curve is not None and p.curve.value.shape == GRID.shape
+        assert 0.0 <= p.value <= 1.0
+        assert 0.0 <= p.detail["paper"] <= 3.0
+        # m -> 0 gives the camera path itself: full correlation with the camera
+        assert p.curve.value[0] > 0.95
+
+
+def test_rotation_needs_no_scale_and_prefers_the_background() -> None:
+    wins = 0
+    for seed in range(6):
+        scene = make_scene("playground", rng=np.random.default_rng(seed), noise="clean")
+        fams = _families(scene)
+        pairs = {key: rotation.score_pair(f) for key, f in fams.items()}
+        res = rotation.aggregate(pairs, sorted({h for h, _ in fams}))
+        assert all(p.m is None for p in pairs.values())
+        wins += min(res.extra["energy"], key=res.extra["energy"].get) == scene.truth.background
+    assert wins >= 5
+
+
+def test_rank_is_between_one_and_three() -> None:
+    scene = make_scene("street", rng=np.random.default_rng(0), noise="realistic")
+    for f in _families(scene).values():
+        p = rank.score_pair(f, GRID)
+        assert 2.0 <= p.value <= 6.0
+        assert 1.0 <= p.detail["path_rank"] <= 3.0
+        assert 1.0 <= p.detail["rotation_rank"] <= 3.0
+
+
+def test_dips_ignore_asymptotes() -> None:
+    x = np.linspace(-6, 6, 121)
+    asymptote = 1.0 / (1.0 + np.exp(-x))  # monotone: no dip
+    assert dips(asymptote, floor=1e-3) == []
+    bowl = asymptote + 2.0 * np.exp(-((x - 1.0) ** 2)) - 2.0 * np.exp(-((x - 1.0) ** 2) * 4)
+    found = dips(bowl, floor=1e-3)
+    assert found and abs(x[found[0][0]] - 1.0) < 0.3
+
+
+def test_score_options_are_deterministic() -> None:
+    scene = make_scene("demo", rng=np.random.default_rng(1), noise="realistic")
+    a = analyze(scene.recording, ScoreOptions(seed=3)).to_json()
+    b = analyze(scene.recording, ScoreOptions(seed=3)).to_json()
+    a.pop("seconds")
+    b.pop("seconds")
+    assert a == b

@@ -1,0 +1,88 @@
+"""The family x(m) = t_h - m u against ground truth, and the track preparation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bgrerun.family import (
+    angular_velocity,
+    derivative,
+    pair_family,
+    prepare_track,
+    quat_to_matrix,
+    rotation_log,
+)
+from bgrerun.synth.generators import RECIPES, make_scene
+
+
+def _true_centroid(scene, name, stamps):  # type: ignore[no-untyped-def]
+    body = next(b for b in scene.bodies if b.name == name)
+    idx = np.searchsorted(scene.camera.stamps_ns, stamps)
+    rot = Rotation.from_quat(body.quat_xyzw[idx])
+    return body.position[idx] + rot.apply(body.points_body.mean(axis=0))
+
+
+@pytest.mark.parametrize("recipe", sorted(set(RECIPES) - {"tripod"}))
+def test_true_scale_gives_the_true_path(recipe: str) -> None:
+    scene = make_scene(recipe, rng=np.random.default_rng(3), noise="clean")
+    tracks = {s.name: prepare_track(s) for s in scene.recording.segments}
+    h = scene.truth.background
+    for k, m_raw in scene.truth.relative_scale.items():
+        fam = pair_family(tracks[h], tracks[k])
+        true = _true_centroid(scene, k, fam.stamps_ns)
+        design = np.column_stack([true, np.ones(len(true))])
+        for factor, expect_exact in ((1.0, True), (1.5, False)):
+            x = fam.x(factor * m_raw / fam.to_raw)
+            coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+            err = np.abs(design @ coef - x).max() / np.ptp(x)
+            # the world path maps into h's frame by one similarity: exact at the true m only
+            assert (err < 1e-9) == expect_exact, (recipe, k, factor, err)
+
+
+def test_quaternions_and_logs_round_trip() -> None:
+    rng = np.random.default_rng(0)
+    rot = Rotation.random(500, random_state=rng)
+    mats = quat_to_matrix(rot.as_quat())
+    np.testing.assert_allclose(mats, rot.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(rotation_log(mats), rot.as_rotvec(), atol=1e-7)
+    near_pi = Rotation.from_rotvec(np.array([[0.0, 0.0, np.pi - 1e-6], [np.pi - 1e-5, 0, 0]]))
+    np.testing.assert_allclose(np.abs(rotation_log(near_pi.as_matrix())),
+                               np.abs(near_pi.as_rotvec()), atol=1e-4)
+
+
+def test_derivative_of_a_sine_and_gaps() -> None:
+    t = np.arange(600) / 20.0
+    stamps = np.round(t * 1e9).astype(np.int64)
+    x = np.column_stack([np.sin(t), np.cos(0.5 * t)])
+    d, ok = derivative(x, stamps, window_s=1.0)
+    want = np.column_stack([np.cos(t), -0.5 * np.sin(0.5 * t)])
+    assert ok.sum() > 550
+    np.testing.assert_allclose(d[ok], want[ok], atol=0.05)
+    # a long gap splits the runs: no velocity across it
+    keep = np.r_[0:200, 400:600]
+    d2, ok2 = derivative(x[keep], stamps[keep], window_s=1.0)
+    assert not ok2[195:205].any()
+    np.testing.assert_allclose(d2[ok2], want[keep][ok2], atol=0.05)
+
+
+def test_angular_velocity_of_a_steady_turn() -> None:
+    t = np.arange(100) / 10.0
+    rot = Rotation.from_euler("z", 0.3 * t[:, None]).as_matrix()
+    stamps = np.round(t * 1e9).astype(np.int64)
+    w, ok = angular_velocity(rot, stamps, 3)
+    assert ok.all()
+    np.testing.assert_allclose(w, np.tile([0, 0, 0.3], (97, 1)), atol=1e-9)
+
+
+def test_prepare_track_normalises_and_drops_outliers() -> None:
+    scene = make_scene("street", rng=np.random.default_rng(5), noise="realistic")
+    seg = scene.recording.segments[0]
+    tr = prepare_track(seg)
+    dist = np.linalg.norm(tr.pos, axis=1)
+    assert 0.8 < np.median(dist) < 1.2
+    assert 0 < tr.outliers < 0.05 * seg.frames
+    assert tr.frames == seg.frames - tr.outliers
+    clean = make_scene("street", rng=np.random.default_rng(5), noise="clean").recording.segments[0]
+    assert prepare_track(clean).outliers == 0
