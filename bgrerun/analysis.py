@@ -114,6 +114,57 @@ class Analysis:
         th = self.tracks[h]
         return fam.stamps_ns, np.asarray(x * th.scale + th.centroid, dtype=np.float64)
 
+    def object_poses(
+        self, h: str, k: str, m: float | None = None
+    ) -> tuple[np.ndarray, F64, F64, float]:
+        """Per-frame pose of segment ``k``'s reconstruction in ``h``'s frame, at scale ``m``.
+
+        A point ``P`` of ``k``'s reconstruction (recording units) sits at frame ``i`` at
+        ``translation[i] + m * rotation[i] @ P`` in ``h``'s frame (``h``'s recording units):
+        the camera sees ``P`` at ``R_k(i)^T (P - t_k(i))`` in ``k``'s units, ``m`` times that in
+        ``h``'s, placed by ``h``'s camera pose, so ``rotation = R_h R_k^T = R_o`` and
+        ``translation = t_h - m R_o t_k``. ``k``'s centroid follows :meth:`object_path`.
+
+        Works for every pair of scored segments, also co-moving members that have no family
+        (paired on common stamps with the default tolerance). ``m`` (recording units)
+        defaults to the chosen relative scale, or, when that is unobservable, to the ratio of
+        the two reconstructions' viewing depths.
+
+        Returns ``(stamps_ns (M,), rotation (M, 3, 3), translation (M, 3), m)``.
+        Raises ``KeyError`` if ``h`` or ``k`` was not scored.
+        """
+        th, tk = self.tracks[h], self.tracks[k]
+        if m is None:
+            choice = self.scales.get(h, {}).get(k)
+            m = choice.m if choice is not None and choice.m is not None else th.scale / tk.scale
+        fam = self.families.get((h, k))
+        if fam is not None:
+            stamps, r_o = fam.stamps_ns, fam.r_o
+            t_h = fam.t * th.scale + th.centroid
+            # fam.u = R_o (t_k - c_k) / s_k, so R_o t_k = s_k u + R_o c_k
+            ro_tk = fam.u * tk.scale + r_o @ tk.centroid
+        else:
+            from readers.pairing import pair_tracks
+
+            paired = pair_tracks(th.as_segment(), tk.as_segment())
+            stamps = paired.stamps_ns
+            r_o = np.einsum("nij,nkj->nik", th.rot[paired.index_a], tk.rot[paired.index_b])
+            t_h = th.pos[paired.index_a] * th.scale + th.centroid
+            t_k = tk.pos[paired.index_b] * tk.scale + tk.centroid
+            ro_tk = np.einsum("nij,nj->ni", r_o, t_k)
+        translation = np.asarray(t_h - m * ro_tk, dtype=np.float64)
+        return stamps, np.asarray(r_o, dtype=np.float64), translation, float(m)
+
+    def camera_poses(self, h: str) -> tuple[np.ndarray, F64, F64]:
+        """The camera in ``h``'s frame over ``h``'s kept samples (gross outliers dropped).
+
+        Returns ``(stamps_ns (N,), rotation (N, 3, 3) camera -> h, centre (N, 3))`` in
+        ``h``'s recording units.
+        """
+        th = self.tracks[h]
+        return th.stamps_ns, th.rot, np.asarray(th.pos * th.scale + th.centroid,
+                                                dtype=np.float64)
+
     @property
     def background(self) -> str | None:
         """The background's representative segment, or ``None`` when undecided."""
