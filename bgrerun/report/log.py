@@ -1,0 +1,428 @@
+"""Log an :class:`~bgrerun.analysis.Analysis` into an explicit :class:`rerun.RecordingStream`.
+
+Everything per frame goes through ``send_columns`` on the recording's own timelines (``frame``:
+index over every segment's stamps; ``time``: the stamps); one-off items (documents, curves
+over the relative scale, styles) are static. Entity paths: :mod:`bgrerun.report.paths`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import PurePath
+from typing import Literal
+
+import numpy as np
+import rerun as rr
+from scipy.spatial.transform import Rotation
+
+from bgrerun.analysis import Analysis
+from bgrerun.criteria.base import Curve
+from bgrerun.report.geometry import (
+    CAMERA,
+    RGB,
+    F64,
+    I64,
+    Frames,
+    Placement,
+    View,
+    display_target,
+    hypothesis_view,
+    placement,
+    point_budget,
+    recording_frames,
+    segment_colors,
+    settle_index,
+    subsample,
+)
+from bgrerun.report.paths import Paths
+from bgrerun.report.text import (
+    Drawing,
+    hypothesis_note,
+    independence_table,
+    pair_note,
+    planarity_table,
+    scales_table,
+    summary,
+)
+
+TimeKind = Literal["sequence", "duration", "timestamp"]
+#: Extra time points the viewer asked for (importer ``--time_sequence`` etc.): every row
+#: logged also gets these ``(timeline, kind, value)``; values in nanoseconds for time kinds.
+ExtraTimes = Sequence[tuple[str, TimeKind, int]]
+
+LOG10E = float(np.log10(np.e))
+MARK_CRITERION: RGB = (255, 255, 255)
+MARK_CHOSEN: RGB = (255, 60, 60)
+SECOND_SERIES: RGB = (255, 255, 255)
+#: Opacity of a segment's points after it was last tracked.
+LAST_SEEN_ALPHA = 110
+
+
+@dataclass(frozen=True, slots=True)
+class ReportStats:
+    """What :func:`log_report` logged.
+
+    Attributes
+    ----------
+    entities:
+        Every entity path logged, sorted.
+    hypotheses:
+        Hypotheses replayed, the displayed one (verdict or best guess) first.
+    frames:
+        Frames of the recording (distinct stamps over every segment).
+    stride:
+        One frame in ``stride`` is drawn.
+    drawn_frames:
+        Frames with at least one drawn pose.
+    points_total, points_drawn:
+        Points of every scored segment, and those drawn per replay.
+    seconds:
+        Time spent logging.
+    """
+
+    entities: tuple[str, ...]
+    hypotheses: tuple[str, ...]
+    frames: int
+    stride: int
+    drawn_frames: int
+    points_total: int
+    points_drawn: int
+    seconds: float
+
+
+class _Logger:
+    def __init__(self, rec: rr.RecordingStream, extra: ExtraTimes) -> None:
+        self.rec = rec
+        self.extra = tuple(extra)
+        self.entities: set[str] = set()
+
+    def indexes(self, frames: I64, stamps_ns: I64) -> list[rr.TimeColumn]:
+        n = int(frames.shape[0])
+        out = [
+            rr.TimeColumn("frame", sequence=frames.astype(np.int64)),
+            rr.TimeColumn("time", timestamp=stamps_ns.astype(np.int64).astype("datetime64[ns]")),
+        ]
+        for name, kind, value in self.extra:
+            if kind == "sequence":
+                out.append(rr.TimeColumn(name, sequence=np.full(n, value, dtype=np.int64)))
+            elif kind == "duration":
+                out.append(rr.TimeColumn(name, duration=np.full(n, value, dtype=np.int64)
+                                         .astype("timedelta64[ns]")))
+            else:
+                out.append(rr.TimeColumn(name, timestamp=np.full(n, value, dtype=np.int64)
+                                         .astype("datetime64[ns]")))
+        return out
+
+    def columns(self, path: str, frames: I64, stamps_ns: I64,
+                columns: rr.ComponentColumnList) -> None:
+        if frames.shape[0] == 0:
+            return
+        self.rec.send_columns(path, indexes=self.indexes(frames, stamps_ns), columns=columns)
+        self.entities.add(path)
+
+    def static(self, path: str, *items: rr.AsComponents) -> None:
+        for item in items:
+            self.rec.log(path, item, static=True)
+        self.entities.add(path)
+
+    def doc(self, path: str, markdown: str) -> None:
+        self.static(path, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
+
+
+def _rgba(c: RGB, alpha: int = 255) -> list[int]:
+    return [c[0], c[1], c[2], alpha]
+
+
+def _strips(path: F64, runs: I64, keep: np.ndarray) -> list[F64]:
+    out = []
+    for s, e in runs:
+        sel = np.flatnonzero(keep[s:e]) + s
+        if sel.size >= 2:
+            out.append(path[sel])
+    return out
+
+
+def _replay(lg: _Logger, a: Analysis, h: str, paths: Paths, frames: Frames,
+            colors: dict[str, RGB], view: View, budget: dict[str, int],
+            segments: list[str]) -> set[int]:
+    """One hypothesis' 3D replay; returns the drawn frame indices."""
+    drawn: set[int] = set()
+    lg.static(paths.hypothesis(h), rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    lg.static(paths.world(h), rr.Transform3D(translation=-(view.level @ view.centre),
+                                             mat3x3=view.level))
+    # the camera
+    stamps, rot, centre = a.camera_poses(h)
+    fidx = frames.index(stamps)
+    keep = frames.keep(fidx)
+    drawn.update(int(i) for i in fidx[keep])
+    quat = Rotation.from_matrix(rot[keep]).as_quat()
+    lg.columns(paths.camera(h), fidx[keep], stamps[keep],
+               rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
+    size = 0.08 * view.extent
+    lg.static(paths.camera(h), rr.Pinhole(
+        focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
+        image_plane_distance=size, color=_rgba(CAMERA), line_width=rr.Radius.ui_points(1.5)))
+    cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
+    cam_strips = _strips(centre, cam_runs, keep)
+    if cam_strips:
+        lg.static(paths.camera_path(h), rr.LineStrips3D(
+            cam_strips, colors=_rgba(CAMERA, 150), radii=rr.Radius.ui_points(1.0)))
+    # every segment
+    for k in segments:
+        seg = a.recording.segment(k)
+        pts = subsample(seg.points, budget.get(k, 0))
+        color = colors.get(k, (255, 255, 255))
+        label = f"{k} (static)" if k == h else k
+        if k == h:
+            if pts.shape[0]:
+                lg.static(paths.body(h, k), rr.Points3D(
+                    pts, colors=_rgba(color), radii=rr.Radius.ui_points(1.5), labels=[label],
+                    show_labels=True))
+            continue
+        try:
+            pl: Placement = placement(a, h, k, frames)
+        except KeyError:
+            continue
+        if pl.frames.shape[0] == 0:
+            continue
+        keep = frames.keep(pl.frames)
+        keep[pl.runs[:, 0]] = True
+        keep[pl.runs[:, 1] - 1] = True
+        drawn.update(int(i) for i in pl.frames[keep])
+        body = paths.body(h, k)
+        quat = Rotation.from_matrix(pl.rotation[keep]).as_quat()
+        lg.columns(body, pl.frames[keep], pl.stamps_ns[keep], rr.Transform3D.columns(
+            translation=pl.translation[keep], quaternion=quat,
+            scale=np.full((int(keep.sum()), 3), pl.m)))
+        # the points appear at the start of each visible run; after it they stay faded at
+        # the last pose ("last seen"), until the next run
+        if pts.shape[0]:
+            rows_f: list[int] = []
+            rows_t: list[int] = []
+            alphas: list[int] = []
+            for s, e in pl.runs:
+                rows_f.append(int(pl.frames[s]))
+                rows_t.append(int(pl.stamps_ns[s]))
+                alphas.append(255)
+                last = int(pl.frames[e - 1])
+                if last + 1 < frames.count:
+                    rows_f.append(last + 1)
+                    rows_t.append(int(frames.stamps_ns[last + 1]))
+                    alphas.append(LAST_SEEN_ALPHA)
+            n_pts = int(pts.shape[0])
+            rgba = np.concatenate([np.tile(_rgba(color, al), (n_pts, 1)) for al in alphas])
+            rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
+            lg.columns(body, rf, rt, rr.Points3D.columns(
+                positions=np.tile(pts, (len(alphas), 1)), colors=rgba.astype(np.uint8),
+            ).partition([n_pts] * len(alphas)))
+            lg.columns(body, rf, rt, rr.Points3D.columns(
+                labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
+            lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
+                                                    show_labels=True))
+        strips = _strips(pl.centroid_path, pl.runs, keep)
+        if strips:
+            lg.static(paths.path(h, k), rr.LineStrips3D(
+                strips, colors=_rgba(color, 200), radii=rr.Radius.ui_points(1.2)))
+    return drawn
+
+
+def _evidence(lg: _Logger, a: Analysis, paths: Paths, frames: Frames,
+              colors: dict[str, RGB]) -> None:
+    ev = a.evidence
+    if ev is None or ev.stamps_ns.size == 0:
+        return
+    target = display_target(a)
+    fidx = frames.index(ev.stamps_ns)
+    groups: dict[str, dict[str, F64]] = {"probability": ev.probabilities, **ev.scores}
+    for group, per_h in groups.items():
+        for h, values in per_h.items():
+            y = np.asarray(values, dtype=np.float64)
+            ok = np.isfinite(y)
+            path = paths.series(group, h)
+            lg.columns(path, fidx[ok], ev.stamps_ns[ok], rr.Scalars.columns(scalars=y[ok]))
+            lg.static(path, rr.SeriesLines(
+                colors=_rgba(colors.get(h, (255, 255, 255))), names=h,
+                widths=3.0 if h == target else 1.5))
+    both = np.array([0, frames.count - 1], dtype=np.int64)
+    thr = paths.series("probability", "undecided_below")
+    lg.columns(thr, both, frames.stamps_ns[both],
+               rr.Scalars.columns(scalars=np.full(2, a.model.threshold)))
+    lg.static(thr, rr.SeriesLines(colors=_rgba((120, 120, 120)), names="undecided below",
+                                  widths=1.0))
+    j = settle_index(a)
+    if j is not None and target in ev.probabilities:
+        mark = paths.series("probability", "settles")
+        lg.columns(mark, fidx[j : j + 1], ev.stamps_ns[j : j + 1],
+                   rr.Scalars.columns(scalars=ev.probabilities[target][j : j + 1]))
+        lg.static(mark, rr.SeriesPoints(colors=_rgba((255, 60, 60)), names="verdict settles",
+                                        markers="circle", marker_sizes=6.0))
+
+
+def _bar(lg: _Logger, path: str, x: F64, y: F64, width: float, color: list[int]) -> bool:
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not np.any(ok):
+        return False
+    lg.static(path, rr.BarChart(y[ok].astype(np.float64), abscissa=x[ok].astype(np.float64),
+                                widths=np.full(int(ok.sum()), width, dtype=np.float32),
+                                color=color))
+    return True
+
+
+def _curve(lg: _Logger, path: str, curve: Curve, color: list[int]) -> float | None:
+    x = np.log10(curve.m_raw)
+    y = np.asarray(curve.value, dtype=np.float64)
+    width = float(np.median(np.diff(x))) if x.size > 1 else 0.1
+    if not _bar(lg, path, x, y, width, color):
+        return None
+    finite = y[np.isfinite(y)]
+    return float(finite.max()) if finite.size else None
+
+
+def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None,
+           height: float, width: float = 0.03) -> None:
+    for name, m, color in (("m_criterion", own_m, MARK_CRITERION),
+                           ("m_chosen", chosen_m, MARK_CHOSEN)):
+        if m is None or not np.isfinite(m) or m <= 0:
+            continue
+        _bar(lg, f"{base}/{name}", np.array([np.log10(m)]), np.array([height]), width,
+             _rgba(color))
+
+
+def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
+    for (h, k) in sorted(a.families):
+        ch = a.scales.get(h, {}).get(k)
+        chosen = ch.m if ch is not None else None
+        color = _rgba(colors.get(k, (255, 255, 255)), 220)
+        ind = a.criteria.get("independence")
+        p = ind.pairs.get((h, k)) if ind else None
+        if p is not None and p.curve is not None:
+            base = paths.curve_group(h, k, "independence_rv")
+            top = _curve(lg, f"{base}/curve", p.curve, color)
+            _marks(lg, base, p.m, chosen, 1.0 if top is None else max(top, 1.0))
+            paper = p.detail.get("paper_curve")
+            if isinstance(paper, Curve):
+                base = paths.curve_group(h, k, "independence_paper")
+                top = _curve(lg, f"{base}/curve", paper, color)
+                m_paper = p.detail.get("m_paper")
+                _marks(lg, base, m_paper if isinstance(m_paper, float) else None, chosen,
+                       3.0 if top is None else max(top, 1.0))
+        pl = a.criteria.get("planarity")
+        p = pl.pairs.get((h, k)) if pl else None
+        if p is not None and p.curve is not None:
+            base = paths.curve_group(h, k, "planarity")
+            top = _curve(lg, f"{base}/curve", p.curve, color)
+            lin = p.detail.get("linearity_curve")
+            if isinstance(lin, Curve):
+                _curve(lg, f"{base}/linearity", lin, _rgba(SECOND_SERIES, 50))
+            _marks(lg, base, p.m, chosen, 1.0 if top is None else max(top, 1.0))
+        hd = a.criteria.get("heading")
+        p = hd.pairs.get((h, k)) if hd else None
+        if p is not None and p.curve is not None:
+            base = paths.curve_group(h, k, "heading")
+            top = _curve(lg, f"{base}/curve", p.curve, color)
+            _marks(lg, base, p.m, chosen, 1.0 if top is None else top)
+        if p is not None and p.histogram is not None and p.histogram.counts.size:
+            base = paths.curve_group(h, k, "heading_histogram")
+            hist = p.histogram
+            centres = 0.5 * (hist.edges_log_m[1:] + hist.edges_log_m[:-1]) * LOG10E
+            width = float(np.median(np.diff(hist.edges_log_m))) * LOG10E
+            counts = np.asarray(hist.counts, dtype=np.float64)
+            if _bar(lg, f"{base}/curve", centres, counts, width, color):
+                peak = p.detail.get("peak_m")
+                _marks(lg, base, peak if isinstance(peak, float) else None, chosen,
+                       max(float(counts.max()), 1.0))
+        lg.doc(paths.pair_note(h, k), pair_note(a, h, k))
+
+
+def _properties(rec: rr.RecordingStream, a: Analysis) -> None:
+    v = a.verdict
+    name = PurePath(a.input).name or a.input
+    if v.decided:
+        title = f"bgrerun: {name}: background {v.background} ({v.confidence:.2f})"
+    else:
+        title = f"bgrerun: {name}: undecided (best guess {v.pick}, {v.confidence:.2f})"
+    rec.send_recording_name(title)
+    rec.send_property("bgrerun", rr.AnyValues(
+        background=v.background or "", decided=bool(v.decided),
+        confidence=float(v.confidence), pick=v.pick or "", method=v.method,
+        input=a.input, segments=list(a.recording.names),
+    ))
+
+
+def hypotheses_in_order(a: Analysis) -> list[str]:
+    """Hypotheses replayed: the displayed one first, then by probability."""
+    target = display_target(a)
+    order = list(a.hypotheses)
+    probs = a.verdict.probabilities
+    return sorted(order, key=lambda h: (h != target, -probs.get(h, 0.0), order.index(h)))
+
+
+def log_report(
+    analysis: Analysis,
+    rec: rr.RecordingStream,
+    *,
+    prefix: str = "",
+    max_draw_frames: int = 5000,
+    max_points: int = 20000,
+    extra_times: ExtraTimes = (),
+    properties: bool = True,
+) -> ReportStats:
+    """Log the whole report of ``analysis`` into ``rec``.
+
+    Parameters
+    ----------
+    analysis:
+        The scorer's result (with ``evidence`` for the plots over time).
+    rec:
+        An explicit recording stream (its sink set up by the caller).
+    prefix:
+        Entity path prefix of everything logged (e.g. ``bgrerun`` for the importer).
+    max_draw_frames:
+        Draw at most about this many frames per trajectory (decimation for display only).
+    max_points:
+        Draw at most this many points per replay.
+    extra_times:
+        Extra ``(timeline, kind, value)`` every temporal row is also logged at.
+    properties:
+        Also send the recording name and the verdict as recording properties.
+    """
+    started = time.perf_counter()
+    a = analysis
+    paths = Paths(prefix)
+    lg = _Logger(rec, extra_times)
+    frames = recording_frames(a, max_draw_frames)
+    colors = segment_colors(a)
+    scored = [s for s in a.recording.names if s in a.tracks]
+    sizes = {s: int(a.recording.segment(s).points.shape[0]) for s in scored}
+    budget = point_budget(sizes, max_points)
+    hyps = hypotheses_in_order(a)
+    target = hyps[0] if hyps else None
+    drawn_frames = int(frames.keep(np.arange(frames.count, dtype=np.int64)).sum())
+    fallbacks = tuple(
+        f"under {target}, {k} is drawn at the viewing-depth ratio of the two reconstructions "
+        "(its relative scale is unobservable)"
+        for k, ch in (a.scales.get(target, {}) if target else {}).items() if ch.m is None
+    )
+    drawing = Drawing(frames=frames.count, stride=frames.stride, drawn_frames=drawn_frames,
+                      points_total=sum(sizes.values()), points_drawn=sum(budget.values()),
+                      max_points=max_points, scale_fallbacks=fallbacks)
+    # what a person reads first goes first: a viewer shows the report while it streams in
+    if properties:
+        _properties(rec, a)
+    lg.doc(paths.summary, summary(a, frames, colors, drawing))
+    lg.doc(paths.table("planarity"), planarity_table(a))
+    lg.doc(paths.table("independence"), independence_table(a))
+    lg.doc(paths.table("scales"), scales_table(a))
+    _evidence(lg, a, paths, frames, colors)
+    drawn: set[int] = set()
+    for h in hyps:
+        lg.doc(paths.note(h), hypothesis_note(a, h))
+        drawn |= _replay(lg, a, h, paths, frames, colors, hypothesis_view(a, h), budget, scored)
+    _curves(lg, a, paths, colors)
+    return ReportStats(
+        entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,
+        stride=frames.stride, drawn_frames=len(drawn), points_total=drawing.points_total,
+        points_drawn=drawing.points_drawn, seconds=time.perf_counter() - started,
+    )

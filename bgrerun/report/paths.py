@@ -1,0 +1,94 @@
+"""Entity paths of the report, shared by the logging and the blueprint.
+
+::
+
+    {prefix}/summary                               TextDocument (markdown)
+    {prefix}/tables/{planarity,independence,scales} TextDocument
+    {prefix}/hypotheses/{h}                        ViewCoordinates (display: +z up)
+    {prefix}/hypotheses/{h}/note                   TextDocument
+    {prefix}/hypotheses/{h}/world                  Transform3D (static: h's frame levelled)
+    {prefix}/hypotheses/{h}/world/camera           Transform3D per frame, Pinhole
+    {prefix}/hypotheses/{h}/world/camera_path      LineStrips3D
+    {prefix}/hypotheses/{h}/world/segments/{k}/body  Transform3D per frame, Points3D
+    {prefix}/hypotheses/{h}/world/segments/{k}/path  LineStrips3D (centroid path)
+    {prefix}/evidence/{probability,<criterion>}/{h} Scalars on frame/time, SeriesLines
+    {prefix}/curves/{h}/{k}/{group}/{curve,m_*}    BarChart over log10 m (static)
+    {prefix}/curves/{h}/{k}/note                   TextDocument
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import rerun as rr
+
+#: The curve groups drawn per (hypothesis, object) pair, one view each; every group holds a
+#: ``curve`` (planarity also a faint ``linearity``) and the marks ``m_criterion`` (the
+#: criterion's own optimum) and ``m_chosen`` (the relative scale chosen for the replay).
+CURVE_GROUPS = ("independence_rv", "independence_paper", "planarity", "heading",
+                "heading_histogram")
+
+
+def part(name: str) -> str:
+    """One escaped entity path part."""
+    return str(rr.escape_entity_path_part(name))
+
+
+@dataclass(frozen=True, slots=True)
+class Paths:
+    """Every entity path of a report under ``prefix``."""
+
+    prefix: str = ""
+
+    @property
+    def root(self) -> str:
+        """``/prefix`` or ``""``."""
+        p = self.prefix.strip("/")
+        return f"/{p}" if p else ""
+
+    @property
+    def summary(self) -> str:
+        return f"{self.root}/summary"
+
+    def table(self, name: str) -> str:
+        return f"{self.root}/tables/{name}"
+
+    def hypothesis(self, h: str) -> str:
+        return f"{self.root}/hypotheses/{part(h)}"
+
+    def note(self, h: str) -> str:
+        return f"{self.hypothesis(h)}/note"
+
+    def world(self, h: str) -> str:
+        return f"{self.hypothesis(h)}/world"
+
+    def camera(self, h: str) -> str:
+        return f"{self.world(h)}/camera"
+
+    def camera_path(self, h: str) -> str:
+        return f"{self.world(h)}/camera_path"
+
+    def segment(self, h: str, k: str) -> str:
+        return f"{self.world(h)}/segments/{part(k)}"
+
+    def body(self, h: str, k: str) -> str:
+        return f"{self.segment(h, k)}/body"
+
+    def path(self, h: str, k: str) -> str:
+        return f"{self.segment(h, k)}/path"
+
+    @property
+    def evidence(self) -> str:
+        return f"{self.root}/evidence"
+
+    def series(self, group: str, h: str) -> str:
+        return f"{self.evidence}/{group}/{part(h)}"
+
+    def curves(self, h: str, k: str) -> str:
+        return f"{self.root}/curves/{part(h)}/{part(k)}"
+
+    def curve_group(self, h: str, k: str, group: str) -> str:
+        return f"{self.curves(h, k)}/{group}"
+
+    def pair_note(self, h: str, k: str) -> str:
+        return f"{self.curves(h, k)}/note"
