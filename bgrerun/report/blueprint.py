@@ -15,6 +15,8 @@ the end where the verdict is settled; the blueprint and selection panels start c
 
 from __future__ import annotations
 
+import math
+
 import rerun.blueprint as rrb
 
 from bgrerun.analysis import Analysis
@@ -44,15 +46,13 @@ def _replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DV
 
 
 def _grid_spacing(extent: float) -> float:
-    """A round grid spacing about a tenth of the scene."""
-    import math
-
+    """A round grid spacing, about a fifth of the scene's radius."""
     raw = max(extent / 5.0, 1e-9)
-    p = 10 ** math.floor(math.log10(raw))
+    p = 10.0 ** math.floor(math.log10(raw))
     for f in (1.0, 2.0, 5.0, 10.0):
         if raw <= f * p:
-            return f * p
-    return 10 * p
+            return float(f * p)
+    return float(10.0 * p)
 
 
 def _probability_view(a: Analysis, paths: Paths) -> rrb.TimeSeriesView:

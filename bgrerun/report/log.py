@@ -21,9 +21,9 @@ from bgrerun.analysis import Analysis
 from bgrerun.criteria.base import Curve
 from bgrerun.report.geometry import (
     CAMERA,
-    RGB,
     F64,
     I64,
+    RGB,
     Frames,
     Placement,
     View,
@@ -144,7 +144,7 @@ def _strips(path: F64, runs: I64, keep: np.ndarray) -> list[F64]:
     return out
 
 
-def _replay(lg: _Logger, a: Analysis, h: str, paths: Paths, frames: Frames,
+def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             colors: dict[str, RGB], view: View, budget: dict[str, int],
             segments: list[str]) -> set[int]:
     """One hypothesis' 3D replay; returns the drawn frame indices."""
@@ -163,7 +163,7 @@ def _replay(lg: _Logger, a: Analysis, h: str, paths: Paths, frames: Frames,
     size = 0.08 * view.extent
     lg.static(paths.camera(h), rr.Pinhole(
         focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
-        image_plane_distance=size, color=_rgba(CAMERA), line_width=rr.Radius.ui_points(1.5)))
+        image_plane_distance=size, color=_rgba(CAMERA), line_width=1.5))
     cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:
@@ -260,7 +260,7 @@ def _evidence(lg: _Logger, a: Analysis, paths: Paths, frames: Frames,
                                         markers="circle", marker_sizes=6.0))
 
 
-def _bar(lg: _Logger, path: str, x: F64, y: F64, width: float, color: list[int]) -> bool:
+def _bar(lg: _Logger, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
     ok = np.isfinite(x) & np.isfinite(y)
     if not np.any(ok):
         return False
@@ -274,20 +274,20 @@ def _curve(lg: _Logger, path: str, curve: Curve, color: list[int]) -> float | No
     x = np.log10(curve.m_raw)
     y = np.asarray(curve.value, dtype=np.float64)
     width = float(np.median(np.diff(x))) if x.size > 1 else 0.1
-    if not _bar(lg, path, x, y, width, color):
+    if not _bar(lg, path, x, y, width=width, color=color):
         return None
     finite = y[np.isfinite(y)]
     return float(finite.max()) if finite.size else None
 
 
-def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None,
+def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, *,
            height: float, width: float = 0.03) -> None:
     for name, m, color in (("m_criterion", own_m, MARK_CRITERION),
                            ("m_chosen", chosen_m, MARK_CHOSEN)):
         if m is None or not np.isfinite(m) or m <= 0:
             continue
-        _bar(lg, f"{base}/{name}", np.array([np.log10(m)]), np.array([height]), width,
-             _rgba(color))
+        _bar(lg, f"{base}/{name}", np.array([np.log10(m)]), np.array([height]), width=width,
+             color=_rgba(color))
 
 
 def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
@@ -300,14 +300,15 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> N
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "independence_rv")
             top = _curve(lg, f"{base}/curve", p.curve, color)
-            _marks(lg, base, p.m, chosen, 1.0 if top is None else max(top, 1.0))
+            _marks(lg, base, p.m, chosen,
+                   height=1.0 if top is None else max(top, 1.0))
             paper = p.detail.get("paper_curve")
             if isinstance(paper, Curve):
                 base = paths.curve_group(h, k, "independence_paper")
                 top = _curve(lg, f"{base}/curve", paper, color)
                 m_paper = p.detail.get("m_paper")
                 _marks(lg, base, m_paper if isinstance(m_paper, float) else None, chosen,
-                       3.0 if top is None else max(top, 1.0))
+                       height=3.0 if top is None else max(top, 1.0))
         pl = a.criteria.get("planarity")
         p = pl.pairs.get((h, k)) if pl else None
         if p is not None and p.curve is not None:
@@ -316,38 +317,41 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> N
             lin = p.detail.get("linearity_curve")
             if isinstance(lin, Curve):
                 _curve(lg, f"{base}/linearity", lin, _rgba(SECOND_SERIES, 50))
-            _marks(lg, base, p.m, chosen, 1.0 if top is None else max(top, 1.0))
+            _marks(lg, base, p.m, chosen,
+                   height=1.0 if top is None else max(top, 1.0))
         hd = a.criteria.get("heading")
         p = hd.pairs.get((h, k)) if hd else None
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "heading")
             top = _curve(lg, f"{base}/curve", p.curve, color)
-            _marks(lg, base, p.m, chosen, 1.0 if top is None else top)
+            _marks(lg, base, p.m, chosen,
+                   height=1.0 if top is None else top)
         if p is not None and p.histogram is not None and p.histogram.counts.size:
             base = paths.curve_group(h, k, "heading_histogram")
             hist = p.histogram
             centres = 0.5 * (hist.edges_log_m[1:] + hist.edges_log_m[:-1]) * LOG10E
             width = float(np.median(np.diff(hist.edges_log_m))) * LOG10E
             counts = np.asarray(hist.counts, dtype=np.float64)
-            if _bar(lg, f"{base}/curve", centres, counts, width, color):
+            if _bar(lg, f"{base}/curve", centres, counts, width=width, color=color):
                 peak = p.detail.get("peak_m")
                 _marks(lg, base, peak if isinstance(peak, float) else None, chosen,
-                       max(float(counts.max()), 1.0))
+                       height=max(float(counts.max()), 1.0))
         lg.doc(paths.pair_note(h, k), pair_note(a, h, k))
 
 
-def _properties(rec: rr.RecordingStream, a: Analysis) -> None:
+def _properties(rec: rr.RecordingStream, a: Analysis, *, name: bool) -> None:
     v = a.verdict
-    name = PurePath(a.input).name or a.input
+    file = PurePath(a.input).name or a.input
     if v.decided:
-        title = f"bgrerun: {name}: background {v.background} ({v.confidence:.2f})"
+        title = f"bgrerun: {file}: background {v.background} ({v.confidence:.2f})"
     else:
-        title = f"bgrerun: {name}: undecided (best guess {v.pick}, {v.confidence:.2f})"
-    rec.send_recording_name(title)
+        title = f"bgrerun: {file}: undecided (best guess {v.pick}, {v.confidence:.2f})"
+    if name:
+        rec.send_recording_name(title)
     rec.send_property("bgrerun", rr.AnyValues(
         background=v.background or "", decided=bool(v.decided),
         confidence=float(v.confidence), pick=v.pick or "", method=v.method,
-        input=a.input, segments=list(a.recording.names),
+        input=a.input, segments=list(a.recording.names), summary=title,
     ))
 
 
@@ -367,7 +371,7 @@ def log_report(
     max_draw_frames: int = 5000,
     max_points: int = 20000,
     extra_times: ExtraTimes = (),
-    properties: bool = True,
+    recording_name: bool = True,
 ) -> ReportStats:
     """Log the whole report of ``analysis`` into ``rec``.
 
@@ -385,8 +389,10 @@ def log_report(
         Draw at most this many points per replay.
     extra_times:
         Extra ``(timeline, kind, value)`` every temporal row is also logged at.
-    properties:
-        Also send the recording name and the verdict as recording properties.
+    recording_name:
+        Also name the recording after the verdict (the importer leaves the name of the
+        viewer's recording alone). The verdict is always sent as the recording property
+        ``bgrerun``.
     """
     started = time.perf_counter()
     a = analysis
@@ -409,8 +415,7 @@ def log_report(
                       points_total=sum(sizes.values()), points_drawn=sum(budget.values()),
                       max_points=max_points, scale_fallbacks=fallbacks)
     # what a person reads first goes first: a viewer shows the report while it streams in
-    if properties:
-        _properties(rec, a)
+    _properties(rec, a, name=recording_name)
     lg.doc(paths.summary, summary(a, frames, colors, drawing))
     lg.doc(paths.table("planarity"), planarity_table(a))
     lg.doc(paths.table("independence"), independence_table(a))
@@ -419,7 +424,8 @@ def log_report(
     drawn: set[int] = set()
     for h in hyps:
         lg.doc(paths.note(h), hypothesis_note(a, h))
-        drawn |= _replay(lg, a, h, paths, frames, colors, hypothesis_view(a, h), budget, scored)
+        drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
+                         view=hypothesis_view(a, h), budget=budget, segments=scored)
     _curves(lg, a, paths, colors)
     return ReportStats(
         entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,

@@ -81,8 +81,8 @@ def settle_sentence(a: Analysis, frames: Frames) -> str:
     j = settle_index(a)
     who = a.verdict.background or a.verdict.pick
     if j is None:
-        return (f"The combiner's favourite is not yet settled at the last evidence step: "
-                f"the verdict could still change with more frames.")
+        return ("The combiner's favourite is not yet settled at the last evidence step: "
+                "the verdict could still change with more frames.")
     f = int(frames.index(ev.stamps_ns[j : j + 1])[0])
     return (f"**{who}** leads from frame {f} on ({_seconds(frames, f):.1f} s into the "
             f"recording, after {int(ev.frames[j])} frames) and stays ahead to the end"
@@ -328,9 +328,9 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
     ch = a.scales.get(h, {}).get(k)
     lines = [f"## {k} seen from {h}", ""]
     if ch is not None:
-        lines.append(f"Chosen relative scale m = **{fmt(ch.m, 4) if ch.m is not None else '–'}**"
-                     f" ({ch.source}): the red bar in the plots; the white bar is each criterion's own "
-                     "optimum.")
+        m = fmt(ch.m, 4) if ch.m is not None else "–"
+        lines.append(f"Chosen relative scale m = **{m}** ({ch.source}): the red bar in the "
+                     "plots; the white bar is each criterion's own optimum.")
         lines.append("")
     lines.append("| criterion | value | its m | informative | why not |")
     lines.append("| --- | --- | --- | --- | --- |")

@@ -1,0 +1,231 @@
+"""``rerun-importer-bgrerun``: the analysis inside the Rerun viewer.
+
+The viewer runs every executable called ``rerun-importer-*`` on ``PATH`` for a file it does
+not read natively (ROS 1 ``.bag``, a ROS 2 bag directory, ``.db3``; never ``.mcap``, which
+goes to its built-in importer). This one analyses the recording and streams the report
+(:mod:`bgrerun.report`) as RRD to stdout, under the entity prefix ``bgrerun`` (joined to the
+viewer's ``--entity-path-prefix``), with its blueprint.
+
+Exit status:
+
+- 66 (``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``) at once, having read no more than
+  the first 16 bytes (or looked for ``metadata.yaml`` in a directory), for anything that is
+  not a ROS 1 bag, a ROS 2 bag directory or a ``.db3``; and, quietly (one stderr line), for a
+  bag that holds no analysable multi-body SfM recording (fewer than two segments, too few
+  common frames, degenerate poses): other importers may well show that bag, ours has
+  nothing to add;
+- 1 for a file that looked like a bag but cannot be read (damaged, truncated): one
+  ``bgrerun: error: ...`` line on stderr, so the viewer reports the failure;
+- 0 after the report was written.
+
+Nothing but the RRD stream is written to stdout; logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import os
+import sys
+import tempfile
+import time
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+#: "Not a file this importer handles": ``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``.
+INCOMPATIBLE = 66
+ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: Timelines the report owns, and Rerun's built-in ones: the viewer's extra time points on
+#: these are ignored (the SDK passes its ``log_time`` as a duration, which would clash).
+SKIP_TIMELINES = ("frame", "time", "log_time", "log_tick")
+#: Claims on a ROS 2 bag directory older than this are removed (seconds).
+CLAIM_MAX_AGE_S = 24 * 3600
+PREFIX = "bgrerun"
+
+
+def sniff(path: str | Path) -> str | None:
+    """What the file is, from its first 16 bytes (or ``metadata.yaml`` in a directory):
+    ``ros1bag``, ``ros2bag``, ``db3``, or ``None`` for anything else."""
+    p = Path(path)
+    try:
+        if p.is_dir():
+            return "ros2bag" if (p / "metadata.yaml").is_file() else None
+        if not p.is_file():
+            return None
+        if p.name == "metadata.yaml":
+            return "ros2bag"
+        with p.open("rb") as f:
+            head = f.read(16)
+    except OSError:
+        return None
+    if head.startswith(ROSBAG1_MAGIC):
+        return "ros1bag"
+    if head.startswith(SQLITE_MAGIC):
+        return "db3"
+    return None
+
+
+def _say(message: str) -> None:
+    print(f"bgrerun: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def _times(args: argparse.Namespace) -> list[tuple[str, Any, int]]:
+    """The viewer's extra time points as ``(timeline, kind, value)``; the current flags win
+    over the legacy ``--sequence``/``--time`` for the same timeline."""
+    out: list[tuple[str, Any, int]] = []
+    seen: set[str] = set()
+    specs = (
+        ("sequence", args.time_sequence or []),
+        ("duration", args.time_duration_nanos or []),
+        ("timestamp", args.time_timestamp_nanos or []),
+        ("sequence", args.sequence or []),
+        ("timestamp", args.time or []),
+    )
+    for kind, values in specs:
+        for spec in values:
+            name, sep, value = str(spec).partition("=")
+            if not sep or not name or name in seen or name in SKIP_TIMELINES:
+                continue
+            try:
+                v = int(value)
+            except ValueError:
+                continue
+            seen.add(name)
+            out.append((name, kind, v))
+    return out
+
+
+def bag_root(path: str | Path) -> Path | None:
+    """The ROS 2 bag directory ``path`` is, or is a file of (``metadata.yaml``, a ``.db3``
+    beside one); ``None`` otherwise."""
+    p = Path(path)
+    if p.is_dir():
+        return p
+    if p.name == "metadata.yaml" or (p.parent / "metadata.yaml").is_file():
+        return p.parent
+    return None
+
+
+def claim(root: Path, recording_id: str | None) -> bool:
+    """Whether this process is the one to analyse ``root`` for ``recording_id``.
+
+    Opening a ROS 2 bag directory, the viewer runs the importers on the directory and again
+    on every file in it (``metadata.yaml``, the ``.db3``), in parallel and with the same
+    recording id: the first to create the claim file analyses, the others exit 66.
+    Without a recording id every call analyses.
+    """
+    if not recording_id:
+        return True
+    base = Path(tempfile.gettempdir()) / "bgrerun-importer"
+    try:
+        base.mkdir(exist_ok=True)
+        now = time.time()
+        for old in base.iterdir():
+            with contextlib.suppress(OSError):
+                if now - old.stat().st_mtime > CLAIM_MAX_AGE_S:
+                    old.unlink()
+        key = hashlib.sha256(f"{recording_id}\0{root.resolve()}".encode()).hexdigest()[:32]
+        fd = os.open(base / key, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except FileExistsError:
+        return False
+    except OSError:
+        return True  # no writable temp dir: better twice than never
+    os.close(fd)
+    return True
+
+
+def run(
+    *,
+    path: str,
+    application_id: str | None = None,
+    recording_id: str | None = None,
+    opened_application_id: str | None = None,
+    opened_recording_id: str | None = None,
+    entity_path_prefix: str | None = None,
+    extra_times: Sequence[tuple[str, Any, int]] = (),
+) -> int:
+    """Analyse ``path`` and stream the report to stdout; the exit code (module docstring)."""
+    if sniff(path) is None:
+        return INCOMPATIBLE
+    root = bag_root(path)
+    if root is not None:
+        if not claim(root, recording_id or opened_recording_id):
+            return INCOMPATIBLE  # another call of this importer shows this bag
+        path = str(root)
+    # the heavy imports only once the file is ours: 66 comes back at once for the rest
+    with contextlib.redirect_stdout(sys.stderr):  # stray prints must not corrupt the stream
+        from bgrerun.errors import BgrerunError  # noqa: PLC0415
+        from readers.errors import ReaderError  # noqa: PLC0415
+
+        try:
+            from bgrerun.commands.analyze import analyze_path  # noqa: PLC0415
+
+            analysis = analyze_path(path, evidence=True)
+        except ReaderError as err:
+            _say(f"error: {err}")
+            return 1
+        except BgrerunError as err:
+            _say(f"{path}: nothing to show ({err})")
+            return INCOMPATIBLE
+        import rerun as rr  # noqa: PLC0415
+
+        from bgrerun.report import log_report, report_blueprint  # noqa: PLC0415
+
+        base = (entity_path_prefix or "").strip("/")
+        prefix = f"{base}/{PREFIX}" if base else PREFIX
+        app = application_id or opened_application_id or PREFIX
+        rid = recording_id or opened_recording_id or str(uuid.uuid4())
+        rec = rr.RecordingStream(app, recording_id=rid)
+        rec.stdout(default_blueprint=report_blueprint(analysis, prefix=prefix))
+        log_report(analysis, rec, prefix=prefix, extra_times=extra_times,
+                   recording_name=False)
+        rec.flush()
+        rec.disconnect()
+        _say(f"{path}: {analysis.summary_lines()[0]}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The viewer's importer arguments (unknown ones are ignored)."""
+    p = argparse.ArgumentParser(
+        prog="rerun-importer-bgrerun", allow_abbrev=False,
+        description="Rerun viewer importer: the bgrerun analysis of a ROS 1 bag, a ROS 2 bag "
+                    "directory or a .db3, streamed to stdout as RRD.",
+    )
+    p.add_argument("path")
+    p.add_argument("--application-id")
+    p.add_argument("--opened-application-id")
+    p.add_argument("--recording-id")
+    p.add_argument("--opened-recording-id")
+    p.add_argument("--entity-path-prefix")
+    p.add_argument("--time_sequence", action="append")
+    p.add_argument("--time_duration_nanos", action="append")
+    p.add_argument("--time_timestamp_nanos", action="append")
+    # legacy flags
+    p.add_argument("--sequence", action="append")
+    p.add_argument("--time", action="append")
+    p.add_argument("--static", action="store_true", help="ignored: the replay is per frame")
+    p.add_argument("--timeless", action="store_true", help="ignored (legacy --static)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script entry point."""
+    args, _unknown = build_parser().parse_known_args(argv)
+    return run(
+        path=args.path,
+        application_id=args.application_id,
+        recording_id=args.recording_id,
+        opened_application_id=args.opened_application_id,
+        opened_recording_id=args.opened_recording_id,
+        entity_path_prefix=args.entity_path_prefix,
+        extra_times=_times(args),
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
