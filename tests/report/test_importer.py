@@ -1,0 +1,213 @@
+"""``rerun-importer-bgrerun``: header sniffing and exit 66, and end to end through the real
+viewer (``rerun FILE --save out.rrd`` with the importer first on ``PATH``)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bgrerun import importer
+from bgrerun.report.paths import Paths
+from bgrerun.synth.generators import make_scene
+from readers.writers import write_recording
+
+from .conftest import REPO, RERUN, rrd_summary
+
+RRD_MAGIC = b"RRF2"
+
+
+@pytest.fixture(scope="module")
+def scene() -> Any:
+    return make_scene("street", rng=np.random.default_rng(5), noise="realistic", frames=150)
+
+
+@pytest.fixture(scope="module")
+def bags(scene: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("bags")
+    segs = scene.recording.segments
+    return {
+        "ros1": write_recording(d / "street.bag", segs, layout="ros1bag"),
+        "ros2": write_recording(d / "street_ros2", segs, layout="ros2bag-sqlite3"),
+        "mcap": write_recording(d / "street.mcap", segs, layout="mcap-ros2"),
+        "single": write_recording(d / "single.bag", segs[:1], layout="ros1bag"),
+    }
+
+
+@pytest.fixture(scope="module")
+def shim(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A directory holding an executable ``rerun-importer-bgrerun`` that runs this worktree's
+    importer (the shared editable install is left alone)."""
+    d = tmp_path_factory.mktemp("shim")
+    exe = d / "rerun-importer-bgrerun"
+    exe.write_text(f'#!/bin/sh\nPYTHONPATH="{REPO}" exec "{sys.executable}" '
+                   '-m bgrerun.importer "$@"\n')
+    exe.chmod(0o755)
+    return d
+
+
+def _viewer_save(shim: Path, target: Path, out: Path) -> subprocess.CompletedProcess[str]:
+    # only the shim and the system on PATH: no other importer of the same name is found
+    env = {**os.environ, "PATH": f"{shim}:/usr/bin:/bin"}
+    return subprocess.run([str(RERUN), str(target), "--save", str(out)], env=env,
+                          capture_output=True, text=True, timeout=180, check=False)
+
+
+def _run_importer(*args: str) -> subprocess.CompletedProcess[bytes]:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "bgrerun.importer", *args], env=env,
+                          capture_output=True, timeout=180, check=False)
+
+
+# ------------------------------------------------------------------ not ours: 66 at once
+
+
+class _Counting:
+    """Records how many bytes the importer reads from the file it sniffs."""
+
+    def __init__(self, f: Any, log: list[int]) -> None:
+        self.f, self.log = f, log
+
+    def read(self, n: int = -1) -> bytes:
+        data: bytes = self.f.read(n)
+        self.log.append(len(data))
+        return data
+
+    def __enter__(self) -> _Counting:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.f.close()
+
+
+@pytest.mark.parametrize("kind", ["text", "mcap", "empty_dir", "missing"])
+def test_not_a_bag_is_66_from_the_header(kind: str, bags: dict[str, Path], tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    if kind == "text":
+        target = tmp_path / "notes.bag"  # the extension does not matter, the bytes do
+        target.write_text("hello\n" * 100_000)
+    elif kind == "mcap":
+        target = bags["mcap"]
+    elif kind == "empty_dir":
+        target = tmp_path / "dir"
+        target.mkdir()
+    else:
+        target = tmp_path / "nothing.bag"
+    reads: list[int] = []
+    real_open = Path.open
+
+    def counting_open(self: Path, *a: Any, **k: Any) -> Any:
+        return _Counting(real_open(self, *a, **k), reads)
+
+    monkeypatch.setattr(Path, "open", counting_open)
+    assert importer.main([str(target), "--recording-id", "r", "--unknown", "x"]) == 66
+    assert sum(reads) <= 16
+
+
+def test_66_is_quick_and_imports_nothing_heavy(tmp_path: Path) -> None:
+    target = tmp_path / "notes.txt"
+    target.write_text("not a bag")
+    code = ("import sys, time; t = time.perf_counter(); from bgrerun.importer import main; "
+            f"rc = main([{str(target)!r}]); "
+            "print(rc, 'rerun' in sys.modules, 'numpy' in sys.modules, time.perf_counter() - t)")
+    res = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(REPO)},
+                         capture_output=True, text=True, timeout=60, check=True)
+    rc, has_rerun, has_numpy, seconds = res.stdout.split()
+    assert (rc, has_rerun, has_numpy) == ("66", "False", "False")
+    assert float(seconds) < 1.0
+
+
+def test_sniff() -> None:
+    assert importer.SQLITE_MAGIC.startswith(b"SQLite")
+    assert importer.ROSBAG1_MAGIC == b"#ROSBAG V2.0\n"
+
+
+def test_bag_without_segments_is_66_quietly(bags: dict[str, Path]) -> None:
+    res = _run_importer(str(bags["single"]), "--recording-id", uuid.uuid4().hex)
+    assert res.returncode == 66
+    assert res.stdout == b""
+    assert len(res.stderr.decode().strip().splitlines()) == 1
+
+
+def test_damaged_bag_is_one_error_line(bags: dict[str, Path], tmp_path: Path) -> None:
+    data = bags["ros1"].read_bytes()
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(data[: len(data) // 3])
+    res = _run_importer(str(broken))
+    assert res.returncode not in (0, 66)
+    assert res.stdout == b""
+    lines = res.stderr.decode().strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith("bgrerun: error:")
+
+
+# ------------------------------------------------------------------ ours: RRD on stdout
+
+
+def test_stdout_is_only_rrd(bags: dict[str, Path], tmp_path: Path) -> None:
+    res = _run_importer(str(bags["ros1"]), "--application-id", "app", "--recording-id", "rid",
+                        "--entity-path-prefix", "/outer", "--time_sequence", "sim=42",
+                        "--time_duration_nanos", "log_time=5", "--sequence", "sim=7",
+                        "--some-future-flag", "--static")
+    assert res.returncode == 0, res.stderr.decode()
+    assert res.stdout.startswith(RRD_MAGIC)
+    out = tmp_path / "stdout.rrd"
+    out.write_bytes(res.stdout)
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(out)], capture_output=True,
+                            timeout=120, check=False)
+    assert verify.returncode == 0, verify.stderr
+    from rerun.chunk import RrdReader
+
+    rec = RrdReader(out).recordings()
+    assert [(r.application_id, r.recording_id) for r in rec] == [("app", "rid")]
+    s = rrd_summary(out)
+    paths = Paths("outer/bgrerun")
+    assert paths.summary in s
+    assert all(e.startswith(("/outer/bgrerun/", "/__properties")) for e in s)
+    cam = next(v for e, v in s.items() if e.endswith("/world/camera"))
+    assert cam.timelines == {"frame", "time", "sim"}  # sim from --time_sequence, log_time skipped
+
+
+def test_ros1_bag_through_the_viewer(bags: dict[str, Path], shim: Path, tmp_path: Path) -> None:
+    out = tmp_path / "bag.rrd"
+    res = _viewer_save(shim, bags["ros1"], out)
+    assert res.returncode == 0, res.stderr[-2000:]
+    s = rrd_summary(out)
+    paths = Paths("bgrerun")
+    assert paths.summary in s
+    hyps = {e.split("/")[3] for e in s if e.startswith("/bgrerun/hypotheses/")}
+    assert len(hyps) >= 2
+    for h in hyps:
+        assert paths.camera(h) in s
+    from rerun.chunk import RrdReader
+
+    assert len(RrdReader(out).blueprints()) >= 1
+
+
+def test_ros2_bag_dir_through_the_viewer_once(bags: dict[str, Path], shim: Path,
+                                              tmp_path: Path, scene: Any) -> None:
+    """The viewer runs importers on the directory and on each file in it; the analysis must
+    appear once."""
+    out = tmp_path / "dir.rrd"
+    started = time.perf_counter()
+    res = _viewer_save(shim, bags["ros2"], out)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert time.perf_counter() - started < 120
+    s = rrd_summary(out)
+    paths = Paths("bgrerun")
+    assert paths.summary in s
+    assert s[paths.summary].rows["TextDocument:text"] == 1
+    cams = [e for e in s if e.startswith("/bgrerun/hypotheses/") and e.endswith("/world/camera")]
+    assert cams
+    for e in cams:
+        h = e.split("/")[3]
+        seg = next(x for x in scene.recording.segments if x.name == h)
+        # at most one pose per recorded sample of h: not analysed three times over
+        assert s[e].rows["Transform3D:translation"] <= seg.frames
