@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import rerun as rr
 import rerun.blueprint as rrb
 
 from bgrerun.analysis import Analysis
@@ -55,10 +56,18 @@ def _grid_spacing(extent: float) -> float:
     return float(10.0 * p)
 
 
+def _whole_x() -> rrb.TimeAxis:
+    """The whole recording on the x axis (when following, the viewer's default is a window
+    around the cursor, which hides a long recording's evidence)."""
+    return rrb.TimeAxis(view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                end=rrb.TimeRangeBoundary.infinite()))
+
+
 def _probability_view(a: Analysis, paths: Paths) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(
         origin=f"{paths.evidence}/probability",
         name="Probability of each background hypothesis (frames seen so far)",
+        axis_x=_whole_x(),
         axis_y=rrb.ScalarAxis(range=(0.0, 1.0), zoom_lock=True),
         plot_legend=rrb.PlotLegend(corner="LeftTop"),
     )
@@ -68,7 +77,7 @@ def _criterion_views(a: Analysis, paths: Paths) -> list[rrb.TimeSeriesView]:
     names = list(a.evidence.scores) if a.evidence is not None else list(a.criteria)
     return [
         rrb.TimeSeriesView(origin=f"{paths.evidence}/{c}", name=EVIDENCE_TITLES.get(c, c),
-                           plot_legend=rrb.PlotLegend(corner="RightTop"))
+                           axis_x=_whole_x(), plot_legend=rrb.PlotLegend(corner="RightTop"))
         for c in names
     ]
 
