@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import rerun as rr
 
+from bgrerun.errors import ReportError
 from bgrerun.report.blueprint import report_blueprint
 from bgrerun.report.log import ExtraTimes, ReportStats, log_report
 
@@ -41,9 +42,13 @@ def write_rrd(
 ) -> Path:
     """Write the report to ``path`` (through a temporary file beside it, then renamed).
 
-    Returns the path written. Raises ``OSError`` when the directory is not writable.
+    Returns the path written. Raises :class:`~bgrerun.errors.ReportError` when it cannot be
+    written (the CLI prints it as one line).
     """
     target = Path(path)
+    if not target.parent.is_dir():
+        msg = f"cannot write {target}: no directory {target.parent}"
+        raise ReportError(msg)
     tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")
     rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
     try:
@@ -52,9 +57,13 @@ def write_rrd(
         rec.flush()
         rec.disconnect()
         if not tmp.exists():
-            msg = f"rerun wrote no file at {tmp}"
-            raise OSError(msg)
-        tmp.replace(target)
+            msg = f"cannot write {target}: rerun wrote no file"
+            raise ReportError(msg)
+        try:
+            tmp.replace(target)
+        except OSError as err:
+            msg = f"cannot write {target}: {err.strerror or err}"
+            raise ReportError(msg) from err
     finally:
         with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)

@@ -21,7 +21,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from bgrerun.analysis import Analysis
-from bgrerun.report.geometry import display_target, hypothesis_view
+from bgrerun.report.geometry import (
+    display_target,
+    hypothesis_view,
+    recording_frames,
+    trail_window,
+)
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.paths import Paths
 
@@ -34,8 +39,21 @@ EVIDENCE_TITLES = {
 }
 
 
+def _trail_range(a: Analysis) -> rrb.VisibleTimeRanges:
+    n, seconds = trail_window(recording_frames(a, 1))
+    return rrb.VisibleTimeRanges([
+        rrb.VisibleTimeRange("frame", start=rrb.TimeRangeBoundary.cursor_relative(seq=-n),
+                             end=rrb.TimeRangeBoundary.cursor_relative()),
+        rrb.VisibleTimeRange("time", start=rrb.TimeRangeBoundary.cursor_relative(
+            seconds=-seconds), end=rrb.TimeRangeBoundary.cursor_relative()),
+    ])
+
+
 def _replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DView:
     v = hypothesis_view(a, h)
+    trail = _trail_range(a)
+    trails = [paths.trail(h, "camera")] + [paths.trail(h, k) for k in a.recording.names
+                                           if k != h and k in a.tracks]
     return rrb.Spatial3DView(
         origin=paths.hypothesis(h),
         contents=[f"{paths.world(h)}/**"],
@@ -43,6 +61,7 @@ def _replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DV
         eye_controls=rrb.EyeControls3D(position=v.eye.tolist(), look_target=[0.0, 0.0, 0.0],
                                        eye_up=[0.0, 0.0, 1.0]),
         line_grid=rrb.LineGrid3D(visible=True, spacing=_grid_spacing(v.extent)),
+        overrides=dict.fromkeys(trails, trail),
     )
 
 

@@ -291,3 +291,16 @@ def settle_index(analysis: Analysis) -> int | None:
         return None
     bad = np.flatnonzero(~ok)
     return int(bad[-1] + 1) if bad.size else 0
+
+
+#: Length of the recent trail drawn behind the camera and every object, seconds.
+TRAIL_SECONDS = 5.0
+
+
+def trail_window(frames: Frames) -> tuple[int, float]:
+    """The trail's length in frames (for the ``frame`` timeline) and seconds (``time``)."""
+    if frames.count < 2:
+        return 1, TRAIL_SECONDS
+    period = float(np.median(np.diff(frames.stamps_ns))) * 1e-9
+    n = round(TRAIL_SECONDS / period) if period > 0 else 50
+    return max(5, min(int(n), frames.count)), TRAIL_SECONDS

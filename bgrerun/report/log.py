@@ -56,6 +56,8 @@ LOG10E = float(np.log10(np.e))
 MARK_CRITERION: RGB = (255, 255, 255)
 MARK_CHOSEN: RGB = (255, 60, 60)
 SECOND_SERIES: RGB = (255, 255, 255)
+#: Opacity of the whole paths (the recent trail is opaque).
+PATH_ALPHA = 110
 #: Opacity of a segment's points after it was last tracked.
 LAST_SEEN_ALPHA = 110
 
@@ -144,6 +146,26 @@ def _strips(path: F64, runs: I64, keep: np.ndarray) -> list[F64]:
     return out
 
 
+def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, runs: I64,
+           keep: np.ndarray, color: list[int], radius: float) -> None:
+    """The path as one short segment per drawn frame, so that a visible time range on the
+    entity (the blueprint's) draws the recent trail behind a moving segment."""
+    seg_from: list[int] = []
+    seg_to: list[int] = []
+    for s, e in runs:
+        sel = np.flatnonzero(keep[s:e]) + s
+        seg_from.extend(sel[:-1].tolist())
+        seg_to.extend(sel[1:].tolist())
+    if not seg_to:
+        return
+    i, j = np.asarray(seg_from), np.asarray(seg_to)
+    pts = np.stack([path[i], path[j]], axis=1).reshape(-1, 3)
+    lg.columns(entity, frames[j], stamps_ns[j], rr.LineStrips3D.columns(
+        strips=pts.reshape(-1, 2, 3).tolist()))
+    lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
+                                                  radii=rr.Radius.ui_points(radius)))
+
+
 def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             colors: dict[str, RGB], view: View, budget: dict[str, int],
             segments: list[str]) -> set[int]:
@@ -168,7 +190,9 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:
         lg.static(paths.camera_path(h), rr.LineStrips3D(
-            cam_strips, colors=_rgba(CAMERA, 150), radii=rr.Radius.ui_points(1.0)))
+            cam_strips, colors=_rgba(CAMERA, PATH_ALPHA), radii=rr.Radius.ui_points(0.8)))
+        _trail(lg, paths.trail(h, "camera"), centre, frames=fidx, stamps_ns=stamps,
+               runs=cam_runs, keep=keep, color=_rgba(CAMERA), radius=1.5)
     # every segment
     for k in segments:
         seg = a.recording.segment(k)
@@ -224,7 +248,10 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
         strips = _strips(pl.centroid_path, pl.runs, keep)
         if strips:
             lg.static(paths.path(h, k), rr.LineStrips3D(
-                strips, colors=_rgba(color, 200), radii=rr.Radius.ui_points(1.2)))
+                strips, colors=_rgba(color, PATH_ALPHA), radii=rr.Radius.ui_points(1.0)))
+            _trail(lg, paths.trail(h, k), pl.centroid_path, frames=pl.frames,
+                   stamps_ns=pl.stamps_ns, runs=pl.runs, keep=keep, color=_rgba(color),
+                   radius=2.0)
     return drawn
 
 

@@ -10,7 +10,9 @@
     {prefix}/hypotheses/{h}/world/camera           Transform3D per frame, Pinhole
     {prefix}/hypotheses/{h}/world/camera_path      LineStrips3D
     {prefix}/hypotheses/{h}/world/segments/{k}/body  Transform3D per frame, Points3D
+    {prefix}/hypotheses/{h}/world/camera_trail     LineStrips3D per frame (recent trail)
     {prefix}/hypotheses/{h}/world/segments/{k}/path  LineStrips3D (centroid path)
+    {prefix}/hypotheses/{h}/world/segments/{k}/trail LineStrips3D per frame (recent trail)
     {prefix}/evidence/{probability,<criterion>}/{h} Scalars on frame/time, SeriesLines
     {prefix}/curves/{h}/{k}/{group}/{curve,m_*}    BarChart over log10 m (static)
     {prefix}/curves/{h}/{k}/note                   TextDocument
@@ -76,6 +78,12 @@ class Paths:
 
     def path(self, h: str, k: str) -> str:
         return f"{self.segment(h, k)}/path"
+
+    def trail(self, h: str, k: str) -> str:
+        """The recent path of segment ``k`` (``"camera"``: of the camera)."""
+        if k == "camera":
+            return f"{self.world(h)}/camera_trail"
+        return f"{self.segment(h, k)}/trail"
 
     @property
     def evidence(self) -> str:

@@ -63,6 +63,7 @@ def test_every_hypothesis_replays_every_segment(demo: Analysis, demo_rrd: Path) 
         # not decimated: one pose per kept sample of h
         assert cam.rows["Transform3D:translation"] == demo.tracks[h].frames
         assert "LineStrips3D:strips" in s[paths.camera_path(h)].components
+        assert s[paths.trail(h, "camera")].rows["LineStrips3D:strips"] == demo.tracks[h].frames - 1
         assert "ViewCoordinates:xyz" in s[paths.hypothesis(h)].components
         assert "TextDocument:text" in s[paths.note(h)].components
         for k in scored:
@@ -75,6 +76,10 @@ def test_every_hypothesis_replays_every_segment(demo: Analysis, demo_rrd: Path) 
             assert body.rows["Transform3D:translation"] == stamps.shape[0]
             assert body.rows["Transform3D:scale"] == stamps.shape[0]
             assert "LineStrips3D:strips" in s[paths.path(h, k)].components
+            trail = s[paths.trail(h, k)]
+            assert trail.timelines == {"frame", "time"}
+            assert trail.rows["LineStrips3D:strips"] == stamps.shape[0] - sum(
+                1 for _ in placement(demo, h, k, recording_frames(demo, 5000)).runs)
 
 
 def test_points_appear_and_fade(demo: Analysis, demo_rrd: Path) -> None:
@@ -233,6 +238,10 @@ def test_blueprint_opens_on_the_verdict(demo: Analysis) -> None:
     assert "TextDocumentView" in kinds
     assert str(first[0].origin) == Paths().hypothesis(str(demo.verdict.background))
     assert bp.time_panel is not None
+    # the recent trails are the only entities drawn over a time range
+    overrides = first[0].visualizer_overrides
+    assert overrides
+    assert all(p.endswith(("/trail", "/camera_trail")) for p in overrides)
 
 
 def test_colours_are_stable_and_distinct(demo: Analysis) -> None:
@@ -350,3 +359,11 @@ def _views(node: Any) -> list[Any]:
     for child in getattr(node, "contents", []) or []:
         out.extend(_views(child))
     return out
+
+
+def test_unwritable_target_is_a_report_error(demo: Analysis, tmp_path: Path) -> None:
+    from bgrerun.errors import ReportError
+
+    with pytest.raises(ReportError, match="cannot write"):
+        write_rrd(demo, tmp_path / "missing" / "r.rrd")
+    assert list(tmp_path.iterdir()) == []
