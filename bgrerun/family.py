@@ -243,7 +243,7 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
     The window spans about ``window_s`` seconds (an odd number of frames, at least 5).
     Frames are split into runs at gaps longer than five median periods (a few dropped
     frames inside a run are ignored); runs shorter than five frames get no derivative, and
-    a quarter window at each end of a run is marked invalid. Returns the derivative
+    half a window at each end of a run is marked invalid. Returns the derivative
     ``(M, D)`` and a validity mask ``(M,)``.
     """
     m = x.shape[0]
@@ -266,8 +266,9 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
         order = min(SG_ORDER, w - 2)
         out[s:e] = convolve1d(x[s:e], _sg_kernel(w, period, order), axis=0, mode="nearest")
         valid[s:e] = True
-        valid[s : s + w // 4] = False
-        valid[e - w // 4 : e] = False
+        # within half a window of a run's end the padding biases the fit
+        valid[s : s + w // 2] = False
+        valid[e - w // 2 : e] = False
     return out, valid
 
 

@@ -106,28 +106,46 @@ def _aggregate(
     }
 
 
-def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
+def choose_scale(per_criterion: dict[str, PairScore], *, planarity_informative: bool = True
+                 ) -> ScaleChoice:
     """The relative scale of one object under one hypothesis, from the criteria's picks.
 
-    Preference: heading when the object complies (low residual, turning, a clear
-    histogram peak), then planarity when its path is planar and not a line, then
-    independence; a criterion whose optimum lies on the edge of the range is skipped.
+    In order of preference:
+
+    1. heading, when the object complies (residual below 0.02), turns, and the histogram
+       has at least 20 candidates;
+    2. planarity, when the scene's planarity is informative and the object's path is
+       planar (below 0.01) at a deep dip of the curve (rising five-fold on both sides: a
+       ground object under a level camera is planar at every scale);
+    3. heading below 0.02 even without turns or candidates (a body driving straight still
+       fixes ``m`` when the camera does not move parallel to it);
+    4. independence, at a real dip of the velocity correlation;
+    5. planarity at any dip, then heading below 0.05;
+    6. the independence minimum on the edge of the range (said so).
     """
     hd = per_criterion.get("heading")
-    if (hd is not None and hd.m is not None and hd.informative and np.isfinite(hd.value)
-            and hd.value < 0.02 and hd.detail.get("samples", 0) >= 20):
-        return ScaleChoice(m=hd.m, source="heading")
     pl = per_criterion.get("planarity")
-    if (pl is not None and pl.m is not None and pl.informative and np.isfinite(pl.value)
-            and pl.value < 0.01):
-        return ScaleChoice(m=pl.m, source="planarity")
     ind = per_criterion.get("independence")
-    if ind is not None and ind.m is not None and ind.informative:
+
+    def ok(p: PairScore | None) -> bool:
+        return p is not None and p.m is not None and np.isfinite(p.value)
+
+    if (ok(hd) and hd is not None and hd.informative and hd.value < 0.02
+            and hd.detail.get("samples", 0) >= 20):
+        return ScaleChoice(m=hd.m, source="heading")
+    if (ok(pl) and pl is not None and planarity_informative and pl.informative
+            and pl.value < 0.01 and pl.detail.get("dip_ratio", 1.0) >= 5.0):
+        return ScaleChoice(m=pl.m, source="planarity")
+    if ok(hd) and hd is not None and hd.value < 0.02:
+        return ScaleChoice(m=hd.m, source="heading (few turns)")
+    if ok(ind) and ind is not None and ind.informative:
         return ScaleChoice(m=ind.m, source="independence")
-    for name in ("heading", "planarity", "independence"):
-        p = per_criterion.get(name)
-        if p is not None and p.m is not None and np.isfinite(p.value):
-            return ScaleChoice(m=p.m, source=f"{name} (on the edge of the range)")
+    if ok(pl) and pl is not None and pl.informative:
+        return ScaleChoice(m=pl.m, source="planarity (weak)")
+    if ok(hd) and hd is not None and hd.value < 0.05:
+        return ScaleChoice(m=hd.m, source="heading (weak)")
+    if ok(ind) and ind is not None:
+        return ScaleChoice(m=ind.m, source="independence (on the edge of the range)")
     return ScaleChoice(m=None, source="unobservable")
 
 
@@ -300,7 +318,10 @@ def analyze(
                 if h in bodies.static:
                     own[k] = ScaleChoice(m=None, source="unobservable (static camera)")
                 else:
-                    own[k] = choose_scale({c: pairs[c][(h, k)] for c in CRITERIA})
+                    own[k] = choose_scale(
+                        {c: pairs[c][(h, k)] for c in CRITERIA},
+                        planarity_informative=criteria["planarity"].informative,
+                    )
         scales[h] = own
     for h in hypotheses:
         scales.setdefault(h, {})

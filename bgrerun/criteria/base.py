@@ -155,7 +155,7 @@ def bounded_refine(
     floor: float,
     span: int = 1,
     min_ratio: float = 1.5,
-) -> tuple[float, float, bool]:
+) -> tuple[float, float, bool, float]:
     """Refine the deepest dip of a curve over ``log m`` with bounded Brent.
 
     Parameters
@@ -173,22 +173,24 @@ def bounded_refine(
 
     Returns
     -------
-    (log_m, value, on_bound):
+    (log_m, value, on_bound, ratio):
         The refined minimiser and its value; when the curve has no dip, its global minimum
         (often on an end of the range) with ``on_bound`` true: the criterion then says
-        nothing about ``m``.
+        nothing about ``m``. ``ratio`` is the dip's prominence (see :func:`dips`; 1 when
+        there is no dip).
     """
     finite = np.isfinite(values)
     if not np.any(finite):
-        return float(grid[len(grid) // 2]), float("inf"), True
+        return float(grid[len(grid) // 2]), float("inf"), True, 1.0
     v = np.where(finite, values, np.inf)
     found = dips(v, floor=floor, min_ratio=min_ratio)
     if found:
-        i = min((j for j, _ in found), key=lambda j: v[j])
+        i, ratio = min(found, key=lambda jr: v[jr[0]])
         on_bound = False
     else:
         i = int(np.argmin(v))
         on_bound = True
+        ratio = 1.0
     lo = grid[max(i - span, 0)]
     hi = grid[min(i + span, len(grid) - 1)]
     best_x, best_v = float(grid[i]), float(v[i])
@@ -197,7 +199,7 @@ def bounded_refine(
                               options={"xatol": 1e-4})
         if np.isfinite(res.fun) and res.fun < best_v:
             best_x, best_v = float(res.x), float(res.fun)
-    return best_x, best_v, on_bound
+    return best_x, best_v, on_bound, ratio
 
 
 def margin_of(scores: dict[str, float], *, floor: float) -> tuple[str | None, float]:

@@ -72,7 +72,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_rv(lm: float) -> float:
         return float(_rv_curve(saa, sab, sbb, np.array([lm]))[0])
 
-    lm, val, on_bound = bounded_refine(f_rv, grid, rv, floor=FLOOR)
+    lm, val, on_bound, ratio = bounded_refine(f_rv, grid, rv, floor=FLOOR)
     # the paper's measure on positions
     tc = fam.t - fam.t.mean(axis=0)
     uc = fam.u - fam.u.mean(axis=0)
@@ -85,7 +85,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_paper(lmp: float) -> float:
         return float(_paper_curve(ctt, ctu, cuu, np.array([lmp]))[0])
 
-    lmp, valp, bound_p = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR)
+    lmp, valp, bound_p, _ = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR)
     if on_bound:
         reasons.append("velocity correlation is lowest on the edge of the scale range")
     return PairScore(
@@ -96,6 +96,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
         curve=Curve(log_m=grid, value=rv, to_raw=fam.to_raw),
         detail={
             "rv": val,
+            "dip_ratio": ratio,
             "paper": valp,
             "m_paper": float(np.exp(lmp) * fam.to_raw),
             "paper_on_bound": bound_p,

@@ -42,7 +42,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f(lm: float) -> float:
         return float(effective_rank(scatter(ctt, ctu, cuu, np.array([lm])))[0])
 
-    lm, pos_rank, on_bound = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
+    lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
     wo = fam.omega_o[fam.omega_ok]
     if wo.shape[0] >= 5:
         rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])

@@ -58,7 +58,7 @@ def test_derivative_of_a_sine_and_gaps() -> None:
     x = np.column_stack([np.sin(t), np.cos(0.5 * t)])
     d, ok = derivative(x, stamps, window_s=1.0)
     want = np.column_stack([np.cos(t), -0.5 * np.sin(0.5 * t)])
-    assert ok.sum() > 550
+    assert ok.sum() >= 600 - 21
     np.testing.assert_allclose(d[ok], want[ok], atol=0.05)
     # a long gap splits the runs: no velocity across it
     keep = np.r_[0:200, 400:600]
