@@ -190,7 +190,7 @@ def reconstruct(
     *,
     background: str,
     rng: np.random.Generator,
-    noise: NoiseModel | None = None,
+    noise: NoiseModel | str | None = None,
     point_counts: dict[str, int] | None = None,
     co_moving: tuple[tuple[str, ...], ...] = (),
     scale_range: tuple[float, float] = (0.05, 20.0),
@@ -214,7 +214,7 @@ def reconstruct(
     rng:
         Seeded generator; the only source of randomness.
     noise:
-        Noise model (default: none).
+        Noise model or a tier name of :data:`NOISE_TIERS` (default: none).
     point_counts:
         Per body, how many points its reconstruction keeps (default: all of ``points_body``).
     co_moving:
@@ -228,7 +228,7 @@ def reconstruct(
     -------
     Scene
     """
-    nm = noise or NoiseModel()
+    nm = NOISE_TIERS[noise] if isinstance(noise, str) else (noise or NoiseModel())
     stamps = camera.stamps_ns
     n = stamps.shape[0]
     r_cam = Rotation.from_quat(camera.quat_xyzw)
