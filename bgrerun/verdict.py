@@ -198,6 +198,9 @@ def combine(
     if not informative:
         reasons.append("no criterion is informative in this scene")
         decided = False
+    elif not agree:
+        reasons.append(f"no informative criterion picks {pick}: the criteria disagree")
+        decided = False
     elif conf < model.threshold:
         reasons.append(f"confidence {conf:.2f} is below the decision threshold "
                        f"{model.threshold:.2f}")

@@ -37,6 +37,8 @@ FLOOR = 0.005
 MIN_PAIR_ANGLE_DEG = 7.0
 #: The body must turn at least this much over the common frames for heading to tell.
 MIN_TURN_DEG = 15.0
+#: Bodies rotating faster than this (RMS, degrees per second) have no heading.
+MAX_SPIN_DEG_S = 90.0
 #: Frames used for the residual curve over the grid (the refinement uses all).
 CURVE_FRAMES = 500
 #: Frames used at all (uniform subsample of longer pairs).
@@ -225,6 +227,13 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     if turn < MIN_TURN_DEG:
         reasons.append(f"the object turns by only {turn:.0f} degrees")
         informative = False
+    ok_w = fam.omega_o[fam.omega_ok]
+    spin = float(np.rad2deg(np.sqrt(np.mean(np.sum(ok_w * ok_w, axis=1))))) if ok_w.size else 0.0
+    if spin > MAX_SPIN_DEG_S:
+        # a spinning body has no frontal axis; seen from it, anything moves along
+        # omega x r, which looks like a steady heading
+        reasons.append(f"the object spins at {spin:.0f} deg/s: no heading")
+        informative = False
     if cand.size < 20:
         reasons.append("fewer than 20 two-frame candidates")
     edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH) + np.log(fam.to_raw)
@@ -239,18 +248,22 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                             samples=int(cand.size), attempts=attempts),
         detail={"residual": val, "peak_mass": mass, "spread": spread,
                 "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
-                "samples": int(cand.size), "turn_deg": turn,
+                "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
+                "spinning": spin > MAX_SPIN_DEG_S,
                 "lever_arm": float(np.linalg.norm(lever)),
                 "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
     )
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
-    """Per hypothesis: the mean heading residual over its segments."""
+    """Per hypothesis: the mean heading residual over its segments (spinning ones left out)."""
     scores: dict[str, float] = {}
     best_obj: dict[str, float] = {}
     for h in hypotheses:
-        own = [p.value for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        # a spinning segment has no heading: its pair says nothing (and a hypothesis under
+        # which everything spins gets no heading support at all)
+        own = [p.value for (hh, _), p in pairs.items()
+               if hh == h and np.isfinite(p.value) and not p.detail.get("spinning", False)]
         scores[h] = float(np.mean(own)) if own else float("nan")
         best_obj[h] = float(np.min(own)) if own else float("nan")
     best, margin = margin_of(scores, floor=FLOOR)

@@ -90,7 +90,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f(lm: float) -> float:
         return float(_nonplanarity(scatter(ctt, ctu, cuu, np.array([lm])))[0][0])
 
-    lm, val, on_bound, ratio = bounded_refine(f, grid, ratio, floor=DIP_FLOOR)
+    lm, val, on_bound, dip = bounded_refine(f, grid, ratio, floor=DIP_FLOOR)
     lm0 = svd_init(ctt, ctu, cuu)
     step = float(grid[1] - grid[0])
     if lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
@@ -116,7 +116,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
         reasons=tuple(reasons),
         curve=Curve(log_m=grid, value=ratio, to_raw=fam.to_raw),
         detail={"nonplanarity": val, "normal": normal.tolist(), "linearity": lin,
-                "dip_ratio": ratio,
+                "dip_ratio": dip,
                 "svd_init_m": None if lm0 is None else float(np.exp(lm0) * fam.to_raw),
                 "linearity_curve": Curve(log_m=grid, value=linearity, to_raw=fam.to_raw)},
     )
