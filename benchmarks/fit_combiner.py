@@ -14,6 +14,7 @@ the validation scenes of the realistic tier are decided wrongly.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -71,7 +72,10 @@ def fit(rows: list[tuple[str, int, np.ndarray, int]], *, l2: float) -> np.ndarra
     return np.asarray(res.x)
 
 
-def evaluate(rows: list[tuple[str, int, np.ndarray, int]], w: np.ndarray) -> list[tuple[str, float, bool]]:
+Row = tuple[str, int, np.ndarray, int]
+
+
+def evaluate(rows: list[Row], w: np.ndarray) -> list[tuple[str, float, bool]]:
     """Per scene: tier, confidence, right."""
     out = []
     for tier, _, feats, truth in rows:
@@ -82,7 +86,8 @@ def evaluate(rows: list[tuple[str, int, np.ndarray, int]], w: np.ndarray) -> lis
 
 def main() -> int:
     """Fit, validate, print, optionally write."""
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", type=int, default=400)
     ap.add_argument("--valid", type=int, default=200)
     ap.add_argument("--jobs", type=int, default=2)
@@ -110,15 +115,18 @@ def main() -> int:
         sub = [(c, ok) for t, c, ok in ev if t == tier]
         right = sum(1 for c, ok in sub if c >= threshold and ok)
         wrong = sum(1 for c, ok in sub if c >= threshold and not ok)
-        print(f"  {tier:10s} n={len(sub):4d} right {right / len(sub):.3f} wrong {wrong / len(sub):.3f} "
-              f"undecided {(len(sub) - right - wrong) / len(sub):.3f} (pick right {sum(ok for _, ok in sub) / len(sub):.3f})")
+        n = len(sub)
+        pick = sum(ok for _, ok in sub) / n
+        print(f"  {tier:10s} n={n:4d} right {right / n:.3f} wrong {wrong / n:.3f} "
+              f"undecided {(n - right - wrong) / n:.3f} (pick right {pick:.3f})")
     edges = [0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0001]
     table = []
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+    for lo, hi in itertools.pairwise(edges):
         sub = [ok for _, c, ok in ev if lo <= c < hi]
         if sub:
             table.append((lo, min(hi, 1.0), len(sub), float(np.mean(sub))))
-            print(f"  confidence [{lo:.2f}, {min(hi, 1.0):.2f}): n={len(sub):4d} accuracy {np.mean(sub):.3f}")
+            print(f"  confidence [{lo:.2f}, {min(hi, 1.0):.2f}): n={len(sub):4d} "
+                  f"accuracy {np.mean(sub):.3f}")
     if args.write:
         model = CombinerModel(
             weights=tuple(float(x) for x in w), threshold=threshold,

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bgrerun.criteria.base import CriterionResult, F64, PairScore
+from bgrerun.criteria.base import F64, CriterionResult, PairScore
 
 if TYPE_CHECKING:
     from bgrerun.bodies import Bodies

@@ -878,7 +878,7 @@ def annotate(
     check_output(src, dst, force=force)
     if analysis is None:
         # The reader/scorer glue lives with the analyze command; imported here only.
-        from bgrerun.commands.analyze import analyze_path  # noqa: PLC0415
+        from bgrerun.commands.analyze import analyze_path
 
         done: Analysis = analyze_path(
             str(src), segments=segments, mapping=mapping, camera_frame=camera_frame,

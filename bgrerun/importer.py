@@ -158,11 +158,11 @@ def run(
         path = str(root)
     # the heavy imports only once the file is ours: 66 comes back at once for the rest
     with contextlib.redirect_stdout(sys.stderr):  # stray prints must not corrupt the stream
-        from bgrerun.errors import BgrerunError  # noqa: PLC0415
-        from readers.errors import ReaderError  # noqa: PLC0415
+        from bgrerun.errors import BgrerunError
+        from readers.errors import ReaderError
 
         try:
-            from bgrerun.commands.analyze import analyze_path  # noqa: PLC0415
+            from bgrerun.commands.analyze import analyze_path
 
             analysis = analyze_path(path, evidence=True)
         except ReaderError as err:
@@ -171,9 +171,9 @@ def run(
         except BgrerunError as err:
             _say(f"{path}: nothing to show ({err})")
             return INCOMPATIBLE
-        import rerun as rr  # noqa: PLC0415
+        import rerun as rr
 
-        from bgrerun.report import log_report, report_blueprint  # noqa: PLC0415
+        from bgrerun.report import log_report, report_blueprint
 
         base = (entity_path_prefix or "").strip("/")
         prefix = f"{base}/{PREFIX}" if base else PREFIX

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from bgrerun.criteria.base import CriterionResult, F64
+from bgrerun.criteria.base import F64, CriterionResult
 
 #: Each feature: (criterion, where the per-hypothesis values come from, floor).
 #: ``scores`` is the criterion's own score; anything else names an entry of ``extra``.

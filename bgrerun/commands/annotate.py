@@ -92,14 +92,14 @@ def run(
     Returns the exit code: 0 on success, 2 on bad input or a refused output.
     """
     # Imported on use, like analyze's scorer, so that the CLI starts fast.
-    from bgrerun.annotate import (  # noqa: PLC0415
+    from bgrerun.annotate import (
         ANALYSIS_TOPIC,
         EVIDENCE_TOPIC,
         AnnotateError,
         annotate,
         check_output,
     )
-    from bgrerun.commands.analyze import analyze_path  # noqa: PLC0415
+    from bgrerun.commands.analyze import analyze_path
 
     def work() -> int:
         try:

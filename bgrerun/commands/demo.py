@@ -62,14 +62,15 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         mcap = folder / "demo.mcap"
         progress("writing demo.mcap", 1, 4)
         write_recording(mcap, scene.recording.segments, layout="mcap-ros2", overwrite=True)
-        truth = {
+        points = {s.name: int(s.points.shape[0]) for s in scene.recording.segments}
+        truth: dict[str, object] = {
             "description": scene.truth.description,
             "background": scene.truth.background,
             "relative_scale": scene.truth.relative_scale,
             "kinds": scene.truth.kinds,
             "noise": noise,
             "seed": seed,
-            "points": {s.name: int(s.points.shape[0]) for s in scene.recording.segments},
+            "points": points,
         }
         with atomic_output(folder / "truth.json") as fh:
             json.dump(truth, fh, indent=2)
@@ -83,8 +84,8 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         emit_report(analysis, rrd=str(rrd), spawn=spawn)
         progress.done()
         print(f"scene: {scene.truth.description} ({noise} noise, seed {seed})")
-        largest = max(truth["points"], key=lambda k: truth["points"][k])
-        print(f"segments (points): {', '.join(f'{k} ({v})' for k, v in truth['points'].items())}"
+        largest = max(points, key=lambda k: points[k])
+        print(f"segments (points): {', '.join(f'{k} ({v})' for k, v in points.items())}"
               f"; the largest is {largest!r}")
         print(f"true background: {scene.truth.background}")
         print("\n".join(analysis.summary_lines()))

@@ -18,7 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from bgrerun.criteria.base import F64, CriterionResult, PairScore, centred_cov, margin_of, rv_coefficient
+from bgrerun.criteria.base import (
+    CriterionResult,
+    PairScore,
+    centred_cov,
+    margin_of,
+    rv_coefficient,
+)
 from bgrerun.family import PairFamily
 
 NAME = "rotation_independence"

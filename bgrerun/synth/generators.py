@@ -24,10 +24,11 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from bgrerun.synth.scene import (
+    F64,
+    I64,
     NOISE_TIERS,
     BodyMotion,
     CameraMotion,
-    F64,
     NoiseModel,
     Scene,
     reconstruct,
@@ -45,7 +46,7 @@ def _smooth_noise(rng: np.random.Generator, n: int, dims: int, sigma_frames: flo
     pad = int(4 * sigma_frames) + 1
     raw = rng.normal(size=(n + 2 * pad, dims))
     out = gaussian_filter1d(raw, sigma_frames, axis=0, mode="wrap")[pad:-pad]
-    out -= out.mean(axis=0)
+    out = out - out.mean(axis=0)
     std = out.std(axis=0)
     return np.asarray(out / np.where(std > 0, std, 1.0), dtype=np.float64)
 
@@ -71,7 +72,8 @@ def look_at(position: F64, target: F64, up: F64 = Z_UP) -> F64:
 
 def yaw_quat(yaw: F64) -> F64:
     """Rotations about the world z axis ``(N, 4)``."""
-    return np.asarray(Rotation.from_euler("z", np.asarray(yaw)[:, None]).as_quat(), dtype=np.float64)
+    rot = Rotation.from_euler("z", np.asarray(yaw)[:, None])
+    return np.asarray(rot.as_quat(), dtype=np.float64)
 
 
 def box_points(rng: np.random.Generator, size: tuple[float, float, float], count: int) -> F64:
@@ -83,7 +85,7 @@ def box_points(rng: np.random.Generator, size: tuple[float, float, float], count
     axis = face // 2
     sign = np.where(face % 2 == 0, -0.5, 0.5)
     pts[np.arange(count), axis] = sign * np.array(size)[axis]
-    return pts
+    return np.asarray(pts, dtype=np.float64)
 
 
 def sphere_points(rng: np.random.Generator, radius: float, count: int) -> F64:
@@ -308,8 +310,8 @@ def static_camera(rng: np.random.Generator, t: F64, *, centre: F64) -> CameraMot
     return CameraMotion(stamps_ns=_stamps(t), quat_xyzw=quat, position=pos, kind="static")
 
 
-def _stamps(t: F64) -> F64:
-    return np.round(t * 1e9).astype(np.int64)  # type: ignore[return-value]
+def _stamps(t: F64) -> I64:
+    return np.asarray(np.round(t * 1e9), dtype=np.int64)
 
 
 # --------------------------------------------------------------------------------------

@@ -256,7 +256,8 @@ def reconstruct(
         t_seg = t_rel[idx]
         r_seg = r_rel[idx]
         if nm.drift_rel > 0:
-            ramp = 1.0 + nm.drift_rel * rng.choice([-1.0, 1.0]) * np.linspace(0.0, 1.0, idx.shape[0])
+            sign = rng.choice([-1.0, 1.0])
+            ramp = 1.0 + nm.drift_rel * sign * np.linspace(0.0, 1.0, idx.shape[0])
             t_seg = centroid_body + (t_seg - centroid_body) * ramp[:, None]
         if nm.position_rel > 0:
             t_seg = t_seg + rng.normal(0.0, nm.position_rel * depth, size=t_seg.shape)

@@ -27,7 +27,8 @@ def test_heading_recovers_the_scale_of_turning_bodies() -> None:
         for k, m_true in scene.truth.relative_scale.items():
             p = heading.score_pair(fams[(bg, k)], GRID, np.random.default_rng(0))
             assert p.informative
-            assert p.histogram is not None and p.histogram.samples > 20
+            assert p.histogram is not None
+            assert p.histogram.samples > 20
             errors.append(abs(np.log(p.m / m_true)))
     assert np.median(errors) < 0.05, errors
 
@@ -54,8 +55,9 @@ def _straight_scene():  # type: ignore[no-untyped-def]
     t = np.arange(300) / 15.0
     n = t.size
     pos = np.column_stack([-15 + 6.0 * t, np.full(n, 5.0), np.full(n, 0.75)])
-    car = BodyMotion("car", "car", yaw_quat(np.zeros(n)), pos, box_points(rng, (4.5, 1.8, 1.5), 400),
-                     np.ones(n, bool), heading=True, planar=True)
+    pts = box_points(rng, (4.5, 1.8, 1.5), 400)
+    car = BodyMotion("car", "car", yaw_quat(np.zeros(n)), pos, pts, np.ones(n, bool),
+                     heading=True, planar=True)
     cam = handheld_camera(rng, t, target=lambda: pos)
     bg = BodyMotion("background", "background", np.tile([0.0, 0, 0, 1], (n, 1)), np.zeros((n, 3)),
                     background_points(rng, 800), np.ones(n, bool))
@@ -70,7 +72,8 @@ def test_heading_says_when_nothing_turns() -> None:
         assert not p.informative
         assert any("turns by only" in r for r in p.reasons)
     res = analyze(scene.recording).criteria["heading"]
-    assert not res.informative and res.background is None
+    assert not res.informative
+    assert res.background is None
 
 
 def test_planarity_recovers_the_stairs_plane() -> None:
@@ -108,7 +111,8 @@ def test_independence_curves_and_paper_measure() -> None:
     bg = scene.truth.background
     for k in scene.truth.relative_scale:
         p = independence.score_pair(fams[(bg, k)], GRID)
-        assert p.curve is not None and p.curve.value.shape == GRID.shape
+        assert p.curve is not None
+        assert p.curve.value.shape == GRID.shape
         assert 0.0 <= p.value <= 1.0
         assert 0.0 <= p.detail["paper"] <= 3.0
         # m -> 0 gives the camera path itself: full correlation with the camera
@@ -142,7 +146,8 @@ def test_dips_ignore_asymptotes() -> None:
     assert dips(asymptote, floor=1e-3) == []
     bowl = asymptote + 2.0 * np.exp(-((x - 1.0) ** 2)) - 2.0 * np.exp(-((x - 1.0) ** 2) * 4)
     found = dips(bowl, floor=1e-3)
-    assert found and abs(x[found[0][0]] - 1.0) < 0.3
+    assert found
+    assert abs(x[found[0][0]] - 1.0) < 0.3
 
 
 def test_score_options_are_deterministic() -> None:

@@ -1,0 +1,246 @@
+"""Accuracy of the verdict, per noise tier and per criterion, through the CLI.
+
+    python benchmarks/bench_accuracy.py [--per-tier 100] [--jobs 2] [--no-av2] [--out DIR]
+
+Every scene is written as a recording (the layouts rotate: ROS 2 / ROS 1 / JSON / protobuf
+MCAP, ROS 1 bag, ROS 2 sqlite3 and MCAP bags) and analysed by ``bgrerun analyze FILE --json
+OUT`` in a subprocess, exactly as a user would run it; the JSON is compared with the
+scene's ground truth.
+
+Scenes: ``--per-tier`` simulated scenes per noise tier (seeds from 200000: never the
+seeds the combiner was fitted or validated on), plus the Argoverse 2 derived scenes (real
+ego and object motion from ``../shared/data/real/av2``; only each segment's similarity and
+the noise are simulated).
+
+Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
+criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
+of every object's relative scale under the true background; the calibration table; and
+the baselines, which always decide: "most points", "largest extent" (the widest point
+cloud in the units the recording gives, which is what a tool that ignores the unknown
+scales sees) and "widest view" (the widest point cloud relative to its distance from the
+camera: the segment that covers the most of the image).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from multiprocessing import Pool
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bgrerun.criteria import CRITERIA
+from bgrerun.synth.generators import random_scene
+from bgrerun.synth.scene import Scene
+
+TIERS = ("clean", "realistic", "hard")
+LAYOUTS = (
+    ("mcap-ros2", "PoseStamped", "PointCloud2"),
+    ("ros1bag", "PoseStamped", "PointCloud2"),
+    ("ros2bag-sqlite3", "PoseStamped", "PointCloud2"),
+    ("mcap-json", "PoseInFrame", "PointCloud"),
+    ("mcap-protobuf", "PoseInFrame", "PointCloud"),
+    ("mcap-ros1", "Odometry", "PointCloud2"),
+    ("ros2bag-mcap", "TFMessage", "PointCloud2"),
+)
+SUFFIX = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "mcap-json": ".mcap",
+          "mcap-protobuf": ".mcap", "ros1bag": ".bag", "ros2bag-sqlite3": "",
+          "ros2bag-mcap": ""}
+
+
+def _extent(scene: Scene, name: str, *, angular: bool) -> float:
+    """RMS spread of a segment's points: in the recording's units, or divided by the median
+    camera distance (the angle the segment covers as seen from the camera)."""
+    seg = scene.recording.segment(name)
+    if seg.points.shape[0] == 0:
+        return 0.0
+    c = seg.points.mean(axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((seg.points - c) ** 2, axis=1))))
+    if not angular:
+        return spread
+    depth = float(np.median(np.linalg.norm(seg.position - c, axis=1)))
+    return spread / max(depth, 1e-12)
+
+
+def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
+    """Write one scene, analyse it through the CLI, compare with the truth."""
+    kind, seed, index, tmp = job
+    if kind == "av2":
+        from bgrerun.synth.av2 import all_av2_scenes
+
+        scene = all_av2_scenes(seed=0, noise="realistic")[seed]
+        tier = "av2"
+    else:
+        tier = kind
+        scene = random_scene(seed, noise=tier)
+    from readers.writers import write_recording
+
+    layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
+    path = Path(tmp) / f"{tier}-{seed}{SUFFIX[layout]}"
+    write_recording(path, scene.recording.segments, layout=layout, pose_type=pose_type,
+                    points_type=points_type)
+    out = Path(tmp) / f"{tier}-{seed}.json"
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json", str(out),
+         "--quiet"],
+        capture_output=True, text=True, check=False,
+    )
+    seconds = time.perf_counter() - t0
+    row: dict[str, Any] = {"tier": tier, "seed": seed, "layout": layout, "seconds": seconds,
+                           "recipe": scene.recording.provenance.path,
+                           "description": scene.truth.description, "rc": proc.returncode}
+    if proc.returncode != 0:
+        row["error"] = proc.stderr.strip()
+        return row
+    doc = json.loads(out.read_text())
+    truth_group = {scene.truth.background}
+    for g in scene.truth.co_moving:
+        if scene.truth.background in g:
+            truth_group |= set(g)
+    row["truth"] = sorted(truth_group)
+    row["background"] = doc["background"]
+    row["pick"] = doc.get("pick")
+    row["confidence"] = doc["confidence"]
+    row["decided"] = doc["decided"]
+    row["method"] = doc.get("method")
+    row["criteria"] = {c: (doc["criteria"][c]["background"] if c in doc["criteria"] else None)
+                       for c in CRITERIA}
+    # relative scales under the true background's representative hypothesis
+    truth_m = {scene.truth.background: 1.0, **scene.truth.relative_scale}
+    errors = []
+    rep = next((h for h in doc["hypotheses"] if h in truth_group), None)
+    if rep is not None:
+        for k, entry in doc["hypotheses"][rep]["objects"].items():
+            if k in truth_group or entry.get("relative_scale") is None:
+                continue
+            want = truth_m[k] / truth_m[rep]
+            errors.append(abs(float(np.log(entry["relative_scale"] / want))))
+    row["scale_errors"] = errors
+    points = {s["name"]: s["points"] for s in doc["segments"]}
+    row["most_points"] = max(points, key=lambda n: points[n])
+    for key, angular in (("largest_extent", False), ("widest_view", True)):
+        ext = {s.name: _extent(scene, s.name, angular=angular) for s in scene.recording.segments}
+        row[key] = max(ext, key=lambda n: ext[n])
+    return row
+
+
+def _rate(rows: Sequence[dict[str, Any]], pick: Any) -> tuple[float, float, float]:
+    right = wrong = undecided = 0
+    for r in rows:
+        p = pick(r)
+        if p is None:
+            undecided += 1
+        elif p in r["truth"]:
+            right += 1
+        else:
+            wrong += 1
+    n = max(len(rows), 1)
+    return right / n, wrong / n, undecided / n
+
+
+def report(rows: list[dict[str, Any]]) -> list[str]:
+    """The tables, as lines of markdown."""
+    ok = [r for r in rows if r["rc"] == 0]
+    failed = [r for r in rows if r["rc"] != 0]
+    lines = ["| tier | scenes | right | wrong | undecided | most points right | largest extent "
+             "right | widest view right | median scale error | seconds/scene |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    tiers = [t for t in (*TIERS, "av2") if any(r["tier"] == t for r in ok)]
+    for t in tiers:
+        sub = [r for r in ok if r["tier"] == t]
+        right, wrong, und = _rate(sub, lambda r: r["background"])
+        mp = _rate(sub, lambda r: r["most_points"])[0]
+        le = _rate(sub, lambda r: r["largest_extent"])[0]
+        wv = _rate(sub, lambda r: r["widest_view"])[0]
+        errs = [e for r in sub for e in r["scale_errors"]]
+        med = float(np.median(errs)) if errs else float("nan")
+        sec = float(np.median([r["seconds"] for r in sub]))
+        lines.append(f"| {t} | {len(sub)} | {right:.3f} | {wrong:.3f} | {und:.3f} | {mp:.3f} | "
+                     f"{le:.3f} | {wv:.3f} | {med:.4f} | {sec:.2f} |")
+    lines += ["", "Per criterion (right / wrong / not informative):", "",
+              "| tier | " + " | ".join(CRITERIA) + " |",
+              "| --- |" + " --- |" * len(CRITERIA)]
+    for t in tiers:
+        sub = [r for r in ok if r["tier"] == t]
+        cells = []
+        for c in CRITERIA:
+            right, wrong, und = _rate(sub, lambda r, c=c: r["criteria"][c])
+            cells.append(f"{right:.2f} / {wrong:.2f} / {und:.2f}")
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    lines += ["", "Calibration (every scene decided by the combiner, all tiers):", "",
+              "| confidence | scenes | pick right |", "| --- | --- | --- |"]
+    comb = [r for r in ok if r["method"] == "combiner"]
+    edges = [0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0001]
+    for lo, hi in itertools.pairwise(edges):
+        sub = [r for r in comb if lo <= r["confidence"] < hi]
+        if sub:
+            acc = np.mean([r["pick"] in r["truth"] for r in sub])
+            lines.append(f"| [{lo:.2f}, {min(hi, 1.0):.2f}) | {len(sub)} | {acc:.3f} |")
+    by_recipe: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in ok:
+        by_recipe[r["recipe"].split(":")[0] + ":" + r["recipe"].split(":")[-1][:8]
+                  if r["tier"] == "av2" else r["recipe"]].append(r)
+    lines += ["", "Per recipe (all tiers): right / wrong / undecided", ""]
+    for k in sorted(by_recipe):
+        right, wrong, und = _rate(by_recipe[k], lambda r: r["background"])
+        lines.append(f"- {k}: {len(by_recipe[k])} scenes, {right:.2f} / {wrong:.2f} / {und:.2f}")
+    if failed:
+        lines += ["", f"{len(failed)} scenes failed:"]
+        lines += [f"- {r['tier']} {r['seed']} {r['layout']}: {r.get('error', '')}" for r in failed]
+    return lines
+
+
+def main() -> int:
+    """Run every scene, print the tables."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--per-tier", type=int, default=100)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--seed-base", type=int, default=200000)
+    ap.add_argument("--no-av2", action="store_true")
+    ap.add_argument("--out", help="also write results.json and results.md into this folder")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        jobs = [(t, args.seed_base + i, i, tmp) for t in TIERS for i in range(args.per_tier)]
+        if not args.no_av2:
+            from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
+
+            if default_av2_root() is None:
+                print("Argoverse 2 logs not found: no real-motion scenes", file=sys.stderr)
+            else:
+                n = len(all_av2_scenes(seed=0, noise="realistic"))
+                jobs += [("av2", i, i, tmp) for i in range(n)]
+        with Pool(args.jobs) as pool:
+            rows = []
+            for i, row in enumerate(pool.imap_unordered(run_one, jobs), 1):
+                rows.append(row)
+                if sys.stderr.isatty():
+                    print(f"\r{i}/{len(jobs)} scenes", end="", file=sys.stderr)
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
+    lines = report(rows)
+    print(f"accuracy benchmark: {len(rows)} scenes through 'bgrerun analyze' in "
+          f"{time.perf_counter() - t0:.0f} s ({args.jobs} jobs)")
+    print("\n".join(lines))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(rows, indent=1))
+        (out / "results.md").write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
