@@ -8,7 +8,8 @@ other motions. The rank of a motion is measured as the effective rank
 - the path's scatter matrix, minimised over ``m`` (the same quadratic ``S(m)`` as planarity);
 - the second moment of the segment's angular velocities (no scale needed).
 
-The pair's score is the sum of the two; per hypothesis the mean over segments.
+The pair's score is the sum of the two (a rotation slower than 2 deg/s has rank 0); per
+hypothesis the mean over segments.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from bgrerun.family import PairFamily
 
 NAME = "rank"
 FLOOR = 0.05
+#: Rotations slower than this (RMS, degrees per second) have rank 0.
+MIN_RATE_DEG_S = 2.0
 
 
 def effective_rank(s: F64) -> F64:
@@ -44,10 +47,14 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
 
     lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
     wo = fam.omega_o[fam.omega_ok]
-    if wo.shape[0] >= 5:
-        rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])
-    else:
+    rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
+    if wo.shape[0] < 5:
         rot_rank = 2.0
+    elif rate < MIN_RATE_DEG_S:
+        # no rotation at all: rank 0 (the effective rank of pure noise would be 3)
+        rot_rank = 0.0
+    else:
+        rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])
     reasons: tuple[str, ...] = ()
     if on_bound:
         reasons = ("the path's rank is lowest on the edge of the scale range",)
@@ -57,11 +64,12 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
-    """Per hypothesis: the mean (path rank + rotation rank) over its segments, minus 2."""
+    """Per hypothesis: the mean (path rank + rotation rank) over its segments, minus 1 (so
+    0 is a segment that moves along a line without rotating)."""
     scores: dict[str, float] = {}
     for h in hypotheses:
         own = [p.value for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
-        scores[h] = float(np.mean(own)) - 2.0 if own else float("nan")
+        scores[h] = float(np.mean(own)) - 1.0 if own else float("nan")
     best, margin = margin_of(scores, floor=FLOOR)
     return CriterionResult(
         name=NAME, scores=scores, background=best, informative=best is not None,

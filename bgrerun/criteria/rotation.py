@@ -5,7 +5,8 @@ independent. Under a wrong hypothesis ``h`` (an object ``o`` taken as the world)
 rotation is seen relative to ``o``: the camera's angular velocity becomes about
 ``omega_c - omega_o`` and every other segment's carries ``-omega_o`` too, so they are
 coupled. The measure is the RV coefficient between the camera's and the segment's
-angular velocities (over a lag of a few frames, in ``h``'s frame), averaged over segments.
+angular velocities (over a lag of a few frames, in ``h``'s frame), pooled over segments
+by how much each rotates.
 Beside it, ``energy``: the mean angular speed of the camera and the segments seen from ``h``
 (the background is the frame in which everything turns least: under a wrong ``h`` every
 other motion gains ``-omega_o``).
@@ -29,7 +30,6 @@ from bgrerun.family import PairFamily
 
 NAME = "rotation_independence"
 FLOOR = 0.02
-CENTRED = True
 #: Objects rotating slower than this (RMS, degrees per second) tell nothing.
 MIN_RATE_DEG_S = 2.0
 
@@ -40,11 +40,11 @@ def score_pair(fam: PairFamily) -> PairScore:
     if int(okc.sum()) < 10:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
     wc, wo = wc[okc], wo[okc]
-    if CENTRED:
-        rv = float(rv_coefficient(centred_cov(wc, wo), centred_cov(wc, wc), centred_cov(wo, wo)))
-    else:
-        n = wc.shape[0]
-        rv = float(rv_coefficient(wc.T @ wo / n, wc.T @ wc / n, wo.T @ wo / n))
+    s_co, s_cc, s_oo = centred_cov(wc, wo), centred_cov(wc, wc), centred_cov(wo, wo)
+    rv = float(rv_coefficient(s_co, s_cc, s_oo))
+    # the pieces of the RV, so that segments can be pooled by how much they rotate
+    num = float(np.sum(s_co * s_co))
+    den = float(np.sqrt(np.sum(s_cc * s_cc) * np.sum(s_oo * s_oo)))
     rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
     rate_c = float(np.rad2deg(np.sqrt(np.mean(np.sum(wc * wc, axis=1)))))
     reasons: list[str] = []
@@ -56,16 +56,24 @@ def score_pair(fam: PairFamily) -> PairScore:
         reasons.append(f"the camera rotates at only {rate_c:.1f} deg/s")
         informative = False
     return PairScore(value=rv, informative=informative, reasons=tuple(reasons),
-                     detail={"rv": rv, "rate_deg_s": rate_o, "camera_rate_deg_s": rate_c})
+                     detail={"rv": rv, "rate_deg_s": rate_o, "camera_rate_deg_s": rate_c,
+                             "rv_num": num, "rv_den": den})
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
-    """Per hypothesis: the mean angular-velocity RV over its segments."""
+    """Per hypothesis: the angular-velocity RV pooled over its segments.
+
+    ``sum_k ||S_ck||^2 / sum_k ||S_cc|| ||S_kk||``: each segment counts by how much it
+    rotates, so a segment that does not rotate (whose RV alone would be the correlation of
+    noise) adds nothing. The per-pair RVs are in the pairs' details.
+    """
     scores: dict[str, float] = {}
     energy: dict[str, float] = {}
     for h in hypotheses:
         mine = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
-        scores[h] = float(np.mean([p.value for p in mine])) if mine else float("nan")
+        den = sum(p.detail["rv_den"] for p in mine)
+        scores[h] = (float(sum(p.detail["rv_num"] for p in mine) / den)
+                     if mine and den > 0 else float("nan"))
         energy[h] = (float(np.mean([p.detail["rate_deg_s"] for p in mine])
                            + np.mean([p.detail["camera_rate_deg_s"] for p in mine]))
                      if mine else float("nan"))

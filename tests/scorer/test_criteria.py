@@ -135,9 +135,9 @@ def test_rank_is_between_one_and_three() -> None:
     scene = make_scene("street", rng=np.random.default_rng(0), noise="realistic")
     for f in _families(scene).values():
         p = rank.score_pair(f, GRID)
-        assert 2.0 <= p.value <= 6.0
+        assert 1.0 <= p.value <= 6.0
         assert 1.0 <= p.detail["path_rank"] <= 3.0
-        assert 1.0 <= p.detail["rotation_rank"] <= 3.0
+        assert p.detail["rotation_rank"] == 0.0 or 1.0 <= p.detail["rotation_rank"] <= 3.0
 
 
 def test_dips_ignore_asymptotes() -> None:
