@@ -12,7 +12,7 @@ Each track is first normalised (centroid at the origin, median camera-to-centroi
 distance 1), so ``m`` is searched on the same wide log range for every pair; results are
 converted back to the recording's units with :attr:`PairFamily.to_raw`.
 
-This module is numpy/scipy only and does no I/O.
+This module is numpy only and does no I/O.
 """
 
 from __future__ import annotations
@@ -22,10 +22,9 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import convolve1d
-from scipy.signal import savgol_coeffs
 
 from bgrerun.errors import ScoringError
+from bgrerun.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from readers.pairing import pair_tracks
 from readers.records import SegmentTrack
 
@@ -141,9 +140,7 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
     n = pos.shape[0]
     if n < 2 * window + 1:
         return np.zeros(n, dtype=bool)
-    from scipy.ndimage import median_filter
-
-    med = median_filter(pos, size=(window, 1), mode="nearest")
+    med = rolling_median(pos, window)
     r = np.linalg.norm(pos - med, axis=1)
     mad = float(np.median(r))
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
@@ -154,10 +151,8 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
     camera's rotation from its mean orientation (degrees): robust to pose noise."""
     if pos.shape[0] == 0:
         return 0.0, 0.0
-    from scipy.ndimage import median_filter
-
-    size = min(7, pos.shape[0])
-    smooth = median_filter(pos, size=(size, 1), mode="nearest")
+    size = min(7, pos.shape[0] - (1 - pos.shape[0] % 2))
+    smooth = rolling_median(pos, max(size, 1))
     motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
@@ -233,8 +228,7 @@ SG_ORDER = 2
 @lru_cache(maxsize=64)
 def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
     """Savitzky-Golay first-derivative kernel for convolution."""
-    return np.asarray(savgol_coeffs(window, order, deriv=1, delta=period_ns * 1e-9, use="conv"),
-                      dtype=np.float64)
+    return savgol_derivative_kernel(window, order, period_ns * 1e-9)
 
 
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
@@ -264,7 +258,7 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
         if w < 5:
             continue
         order = min(SG_ORDER, w - 2)
-        out[s:e] = convolve1d(x[s:e], _sg_kernel(w, period, order), axis=0, mode="nearest")
+        out[s:e] = convolve_nearest(x[s:e], _sg_kernel(w, period, order))
         valid[s:e] = True
         # within half a window of a run's end the padding biases the fit
         valid[s : s + w // 2] = False

@@ -1,6 +1,6 @@
 """Scoring a whole recording: every background hypothesis against every segment.
 
-``analyze(recording)`` is the scorer's entry point (numpy/scipy only, no I/O):
+``analyze(recording)`` is the scorer's entry point (numpy only, no I/O):
 
 1. prepare every segment (normalise, drop gross outlier poses);
 2. group segments into bodies (co-moving segments) and find static cameras;

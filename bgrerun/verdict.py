@@ -5,7 +5,8 @@ criterion's score, or an extra such as the rotation energy), the feature value i
 much worse ``h`` is than the best hypothesis on it,
 ``z_j(h) = log(s_j(h) + floor_j) - min_h' log(s_j(h') + floor_j)`` (0 for that feature's
 pick), split into an informative and an uninformative copy by the criterion's own
-degeneracy flags. Then
+degeneracy flags, and into one copy per scene context (:data:`CONTEXTS`: does the camera
+obey heading, as on a vehicle?). Then
 
     P(h) = softmax_h( - sum_j w_j z_j(h) )
 
@@ -34,6 +35,7 @@ FEATURES: tuple[tuple[str, str, float], ...] = (
     ("independence", "paper", 0.05),
     ("heading", "scores", 0.005),
     ("heading", "min", 0.002),
+    ("heading", "camera", 0.002),
     ("planarity", "scores", 1e-3),
     ("planarity", "mean_log", 0.0),
     ("rotation_independence", "scores", 0.02),
@@ -41,13 +43,32 @@ FEATURES: tuple[tuple[str, str, float], ...] = (
     ("rank", "scores", 0.05),
 )
 
+#: The scene context the weights depend on: whether the camera obeys heading in some
+#: hypothesis' frame (a camera on a vehicle, a dolly or an orbit: its velocity keeps one
+#: direction in the camera frame), measured by the smallest camera heading residual. On such
+#: scenes vehicles turn together with the camera and the independence criteria mislead, so
+#: they get weights of their own.
+CONTEXTS: tuple[str, ...] = ("free camera", "heading camera")
+HEADING_CAMERA = 0.006
+
+
+def scene_context(criteria: dict[str, CriterionResult]) -> int:
+    """Index into :data:`CONTEXTS` for a scene."""
+    res = criteria.get("heading")
+    if res is None:
+        return 0
+    cams = [v for v in res.extra.get("camera", {}).values() if np.isfinite(v)]
+    return int(bool(cams) and min(cams) < HEADING_CAMERA)
+
 
 def feature_names() -> list[str]:
-    """Names of the model's inputs, ``<criterion>.<source>.<informative|degenerate>``."""
+    """Names of the model's inputs, ``<criterion>.<source>.<informative|degenerate>`` per
+    scene context."""
     out: list[str] = []
-    for crit, src, _ in FEATURES:
-        out.append(f"{crit}.{src}.informative")
-        out.append(f"{crit}.{src}.degenerate")
+    for ctx in CONTEXTS:
+        for crit, src, _ in FEATURES:
+            out.append(f"{crit}.{src}.informative [{ctx}]")
+            out.append(f"{crit}.{src}.degenerate [{ctx}]")
     return out
 
 
@@ -56,7 +77,8 @@ def _values(res: CriterionResult, src: str) -> dict[str, float]:
 
 
 def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) -> F64:
-    """``(H, F)`` features: per hypothesis, how much worse than the best on each feature."""
+    """``(H, F)`` features: per hypothesis, how much worse than the best on each feature,
+    in the columns of the scene's context (the other context's columns are 0)."""
     cols: list[F64] = []
     for crit, src, floor in FEATURES:
         res = criteria.get(crit)
@@ -75,7 +97,10 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
         informative = 1.0 if (res is not None and res.informative) else 0.0
         cols.append(z * informative)
         cols.append(z * (1.0 - informative))
-    return np.stack(cols, axis=1)
+    base = np.stack(cols, axis=1)
+    ctx = scene_context(criteria)
+    blocks = [base if i == ctx else np.zeros_like(base) for i in range(len(CONTEXTS))]
+    return np.concatenate(blocks, axis=1)
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
+
+from bgrerun.numerics import minimize_bounded
 
 F64 = NDArray[np.float64]
 
@@ -195,10 +196,9 @@ def bounded_refine(
     hi = grid[min(i + span, len(grid) - 1)]
     best_x, best_v = float(grid[i]), float(v[i])
     if hi > lo:
-        res = minimize_scalar(func, bounds=(float(lo), float(hi)), method="bounded",
-                              options={"xatol": 1e-4})
-        if np.isfinite(res.fun) and res.fun < best_v:
-            best_x, best_v = float(res.x), float(res.fun)
+        rx, rf = minimize_bounded(func, float(lo), float(hi), xatol=1e-4)
+        if np.isfinite(rf) and rf < best_v:
+            best_x, best_v = rx, rf
     return best_x, best_v, on_bound, ratio
 
 

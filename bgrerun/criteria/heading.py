@@ -15,6 +15,9 @@ from the histogram peak (or the grid minimum when no pair turned enough).
 
 The asymmetry is the point: an object obeying heading seen from the background complies;
 the background seen from the object does not, once the object turns (paper Fig. 3).
+
+Beside it, ``camera``: the heading residual of the camera itself in ``h``'s frame (no scale
+needed). A camera on a vehicle obeys heading in the true background's frame only.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from bgrerun.criteria.base import (
     margin_of,
 )
 from bgrerun.family import LOG_M_RANGE, PairFamily, rotation_log
+from bgrerun.numerics import minimize_bounded
 
 NAME = "heading"
 FLOOR = 0.005
@@ -172,8 +176,6 @@ def _peak(samples: F64) -> tuple[float, float, float]:
 def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                *, samples: int = 400) -> PairScore:
     """Heading compliance of ``fam.k`` under hypothesis ``fam.h``."""
-    from scipy.optimize import minimize_scalar
-
     idx = np.flatnonzero(fam.vel_ok)
     if idx.size > MAX_FRAMES:
         # velocities are smoothed over seconds: a uniform subsample loses nothing
@@ -187,6 +189,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     ref = rot[idx.size // 2]
     turn = float(np.rad2deg(np.linalg.norm(
         rotation_log(ref.T @ rot), axis=1).max()))
+    # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
+    cam_body = (fam.r_h[idx].transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
+    camera_residual = float(residual(cam_body, np.zeros_like(cam_body), np.zeros(1))[0])
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
     mode, mass, spread = _peak(cand)
     stride = max(1, idx.size // CURVE_FRAMES)
@@ -200,17 +205,14 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     else:
         i = int(np.argmin(curve))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    res = minimize_scalar(f, bounds=(float(lo), float(hi)), method="bounded",
-                          options={"xatol": 1e-3})
-    lm, val = float(res.x), float(res.fun)
+    lm, val = minimize_bounded(f, float(lo), float(hi), xatol=1e-3)
     i = int(np.argmin(curve))
     if curve[i] < val - 0.02:
         # the histogram peak is not where the residual is smallest: trust the residual
         lm2, val2 = float(grid[i]), float(curve[i])
-        r2 = minimize_scalar(f, bounds=(float(grid[max(i - 1, 0)]),
-                                        float(grid[min(i + 1, grid.size - 1)])),
-                             method="bounded", options={"xatol": 1e-4})
-        lm, val = (float(r2.x), float(r2.fun)) if r2.fun < val2 else (lm2, val2)
+        x2, f2 = minimize_bounded(f, float(grid[max(i - 1, 0)]),
+                                  float(grid[min(i + 1, grid.size - 1)]), xatol=1e-4)
+        lm, val = (x2, f2) if f2 < val2 else (lm2, val2)
     # the score stays the plain residual (a lever arm would let wrong hypotheses fit
     # too); the lever arm only sharpens the relative scale
     lever = np.zeros(3)
@@ -250,6 +252,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                 "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
                 "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
                 "spinning": spin > MAX_SPIN_DEG_S,
+                "camera_residual": camera_residual,
                 "lever_arm": float(np.linalg.norm(lever)),
                 "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
     )
@@ -259,7 +262,11 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     """Per hypothesis: the mean heading residual over its segments (spinning ones left out)."""
     scores: dict[str, float] = {}
     best_obj: dict[str, float] = {}
+    camera: dict[str, float] = {}
     for h in hypotheses:
+        cams = [p.detail["camera_residual"] for (hh, _), p in pairs.items()
+                if hh == h and "camera_residual" in p.detail]
+        camera[h] = float(np.mean(cams)) if cams else float("nan")
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
         own = [p.value for (hh, _), p in pairs.items()
@@ -275,5 +282,5 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"min": best_obj},
+        extra={"min": best_obj, "camera": camera},
     )

@@ -24,6 +24,7 @@ from bgrerun.criteria.base import (
     margin_of,
 )
 from bgrerun.family import LOG_M_RANGE, PairFamily
+from bgrerun.numerics import minimize_bounded
 
 NAME = "planarity"
 FLOOR = 1e-3
@@ -94,12 +95,9 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     lm0 = svd_init(ctt, ctu, cuu)
     step = float(grid[1] - grid[0])
     if lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
-        from scipy.optimize import minimize_scalar
-
-        res = minimize_scalar(f, bounds=(lm0 - 2 * step, lm0 + 2 * step), method="bounded",
-                              options={"xatol": 1e-5})
-        if np.isfinite(res.fun) and res.fun < val:
-            lm, val = float(res.x), float(res.fun)
+        rx, rf = minimize_bounded(f, lm0 - 2 * step, lm0 + 2 * step, xatol=1e-5)
+        if np.isfinite(rf) and rf < val:
+            lm, val = rx, rf
     s_best = scatter(ctt, ctu, cuu, np.array([lm]))[0]
     w, vecs = np.linalg.eigh(s_best)
     normal = vecs[:, 0]

@@ -238,6 +238,166 @@ def drone_body(rng: np.random.Generator, t: F64, *, name: str, near: F64,
                       visible=np.ones(n, bool), heading=False, planar=False)
 
 
+@dataclass(frozen=True, slots=True)
+class Road:
+    """A road centreline sampled every ``step`` metres of arc length.
+
+    Attributes
+    ----------
+    s:
+        ``(K,)`` arc length.
+    xy:
+        ``(K, 2)`` centreline positions.
+    yaw:
+        ``(K,)`` direction of the road.
+    """
+
+    s: F64
+    xy: F64
+    yaw: F64
+
+    def at(self, s: F64, offset: float = 0.0) -> tuple[F64, F64]:
+        """Positions ``(N, 3)`` (on the ground) and yaw ``(N,)`` at arc lengths ``s``, shifted
+        ``offset`` metres to the left of the centreline."""
+        s = np.clip(s, self.s[0], self.s[-1])
+        x = np.interp(s, self.s, self.xy[:, 0])
+        y = np.interp(s, self.s, self.xy[:, 1])
+        yaw = np.interp(s, self.s, self.yaw)
+        left = np.column_stack([-np.sin(yaw), np.cos(yaw)])
+        xy = np.column_stack([x, y]) + offset * left
+        return np.column_stack([xy, np.zeros(s.shape[0])]), yaw
+
+
+def make_road(rng: np.random.Generator, length: float, *, step: float = 0.5) -> Road:
+    """A road of ``length`` metres: straight stretches, intersections where it turns by 90
+    degrees on a 10-20 m radius, and gentle curves."""
+    s = np.arange(0.0, length + step, step)
+    curvature = np.zeros_like(s)
+    pos = rng.uniform(20.0, 60.0)
+    while pos < length - 30.0:
+        if rng.random() < 0.6:
+            radius = rng.uniform(10.0, 20.0)
+            angle = np.pi / 2
+        else:
+            radius = rng.uniform(40.0, 120.0)
+            angle = rng.uniform(0.2, 0.6)
+        arc = radius * angle
+        sel = (s >= pos) & (s < pos + arc)
+        curvature[sel] = rng.choice([-1.0, 1.0]) / radius
+        pos += arc + rng.uniform(30.0, 90.0)
+    yaw = rng.uniform(-np.pi, np.pi) + np.concatenate([[0.0], np.cumsum(curvature[1:] * step)])
+    xy = np.cumsum(np.column_stack([np.cos(yaw), np.sin(yaw)]) * step, axis=0)
+    xy -= xy[0]
+    return Road(s=s, xy=xy, yaw=yaw)
+
+
+def _arc_motion(rng: np.random.Generator, t: F64, *, speed: float, start: float,
+                stops: bool) -> F64:
+    """Arc length over time for a road user: smooth speed changes, maybe a stop."""
+    n = t.shape[0]
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    v = speed * (1.0 + 0.25 * _smooth_noise(rng, n, 1, n / 6)[:, 0])
+    if stops and rng.random() < 0.4:
+        centre = rng.uniform(0.2, 0.8) * n
+        width = rng.uniform(0.05, 0.12) * n
+        v *= 1.0 - 0.95 * np.exp(-0.5 * ((np.arange(n) - centre) / width) ** 2)
+    v = np.clip(v, 0.0, None)
+    return np.asarray(start + np.cumsum(v * dt), dtype=np.float64)
+
+
+def road_vehicle(rng: np.random.Generator, t: F64, road: Road, *, name: str, start: float,
+                 speed: float, lane: float, oncoming: bool, points: int) -> BodyMotion:
+    """A car following the road in a lane (``oncoming``: the other way), turning where the
+    road turns, so it turns together with the ego vehicle at the same intersections."""
+    arc = _arc_motion(rng, t, speed=speed, start=start, stops=True)
+    if oncoming:
+        arc = 2 * start - arc
+    pos, yaw = road.at(arc, offset=lane)
+    if oncoming:
+        yaw = yaw + np.pi
+    pos[:, 2] = 0.75
+    pts = box_points(rng, (4.5, 1.8, 1.5), points) + np.array([1.3, 0.0, 0.0])
+    return BodyMotion(name=name, kind="car", quat_xyzw=yaw_quat(np.unwrap(yaw)), position=pos,
+                      points_body=pts, visible=np.ones(t.shape[0], bool), heading=True,
+                      planar=True)
+
+
+def road_pedestrian(rng: np.random.Generator, t: F64, road: Road, *, name: str, start: float,
+                    points: int) -> BodyMotion:
+    """A pedestrian on the pavement beside the road, maybe crossing it once."""
+    n = t.shape[0]
+    arc = _arc_motion(rng, t, speed=rng.uniform(0.9, 1.6), start=start, stops=False)
+    side = rng.choice([-1.0, 1.0]) * rng.uniform(5.0, 8.0)
+    offset = np.full(n, side)
+    if rng.random() < 0.4:
+        # cross the road: the walking direction turns by 90 degrees
+        c = int(rng.uniform(0.3, 0.7) * n)
+        cross = np.clip((np.arange(n) - c) / (2 * abs(side) / 1.3 * (n / (t[-1] - t[0]))), 0, 1)
+        offset = side * (1.0 - 2.0 * cross)
+        arc = np.where(np.arange(n) > c, arc[c], arc)
+    x = np.interp(arc, road.s, road.xy[:, 0])
+    y = np.interp(arc, road.s, road.xy[:, 1])
+    ryaw = np.interp(arc, road.s, road.yaw)
+    pos = np.column_stack([x - offset * np.sin(ryaw), y + offset * np.cos(ryaw), np.full(n, 0.9)])
+    pos[:, 2] += 0.03 * np.sin(2 * np.pi * 1.8 * t)
+    d = np.gradient(pos[:, :2], axis=0)
+    moving = np.linalg.norm(d, axis=1) > 1e-6
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    if not moving.all():
+        idx = np.flatnonzero(moving)
+        yaw = np.interp(np.arange(n), idx, yaw[idx]) if idx.size else np.zeros(n)
+    yaw = gaussian_filter1d(yaw, 2.0)
+    pts = box_points(rng, (0.35, 0.5, 1.75), points)
+    return BodyMotion(name=name, kind="person", quat_xyzw=yaw_quat(yaw), position=pos,
+                      points_body=pts, visible=np.ones(n, bool), heading=True, planar=True)
+
+
+def road_camera(rng: np.random.Generator, t: F64, road: Road, *, start: float,
+                speed: float) -> CameraMotion:
+    """A forward-looking camera on a car following the road (right lane)."""
+    arc = _arc_motion(rng, t, speed=speed, start=start, stops=True)
+    pos, yaw = road.at(arc, offset=-1.75)
+    pos[:, 2] = 1.6
+    fwd = np.column_stack([np.cos(yaw), np.sin(yaw), np.full(yaw.shape[0], -0.05)])
+    quat = look_at(pos, pos + fwd)
+    return CameraMotion(stamps_ns=_stamps(t), quat_xyzw=quat, position=pos, kind="vehicle")
+
+
+def road_scene(rng: np.random.Generator, t: F64, *, counts: list[int]
+               ) -> tuple[CameraMotion, list[BodyMotion], F64]:
+    """An ego vehicle on a road with other road users that follow the same road: they drive
+    straight and turn together, the hard case for every criterion but heading. Returns the
+    camera, the moving bodies and the road-side background points."""
+    duration = float(t[-1] - t[0])
+    ego_speed = rng.uniform(4.0, 11.0)
+    road = make_road(rng, 80.0 + 2.2 * ego_speed * duration)
+    start = 40.0
+    camera = road_camera(rng, t, road, start=start, speed=ego_speed)
+    bodies: list[BodyMotion] = []
+    for i, count in enumerate(counts):
+        if i < len(counts) - 1:
+            oncoming = bool(rng.random() < 0.3)
+            lead = rng.uniform(8.0, 40.0) * rng.choice([1.0, 1.0, -0.5])
+            spd = ego_speed * rng.uniform(0.7, 1.3)
+            lane = rng.choice([-1.75, 1.75]) if not oncoming else 1.75
+            s0 = start + lead + (ego_speed * duration * 0.6 if oncoming else 0.0)
+            bodies.append(road_vehicle(rng, t, road, name=f"car{i + 1}", start=s0, speed=spd,
+                                       lane=float(lane), oncoming=oncoming, points=count))
+        else:
+            s0 = start + rng.uniform(10.0, 0.8 * ego_speed * duration + 20.0)
+            bodies.append(road_pedestrian(rng, t, road, name="person", start=s0, points=count))
+    # buildings and ground along the road
+    k = max(200, int(3 * max(counts)))
+    sample = rng.uniform(road.s[0], road.s[-1], k)
+    side = rng.choice([-1.0, 1.0], k) * rng.uniform(9.0, 20.0, k)
+    pts, _ = road.at(sample, 0.0)
+    ryaw = np.interp(sample, road.s, road.yaw)
+    pts[:, 0] -= side * np.sin(ryaw)
+    pts[:, 1] += side * np.cos(ryaw)
+    pts[:, 2] = np.where(rng.random(k) < 0.5, rng.uniform(0.0, 10.0, k), rng.normal(0, 0.02, k))
+    return camera, bodies, pts
+
+
 BODY_MAKERS: dict[str, Callable[..., BodyMotion]] = {
     "car": car_body,
     "person": person_body,
@@ -341,6 +501,9 @@ RECIPES: dict[str, Recipe] = {
                      "camera following a car, and a person walking"),
     "driving": Recipe("driving", "vehicle", ("car", "car", "person"),
                       "camera on a car, two other cars and a pedestrian"),
+    "road": Recipe("road", "road", ("car", "car", "person"),
+                   "camera on a car on a road, two cars on the same road (turning together) "
+                   "and a pedestrian"),
     "tripod": Recipe("tripod", "static", ("car", "person"),
                      "static camera on a tripod, a car and a person"),
     "aerial": Recipe("aerial", "hand-held", ("drone", "ball"),
@@ -350,7 +513,7 @@ RECIPES: dict[str, Recipe] = {
 #: How often each recipe appears in :func:`random_scene` (relative weights).
 RECIPE_WEIGHTS: dict[str, float] = {
     "street": 3.0, "stairs": 2.0, "demo": 2.0, "playground": 2.0, "follow": 1.0,
-    "driving": 2.0, "tripod": 0.5, "aerial": 1.0,
+    "driving": 1.0, "road": 2.0, "tripod": 0.5, "aerial": 1.0,
 }
 
 
@@ -403,15 +566,21 @@ def make_scene(
     else:
         bg_count = int(max(60, top * rng.uniform(0.2, 0.95)))
     bodies: list[BodyMotion] = []
-    used: dict[str, int] = {}
-    for kind, count in zip(rec.bodies, counts_obj, strict=True):
-        used[kind] = used.get(kind, 0) + 1
-        name = kind if rec.bodies.count(kind) == 1 else f"{kind}{used[kind]}"
-        near = np.array([rng.uniform(-6, 6), rng.uniform(-4, 8), 0.0])
-        bodies.append(BODY_MAKERS[kind](rng, t, name=name, near=near, points=count))
+    road_points: F64 | None = None
+    if rec.camera == "road":
+        camera, bodies, road_points = road_scene(rng, t, counts=counts_obj)
+    else:
+        used: dict[str, int] = {}
+        for kind, count in zip(rec.bodies, counts_obj, strict=True):
+            used[kind] = used.get(kind, 0) + 1
+            name = kind if rec.bodies.count(kind) == 1 else f"{kind}{used[kind]}"
+            near = np.array([rng.uniform(-6, 6), rng.uniform(-4, 8), 0.0])
+            bodies.append(BODY_MAKERS[kind](rng, t, name=name, near=near, points=count))
     if partial:
         bodies = [_partial(rng, b) for b in bodies]
-    if rec.camera == "hand-held":
+    if rec.camera == "road":
+        pass
+    elif rec.camera == "hand-held":
         def target() -> F64:
             return np.mean([b.position for b in bodies], axis=0)  # type: ignore[no-any-return]
         camera = handheld_camera(rng, t, target=target)
@@ -430,7 +599,11 @@ def make_scene(
         raise ValueError(msg)
     identity = np.tile(np.array([0.0, 0.0, 0.0, 1.0]), (n, 1))
     zeros = np.zeros((n, 3))
-    bg_pts = background_points(rng, bg_count)
+    if road_points is not None:
+        pick = rng.choice(road_points.shape[0], size=bg_count, replace=bg_count > road_points.shape[0])
+        bg_pts = road_points[pick]
+    else:
+        bg_pts = background_points(rng, bg_count)
     co_moving: tuple[tuple[str, ...], ...] = ()
     if split_background:
         half = bg_pts[:, 0] > np.median(bg_pts[:, 0])

@@ -1,0 +1,128 @@
+"""Small numeric kernels the scorer needs, in numpy alone.
+
+SciPy's ``signal``, ``optimize`` and ``ndimage`` modules would supply these, but importing
+them costs about a second before any work starts (``scipy.signal`` pulls in
+``scipy.stats``); the command line analyses a recording in about that time, so the scorer
+carries its own:
+
+- :func:`savgol_derivative_kernel`: the Savitzky-Golay first-derivative filter;
+- :func:`convolve_nearest`: convolution along axis 0 with edge padding;
+- :func:`rolling_median`: a centred running median along axis 0;
+- :func:`minimize_bounded`: a bounded scalar minimiser (golden section with parabolic
+  steps, i.e. Brent's method as SciPy's ``minimize_scalar(method="bounded")``).
+
+Each is tested against SciPy (``tests/scorer/test_numerics.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import lru_cache
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@lru_cache(maxsize=64)
+def savgol_derivative_kernel(window: int, order: int, delta: float) -> F64:
+    """Convolution kernel ``(window,)`` of the Savitzky-Golay first derivative.
+
+    Fits a polynomial of ``order`` to ``window`` (odd) equally spaced samples ``delta``
+    apart by least squares and returns the weights that give its slope at the centre, in
+    convolution order (``np.convolve(x, k, "valid")`` is the derivative).
+    """
+    if window % 2 != 1 or window < order + 2:
+        msg = f"window must be odd and larger than order + 1, got {window} and {order}"
+        raise ValueError(msg)
+    half = window // 2
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    vander = np.vander(x, order + 1, increasing=True)  # columns 1, x, x^2, ...
+    pinv = np.linalg.pinv(vander)  # (order+1, window): coefficient = pinv @ y
+    slope = pinv[1] / delta
+    return np.asarray(slope[::-1], dtype=np.float64)
+
+
+def convolve_nearest(x: F64, kernel: F64) -> F64:
+    """Convolve every column of ``x`` ``(M, D)`` with ``kernel`` (odd length), padding the
+    ends with the edge values (SciPy's ``mode="nearest"``)."""
+    half = kernel.shape[0] // 2
+    padded = np.pad(x, ((half, half), (0, 0)), mode="edge")
+    out = np.empty_like(x, dtype=np.float64)
+    for j in range(x.shape[1]):
+        out[:, j] = np.convolve(padded[:, j], kernel, mode="valid")
+    return out
+
+
+def rolling_median(x: F64, size: int) -> F64:
+    """Centred running median of ``x`` ``(M, D)`` over ``size`` (odd) samples, edges
+    padded with the edge values (SciPy's ``median_filter(size=(size, 1), mode="nearest")``)."""
+    half = size // 2
+    padded = np.pad(x, ((half, half), (0, 0)), mode="edge")
+    win = sliding_window_view(padded, size, axis=0)  # (M, D, size)
+    return np.asarray(np.median(win, axis=2), dtype=np.float64)
+
+
+_GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
+
+
+def minimize_bounded(
+    func: Callable[[float], float], lo: float, hi: float, *, xatol: float = 1e-5,
+    maxiter: int = 200,
+) -> tuple[float, float]:
+    """Minimise ``func`` on ``[lo, hi]`` (Brent's bounded method).
+
+    Returns ``(x, func(x))``. The same algorithm as SciPy's
+    ``minimize_scalar(method="bounded")``: golden-section steps, parabolic interpolation
+    where it is safe.
+    """
+    a, b = float(lo), float(hi)
+    x = w = v = a + _GOLDEN * (b - a)
+    fx = fw = fv = float(func(x))
+    d = e = 0.0
+    for _ in range(maxiter):
+        m = 0.5 * (a + b)
+        tol1 = math.sqrt(np.finfo(float).eps) * abs(x) + xatol / 3.0
+        tol2 = 2.0 * tol1
+        if abs(x - m) <= tol2 - 0.5 * (b - a):
+            break
+        golden = True
+        if abs(e) > tol1:
+            r = (x - w) * (fx - fv)
+            q = (x - v) * (fx - fw)
+            p = (x - v) * q - (x - w) * r
+            q = 2.0 * (q - r)
+            if q > 0.0:
+                p = -p
+            q = abs(q)
+            r, e = e, d
+            if abs(p) < abs(0.5 * q * r) and q * (a - x) < p < q * (b - x):
+                d = p / q
+                u = x + d
+                if (u - a) < tol2 or (b - u) < tol2:
+                    d = tol1 if x < m else -tol1
+                golden = False
+        if golden:
+            e = (b - x) if x < m else (a - x)
+            d = _GOLDEN * e
+        u = x + (d if abs(d) >= tol1 else (tol1 if d > 0 else -tol1))
+        fu = float(func(u))
+        if fu <= fx:
+            if u < x:
+                b = x
+            else:
+                a = x
+            v, fv, w, fw, x, fx = w, fw, x, fx, u, fu
+        else:
+            if u < x:
+                a = u
+            else:
+                b = u
+            if fu <= fw or w == x:
+                v, fv, w, fw = w, fw, u, fu
+            elif fu <= fv or v in (x, w):
+                v, fv = u, fu
+    return x, fx

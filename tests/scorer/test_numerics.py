@@ -1,0 +1,48 @@
+"""The scorer's numpy kernels against SciPy's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import convolve1d, median_filter
+from scipy.optimize import minimize_scalar
+from scipy.signal import savgol_coeffs
+
+from bgrerun.numerics import (
+    convolve_nearest,
+    minimize_bounded,
+    rolling_median,
+    savgol_derivative_kernel,
+)
+
+
+@pytest.mark.parametrize(("window", "order"), [(5, 2), (9, 2), (21, 3), (41, 2), (7, 4)])
+def test_savgol_kernel_matches_scipy(window: int, order: int) -> None:
+    want = savgol_coeffs(window, order, deriv=1, delta=0.05, use="conv")
+    np.testing.assert_allclose(savgol_derivative_kernel(window, order, 0.05), want, atol=1e-10)
+
+
+def test_savgol_kernel_rejects_bad_windows() -> None:
+    with pytest.raises(ValueError, match="odd"):
+        savgol_derivative_kernel(8, 2, 1.0)
+
+
+def test_convolution_and_median_match_scipy() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(300, 6))
+    k = savgol_derivative_kernel(11, 2, 1.0)
+    np.testing.assert_allclose(convolve_nearest(x, k), convolve1d(x, k, axis=0, mode="nearest"),
+                               atol=1e-12)
+    np.testing.assert_allclose(rolling_median(x, 7),
+                               median_filter(x, size=(7, 1), mode="nearest"), atol=0)
+
+
+@pytest.mark.parametrize("shift", [-1.3, 0.0, 0.7, 2.9])
+def test_bounded_minimiser_matches_scipy(shift: float) -> None:
+    def f(x: float) -> float:
+        return (x - shift) ** 2 + 0.3 * np.sin(5 * x)
+
+    x, fx = minimize_bounded(f, -2.0, 3.0, xatol=1e-6)
+    ref = minimize_scalar(f, bounds=(-2.0, 3.0), method="bounded", options={"xatol": 1e-6})
+    assert abs(x - ref.x) < 1e-4
+    assert abs(fx - ref.fun) < 1e-8
