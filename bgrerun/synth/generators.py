@@ -600,7 +600,8 @@ def make_scene(
     identity = np.tile(np.array([0.0, 0.0, 0.0, 1.0]), (n, 1))
     zeros = np.zeros((n, 3))
     if road_points is not None:
-        pick = rng.choice(road_points.shape[0], size=bg_count, replace=bg_count > road_points.shape[0])
+        total = road_points.shape[0]
+        pick = rng.choice(total, size=bg_count, replace=bg_count > total)
         bg_pts = road_points[pick]
     else:
         bg_pts = background_points(rng, bg_count)
