@@ -17,6 +17,7 @@ Keys beyond these are additions (``pick``, ``probabilities``, ``reasons``, ``com
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -89,7 +90,7 @@ class Analysis:
     tracks: dict[str, Track]
     bodies: Bodies
     hypotheses: tuple[str, ...]
-    families: dict[tuple[str, str], PairFamily]
+    families: Mapping[tuple[str, str], PairFamily]
     criteria: dict[str, CriterionResult]
     verdict: Verdict
     scales: dict[str, dict[str, ScaleChoice]]

@@ -13,9 +13,15 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
+import threading
 import time
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -29,6 +35,9 @@ from bgrerun.verdict import CombinerModel, Verdict, combine, default_model
 from readers.records import Recording
 
 Progress = Callable[[str, int, int], None]
+
+#: Pairs x common frames above which the pairs are scored in parallel processes.
+PARALLEL_WORK = 300_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +69,9 @@ class ScoreOptions:
         Drop gross outlier poses before scoring.
     velocity_window_s:
         Span of the Savitzky-Golay window of the velocities, seconds.
+    jobs:
+        Worker processes for the pairs (0: one per CPU); the pool is used only for long
+        recordings (see :data:`PARALLEL_WORK`) and where processes can be forked safely.
     """
 
     tolerance_ns: int | None = None
@@ -70,28 +82,160 @@ class ScoreOptions:
     heading_samples: int = 400
     seed: int = 0
     evidence: bool = False
-    evidence_steps: int = 16
+    evidence_steps: int = 12
     drop_outliers: bool = True
     velocity_window_s: float = 2.0
+    jobs: int = 0
 
 
-def _score_pairs(
-    families: dict[tuple[str, str], PairFamily], options: ScoreOptions
-) -> dict[str, dict[tuple[str, str], PairScore]]:
-    grid = log_grid(options.grid_points)
-    grid_h = log_grid(options.heading_grid_points)
-    out: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
-    for key in sorted(families):
-        fam = families[key]
-        # one generator per pair, so a pair's samples do not depend on the others
-        rng = np.random.default_rng([options.seed, *[ord(ch) for ch in f"{key[0]}\x00{key[1]}"]])
-        out["independence"][key] = independence.score_pair(fam, grid)
-        out["heading"][key] = heading.score_pair(fam, grid_h, rng,
-                                                 samples=options.heading_samples)
-        out["planarity"][key] = planarity.score_pair(fam, grid)
-        out["rotation_independence"][key] = rotation.score_pair(fam)
-        out["rank"][key] = rank.score_pair(fam, grid)
-    return out
+def _pair_rng(seed: int, h: str, k: str) -> np.random.Generator:
+    # one generator per pair, so a pair's samples do not depend on the others (or on which
+    # process scores it)
+    return np.random.default_rng([seed, *[ord(ch) for ch in f"{h}\x00{k}"]])
+
+
+def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
+                  grid_h: np.ndarray, samples: int, quick: bool = False
+                  ) -> dict[str, PairScore]:
+    rng = _pair_rng(opts.seed, fam.h, fam.k)
+    return {
+        "independence": independence.score_pair(fam, grid, refine=not quick),
+        "heading": heading.score_pair(fam, grid_h, rng, samples=samples, quick=quick),
+        "planarity": planarity.score_pair(fam, grid, refine=not quick),
+        "rotation_independence": rotation.score_pair(fam),
+        "rank": rank.score_pair(fam, grid, refine=not quick),
+    }
+
+
+#: Frames of a prefix scored for the evidence over time (a uniform subsample; the evidence is
+#: what the report draws, the verdict always uses every frame).
+EVIDENCE_FRAMES = 300
+
+
+def _subsample(fam: PairFamily, max_frames: int) -> PairFamily:
+    n = fam.frames
+    if n <= max_frames:
+        return fam
+    idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
+    widx = idx[idx < fam.omega_h.shape[0]]
+    # angular velocities are over OMEGA_LAG frames: keep them as computed on all frames
+    return replace(
+        fam, stamps_ns=fam.stamps_ns[idx], t=fam.t[idx], u=fam.u[idx], r_o=fam.r_o[idx],
+        r_h=fam.r_h[idx], a=fam.a[idx], b=fam.b[idx], vel_ok=fam.vel_ok[idx],
+        omega_h=fam.omega_h[widx], omega_o=fam.omega_o[widx], omega_ok=fam.omega_ok[widx],
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _PairResult:
+    key: tuple[str, str]
+    frames: int
+    scores: dict[str, PairScore] | None
+    evidence: list[dict[str, PairScore] | None]
+
+
+def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
+               ends: np.ndarray) -> _PairResult:
+    """Everything about one (hypothesis, segment) pair; the family is dropped afterwards."""
+    fam = pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
+                      interpolate=opts.interpolate, window_s=opts.velocity_window_s)
+    if fam.frames < opts.min_common_frames:
+        return _PairResult((h, k), fam.frames, None, [])
+    scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
+                           grid_h=log_grid(opts.heading_grid_points),
+                           samples=opts.heading_samples)
+    evidence: list[dict[str, PairScore] | None] = []
+    if ends.size:
+        grid, grid_h = log_grid(81), log_grid(31)
+        for end in ends:
+            part = _truncate(fam, int(end))
+            if part.frames < opts.min_common_frames:
+                evidence.append(None)
+                continue
+            evidence.append(_score_family(_subsample(part, EVIDENCE_FRAMES), opts, grid=grid,
+                                          grid_h=grid_h, samples=0, quick=True))
+    return _PairResult((h, k), fam.frames, scores, evidence)
+
+
+_FORKED: dict[str, object] = {}
+
+
+def _forked_pair(key: tuple[str, str]) -> _PairResult:
+    tracks = cast(dict[str, Track], _FORKED["tracks"])
+    opts = cast(ScoreOptions, _FORKED["opts"])
+    ends = cast(np.ndarray, _FORKED["ends"])
+    return _work_pair(key[0], key[1], tracks, opts, ends)
+
+
+def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: ScoreOptions,
+               ends: np.ndarray, progress: Progress | None) -> list[_PairResult]:
+    """Score every pair, in forked worker processes when that pays."""
+    work = sum(min(tracks[h].frames, tracks[k].frames) for h, k in keys)
+    jobs = opts.jobs if opts.jobs > 0 else (os.cpu_count() or 1)
+    use_pool = (jobs > 1 and len(keys) > 2 and work * (1 + ends.size // 4) > PARALLEL_WORK
+                and "fork" in mp.get_all_start_methods() and threading.active_count() == 1)
+    results: list[_PairResult] = []
+    if use_pool:
+        _FORKED.update(tracks=tracks, opts=opts, ends=ends)
+        try:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(keys)),
+                                     mp_context=mp.get_context("fork")) as pool:
+                for i, res in enumerate(pool.map(_forked_pair, keys, chunksize=1), 1):
+                    results.append(res)
+                    if progress:
+                        progress("criteria", i, len(keys))
+        finally:
+            _FORKED.clear()
+        return results
+    for i, (h, k) in enumerate(keys, 1):
+        results.append(_work_pair(h, k, tracks, opts, ends))
+        if progress:
+            progress("criteria", i, len(keys))
+    return results
+
+
+class Families(Mapping[tuple[str, str], PairFamily]):
+    """The scored pairs' families, rebuilt on demand (a few kept).
+
+    Holding every family of a long recording would take far more memory than the poses
+    (each is about 40 floats per common frame, for every ordered pair of segments), so the
+    scorer drops them and the report asks for the ones it draws.
+    """
+
+    def __init__(self, keys: list[tuple[str, str]], tracks: dict[str, Track],
+                 opts: ScoreOptions, *, keep: int = 4) -> None:
+        self._keys = list(keys)
+        self._set = set(keys)
+        self._tracks = tracks
+        self._opts = opts
+        self._cache: OrderedDict[tuple[str, str], PairFamily] = OrderedDict()
+        self._keep = keep
+
+    def __getitem__(self, key: tuple[str, str]) -> PairFamily:
+        if key not in self._set:
+            raise KeyError(key)
+        fam = self._cache.get(key)
+        if fam is None:
+            h, k = key
+            fam = pair_family(self._tracks[h], self._tracks[k],
+                              tolerance_ns=self._opts.tolerance_ns,
+                              interpolate=self._opts.interpolate,
+                              window_s=self._opts.velocity_window_s)
+            self._cache[key] = fam
+            while len(self._cache) > self._keep:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return fam
+
+    def __iter__(self) -> Iterator[tuple[str, str]]:
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._set
 
 
 def _aggregate(
@@ -159,33 +303,22 @@ def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
     )
 
 
-def evidence_over_time(
-    families: dict[tuple[str, str], PairFamily],
-    hypotheses: list[str],
-    *,
-    options: ScoreOptions,
-    model: CombinerModel,
-    progress: Progress | None = None,
-) -> Evidence:
+def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarray,
+              stamps: np.ndarray, model: CombinerModel) -> Evidence:
     """The criteria (and the combined probabilities) on the frames seen so far."""
-    stamps = np.unique(np.concatenate([f.stamps_ns for f in families.values()]))
-    if stamps.size < 2:
-        return Evidence(stamps_ns=np.zeros(0, np.int64), frames=np.zeros(0, np.int64),
-                        scores={}, probabilities={})
-    lo = stamps[min(len(stamps) - 1, max(options.min_common_frames, len(stamps) // 8))]
-    ends = np.unique(np.linspace(float(lo), float(stamps[-1]), options.evidence_steps)
-                     .astype(np.int64))
-    quick = replace(options, grid_points=121, heading_grid_points=41,
-                    heading_samples=min(options.heading_samples, 200))
     scores: dict[str, dict[str, list[float]]] = {c: {h: [] for h in hypotheses} for c in CRITERIA}
     probs: dict[str, list[float]] = {h: [] for h in hypotheses}
-    for j, end in enumerate(ends):
-        fams = {k: _truncate(f, int(end)) for k, f in families.items()}
-        fams = {k: f for k, f in fams.items() if f.frames >= options.min_common_frames}
-        present = sorted({h for h, _ in fams} & set(hypotheses), key=hypotheses.index)
+    for j in range(ends.size):
+        pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+        for res in results:
+            if res.evidence and res.evidence[j] is not None:
+                for c, p in cast(dict[str, PairScore], res.evidence[j]).items():
+                    pairs[c][res.key] = p
+        present = sorted({h for h, _ in pairs["independence"]} & set(hypotheses),
+                         key=hypotheses.index)
         if len(present) >= 2:
-            crit = _aggregate(_score_pairs(fams, quick), present)
-            v = combine(crit, present, model)
+            crit = _aggregate(pairs, present)
+            v: Verdict | None = combine(crit, present, model)
         else:
             crit, v = {}, None
         for c in CRITERIA:
@@ -194,8 +327,6 @@ def evidence_over_time(
                 scores[c][h].append(float(val))
         for h in hypotheses:
             probs[h].append(float(v.probabilities.get(h, np.nan)) if v else float("nan"))
-        if progress:
-            progress("evidence", j + 1, len(ends))
     frames = np.searchsorted(stamps, ends, side="right").astype(np.int64)
     return Evidence(
         stamps_ns=ends.astype(np.int64), frames=frames,
@@ -203,6 +334,18 @@ def evidence_over_time(
                 for c, d in scores.items()},
         probabilities={h: np.asarray(v, dtype=np.float64) for h, v in probs.items()},
     )
+
+
+def _evidence_ends(tracks: dict[str, Track], opts: ScoreOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The end stamps of the evidence prefixes, and every distinct stamp."""
+    stamps = np.unique(np.concatenate([t.stamps_ns for t in tracks.values()]))
+    if not opts.evidence or stamps.size < 2:
+        return np.zeros(0, np.int64), stamps
+    lo = stamps[min(len(stamps) - 1, max(opts.min_common_frames, len(stamps) // 8))]
+    ends = np.unique(np.linspace(float(lo), float(stamps[-1]), opts.evidence_steps)
+                     .astype(np.int64))
+    ends[-1] = stamps[-1]
+    return ends, stamps
 
 
 def _static_verdict(bodies: Bodies, hypotheses: list[str]) -> Verdict | None:
@@ -276,29 +419,24 @@ def analyze(
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
-    families: dict[tuple[str, str], PairFamily] = {}
-    short: list[str] = []
-    for h in hypotheses:
-        for k in hypotheses:
-            if h == k:
-                continue
-            fam = pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
-                              interpolate=opts.interpolate, window_s=opts.velocity_window_s)
-            if fam.frames < opts.min_common_frames:
-                short.append(f"{h}/{k}: {fam.frames}")
-                continue
-            families[(h, k)] = fam
+    keys = [(h, k) for h in hypotheses for k in hypotheses if h != k]
+    ends, stamps = _evidence_ends(tracks, opts)
+    results = _run_pairs(keys, tracks, opts, ends, progress)
+    short = [f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in results if r.scores is None]
+    scored = [r for r in results if r.scores is not None]
     if short:
         warnings.append("pairs with too few common frames left out (" + ", ".join(short) + ")")
-    scored_h = sorted({h for h, _ in families}, key=hypotheses.index)
+    scored_h = sorted({r.key[0] for r in scored}, key=hypotheses.index)
     if len(hypotheses) >= 2 and len(scored_h) < 2:
         msg = (f"too few common frames between segments (fewer than "
                f"{opts.min_common_frames}: {', '.join(short)}); try --interpolate or a "
                "larger --tolerance")
         raise ScoringError(msg)
-    pairs = _score_pairs(families, opts) if families else {c: {} for c in CRITERIA}
-    if progress:
-        progress("criteria", 1, 1)
+    pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+    for r in scored:
+        for c, p in cast(dict[str, PairScore], r.scores).items():
+            pairs[c][r.key] = p
+    families = Families([r.key for r in scored], tracks, opts)
     criteria = _aggregate(pairs, scored_h) if families else {}
     if len(hypotheses) == 1:
         only = hypotheses[0]
@@ -336,9 +474,8 @@ def analyze(
                 m = None if base is None else base * sim.scale_raw
                 scales[h][member] = ScaleChoice(m=m, source=f"co-moving with {rep}")
     evidence = None
-    if opts.evidence and families and len(scored_h) >= 2:
-        evidence = evidence_over_time(families, scored_h, options=opts, model=mdl,
-                                      progress=progress)
+    if opts.evidence and scored and len(scored_h) >= 2:
+        evidence = _evidence(scored, scored_h, ends, stamps, mdl)
     summaries = tuple(
         SegmentSummary(
             name=s.name, pose_topic=s.pose_topic, points_topic=s.points_topic,

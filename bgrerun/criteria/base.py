@@ -156,6 +156,7 @@ def bounded_refine(
     floor: float,
     span: int = 1,
     min_ratio: float = 1.5,
+    refine: bool = True,
 ) -> tuple[float, float, bool, float]:
     """Refine the deepest dip of a curve over ``log m`` with bounded Brent.
 
@@ -171,6 +172,8 @@ def bounded_refine(
         Grid steps on each side of the minimum that bound the refinement.
     min_ratio:
         How much the curve must rise on both sides of a dip.
+    refine:
+        Refine with Brent (else the grid point is returned).
 
     Returns
     -------
@@ -195,7 +198,7 @@ def bounded_refine(
     lo = grid[max(i - span, 0)]
     hi = grid[min(i + span, len(grid) - 1)]
     best_x, best_v = float(grid[i]), float(v[i])
-    if hi > lo:
+    if refine and hi > lo:
         rx, rf = minimize_bounded(func, float(lo), float(hi), xatol=1e-4)
         if np.isfinite(rf) and rf < best_v:
             best_x, best_v = rx, rf

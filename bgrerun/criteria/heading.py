@@ -41,6 +41,10 @@ FLOOR = 0.005
 MIN_PAIR_ANGLE_DEG = 7.0
 #: The body must turn at least this much over the common frames for heading to tell.
 MIN_TURN_DEG = 15.0
+#: A segment obeys heading when its residual is below this (simulated: at most 0.03 for cars
+#: and people under the true background with 1.2 % pose noise; balls and drones rarely go
+#: below it under any hypothesis).
+COMPLIES = 0.03
 #: Bodies rotating faster than this (RMS, degrees per second) have no heading.
 MAX_SPIN_DEG_S = 90.0
 #: Frames used for the residual curve over the grid (the refinement uses all).
@@ -174,8 +178,12 @@ def _peak(samples: F64) -> tuple[float, float, float]:
 
 
 def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
-               *, samples: int = 400) -> PairScore:
-    """Heading compliance of ``fam.k`` under hypothesis ``fam.h``."""
+               *, samples: int = 400, quick: bool = False) -> PairScore:
+    """Heading compliance of ``fam.k`` under hypothesis ``fam.h``.
+
+    ``quick`` (for the evidence over time) skips the two-frame candidates, the refinement
+    and the lever arm: the value is the residual curve's minimum on the grid.
+    """
     idx = np.flatnonzero(fam.vel_ok)
     if idx.size > MAX_FRAMES:
         # velocities are smoothed over seconds: a uniform subsample loses nothing
@@ -192,10 +200,19 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
     cam_body = (fam.r_h[idx].transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     camera_residual = float(residual(cam_body, np.zeros_like(cam_body), np.zeros(1))[0])
-    cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
-    mode, mass, spread = _peak(cand)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
+    if quick:
+        i = int(np.argmin(curve))
+        spin_w = fam.omega_o[fam.omega_ok]
+        spin_q = (float(np.rad2deg(np.sqrt(np.mean(np.sum(spin_w * spin_w, axis=1)))))
+                  if spin_w.size else 0.0)
+        return PairScore(value=float(curve[i]), m=float(np.exp(grid[i]) * fam.to_raw),
+                         informative=turn >= MIN_TURN_DEG and spin_q <= MAX_SPIN_DEG_S,
+                         detail={"camera_residual": camera_residual,
+                                 "spinning": spin_q > MAX_SPIN_DEG_S})
+    cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
+    mode, mass, spread = _peak(cand)
 
     def f(lm: float) -> float:
         return float(residual(a_body, b_body, np.array([lm]))[0])
@@ -278,7 +295,12 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     turning = [p for p in pairs.values() if p.informative]
     if not turning:
         reasons.append("no object turns enough for heading to tell")
-    informative = best is not None and bool(turning)
+    finite = [v for v in best_obj.values() if np.isfinite(v)]
+    complies = bool(finite) and min(finite) < COMPLIES
+    if turning and not complies:
+        reasons.append("no segment obeys heading under any hypothesis (best residual "
+                       f"{min(finite) if finite else float('nan'):.3f})")
+    informative = best is not None and bool(turning) and complies
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,

@@ -54,7 +54,7 @@ def _paper_curve(ctt: F64, ctu: F64, cuu: F64, log_m: F64) -> F64:
     return np.asarray(r.sum(axis=1), dtype=np.float64)
 
 
-def score_pair(fam: PairFamily, grid: F64) -> PairScore:
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
     """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``."""
     ok = fam.vel_ok
     reasons: list[str] = []
@@ -72,7 +72,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_rv(lm: float) -> float:
         return float(_rv_curve(saa, sab, sbb, np.array([lm]))[0])
 
-    lm, val, on_bound, ratio = bounded_refine(f_rv, grid, rv, floor=FLOOR)
+    lm, val, on_bound, ratio = bounded_refine(f_rv, grid, rv, floor=FLOOR, refine=refine)
     # the paper's measure on positions
     tc = fam.t - fam.t.mean(axis=0)
     uc = fam.u - fam.u.mean(axis=0)
@@ -85,7 +85,7 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f_paper(lmp: float) -> float:
         return float(_paper_curve(ctt, ctu, cuu, np.array([lmp]))[0])
 
-    lmp, valp, bound_p, _ = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR)
+    lmp, valp, bound_p, _ = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR, refine=refine)
     if on_bound:
         reasons.append("velocity correlation is lowest on the edge of the scale range")
     return PairScore(

@@ -80,7 +80,7 @@ def svd_init(ctt: F64, ctu: F64, cuu: F64) -> float | None:
     return lm
 
 
-def score_pair(fam: PairFamily, grid: F64) -> PairScore:
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
     """Non-planarity of ``fam.k``'s path under hypothesis ``fam.h``, minimised over ``m``."""
     if fam.frames < 8:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
@@ -91,10 +91,10 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f(lm: float) -> float:
         return float(_nonplanarity(scatter(ctt, ctu, cuu, np.array([lm])))[0][0])
 
-    lm, val, on_bound, dip = bounded_refine(f, grid, ratio, floor=DIP_FLOOR)
+    lm, val, on_bound, dip = bounded_refine(f, grid, ratio, floor=DIP_FLOOR, refine=refine)
     lm0 = svd_init(ctt, ctu, cuu)
     step = float(grid[1] - grid[0])
-    if lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
+    if refine and lm0 is not None and not on_bound and abs(lm0 - lm) <= 3 * step:
         rx, rf = minimize_bounded(f, lm0 - 2 * step, lm0 + 2 * step, xatol=1e-5)
         if np.isfinite(rf) and rf < val:
             lm, val = rx, rf

@@ -35,7 +35,7 @@ def effective_rank(s: F64) -> F64:
     return np.asarray(np.exp(ent), dtype=np.float64)
 
 
-def score_pair(fam: PairFamily, grid: F64) -> PairScore:
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
     """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
     if fam.frames < 8:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
@@ -45,7 +45,8 @@ def score_pair(fam: PairFamily, grid: F64) -> PairScore:
     def f(lm: float) -> float:
         return float(effective_rank(scatter(ctt, ctu, cuu, np.array([lm])))[0])
 
-    lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05)
+    lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05,
+                                               refine=refine)
     wo = fam.omega_o[fam.omega_ok]
     rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
     if wo.shape[0] < 5:

@@ -1,0 +1,243 @@
+"""End to end: bgrerun against the viewer's own importer and a plain rosbags pass.
+
+    python benchmarks/bench_end_to_end.py [--frames 25000] [--repeat 3] [--grow 100000]
+
+Generates (seeded) a recording of 8 segments x ``--frames`` frames (8 x 25,000 = 200k
+PoseStamped, each segment's PointCloud2 of 2,000 points), written as a ROS 2 MCAP and as a
+ROS 1 bag, then in one run, alternating, ``--repeat`` times each (medians printed):
+
+- ``bgrerun analyze FILE --json OUT`` and ``bgrerun analyze FILE --rrd OUT.rrd``;
+- ``rerun mcap convert FILE -o X.rrd`` (Rust, the viewer's own importer) on the MCAP;
+- rosbags ``AnyReader`` + ``deserialize`` over the pose topics, collecting the poses into
+  arrays (what most Python tools do) on both files;
+- the peak memory (``/usr/bin/time -v``, maximum resident set size) of each, and of a Python
+  that only imports what ``bgrerun analyze`` imports (the interpreter's own floor).
+
+Every command is a fresh process. One line per figure, then the ratios. With ``--grow N``
+also ``analyze --json`` on an N-frame recording, for the growth with frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SEGMENTS = 8
+POINTS = 2000
+
+ROSBAGS_PASS = r"""
+import sys, numpy as np
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+out = {}
+with AnyReader([Path(sys.argv[1])]) as r:
+    conns = [c for c in r.connections if c.msgtype == "geometry_msgs/msg/PoseStamped"]
+    for conn, ts, raw in r.messages(connections=conns):
+        m = r.deserialize(raw, conn.msgtype)
+        p, q = m.pose.position, m.pose.orientation
+        out.setdefault(conn.topic, []).append(
+            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+             p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+arrays = {k: np.asarray(v) for k, v in out.items()}
+print(sum(len(a) for a in arrays.values()))
+"""
+
+IMPORTS_ONLY = "import bgrerun.commands.analyze, bgrerun.scorer, readers, readers.api, numpy"
+
+
+def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path, float]:
+    """Write the seeded scene as ROS 2 MCAP and ROS 1 bag; returns both paths and the size
+    of the decoded arrays (MB)."""
+    from bgrerun.synth.generators import Recipe, make_scene
+    from readers.records import SegmentTrack
+    from readers.writers import write_recording
+
+    kinds = ("car", "person", "stairs", "ball", "drone", "car", "person")
+    recipe = Recipe("bench", "hand-held", kinds[: SEGMENTS - 1], "end-to-end benchmark scene")
+    scene = make_scene(
+        recipe,
+        rng=np.random.default_rng(seed),
+        noise="realistic",
+        frames=frames,
+        rate_hz=20.0,
+        partial=False,
+    )
+    rng = np.random.default_rng(seed + 1)
+    segments = []
+    for s in scene.recording.segments:
+        pick = rng.choice(s.points.shape[0], size=POINTS, replace=s.points.shape[0] < POINTS)
+        segments.append(
+            SegmentTrack(
+                name=s.name,
+                pose_topic=s.pose_topic,
+                points_topic=s.points_topic,
+                frame_id=s.frame_id,
+                stamps_ns=s.stamps_ns,
+                quat_xyzw=s.quat_xyzw,
+                position=s.position,
+                points=s.points[pick],
+            )
+        )
+    mcap = write_recording(
+        folder / f"e2e-{frames}.mcap", segments, layout="mcap-ros2", overwrite=True
+    )
+    bag = write_recording(folder / f"e2e-{frames}.bag", segments, layout="ros1bag", overwrite=True)
+    decoded = (
+        sum(
+            s.stamps_ns.nbytes + s.quat_xyzw.nbytes + s.position.nbytes + s.points.nbytes
+            for s in segments
+        )
+        / 1e6
+    )
+    return mcap, bag, decoded
+
+
+def measure(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds and peak RSS (MB) of one fresh process."""
+    timer = shutil.which("time") or "/usr/bin/time"
+    t0 = time.perf_counter()
+    proc = subprocess.run([timer, "-v", *cmd], capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        msg = f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}"
+        raise RuntimeError(msg)
+    match = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
+    rss = int(match.group(1)) / 1024 if match else float("nan")
+    return wall, rss
+
+
+def main() -> int:
+    """Run and print."""
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--frames", type=int, default=25_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--grow",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time analyze --json on an N-frame recording",
+    )
+    args = ap.parse_args()
+    py = sys.executable
+    rerun = str(Path(py).with_name("rerun"))
+    bgrerun = [py, "-m", "bgrerun.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        mcap, bag, decoded = make_recording(folder, args.frames)
+        msgs = SEGMENTS * args.frames
+        print(
+            f"recording: {SEGMENTS} segments x {args.frames:,} frames = {msgs:,} PoseStamped "
+            f"+ {SEGMENTS} PointCloud2 x {POINTS:,} points; "
+            f"MCAP {mcap.stat().st_size / 1e6:.1f} MB, "
+            f"bag {bag.stat().st_size / 1e6:.1f} MB; decoded arrays {decoded:.1f} MB "
+            f"(written in {time.perf_counter() - t0:.0f} s)"
+        )
+        jobs = {
+            "analyze --json (MCAP)": [
+                *bgrerun,
+                "analyze",
+                str(mcap),
+                "--json",
+                str(folder / "a.json"),
+                "--quiet",
+            ],
+            "analyze --rrd (MCAP)": [
+                *bgrerun,
+                "analyze",
+                str(mcap),
+                "--rrd",
+                str(folder / "a.rrd"),
+                "--quiet",
+            ],
+            "rerun mcap convert (MCAP)": [
+                rerun,
+                "mcap",
+                "convert",
+                str(mcap),
+                "-o",
+                str(folder / "x.rrd"),
+            ],
+            "rosbags AnyReader+deserialize (MCAP)": [py, "-c", ROSBAGS_PASS, str(mcap)],
+            "analyze --json (bag)": [
+                *bgrerun,
+                "analyze",
+                str(bag),
+                "--json",
+                str(folder / "b.json"),
+                "--quiet",
+            ],
+            "analyze --rrd (bag)": [
+                *bgrerun,
+                "analyze",
+                str(bag),
+                "--rrd",
+                str(folder / "b.rrd"),
+                "--quiet",
+            ],
+            "rosbags AnyReader+deserialize (bag)": [py, "-c", ROSBAGS_PASS, str(bag)],
+            "python + bgrerun imports only": [py, "-c", IMPORTS_ONLY],
+        }
+        walls: dict[str, list[float]] = {k: [] for k in jobs}
+        rss: dict[str, float] = {}
+        for _ in range(args.repeat):
+            for name, cmd in jobs.items():
+                w, m = measure(cmd)
+                walls[name].append(w)
+                rss[name] = max(rss.get(name, 0.0), m)
+        med = {k: statistics.median(v) for k, v in walls.items()}
+        load = os.getloadavg()[0]
+        print(f"medians of {args.repeat} alternating runs (load average {load:.1f}):")
+        for name in jobs:
+            print(f"  {name:40s} {med[name]:7.2f} s   peak RSS {rss[name]:7.0f} MB")
+        conv = med["rerun mcap convert (MCAP)"]
+        base = rss["python + bgrerun imports only"]
+        print("ratios:")
+        for kind in ("MCAP", "bag"):
+            rb = med[f"rosbags AnyReader+deserialize ({kind})"]
+            print(
+                f"  analyze --json / rerun mcap convert ({kind}): "
+                f"{med[f'analyze --json ({kind})'] / conv:.2f}x   (target <= 1.0x)"
+            )
+            print(
+                f"  analyze --rrd  / rerun mcap convert ({kind}): "
+                f"{med[f'analyze --rrd ({kind})'] / conv:.2f}x   (target <= 2.0x)"
+            )
+            print(
+                f"  analyze --json / rosbags pass ({kind}):       "
+                f"{med[f'analyze --json ({kind})'] / rb:.2f}x   (target <= 0.5x)"
+            )
+            growth = rss[f"analyze --json ({kind})"] - base
+            print(
+                f"  analyze --json peak memory above the import floor ({kind}): "
+                f"{growth:.0f} MB = {growth / decoded:.1f}x the decoded arrays (target <= 3x)"
+            )
+        if args.grow:
+            mcap2, _, _ = make_recording(folder, args.grow)
+            cmd = [*bgrerun, "analyze", str(mcap2), "--json", str(folder / "g.json"), "--quiet"]
+            w2 = statistics.median(measure(cmd)[0] for _ in range(args.repeat))
+            print(
+                f"  growth: analyze --json {args.frames:,} -> {args.grow:,} frames: "
+                f"{med['analyze --json (MCAP)']:.2f} s -> {w2:.2f} s = "
+                f"{w2 / med['analyze --json (MCAP)']:.2f}x "
+                f"for {args.grow / args.frames:.0f}x frames "
+                f"(target <= 4.4x); {SEGMENTS * (SEGMENTS - 1)} hypothesis x object pairs"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
