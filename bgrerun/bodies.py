@@ -25,6 +25,10 @@ CO_MOVING_ROTATION_DEG = 4.0
 #: the segment's centroid (simulated: at most 0.05 for one body with 1.2 % pose noise and
 #: 3 % scale drift; at least 0.086 for two bodies that do not rotate relative to each other).
 CO_MOVING_RESIDUAL = 0.06
+#: Looser limits for "nearly one body" (drifting estimates of one path, e.g. SLAM against
+#: ground truth): reported, and the verdict is undecided when every pair is that close.
+NEAR_ROTATION_DEG = 25.0
+NEAR_RESIDUAL = 0.2
 #: A camera is static when its normalised RMS motion and rotation stay below these, and its
 #: motion is below STATIC_RELATIVE times the median motion seen in the other segments.
 STATIC_MOTION = 0.03
@@ -107,11 +111,15 @@ class Bodies:
         For every non-representative member, its similarity to the representative.
     static:
         Segments whose camera pose is constant.
+    near:
+        Pairs of different bodies whose camera paths agree up to a similarity within the
+        looser limits :data:`NEAR_ROTATION_DEG` and :data:`NEAR_RESIDUAL`.
     """
 
     groups: tuple[tuple[str, ...], ...]
     similarities: dict[str, Similarity]
     static: tuple[str, ...]
+    near: tuple[Similarity, ...] = ()
 
     @property
     def representatives(self) -> tuple[str, ...]:
@@ -150,6 +158,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     static = tuple(
         n for n in names if is_static(tracks[n], [tracks[o] for o in names if o != n])
     )
+    near: list[Similarity] = []
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             if (a in static) != (b in static):
@@ -159,9 +168,14 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 continue
             sim = fit_similarity(tracks[a], tracks[b], min_frames=min_frames,
                                  tolerance_ns=tolerance_ns)
-            if (sim is not None and sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
-                    and sim.residual_abs < CO_MOVING_RESIDUAL and sim.scale > 0):
+            if sim is None or not sim.scale > 0:
+                continue
+            if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
+                    and sim.residual_abs < CO_MOVING_RESIDUAL):
                 parent[find(b)] = find(a)
+            elif (sim.rotation_dev_deg < NEAR_ROTATION_DEG
+                    and sim.residual_abs < NEAR_RESIDUAL):
+                near.append(sim)
     members: dict[str, list[str]] = {}
     for n in names:
         members.setdefault(find(n), []).append(n)
@@ -179,4 +193,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
             if sim is not None:
                 sims[other] = sim
     groups.sort(key=lambda g: names.index(g[0]))
-    return Bodies(groups=tuple(groups), similarities=sims, static=static)
+    same = {frozenset(g) for g in groups}
+    near_pairs = tuple(n for n in near
+                       if not any({n.a, n.b} <= g for g in same))
+    return Bodies(groups=tuple(groups), similarities=sims, static=static, near=near_pairs)

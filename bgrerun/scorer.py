@@ -448,6 +448,20 @@ def analyze(
         )
     else:
         verdict = _static_verdict(bodies, scored_h) or combine(criteria, scored_h, mdl)
+        for n in bodies.near:
+            warnings.append(
+                f"segments {n.a!r} and {n.b!r} move almost rigidly together (rotation within "
+                f"{n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of the viewing "
+                "distance): drifting estimates of one body?")
+        near = {frozenset((n.a, n.b)) for n in bodies.near}
+        reps = [bodies.group_of(h)[0] for h in scored_h]
+        if (verdict.decided and verdict.method == "combiner" and len(reps) >= 2
+                and all(frozenset((x, y)) in near for i, x in enumerate(reps)
+                        for y in reps[i + 1:])):
+            verdict = replace(
+                verdict, background=None, decided=False,
+                reasons=(*verdict.reasons, "every segment moves almost rigidly with every "
+                         "other: they may be estimates of one body, not a multi-body scene"))
     scales: dict[str, dict[str, ScaleChoice]] = {}
     for h in scored_h:
         own: dict[str, ScaleChoice] = {}

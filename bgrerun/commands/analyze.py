@@ -90,9 +90,12 @@ def analyze_path(
         interpolate=interpolate, min_common_frames=min_frames, seed=seed, evidence=evidence,
     )
     if len(rec.segments) < 2:
-        why = "; ".join(d.reason for d in rec.detections if not d.taken) or "no pose topics"
+        found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
+        why = "; ".join(d.reason for d in rec.detections if not d.taken)
+        detail = "; ".join(x for x in (f"found {found}" if found else "", why) if x)
         msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
-               f"at least two are needed ({why})")
+               f"at least two are needed ({detail or 'no pose topics'}); map topics to "
+               "segments with --segment NAME=POSE_TOPIC (see 'bgrerun inspect')")
         raise ScoringError(msg)
     return analyze(rec, score, progress=progress)
 
