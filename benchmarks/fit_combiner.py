@@ -7,8 +7,9 @@ Scenes: :func:`bgrerun.synth.generators.random_scene` over the noise tiers, seed
 calibration table (never the scenes the weights were fitted on). The model is the
 conditional logit of :mod:`bgrerun.verdict`; weights are constrained to be >= 0 (a
 criterion can only count for the hypothesis it favours) and lightly L2-regularised.
-The undecided threshold is the smallest confidence at which at most ``--max-wrong`` of
-the validation scenes of the realistic tier are decided wrongly.
+The undecided threshold is 0.5: a verdict is given only when its hypothesis is more likely
+than all the others together (``--threshold`` to change it); the script prints what other
+thresholds would give on the validation scenes.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def main() -> int:
     ap.add_argument("--valid", type=int, default=200)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--l2", type=float, default=1e-3)
-    ap.add_argument("--max-wrong", type=float, default=0.02)
+    ap.add_argument("--threshold", type=float, default=0.5)
     ap.add_argument("--write", action="store_true", help="write bgrerun/combiner.json")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -103,13 +104,15 @@ def main() -> int:
     for name, v in zip(feature_names(), w, strict=True):
         print(f"  {name:45s} {v:7.3f}")
     ev = evaluate(valid, w)
-    real = [(c, ok) for t, c, ok in ev if t == "realistic"]
-    threshold = 0.5
-    for tau in np.linspace(0.3, 0.99, 70):
-        wrong = sum(1 for c, ok in real if c >= tau and not ok) / max(len(real), 1)
-        if wrong <= args.max_wrong:
-            threshold = float(tau)
-            break
+    threshold = args.threshold
+    for tau in (0.5, 0.6, 0.7, 0.8):
+        cells = []
+        for tier in TIERS:
+            sub = [(c, ok) for t, c, ok in ev if t == tier]
+            right = sum(1 for c, ok in sub if c >= tau and ok) / max(len(sub), 1)
+            wrong = sum(1 for c, ok in sub if c >= tau and not ok) / max(len(sub), 1)
+            cells.append(f"{tier} {right:.3f}/{wrong:.3f}")
+        print(f"  threshold {tau:.2f}: right/wrong " + ", ".join(cells))
     print(f"threshold {threshold:.3f}")
     for tier in TIERS:
         sub = [(c, ok) for t, c, ok in ev if t == tier]
@@ -132,7 +135,8 @@ def main() -> int:
             weights=tuple(float(x) for x in w), threshold=threshold,
             fitted_on=(f"benchmarks/fit_combiner.py: {len(train)} simulated scenes "
                        f"(tiers {', '.join(TIERS)}, seeds 0-{args.train - 1}); threshold and "
-                       f"calibration on {len(valid)} other scenes (seeds 100000+)"),
+                       f"calibration on {len(valid)} other scenes (seeds 100000-"
+                       f"{100000 + args.valid - 1})"),
             calibration=tuple(table),
         )
         path = Path(__file__).resolve().parents[1] / "bgrerun" / "combiner.json"
