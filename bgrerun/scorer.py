@@ -259,11 +259,12 @@ def choose_scale(per_criterion: dict[str, PairScore], *, planarity_informative: 
     1. heading, when the object complies (residual below 0.02), turns, and the histogram
        has at least 20 candidates;
     2. planarity, when the scene's planarity is informative and the object's path is
-       planar (below 0.01) at a deep dip of the curve (rising five-fold on both sides: a
+       planar (below 0.03) at a deep dip of the curve (rising five-fold on both sides: a
        ground object under a level camera is planar at every scale);
     3. heading below 0.02 even without turns or candidates (a body driving straight still
        fixes ``m`` when the camera does not move parallel to it);
-    4. independence, at a real dip of the velocity correlation;
+    4. planarity at a dip rising two-fold, then independence at a real dip of the velocity
+       correlation;
     5. planarity at any dip, then heading below 0.05;
     6. the independence minimum on the edge of the range (said so).
     """
@@ -278,10 +279,12 @@ def choose_scale(per_criterion: dict[str, PairScore], *, planarity_informative: 
             and hd.detail.get("samples", 0) >= 20):
         return ScaleChoice(m=hd.m, source="heading")
     if (ok(pl) and pl is not None and planarity_informative and pl.informative
-            and pl.value < 0.01 and pl.detail.get("dip_ratio", 1.0) >= 5.0):
+            and pl.value < 0.03 and pl.detail.get("dip_ratio", 1.0) >= 5.0):
         return ScaleChoice(m=pl.m, source="planarity")
     if ok(hd) and hd is not None and hd.value < 0.02:
         return ScaleChoice(m=hd.m, source="heading (few turns)")
+    if ok(pl) and pl is not None and pl.informative and pl.detail.get("dip_ratio", 1.0) >= 2.0:
+        return ScaleChoice(m=pl.m, source="planarity (weak)")
     if ok(ind) and ind is not None and ind.informative:
         return ScaleChoice(m=ind.m, source="independence")
     if ok(pl) and pl is not None and pl.informative:

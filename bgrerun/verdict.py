@@ -43,13 +43,17 @@ FEATURES: tuple[tuple[str, str, float], ...] = (
     ("rank", "scores", 0.05),
 )
 
-#: The scene context the weights depend on: whether the camera obeys heading in some
-#: hypothesis' frame (a camera on a vehicle, a dolly or an orbit: its velocity keeps one
-#: direction in the camera frame), measured by the smallest camera heading residual. On such
-#: scenes vehicles turn together with the camera and the independence criteria mislead, so
-#: they get weights of their own.
-CONTEXTS: tuple[str, ...] = ("free camera", "heading camera")
+#: The scene context the weights depend on, from the camera's own motion: a *free* camera
+#: (hand-held, following), a camera that obeys heading in some hypothesis' frame while
+#: moving sideways (an orbit, a dolly), and one that obeys heading while looking where it
+#: goes (a vehicle's camera). On vehicles the other road users drive along the same roads
+#: and turn together with the camera, so independence, rotation and rank mislead there: each
+#: context has weights of its own.
+CONTEXTS: tuple[str, ...] = ("free camera", "sideways heading camera", "vehicle camera")
+#: A camera obeys heading when its residual in the best hypothesis' frame is below this.
 HEADING_CAMERA = 0.006
+#: ... and looks where it goes when its travel is within about 45 degrees of its axis.
+FORWARD = 0.7
 
 
 def scene_context(criteria: dict[str, CriterionResult]) -> int:
@@ -57,8 +61,14 @@ def scene_context(criteria: dict[str, CriterionResult]) -> int:
     res = criteria.get("heading")
     if res is None:
         return 0
-    cams = [v for v in res.extra.get("camera", {}).values() if np.isfinite(v)]
-    return int(bool(cams) and min(cams) < HEADING_CAMERA)
+    cams = {h: v for h, v in res.extra.get("camera", {}).items() if np.isfinite(v)}
+    if not cams:
+        return 0
+    best = min(cams, key=cams.__getitem__)
+    if cams[best] >= HEADING_CAMERA:
+        return 0
+    forward = res.extra.get("camera_forward", {}).get(best, 0.0)
+    return 2 if np.isfinite(forward) and forward > FORWARD else 1
 
 
 def feature_names() -> list[str]:

@@ -125,6 +125,17 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     return float(np.log(m)), r
 
 
+def _forward(cam_body: F64) -> float:
+    """``|cos|`` of the angle between the camera's main direction of travel (in its own
+    frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
+    front or rear camera), 0 for one moving sideways (an orbit, a dolly)."""
+    speed = np.linalg.norm(cam_body, axis=1)
+    if not np.any(speed > 0):
+        return 0.0
+    s = (cam_body / np.maximum(speed, 1e-300)[:, None]).T @ cam_body
+    return float(abs(np.linalg.eigh(s)[1][2, -1]))
+
+
 def candidates(
     a_body: F64, b_body: F64, rot: F64, rng: np.random.Generator, *, samples: int
 ) -> tuple[F64, int]:
@@ -200,6 +211,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
     cam_body = (fam.r_h[idx].transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     camera_residual = float(residual(cam_body, np.zeros_like(cam_body), np.zeros(1))[0])
+    camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
     if quick:
@@ -210,6 +222,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         return PairScore(value=float(curve[i]), m=float(np.exp(grid[i]) * fam.to_raw),
                          informative=turn >= MIN_TURN_DEG and spin_q <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
+                                 "camera_forward": camera_forward,
                                  "spinning": spin_q > MAX_SPIN_DEG_S})
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
     mode, mass, spread = _peak(cand)
@@ -270,6 +283,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                 "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
                 "spinning": spin > MAX_SPIN_DEG_S,
                 "camera_residual": camera_residual,
+                "camera_forward": camera_forward,
                 "lever_arm": float(np.linalg.norm(lever)),
                 "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
     )
@@ -280,10 +294,14 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     scores: dict[str, float] = {}
     best_obj: dict[str, float] = {}
     camera: dict[str, float] = {}
+    forward: dict[str, float] = {}
     for h in hypotheses:
         cams = [p.detail["camera_residual"] for (hh, _), p in pairs.items()
                 if hh == h and "camera_residual" in p.detail]
         camera[h] = float(np.mean(cams)) if cams else float("nan")
+        fwd = [p.detail["camera_forward"] for (hh, _), p in pairs.items()
+               if hh == h and "camera_forward" in p.detail]
+        forward[h] = float(np.mean(fwd)) if fwd else float("nan")
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
         own = [p.value for (hh, _), p in pairs.items()
@@ -304,5 +322,5 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"min": best_obj, "camera": camera},
+        extra={"min": best_obj, "camera": camera, "camera_forward": forward},
     )

@@ -1,0 +1,157 @@
+"""The verdict: combiner, calibration, undecided, co-moving bodies, static camera."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bgrerun.analysis import SCHEMA
+from bgrerun.criteria import CRITERIA
+from bgrerun.criteria.base import CriterionResult
+from bgrerun.errors import ScoringError
+from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.synth.generators import make_scene, random_scene
+from bgrerun.verdict import combine, default_model, feature_matrix, feature_names
+from readers.records import Recording, SegmentTrack
+
+#: Seeds no combiner fit or validation uses (fit: 0-699, validation: 100000-100299).
+SEEDS = range(300000, 300030)
+
+
+def test_shipped_model_matches_the_features() -> None:
+    model = default_model()
+    assert len(model.weights) == len(feature_names())
+    assert all(w >= 0 for w in model.weights)
+    assert 0.3 <= model.threshold <= 0.9
+    assert model.calibration, "the shipped model carries its calibration table"
+
+
+def test_verdicts_on_unseen_scenes() -> None:
+    right = wrong = 0
+    confidences, hits = [], []
+    for seed in SEEDS:
+        scene = random_scene(seed, noise="realistic")
+        a = analyze(scene.recording)
+        truth = set(a.bodies.group_of(scene.truth.background))
+        if a.verdict.background is None:
+            continue
+        if a.verdict.background in truth:
+            right += 1
+        else:
+            wrong += 1
+        if a.verdict.method == "combiner":
+            confidences.append(a.verdict.confidence)
+            hits.append(a.verdict.pick in truth)
+    assert right >= 26, (right, wrong)
+    assert wrong <= 1, (right, wrong)
+    # calibrated: the mean confidence is close to the hit rate
+    assert abs(float(np.mean(confidences)) - float(np.mean(hits))) < 0.1
+
+
+def test_split_background_is_one_body_with_its_scale() -> None:
+    found = 0
+    for seed in range(400000, 400012):
+        rng = np.random.default_rng(seed)
+        scene = make_scene("street", rng=rng, noise="realistic", split_background=True)
+        a = analyze(scene.recording)
+        assert ("background", "background_b") in {tuple(sorted(g)) for g in a.bodies.co_moving}
+        rep = a.bodies.group_of("background")[0]
+        other = "background_b" if rep == "background" else "background"
+        got = a.scales[rep][other].m
+        truth = scene.truth.relative_scale["background_b"]
+        want = truth if rep == "background" else 1.0 / truth
+        assert got is not None
+        # realistic noise drifts each reconstruction's scale by 1 % about its own centroid,
+        # which moves the camera path by about 5 % of its spread
+        assert abs(np.log(got / want)) < 0.1
+        found += a.verdict.background in ("background", "background_b")
+    assert found >= 10
+
+
+def test_static_camera_is_the_background() -> None:
+    for seed in range(3):
+        scene = make_scene("tripod", rng=np.random.default_rng(seed), noise="hard")
+        a = analyze(scene.recording)
+        assert a.verdict.method == "static-camera"
+        assert a.verdict.background == "background"
+        assert all(c.m is None for c in a.scales["background"].values())
+
+
+def test_one_body_by_elimination() -> None:
+    scene = make_scene("street", rng=np.random.default_rng(0), noise="clean")
+    seg = scene.recording.segment("background")
+    copy = SegmentTrack("copy", "/x", None, "copy", seg.stamps_ns, seg.quat_xyzw,
+                        2.5 * seg.position + 1.0, 2.5 * seg.points + 1.0)
+    rec = Recording(scene.recording.provenance, (seg, copy))
+    a = analyze(rec)
+    assert a.verdict.method == "single-body"
+    assert a.bodies.co_moving == (("background", "copy"),)
+    assert abs(a.scales["background"]["copy"].m - 0.4) < 1e-6
+
+
+def test_undecided_without_informative_criteria() -> None:
+    hyps = ["a", "b"]
+    crit = {c: CriterionResult(name=c, scores={"a": 0.1, "b": 0.2}, background=None,
+                               informative=False, margin=0.5, reasons=("degenerate",), pairs={})
+            for c in CRITERIA}
+    v = combine(crit, hyps, default_model())
+    assert not v.decided
+    assert v.background is None
+    assert v.pick == "a"
+    assert any("no criterion is informative" in r for r in v.reasons)
+    assert feature_matrix(crit, hyps).shape == (2, len(feature_names()))
+
+
+def test_json_contract() -> None:
+    scene = make_scene("demo", rng=np.random.default_rng(1), noise="realistic")
+    doc = analyze(scene.recording).to_json()
+    text = json.dumps(doc, allow_nan=False)
+    assert json.loads(text) == doc
+    assert doc["schema"] == SCHEMA
+    for key in ("input", "segments", "background", "decided", "confidence", "co_moving",
+                "criteria", "hypotheses"):
+        assert key in doc
+    assert isinstance(doc["decided"], bool)
+    assert 0.0 <= doc["confidence"] <= 1.0
+    assert set(doc["criteria"]) == set(CRITERIA)
+    for res in doc["criteria"].values():
+        assert {"background", "informative", "margin", "scores"} <= set(res)
+    bg = doc["background"]
+    assert bg is not None
+    objects = doc["hypotheses"][bg]["objects"]
+    assert set(objects) == {s.name for s in scene.recording.segments} - {bg}
+    for entry in objects.values():
+        assert isinstance(entry["relative_scale"], float)
+
+
+def test_scoring_errors() -> None:
+    scene = make_scene("street", rng=np.random.default_rng(0), noise="clean")
+    prov = scene.recording.provenance
+    one = Recording(prov, scene.recording.segments[:1])
+    with pytest.raises(ScoringError, match="at least two"):
+        analyze(one)
+    a, b = scene.recording.segments[:2]
+    late = SegmentTrack(b.name, b.pose_topic, None, b.frame_id, b.stamps_ns + 10**15,
+                        b.quat_xyzw, b.position, b.points)
+    with pytest.raises(ScoringError, match="common frames"):
+        analyze(Recording(prov, (a, late)))
+    bad = SegmentTrack(b.name, b.pose_topic, None, b.frame_id, b.stamps_ns,
+                       np.zeros_like(b.quat_xyzw), b.position, b.points)
+    with pytest.raises(ScoringError, match="zero quaternions"):
+        analyze(Recording(prov, (a, bad)))
+
+
+def test_evidence_ends_on_the_verdict() -> None:
+    scene = make_scene("street", rng=np.random.default_rng(2), noise="realistic")
+    a = analyze(scene.recording, ScoreOptions(evidence=True))
+    ev = a.evidence
+    assert ev is not None
+    assert ev.stamps_ns.shape == ev.frames.shape
+    assert np.all(np.diff(ev.stamps_ns) > 0)
+    for c in CRITERIA:
+        assert set(ev.scores[c]) == set(a.hypotheses)
+        assert all(v.shape == ev.stamps_ns.shape for v in ev.scores[c].values())
+    last = {h: p[-1] for h, p in ev.probabilities.items()}
+    assert max(last, key=last.__getitem__) == a.verdict.pick
