@@ -8,6 +8,7 @@ from bgrerun.synth.scene import (
     Scene,
     SceneTruth,
     reconstruct,
+    write_scene,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "Scene",
     "SceneTruth",
     "reconstruct",
+    "write_scene",
 ]

@@ -86,3 +86,22 @@ def test_prepare_track_normalises_and_drops_outliers() -> None:
     assert tr.frames == seg.frames - tr.outliers
     clean = make_scene("street", rng=np.random.default_rng(5), noise="clean").recording.segments[0]
     assert prepare_track(clean).outliers == 0
+
+
+def test_scenes_write_in_every_layout(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from bgrerun.synth import write_scene
+    from readers import open_recording
+    from readers.writers import LAYOUTS
+
+    scene = make_scene("street", rng=np.random.default_rng(0), noise="realistic", frames=60)
+    for layout in LAYOUTS:
+        kwargs = {}
+        if layout in ("mcap-json", "mcap-protobuf"):
+            kwargs = {"pose_type": "PoseInFrame", "points_type": "PointCloud"}
+        path = write_scene(scene, tmp_path / f"s-{layout}", layout=layout, **kwargs)
+        rec = open_recording(path)
+        assert {s.name for s in rec.segments} == {s.name for s in scene.recording.segments}
+        for seg in scene.recording.segments:
+            got = rec.segment(seg.name)
+            np.testing.assert_array_equal(got.stamps_ns, seg.stamps_ns)
+            np.testing.assert_allclose(got.position, seg.position, atol=1e-9)

@@ -155,3 +155,19 @@ def test_evidence_ends_on_the_verdict() -> None:
         assert all(v.shape == ev.stamps_ns.shape for v in ev.scores[c].values())
     last = {h: p[-1] for h, p in ev.probabilities.items()}
     assert max(last, key=last.__getitem__) == a.verdict.pick
+
+
+def test_scene_context_tells_vehicles_orbits_and_hand_held_cameras_apart() -> None:
+    from bgrerun.verdict import CONTEXTS, scene_context
+
+    want = {"road": "vehicle camera", "driving": "vehicle camera",
+            "playground": "sideways heading camera", "street": "free camera"}
+    for recipe, context in want.items():
+        for seed in range(2):
+            scene = make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic")
+            crit = analyze(scene.recording).criteria
+            assert CONTEXTS[scene_context(crit)] == context, (recipe, seed)
+            cams = crit["heading"].extra["camera"]
+            if context != "free camera":
+                # the camera obeys heading in the true background's frame only
+                assert min(cams, key=cams.__getitem__) == scene.truth.background
