@@ -223,7 +223,16 @@ def combine(
     informative = [c for c, r in criteria.items() if r.informative]
     reasons: list[str] = []
     agree = [c for c in informative if criteria[c].background == pick]
-    disagree = [c for c in informative if criteria[c].background not in (None, pick)]
+    ctx = scene_context(criteria)
+    if ctx > 0:
+        # a camera that obeys heading does so in the true background's frame only
+        cams = {h: v for h, v in criteria["heading"].extra.get("camera", {}).items()
+                if np.isfinite(v)}
+        if cams and min(cams, key=cams.__getitem__) == pick:
+            agree.append("the camera's own heading")
+            informative.append("camera heading")
+    disagree = [c for c in informative
+                if c in criteria and criteria[c].background not in (None, pick)]
     if agree:
         reasons.append("supported by " + ", ".join(agree))
     if disagree:

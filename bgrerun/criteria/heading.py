@@ -17,7 +17,8 @@ The asymmetry is the point: an object obeying heading seen from the background c
 the background seen from the object does not, once the object turns (paper Fig. 3).
 
 Beside it, ``camera``: the heading residual of the camera itself in ``h``'s frame (no scale
-needed). A camera on a vehicle obeys heading in the true background's frame only.
+needed; with a lever arm, as a vehicle's camera is not on its rear axle). A camera on a
+vehicle obeys heading in the true background's frame only.
 """
 
 from __future__ import annotations
@@ -125,6 +126,38 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     return float(np.log(m)), r
 
 
+def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 5) -> tuple[float, F64]:
+    """The camera's own heading residual, with a lever arm.
+
+    A camera on a vehicle sits ahead of (or beside) the point that obeys heading, the rear
+    axle, so in its own frame it moves as ``s(i) f + omega(i) x r``. Alternates the
+    direction ``f`` and the least squares for ``r`` perpendicular to it (no scale is
+    involved); returns the residual of ``cam_body - omega x r`` and ``r``.
+    """
+    om = _skew(omega)
+    r = np.zeros(3)
+    zeros = np.zeros_like(cam_body)
+    best = float(residual(cam_body, zeros, np.zeros(1))[0])
+    best_r = r
+    for _ in range(iterations):
+        w = cam_body - om @ r
+        speed = np.linalg.norm(w, axis=1)
+        s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
+        f = np.linalg.eigh(s)[1][:, -1]
+        p = np.eye(3) - np.outer(f, f)
+        design = (p @ om).reshape(-1, 3)
+        rhs = (cam_body @ p.T).reshape(-1)
+        weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
+        sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
+        if not np.all(np.isfinite(sol)):
+            break
+        r = sol
+        val = float(residual(cam_body - om @ r, zeros, np.zeros(1))[0])
+        if val < best:
+            best, best_r = val, r
+    return best, best_r
+
+
 def _forward(cam_body: F64) -> float:
     """``|cos|`` of the angle between the camera's main direction of travel (in its own
     frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
@@ -210,7 +243,8 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         rotation_log(ref.T @ rot), axis=1).max()))
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
     cam_body = (fam.r_h[idx].transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
-    camera_residual = float(residual(cam_body, np.zeros_like(cam_body), np.zeros(1))[0])
+    camera_residual, _ = camera_heading(
+        cam_body, body_rates(fam.r_h[idx], fam.stamps_ns[idx].astype(np.float64)))
     camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)

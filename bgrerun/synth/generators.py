@@ -357,6 +357,10 @@ def road_camera(rng: np.random.Generator, t: F64, road: Road, *, start: float,
     """A forward-looking camera on a car following the road (right lane)."""
     arc = _arc_motion(rng, t, speed=speed, start=start, stops=True)
     pos, yaw = road.at(arc, offset=-1.75)
+    # the camera sits behind the windscreen, 1.5 m ahead of the rear axle (which is what
+    # follows the road), so it slips sideways in turns
+    ahead = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros(yaw.shape[0])])
+    pos = pos + 1.5 * ahead
     pos[:, 2] = 1.6
     fwd = np.column_stack([np.cos(yaw), np.sin(yaw), np.full(yaw.shape[0], -0.05)])
     quat = look_at(pos, pos + fwd)
