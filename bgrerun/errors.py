@@ -14,3 +14,8 @@ class ScoringError(BgrerunError):
 
 class ReportError(BgrerunError):
     """The report or annotation could not be written."""
+
+
+class BatchError(BgrerunError):
+    """A batch cannot start: no recordings found, an unusable output directory, a missing
+    optional engine. Problems of single recordings never raise it: they go into the index."""

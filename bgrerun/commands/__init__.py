@@ -9,6 +9,6 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from bgrerun.commands import analyze, annotate, inspect
+from bgrerun.commands import analyze, annotate, batch, inspect
 
-COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate)
+COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate, batch)
