@@ -131,6 +131,14 @@ def _is_bag_dir(path: Path) -> bool:
     return path.is_dir() and (path / "metadata.yaml").is_file()
 
 
+def _bag_ancestor(path: Path) -> Path | None:
+    """The innermost ROS 2 bag directory holding ``path``, if any."""
+    for parent in Path(os.path.abspath(path)).parents:
+        if _is_bag_dir(parent):
+            return parent
+    return None
+
+
 def _inside(path: Path, root: Path | None) -> bool:
     """Whether ``path`` is ``root`` (a real path) or lies inside it."""
     if root is None:
@@ -167,8 +175,8 @@ def find_recordings(inputs: Sequence[str | os.PathLike[str]], *,
       bag directories (whose own files are not listed again); hidden entries are skipped;
     - a pattern with ``*``, ``?`` or ``[`` that names no existing path: expanded (``**``
       recursive), each match as above, except that a matching file is taken only if it is
-      ``.mcap``, ``.bag`` or ``.db3``, and a file inside a ROS 2 bag directory stands for
-      the directory.
+      ``.mcap``, ``.bag`` or ``.db3``, and a match anywhere inside a ROS 2 bag directory
+      stands for the directory.
 
     Anything inside ``exclude`` (the batch directory) is left out. Raises
     :class:`BatchError` for a path that does not exist and is no pattern.
@@ -203,10 +211,10 @@ def find_recordings(inputs: Sequence[str | os.PathLike[str]], *,
             raise BatchError(msg)
         for match in sorted(glob.glob(text, recursive=True)):
             m = Path(match)
-            if m.is_dir():
+            if (bag := _bag_ancestor(m)) is not None:
+                add(bag)
+            elif m.is_dir():
                 expand_dir(m)
-            elif _is_bag_dir(m.parent):
-                add(m.parent)
             elif m.suffix.lower() in {*RECORDING_SUFFIXES, ".db3"}:
                 add(m)
     return found

@@ -123,14 +123,19 @@ _COLUMN_ORDER: tuple[str, ...] = (
     "analysis_json", "rrd", "annotated",
 )
 
+def _list(item: pa.DataType) -> pa.DataType:
+    # Parquet names a list's item "element"; naming it so here makes the schema round-trip.
+    return pa.list_(pa.field("element", item))
+
+
 _TYPES: dict[str, pa.DataType] = {
     "path": pa.string(), "name": pa.string(), "container": pa.string(),
     "content_sha256": pa.string(), "size_bytes": pa.int64(), "stat_key": pa.string(),
-    "segment_count": pa.int32(), "segments": pa.list_(pa.string()),
-    "segment_frames": pa.list_(pa.int64()), "frames": pa.int64(),
+    "segment_count": pa.int32(), "segments": _list(pa.string()),
+    "segment_frames": _list(pa.int64()), "frames": pa.int64(),
     "background": pa.string(), "decided": pa.bool_(), "pick": pa.string(),
     "confidence": pa.float64(), **dict.fromkeys(CRITERION_COLUMNS, pa.string()),
-    "warnings": pa.list_(pa.string()), "runtime_s": pa.float64(), "error": pa.string(),
+    "warnings": _list(pa.string()), "runtime_s": pa.float64(), "error": pa.string(),
     "error_type": pa.string(), "options_sha256": pa.string(),
     "bgrerun_version": pa.string(), "analysis_json": pa.string(), "rrd": pa.string(),
     "annotated": pa.string(),
