@@ -46,7 +46,7 @@ from types import FrameType
 from typing import IO, TYPE_CHECKING
 
 from bgrerun.batch_index import INDEX_FILE, IndexRow, atomic_write, read_index, write_index
-from bgrerun.batch_worker import (
+from bgrerun.batch_jobs import (
     RECORDINGS_DIR,
     AnalysisOptions,
     Job,

@@ -1,7 +1,8 @@
 """Where the recordings of a batch are processed: a local process pool, or Ray.
 
-Both engines run :func:`bgrerun.batch_worker.process_job` once per recording and hand each
-:class:`~bgrerun.batch_worker.Outcome` to ``on_result`` in the calling thread, as it comes;
+Both engines run :func:`bgrerun.batch_worker.process_job` (through
+:func:`bgrerun.batch_jobs.run_job`) once per recording and hand each
+:class:`~bgrerun.batch_jobs.Outcome` to ``on_result`` in the calling thread, as it comes;
 ``tick`` is called at least twice a second (for the progress line). On ``KeyboardInterrupt``
 (Ctrl-C, or SIGTERM turned into it by the batch) they stop their workers and re-raise;
 whatever a stopped worker was writing stays a hidden temporary file that the next batch on
@@ -22,7 +23,7 @@ from typing import Any, Protocol
 
 from bgrerun import __version__
 from bgrerun.batch_index import IndexRow
-from bgrerun.batch_worker import Job, Outcome, describe, init_worker, local_process_job
+from bgrerun.batch_jobs import Job, Outcome, describe, init_worker, local_process_job, run_job
 from bgrerun.errors import BatchError
 
 OnResult = Callable[[Outcome], None]
@@ -30,7 +31,7 @@ Tick = Callable[[], None]
 
 RAY_MISSING = "--engine ray needs Ray: pip install 'bgrerun[ray]'"
 
-_PRELOAD = ["bgrerun.batch_worker", "bgrerun.scorer", "bgrerun.annotate", "readers"]
+_PRELOAD = ["bgrerun.batch_jobs", "bgrerun.batch_worker", "bgrerun.scorer", "readers"]
 """Modules the fork server imports once, so that workers start without importing them."""
 
 _TICK_S = 0.5
@@ -200,8 +201,6 @@ class RayEngine:
         """Submit every job as a task; collect outcomes as they finish."""
         if not jobs:
             return
-        from bgrerun.batch_worker import process_job  # noqa: PLC0415
-
         ray = import_ray()
         started = False
         if not ray.is_initialized():
@@ -214,7 +213,7 @@ class RayEngine:
             started = True
         refs: dict[Any, Job] = {}
         try:
-            task = ray.remote(num_cpus=1, max_retries=1)(process_job)
+            task = ray.remote(num_cpus=1, max_retries=1)(run_job)
             refs = {task.remote(job): job for job in jobs}
             while refs:
                 ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=_TICK_S)

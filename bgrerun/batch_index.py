@@ -58,11 +58,16 @@ from typing import Any, BinaryIO
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from bgrerun.criteria import CRITERIA
 from bgrerun.errors import BatchError
 
 INDEX_SCHEMA_NAME = "bgrerun.batch-index/1"
 INDEX_FILE = "index.parquet"
+
+CRITERIA: tuple[str, ...] = (
+    "independence", "heading", "planarity", "rotation_independence", "rank",
+)
+"""The criteria of :data:`bgrerun.criteria.CRITERIA` (named here, without importing the
+scorer, so that the batch process starts fast; a test keeps the two equal)."""
 
 CRITERION_COLUMNS: tuple[str, ...] = tuple(f"criterion_{c}" for c in CRITERIA)
 

@@ -3,209 +3,25 @@ and describe all that as one :class:`~bgrerun.batch_index.IndexRow`.
 
 :func:`process_job` never raises for a problem of the recording: reader and scoring errors,
 output errors and unexpected exceptions all end up in the row's ``error`` and
-``error_type``. It runs in a process-pool worker (:func:`local_process_job`, after
-:func:`init_worker`) or in a Ray task, so :class:`Job` and :class:`Outcome` are plain
-picklable dataclasses.
+``error_type``. It runs in a process-pool worker or a Ray task (through
+:func:`bgrerun.batch_jobs.run_job`).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import re
-import signal
-import threading
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from bgrerun import __version__
 from bgrerun.annotate import annotate, content_sha256
-from bgrerun.batch_index import IndexRow, atomic_write
+from bgrerun.batch_index import CRITERIA, IndexRow, atomic_write
+from bgrerun.batch_jobs import Job, Outcome, describe, reusable, tree_size
 from bgrerun.commands.analyze import analyze_path
-from bgrerun.criteria import CRITERIA
-from bgrerun.errors import BgrerunError
-from readers.errors import ReaderError
-
-RECORDINGS_DIR = "recordings"
-"""Sub-directory of the batch directory holding the per-recording outputs."""
-
-FINAL_ERRORS = frozenset({"ReaderError", "ScoringError"})
-"""Error types that come from the recording itself: a resumed batch does not retry them
-(same content, same options, same result). Other errors (output, worker death, bugs) are
-retried."""
-
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-@dataclass(frozen=True, slots=True)
-class AnalysisOptions:
-    """The reader and scorer options of :func:`bgrerun.commands.analyze.analyze_path`."""
-
-    segments: tuple[str, ...] = ()
-    mapping: str | None = None
-    camera_frame: str | None = None
-    pose_direction: str | None = None
-    points_mode: str | None = None
-    tolerance_ms: float | None = None
-    interpolate: bool = False
-    min_frames: int = 20
-    seed: int = 0
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``analyze_path``."""
-        return {
-            "segments": self.segments, "mapping": self.mapping,
-            "camera_frame": self.camera_frame, "pose_direction": self.pose_direction,
-            "points_mode": self.points_mode, "tolerance_ms": self.tolerance_ms,
-            "interpolate": self.interpolate, "min_frames": self.min_frames, "seed": self.seed,
-        }
-
-    def digest(self) -> str:
-        """SHA-256 of the options as canonical JSON; a mapping file counts by its content.
-
-        Raises ``OSError`` when the mapping file cannot be read.
-        """
-        doc: dict[str, Any] = self.kwargs()
-        doc["segments"] = list(self.segments)
-        if self.mapping is not None:
-            with open(self.mapping, "rb") as fh:
-                doc["mapping"] = {"sha256": hashlib.file_digest(fh, "sha256").hexdigest()}
-        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
-
-
-@dataclass(frozen=True, slots=True)
-class Job:
-    """One recording to process.
-
-    ``previous`` is its row of the index (same path) if any: a worker that finds the same
-    content hash there, with the outputs present, returns it instead of analysing again.
-    """
-
-    path: str
-    name: str
-    container: str
-    out_dir: str
-    options: AnalysisOptions
-    options_sha256: str
-    rrd: bool = False
-    annotate: bool = False
-    stat_key: str | None = None
-    previous: IndexRow | None = None
-
-    def output(self, kind: str) -> str:
-        """The output path of ``kind`` (``analysis_json``, ``rrd``, ``annotated``) relative
-        to the batch directory."""
-        suffix = {
-            "analysis_json": ".analysis.json",
-            "rrd": ".rrd",
-            "annotated": ".annotated.mcap" if self.container == "mcap" else ".sidecar.mcap",
-        }[kind]
-        return f"{RECORDINGS_DIR}/{self.name}{suffix}"
-
-
-@dataclass(frozen=True, slots=True)
-class Outcome:
-    """What a worker returns: the row, and whether it was the previous row reused because
-    the content turned out unchanged."""
-
-    row: IndexRow
-    reused: bool = False
-
-
-# --------------------------------------------------------------------------------------
-# Naming, hashing, deciding what to redo.
-
-
-def output_name(path: str) -> str:
-    """A stable, collision-free file stem for the outputs of the recording at ``path``
-    (absolute): its sanitised name plus 10 hex digits of the path's SHA-256."""
-    p = Path(path)
-    stem = p.name if p.is_dir() or not p.suffix else p.stem
-    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._-")[:60] or "recording"
-    digest = hashlib.sha256(os.fsencode(path)).hexdigest()[:10]
-    return f"{safe}-{digest}"
-
-
-def container_of(path: str) -> str:
-    """``mcap``, ``ros1bag``, ``ros2bag`` (a directory), ``db3`` or ``unknown``."""
-    p = Path(path)
-    if p.is_dir():
-        return "ros2bag"
-    try:
-        with p.open("rb") as fh:
-            head = fh.read(16)
-    except OSError:
-        return "unknown"
-    if head.startswith(_MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(b"#ROSBAG V2.0"):
-        return "ros1bag"
-    if head.startswith(b"SQLite format 3\x00"):
-        return "db3"
-    return "unknown"
-
-
-def stat_key(path: str) -> str | None:
-    """Size and modification time of a file (of every file of a directory) as a short
-    string; ``None`` when it cannot be read."""
-    p = Path(path)
-    try:
-        if not p.is_dir():
-            st = p.stat()
-            return f"f:{st.st_size}:{st.st_mtime_ns}"
-        lines = []
-        for q in sorted(p.rglob("*")):
-            if q.is_file():
-                st = q.stat()
-                lines.append(f"{q.relative_to(p).as_posix()}\0{st.st_size}\0{st.st_mtime_ns}")
-        return "d:" + hashlib.sha256("\n".join(lines).encode()).hexdigest()[:32]
-    except OSError:
-        return None
-
-
-def reusable(row: IndexRow, job: Job) -> bool:
-    """Whether ``row`` (of the same recording, content checked by the caller) answers
-    ``job``: same options and bgrerun version, and either a final error (the recording's
-    own, see :data:`FINAL_ERRORS`) or every requested output present."""
-    if row.options_sha256 != job.options_sha256 or row.bgrerun_version != __version__:
-        return False
-    if row.error is not None:
-        return row.error_type in FINAL_ERRORS
-    wanted = [row.analysis_json]
-    if job.rrd:
-        wanted.append(row.rrd)
-    if job.annotate:
-        wanted.append(row.annotated)
-    return all(w is not None and (Path(job.out_dir) / w).is_file() for w in wanted)
-
-
-def _size(path: str) -> int:
-    p = Path(path)
-    if p.is_dir():
-        return sum(q.stat().st_size for q in p.rglob("*") if q.is_file())
-    return p.stat().st_size
-
-
-def one_line(text: str) -> str:
-    """``text`` on one line (whitespace runs become one space)."""
-    return " ".join(str(text).split())
-
-
-def describe(err: BaseException) -> tuple[str, str]:
-    """``(message, error_type)`` of an exception, for the index."""
-    kind = type(err).__name__
-    if isinstance(err, ReaderError):
-        return one_line(str(err)), "ReaderError"
-    if isinstance(err, BgrerunError):
-        return one_line(str(err)), kind
-    return one_line(f"{kind}: {err}") if str(err) else kind, kind
-
 
 # --------------------------------------------------------------------------------------
 # The work.
@@ -220,7 +36,7 @@ def process_job(job: Job) -> Outcome:
                     stat_key=job.stat_key)
     try:
         digest = content_sha256(job.path)
-        size = _size(job.path)
+        size = tree_size(job.path)
     except OSError as err:
         msg = f"{job.path}: cannot read: {err.strerror or err}"
         return Outcome(replace(base, runtime_s=time.perf_counter() - t0, error=msg,
@@ -289,65 +105,3 @@ def verdict_fields(doc: dict[str, Any], extra_warnings: Sequence[str] = ()) -> d
         entry = crit.get(c)
         out[f"criterion_{c}"] = entry.get("background") if isinstance(entry, dict) else None
     return out
-
-
-# --------------------------------------------------------------------------------------
-# Process-pool workers: signals and the parent's death.
-
-_in_job = False
-
-
-class _Terminated(BaseException):
-    """SIGTERM during a job: unwinds it (temporary outputs are removed on the way)."""
-
-
-def _on_sigterm(signum: int, frame: object) -> None:
-    if _in_job:
-        raise _Terminated
-    os._exit(128 + signum)
-
-
-def _alive(pid: int) -> bool:
-    """Whether process ``pid`` runs; a zombie (killed, not yet reaped) does not."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # the pid was reused by another user's process
-        return False
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            state = fh.read().rsplit(b")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True  # no /proc: trust kill()
-    return state not in (b"Z", b"X")
-
-
-def _watch_parent(parent_pid: int) -> None:
-    while _alive(parent_pid):
-        time.sleep(0.5)
-    os.kill(os.getpid(), signal.SIGTERM)
-    time.sleep(5.0)
-    os._exit(1)
-
-
-def init_worker(parent_pid: int) -> None:
-    """Initialiser of a process-pool worker: Ctrl-C is the batch's to handle (the batch
-    terminates its workers); SIGTERM abandons the job, removing its temporary files; the
-    worker ends itself when the batch process dies (even by SIGKILL)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
-                     name="bgrerun-batch-watch-parent").start()
-
-
-def local_process_job(job: Job) -> Outcome:
-    """:func:`process_job` in a process-pool worker (see :func:`init_worker`)."""
-    global _in_job  # noqa: PLW0603 - one flag per worker process, read by the signal handler
-    _in_job = True
-    try:
-        return process_job(job)
-    except _Terminated:
-        os._exit(128 + signal.SIGTERM)
-    finally:
-        _in_job = False

@@ -58,6 +58,7 @@ def test_bad_recordings_do_not_stop_the_batch(mixed: dict[str, Path], tmp_path: 
 
 def test_unexpected_exceptions_are_recorded_with_their_type(
         mixed: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import bgrerun.batch_jobs as jobs
     import bgrerun.batch_worker as worker
 
     def boom(path: str, **kwargs: object) -> object:
@@ -65,15 +66,15 @@ def test_unexpected_exceptions_are_recorded_with_their_type(
         raise ZeroDivisionError(msg)
 
     monkeypatch.setattr(worker, "analyze_path", boom)
-    job = worker.Job(path=str(mixed["good"]), name="good-x", container="mcap",
-                     out_dir=str(tmp_path), options=worker.AnalysisOptions(),
-                     options_sha256="0" * 64)
+    job = jobs.Job(path=str(mixed["good"]), name="good-x", container="mcap",
+                   out_dir=str(tmp_path), options=jobs.AnalysisOptions(),
+                   options_sha256="0" * 64)
     outcome = worker.process_job(job)
     assert outcome.row.error == "ZeroDivisionError: something broke on good.mcap"
     assert outcome.row.error_type == "ZeroDivisionError"
     assert outcome.row.content_sha256 is not None
     # Not final: a later batch retries it.
-    assert not worker.reusable(outcome.row, job)
+    assert not jobs.reusable(outcome.row, job)
 
 
 def test_a_dying_worker_costs_one_row(mixed: dict[str, Path], fleet: Fleet,

@@ -126,3 +126,9 @@ def test_summary_file_and_text(done: BatchResult) -> None:
     assert "## Verdicts" in text
     assert "failed: 0" in text
     assert "## Failures" not in text
+
+
+def test_index_names_the_scorers_criteria() -> None:
+    from bgrerun import batch_index, criteria
+
+    assert batch_index.CRITERIA == criteria.CRITERIA

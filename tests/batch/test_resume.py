@@ -49,9 +49,10 @@ def test_what_is_redone(mine: Fleet, tmp_path: Path) -> None:
     # Same content, new mtime: hashed again, found unchanged, not analysed again.
     os.utime(touched, ns=(time.time_ns(), time.time_ns() + 10**9))
     # New content.
+    import numpy as np
+
     from bgrerun.synth.generators import make_scene
     from readers.writers import write_recording
-    import numpy as np
 
     scene = make_scene("driving", rng=np.random.default_rng(9), noise="realistic", frames=80)
     write_recording(changed, scene.recording.segments, layout="ros1bag", overwrite=True)

@@ -1,0 +1,148 @@
+"""Batch benchmark: ``bgrerun batch`` over 40 generated recordings with ``--jobs 1``,
+``--jobs 2`` and ``--engine ray`` (``--jobs 2``), in one run, a fresh output directory each.
+
+Writes (seeded) 40 small recordings (150-300 frames; the eight recipes in turn; MCAP ROS 2,
+MCAP ROS 1, ROS 1 bag, ROS 2 bag sqlite3 and MCAP storage in turn), then runs each
+configuration as a user does, ``python -m bgrerun.cli batch DIR --out OUT --quiet ...`` in
+a new process, so the wall times include start-up (imports, the pool's fork server, Ray's
+local instance). Prints wall time, recordings per second, the speed-up over ``--jobs 1``,
+Ray's overhead per recording ((ray wall - jobs-2 wall) / 40), the load of the machine
+(other processes may be running) and whether the three indexes agree (minus runtimes).
+
+Usage::
+
+    PYTHONPATH=. python benchmarks/bench_batch.py [--recordings 40] [--repeat 1] [--no-ray]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bgrerun.batch_index import read_index
+from bgrerun.synth.generators import RECIPES, make_scene
+from readers.writers import write_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYOUTS = ("mcap-ros2", "mcap-ros1", "ros1bag", "ros2bag-sqlite3", "ros2bag-mcap")
+SUFFIX = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros1bag": ".bag"}
+
+
+def write_fleet(directory: Path, n: int, seed: int) -> list[Path]:
+    """``n`` seeded recordings of 150-300 frames, mixed recipes and layouts."""
+    rng = np.random.default_rng(seed)
+    recipes = list(RECIPES)
+    out = []
+    for i in range(n):
+        recipe, layout = recipes[i % len(recipes)], LAYOUTS[i % len(LAYOUTS)]
+        frames = int(rng.integers(150, 301))
+        scene = make_scene(recipe, rng=np.random.default_rng(seed * 1000 + i),
+                           noise="realistic", frames=frames)
+        target = directory / f"part{i % 4}" / f"{i:02d}_{recipe}{SUFFIX.get(layout, '')}"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        out.append(write_recording(target, scene.recording.segments, layout=layout))
+    return out
+
+
+def run_cli(inputs: Path, out: Path, *args: str) -> float:
+    """Wall seconds of one ``bgrerun batch`` process."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "bgrerun.cli", "batch", str(inputs), "--out", str(out),
+         "--quiet", *args],
+        env=env, cwd=ROOT, capture_output=True, text=True, check=False,
+    )
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        msg = f"bgrerun batch {' '.join(args)} failed ({done.returncode}): {done.stderr}"
+        raise SystemExit(msg)
+    return wall
+
+
+def loadavg() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f} {five:.2f} {fifteen:.2f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recordings", type=int, default=40)
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="runs per configuration; the median is reported")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--no-ray", action="store_true", help="skip --engine ray")
+    args = parser.parse_args()
+    try:
+        import ray  # noqa: F401
+        have_ray = not args.no_ray
+    except ImportError:
+        have_ray = False
+        print("ray is not installed: --engine ray skipped (pip install 'bgrerun[ray]')")
+
+    configs: list[tuple[str, list[str]]] = [("--jobs 1", ["--jobs", "1"]),
+                                            ("--jobs 2", ["--jobs", "2"])]
+    if have_ray:
+        configs.append(("--engine ray --jobs 2", ["--engine", "ray", "--jobs", "2"]))
+
+    with tempfile.TemporaryDirectory(prefix="bench_batch.") as tmp:
+        base = Path(tmp)
+        t0 = time.perf_counter()
+        paths = write_fleet(base / "in", args.recordings, args.seed)
+        n = len(paths)
+        print(f"wrote {n} recordings in {time.perf_counter() - t0:.1f} s "
+              f"({sum(_size(p) for p in paths) / 1e6:.1f} MB)")
+        print(f"CPUs: {os.cpu_count()}; load average before: {loadavg()}")
+        walls: dict[str, list[float]] = {name: [] for name, _ in configs}
+        for rep in range(args.repeat):
+            for name, extra in configs:
+                out = base / f"out-{rep}-{len(walls[name])}-{name.replace(' ', '')}"
+                walls[name].append(run_cli(base / "in", out, *extra))
+                print(f"  {name:<22} run {rep + 1}: {walls[name][-1]:6.2f} s   "
+                      f"(load {loadavg()})")
+        print(f"load average after: {loadavg()}")
+
+        median = {name: statistics.median(w) for name, w in walls.items()}
+        one = median["--jobs 1"]
+        print(f"\n{'configuration':<22} {'wall s':>8} {'rec/s':>8} {'speed-up':>9}")
+        for name, wall in median.items():
+            print(f"{name:<22} {wall:8.2f} {n / wall:8.2f} {one / wall:8.2f}x")
+        print(f"\n--jobs 2 speed-up over --jobs 1: {one / median['--jobs 2']:.2f}x "
+              f"(target >= 1.7x on 2 cores)")
+        if have_ray:
+            ray_wall = median["--engine ray --jobs 2"]
+            print(f"Ray overhead: {(ray_wall - median['--jobs 2']) / n * 1000:.0f} ms per "
+                  f"recording ((ray wall - jobs-2 wall) / {n}; includes starting the local "
+                  "Ray instance)")
+
+        indexes = []
+        for name in median:
+            out = next(base.glob(f"out-0-0-{name.replace(' ', '')}"))
+            rows = read_index(out / "index.parquet")
+            indexes.append({p: dataclasses.replace(r, runtime_s=0.0) for p, r in rows.items()})
+        same = all(ix == indexes[0] for ix in indexes)
+        failed = sum(1 for r in indexes[0].values() if r.error is not None)
+        print(f"indexes identical across configurations (minus runtime): {same}; "
+              f"{len(indexes[0])} rows, {failed} failed")
+        shutil.rmtree(base, ignore_errors=True)
+
+
+def _size(path: Path) -> int:
+    if path.is_dir():
+        return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    return path.stat().st_size
+
+
+if __name__ == "__main__":
+    main()
