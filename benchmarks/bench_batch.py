@@ -54,8 +54,9 @@ def write_fleet(directory: Path, n: int, seed: int) -> list[Path]:
     return out
 
 
-def run_cli(inputs: Path, out: Path, *args: str) -> float:
-    """Wall seconds of one ``bgrerun batch`` process."""
+def run_cli(inputs: Path, out: Path, *args: str) -> tuple[float, float]:
+    """Wall seconds of one ``bgrerun batch``, and the sum of its per-recording runtimes
+    (the workers' seconds, from the index)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
     t0 = time.perf_counter()
@@ -68,7 +69,8 @@ def run_cli(inputs: Path, out: Path, *args: str) -> float:
     if done.returncode != 0:
         msg = f"bgrerun batch {' '.join(args)} failed ({done.returncode}): {done.stderr}"
         raise SystemExit(msg)
-    return wall
+    work = sum(r.runtime_s for r in read_index(out / "index.parquet").values())
+    return wall, work
 
 
 def loadavg() -> str:
@@ -104,13 +106,16 @@ def main() -> None:
         print(f"wrote {n} recordings in {time.perf_counter() - t0:.1f} s "
               f"({sum(_size(p) for p in paths) / 1e6:.1f} MB)")
         print(f"CPUs: {os.cpu_count()}; load average before: {loadavg()}")
+        single = run_cli(paths[0], base / "out-startup", "--jobs", "1")[0]
+        print(f"start-up: a batch of one recording takes {single:.2f} s")
         walls: dict[str, list[float]] = {name: [] for name, _ in configs}
         for rep in range(args.repeat):
             for name, extra in configs:
                 out = base / f"out-{rep}-{len(walls[name])}-{name.replace(' ', '')}"
-                walls[name].append(run_cli(base / "in", out, *extra))
-                print(f"  {name:<22} run {rep + 1}: {walls[name][-1]:6.2f} s   "
-                      f"(load {loadavg()})")
+                wall, work = run_cli(base / "in", out, *extra)
+                walls[name].append(wall)
+                print(f"  {name:<22} run {rep + 1}: {wall:6.2f} s wall, {work:6.2f} s in "
+                      f"recordings (load {loadavg()})")
         print(f"load average after: {loadavg()}")
 
         median = {name: statistics.median(w) for name, w in walls.items()}
