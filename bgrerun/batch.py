@@ -21,8 +21,10 @@ a final error (the recording's own :class:`readers.ReaderError` or
 :class:`~bgrerun.errors.ScoringError`; other errors are retried). When the file's size and
 mtime are those of the row, the content hash is trusted without reading the file again, so
 a batch that has nothing to do takes about as long as listing the files. The index is
-rewritten (temporary file, fsync, rename) after every finished recording, every output is
-written to a temporary file and renamed: an interruption of any kind (Ctrl-C, SIGTERM,
+rewritten (temporary file, fsync, rename) after every finished recording; every output is
+written to a temporary file and renamed. A recording analysed again keeps the report or
+annotation of an identical earlier analysis; outputs of an earlier, different analysis of
+the same path are removed (the row tells what is there). An interruption of any kind (Ctrl-C, SIGTERM,
 SIGKILL) loses only the recordings in flight, and the next run removes the temporary files
 they left. Two batches on one directory at a time are refused (a lock file).
 """

@@ -45,7 +45,28 @@ def process_job(job: Job) -> Outcome:
     if prev is not None and prev.content_sha256 == digest and reusable(prev, job):
         return Outcome(replace(prev, stat_key=job.stat_key), reused=True)
     base = replace(base, content_sha256=digest, size_bytes=size)
-    return Outcome(_analyse(job, base, t0))
+    return Outcome(_settle(_analyse(job, base, t0), job))
+
+
+def _settle(row: IndexRow, job: Job) -> IndexRow:
+    """Outputs not written now: a report or annotation of the same analysis (same content,
+    options and version) from before is kept in the row; any other file of this
+    recording's name is stale and removed, so that the row tells what is there."""
+    prev = job.previous
+    same = (prev is not None and prev.content_sha256 == row.content_sha256
+            and prev.options_sha256 == row.options_sha256
+            and prev.bgrerun_version == row.bgrerun_version and row.analysis_json is not None)
+    kept: dict[str, Any] = {}
+    for kind in ("analysis_json", "rrd", "annotated"):
+        if getattr(row, kind) is not None:
+            continue
+        rel = job.output(kind)
+        path = Path(job.out_dir) / rel
+        if same and kind != "analysis_json" and getattr(prev, kind) == rel and path.is_file():
+            kept[kind] = rel
+        else:
+            path.unlink(missing_ok=True)
+    return replace(row, **kept) if kept else row
 
 
 def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
@@ -66,13 +87,13 @@ def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
         atomic_write(out_dir / rel, lambda fh: fh.write(text.encode()))
         fields["analysis_json"] = rel
         if job.rrd:
-            # Optional at import time: the batch checks it up front when --rrd is asked.
-            from bgrerun.report import (  # type: ignore[import-not-found,unused-ignore]  # noqa: PLC0415
-                write_rrd,
-            )
+            # Imported on use: Rerun is needed only for reports.
+            from bgrerun.report import write_rrd  # noqa: PLC0415
 
             rel = job.output("rrd")
-            write_rrd(analysis, out_dir / rel)
+            # The recording id follows the content: a viewer shows one report per recording.
+            write_rrd(analysis, out_dir / rel,
+                      recording_id=f"bgrerun-{job.name}-{str(base.content_sha256)[:16]}")
             fields["rrd"] = rel
         if job.annotate:
             rel = job.output("annotated")
