@@ -24,9 +24,9 @@ a batch that has nothing to do takes about as long as listing the files. The ind
 rewritten (temporary file, fsync, rename) after every finished recording; every output is
 written to a temporary file and renamed. A recording analysed again keeps the report or
 annotation of an identical earlier analysis; outputs of an earlier, different analysis of
-the same path are removed (the row tells what is there). An interruption of any kind (Ctrl-C, SIGTERM,
-SIGKILL) loses only the recordings in flight, and the next run removes the temporary files
-they left. Two batches on one directory at a time are refused (a lock file).
+the same path are removed (the row tells what is there). An interruption of any kind
+(Ctrl-C, SIGTERM, SIGKILL) loses only the recordings in flight, and the next run removes
+the temporary files they left. Two batches on one directory at a time are refused (a lock file).
 """
 
 from __future__ import annotations
