@@ -529,6 +529,7 @@ def run_batch(
     if out_dir.exists() and not out_dir.is_dir():
         msg = f"--out {out_dir}: exists and is not a directory"
         raise BatchError(msg)
+    runner.prepare()
     paths = find_recordings(inputs, exclude=out_dir)
     if not paths:
         shown = " ".join(os.fspath(i) for i in inputs)

@@ -43,6 +43,9 @@ class Engine(Protocol):
     name: str
     workers: int
 
+    def prepare(self) -> None:
+        """Start what takes long to start, while the batch lists its recordings."""
+
     def run(self, jobs: Sequence[Job], on_result: OnResult, tick: Tick) -> None:
         """Process every job; call ``on_result`` for each outcome."""
 
@@ -80,12 +83,22 @@ class LocalEngine:
         self.workers = workers
         self._func = func or local_process_job
 
-    def _executor(self, workers: int) -> ProcessPoolExecutor:
+    def _context(self) -> Any:
         if "forkserver" in multiprocessing.get_all_start_methods():
-            ctx: Any = multiprocessing.get_context("forkserver")
+            ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(_PRELOAD)
-        else:
-            ctx = multiprocessing.get_context("spawn")
+            return ctx
+        return multiprocessing.get_context("spawn")
+
+    def prepare(self) -> None:
+        """Start the fork server (it imports the scorer once for all workers)."""
+        if self._context().get_start_method() == "forkserver":
+            from multiprocessing import forkserver  # noqa: PLC0415
+
+            forkserver.ensure_running()
+
+    def _executor(self, workers: int) -> ProcessPoolExecutor:
+        ctx = self._context()
         return ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                    initializer=init_worker, initargs=(os.getpid(),))
 
@@ -196,6 +209,9 @@ class RayEngine:
         self.workers = workers
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         import_ray()
+
+    def prepare(self) -> None:
+        """Nothing: Ray starts (or connects) when there is work."""
 
     def run(self, jobs: Sequence[Job], on_result: OnResult, tick: Tick) -> None:
         """Submit every job as a task; collect outcomes as they finish."""
