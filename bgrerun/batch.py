@@ -21,11 +21,13 @@ a final error (the recording's own :class:`readers.ReaderError` or
 :class:`~bgrerun.errors.ScoringError`; other errors are retried). When the file's size and
 mtime are those of the row, the content hash is trusted without reading the file again, so
 a batch that has nothing to do takes about as long as listing the files. The index is
-rewritten (temporary file, fsync, rename) after every finished recording; every output is
+rewritten (temporary file, fsync, rename) after every finished recording (in small batches
+once it is so large that writing takes long); every output is
 written to a temporary file and renamed. A recording analysed again keeps the report or
 annotation of an identical earlier analysis; outputs of an earlier, different analysis of
 the same path are removed (the row tells what is there). An interruption of any kind
-(Ctrl-C, SIGTERM, SIGKILL) loses only the recordings in flight, and the next run removes
+(Ctrl-C, SIGTERM, SIGKILL) loses only the recordings in flight (SIGKILL on an index of many
+thousand rows: also those finished in the last second or two), and the next run removes
 the temporary files they left. Two batches on one directory at a time are refused (a lock file).
 """
 
@@ -431,6 +433,44 @@ def _sigterm_as_interrupt(seen: list[int]) -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+_ALWAYS_WRITE = 1000
+
+
+class _IndexWriter:
+    """Rewrites the index after every finished recording while it has at most
+    :data:`_ALWAYS_WRITE` rows (tens of milliseconds a write); a larger one in small
+    batches, ``10 x`` the last write's duration apart (at most 2 s), so that writing takes
+    at most about a tenth of the batch process' time."""
+
+    def __init__(self, path: Path, rows: dict[str, IndexRow]) -> None:
+        self._path = path
+        self._rows = rows
+        self._dirty = not path.exists()
+        self._last_end = 0.0
+        self._last_took = 0.0
+
+    def changed(self, *, new: bool = True) -> None:
+        """Note a changed row (``new``) and write if due."""
+        self._dirty = self._dirty or new
+        if self._dirty and (len(self._rows) <= _ALWAYS_WRITE or time.monotonic()
+                            - self._last_end >= min(2.0, 10.0 * self._last_took)):
+            self.flush()
+
+    def flush(self) -> None:
+        """Write now if anything changed."""
+        if not self._dirty:
+            return
+        t0 = time.monotonic()
+        try:
+            write_index(self._path, self._rows.values())
+        except OSError as err:
+            msg = f"{self._path}: cannot write the index ({err.strerror or err})"
+            raise BatchError(msg) from err
+        self._last_end = time.monotonic()
+        self._last_took = self._last_end - t0
+        self._dirty = False
+
+
 def _make_engine(engine: str | Engine, jobs: int, ray_address: str | None) -> Engine:
     from bgrerun.batch_engines import LocalEngine, RayEngine  # noqa: PLC0415
 
@@ -570,6 +610,7 @@ def run_batch(
             progress.flush()
 
         meter = BatchProgress(len(todo), stream=progress, interval=progress_interval)
+        writer = _IndexWriter(index_path, rows)
         analysed = 0
 
         def on_result(outcome: Outcome) -> None:
@@ -580,24 +621,23 @@ def run_batch(
                 skipped += 1
             else:
                 analysed += 1
-            try:
-                write_index(index_path, rows.values())
-            except OSError as err:
-                msg = f"{index_path}: cannot write the index ({err.strerror or err})"
-                raise BatchError(msg) from err
+            writer.changed()
             meter.result(outcome)
+
+        def tick() -> None:
+            writer.changed(new=False)
+            meter.tick()
 
         signals: list[int] = []
         interrupted = False
         try:
             with _sigterm_as_interrupt(signals):
-                runner.run(todo, on_result, meter.tick)
+                runner.run(todo, on_result, tick)
         except KeyboardInterrupt:
             interrupted = True
         finally:
             meter.close()
-        if not index_path.exists():
-            write_index(index_path, rows.values())
+        writer.flush()
         mine = tuple(rows[p] for p in paths if p in current)
         seconds = time.monotonic() - t0
         failed = sum(1 for r in mine if r.error is not None)

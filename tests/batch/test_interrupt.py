@@ -41,6 +41,7 @@ def _start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
         [sys.executable, "-m", "bgrerun.cli", "batch", str(inputs), "--out", str(out),
          "--jobs", "1", *extra],
         env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # its own process group, as a shell job has
     )
 
 
@@ -100,14 +101,21 @@ def test_sigkill_then_rerun_continues(many: Path, tmp_path: Path) -> None:
     assert not temporaries(out)
 
 
-def test_sigterm_stops_cleanly(many: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("how", ["SIGTERM to the batch", "Ctrl-C on the terminal"])
+def test_sigterm_and_ctrl_c_stop_cleanly(how: str, many: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     proc = _start(many, out)
     _wait_for_rows(proc, out, 2)
     workers = descendants(proc.pid)
-    proc.send_signal(signal.SIGTERM)
+    if how.startswith("SIGTERM"):
+        sig = signal.SIGTERM
+        proc.send_signal(sig)
+    else:  # a terminal sends SIGINT to the whole foreground process group
+        sig = signal.SIGINT
+        os.killpg(proc.pid, sig)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err
     assert "bgrerun: error: interrupted:" in err
     assert "run the same command again" in err
     assert not _gone(workers)
