@@ -27,7 +27,7 @@ from readers.writers import write_recording
 def demo_recordings(directory: Path) -> list[Path]:
     """Three short simulated scenes (an MCAP, a ROS 1 bag, a ROS 2 bag directory) and a
     truncated MCAP, in two sub-folders."""
-    written = []
+    written: list[Path] = []
     for sub, recipe, layout, name in [("day1", "street", "mcap-ros2", "street.mcap"),
                                       ("day1", "tripod", "ros1bag", "tripod.bag"),
                                       ("day2", "stairs", "ros2bag-sqlite3", "stairs")]:

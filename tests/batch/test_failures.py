@@ -48,7 +48,7 @@ def test_bad_recordings_do_not_stop_the_batch(mixed: dict[str, Path], tmp_path: 
         assert row.analysis_json is None
         assert row.decided is None
         assert row.content_sha256 is not None
-    assert "truncated" in rows["truncated"].error or "corrupt" in rows["truncated"].error
+    assert "truncated" in str(rows["truncated"].error)
     text = done.summary.read_text()
     assert "## Failures (3)" in text
     assert "truncated.mcap" in text

@@ -47,7 +47,7 @@ def _start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
 
 def _rows(out: Path) -> int:
     try:
-        return pq.read_metadata(out / "index.parquet").num_rows
+        return int(pq.read_metadata(out / "index.parquet").num_rows)
     except (OSError, ValueError):
         return 0
 

@@ -20,7 +20,7 @@ def _comparable(row: IndexRow) -> IndexRow:
 
 
 def _doc(path: Path) -> dict[str, object]:
-    doc = json.loads(path.read_text())
+    doc: dict[str, object] = json.loads(path.read_text())
     doc.pop("seconds")
     return doc
 
