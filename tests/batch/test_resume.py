@@ -112,3 +112,41 @@ def test_rows_of_other_recordings_stay_in_the_index(mine: Fleet, tmp_path: Path)
     assert second.total == 3
     assert sorted(read_index(out / "index.parquet")) == sorted(mine.paths)
     assert "3 recordings" in second.summary.read_text()
+
+
+def test_what_a_row_answers(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from bgrerun import __version__
+    from bgrerun.batch_index import IndexRow
+    from bgrerun.batch_jobs import AnalysisOptions, Job, reusable
+
+    (tmp_path / "recordings").mkdir()
+    (tmp_path / "recordings" / "r-1.analysis.json").write_text("{}")
+    job = Job(path="/x/r.mcap", name="r-1", container="mcap", out_dir=str(tmp_path),
+              options=AnalysisOptions(), options_sha256="o")
+    row = IndexRow(path="/x/r.mcap", name="r-1", container="mcap", options_sha256="o",
+                   bgrerun_version=__version__, analysis_json="recordings/r-1.analysis.json")
+    assert reusable(row, job)
+    assert not reusable(replace(row, options_sha256="other"), job)
+    assert not reusable(replace(row, bgrerun_version="0.0.0"), job)
+    assert not reusable(row, replace(job, rrd=True))
+    assert not reusable(replace(row, analysis_json="recordings/gone.json"), job)
+    failed = replace(row, analysis_json=None, error="bad", error_type="ReaderError")
+    assert reusable(failed, replace(job, rrd=True))  # the recording's own error is final
+    assert reusable(replace(failed, error_type="ScoringError"), job)
+    for retried in ("WorkerDied", "OSError", "AnnotateError", "ReportError", "KeyError"):
+        assert not reusable(replace(failed, error_type=retried), job)
+
+
+def test_options_hash_follows_the_mapping_file_content(tmp_path: Path) -> None:
+    from bgrerun.batch_jobs import AnalysisOptions
+
+    mapping = tmp_path / "m.toml"
+    mapping.write_text("[segments]\n")
+    a = AnalysisOptions(mapping=str(mapping)).digest()
+    assert a == AnalysisOptions(mapping=str(mapping)).digest()
+    assert a != AnalysisOptions().digest()
+    assert AnalysisOptions(seed=1).digest() != AnalysisOptions().digest()
+    mapping.write_text("[segments]\n# changed\n")
+    assert AnalysisOptions(mapping=str(mapping)).digest() != a
