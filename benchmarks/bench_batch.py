@@ -131,6 +131,12 @@ def main() -> None:
                   f"recording ((ray wall - jobs-2 wall) / {n}; includes starting the local "
                   "Ray instance)")
 
+        if have_ray:
+            hot_local, hot_ray = warm_runs(base, paths)
+            print(f"warm (in one process, pool's fork server and Ray instance already up): "
+                  f"--jobs 2 {hot_local:.2f} s, ray {hot_ray:.2f} s; Ray's per-task "
+                  f"overhead {(hot_ray - hot_local) / n * 1000:.0f} ms per recording")
+
         indexes = []
         for name in median:
             out = next(base.glob(f"out-0-0-{name.replace(' ', '')}"))
@@ -141,6 +147,29 @@ def main() -> None:
         print(f"indexes identical across configurations (minus runtime): {same}; "
               f"{len(indexes[0])} rows, {failed} failed")
         shutil.rmtree(base, ignore_errors=True)
+
+
+def warm_runs(base: Path, paths: list[Path]) -> tuple[float, float]:
+    """Wall seconds of ``run_batch`` with ``jobs=2``, locally and on Ray, once their
+    start-up is paid (a batch of two recordings first, each)."""
+    import logging
+
+    import ray
+
+    from bgrerun.batch import run_batch
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             logging_level=logging.ERROR)
+    try:
+        walls = []
+        for engine in ("local", "ray"):
+            run_batch(paths[:2], out=base / f"warm-{engine}", jobs=2, engine=engine)
+            t0 = time.perf_counter()
+            run_batch([base / "in"], out=base / f"hot-{engine}", jobs=2, engine=engine)
+            walls.append(time.perf_counter() - t0)
+    finally:
+        ray.shutdown()
+    return walls[0], walls[1]
 
 
 def _size(path: Path) -> int:

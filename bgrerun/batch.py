@@ -594,8 +594,8 @@ def run_batch(
             prev = rows.get(path)
             job = Job(path=path, name=output_name(path), container=container_of(path),
                       out_dir=str(out_dir), options=options, options_sha256=options_sha,
-                      rrd=rrd, annotate=annotate, stat_key=key,
-                      previous=None if force else prev)
+                      rrd=rrd, annotate=annotate, stat_key=key, previous=prev,
+                      force=force)
             if (not force and prev is not None and key is not None and prev.stat_key == key
                     and reusable(prev, job)):
                 skipped += 1

@@ -76,7 +76,8 @@ class Job:
     """One recording to process.
 
     ``previous`` is its row of the index (same path) if any: a worker that finds the same
-    content hash there, with the outputs present, returns it instead of analysing again.
+    content hash there, with the outputs present, returns it instead of analysing again
+    (unless ``force``).
     """
 
     path: str
@@ -89,6 +90,7 @@ class Job:
     annotate: bool = False
     stat_key: str | None = None
     previous: IndexRow | None = None
+    force: bool = False
 
     def output(self, kind: str) -> str:
         """The output path of ``kind`` (``analysis_json``, ``rrd``, ``annotated``) relative

@@ -42,7 +42,8 @@ def process_job(job: Job) -> Outcome:
         return Outcome(replace(base, runtime_s=time.perf_counter() - t0, error=msg,
                                error_type="OSError"))
     prev = job.previous
-    if prev is not None and prev.content_sha256 == digest and reusable(prev, job):
+    if (not job.force and prev is not None and prev.content_sha256 == digest
+            and reusable(prev, job)):
         return Outcome(replace(prev, stat_key=job.stat_key), reused=True)
     base = replace(base, content_sha256=digest, size_bytes=size)
     return Outcome(_settle(_analyse(job, base, t0), job))
