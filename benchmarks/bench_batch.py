@@ -7,7 +7,9 @@ configuration as a user does, ``python -m bgrerun.cli batch DIR --out OUT --quie
 a new process, so the wall times include start-up (imports, the pool's fork server, Ray's
 local instance). Prints wall time, recordings per second, the speed-up over ``--jobs 1``,
 Ray's overhead per recording ((ray wall - jobs-2 wall) / 40), the load of the machine
-(other processes may be running) and whether the three indexes agree (minus runtimes).
+(other processes may be running: each run waits for idle CPUs first, ``--wait-idle``) and
+whether the three indexes agree (minus runtimes). The sum of the per-recording runtimes
+(from the index) shows contention: it grows when the workers do not get a core each.
 
 Usage::
 
@@ -73,6 +75,31 @@ def run_cli(inputs: Path, out: Path, *args: str) -> tuple[float, float]:
     return wall, work
 
 
+def cpu_idle(seconds: float = 2.0) -> float | None:
+    """Idle fraction of all CPUs over ``seconds`` (Linux ``/proc/stat``), else ``None``."""
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as fh:
+            values = [int(v) for v in fh.readline().split()[1:]]
+        return values[3] + values[4], sum(values)
+
+    try:
+        idle0, total0 = sample()
+        time.sleep(seconds)
+        idle1, total1 = sample()
+    except OSError:
+        return None
+    return (idle1 - idle0) / max(1, total1 - total0)
+
+
+def wait_idle(limit: float) -> str:
+    """Wait (at most ``limit`` s) until the CPUs are at least 90 % idle; say how idle."""
+    deadline = time.monotonic() + limit
+    idle = cpu_idle()
+    while idle is not None and idle < 0.9 and time.monotonic() < deadline:
+        idle = cpu_idle()
+    return "n/a" if idle is None else f"{idle:.0%} idle before"
+
+
 def loadavg() -> str:
     one, five, fifteen = os.getloadavg()
     return f"{one:.2f} {five:.2f} {fifteen:.2f}"
@@ -85,6 +112,9 @@ def main() -> None:
                         help="runs per configuration; the median is reported")
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--no-ray", action="store_true", help="skip --engine ray")
+    parser.add_argument("--wait-idle", type=float, default=120.0, metavar="S",
+                        help="before each run, wait up to S seconds for idle CPUs (other "
+                        "processes may share the machine; 0: do not wait)")
     args = parser.parse_args()
     try:
         import ray  # noqa: F401
@@ -112,10 +142,11 @@ def main() -> None:
         for rep in range(args.repeat):
             for name, extra in configs:
                 out = base / f"out-{rep}-{len(walls[name])}-{name.replace(' ', '')}"
+                idle = wait_idle(args.wait_idle) if args.wait_idle > 0 else "no wait"
                 wall, work = run_cli(base / "in", out, *extra)
                 walls[name].append(wall)
                 print(f"  {name:<22} run {rep + 1}: {wall:6.2f} s wall, {work:6.2f} s in "
-                      f"recordings (load {loadavg()})")
+                      f"recordings ({idle}; load {loadavg()})")
         print(f"load average after: {loadavg()}")
 
         median = {name: statistics.median(w) for name, w in walls.items()}
@@ -131,11 +162,15 @@ def main() -> None:
                   f"recording ((ray wall - jobs-2 wall) / {n}; includes starting the local "
                   "Ray instance)")
 
+        warm = warm_runs(base, paths, ray=have_ray, wait=args.wait_idle)
+        print("\nwarm, in one process (start-up paid: the pool's fork server, Ray's instance "
+              "and workers up):")
+        for name, wall in warm.items():
+            print(f"  {name:<22} {wall:6.2f} s  {n / wall:6.2f} rec/s  "
+                  f"{warm['--jobs 1'] / wall:5.2f}x")
         if have_ray:
-            hot_local, hot_ray = warm_runs(base, paths)
-            print(f"warm (in one process, pool's fork server and Ray instance already up): "
-                  f"--jobs 2 {hot_local:.2f} s, ray {hot_ray:.2f} s; Ray's per-task "
-                  f"overhead {(hot_ray - hot_local) / n * 1000:.0f} ms per recording")
+            print(f"  Ray's per-task overhead: "
+                  f"{(warm['ray --jobs 2'] - warm['--jobs 2']) / n * 1000:.0f} ms per recording")
 
         indexes = []
         for name in median:
@@ -149,27 +184,34 @@ def main() -> None:
         shutil.rmtree(base, ignore_errors=True)
 
 
-def warm_runs(base: Path, paths: list[Path]) -> tuple[float, float]:
-    """Wall seconds of ``run_batch`` with ``jobs=2``, locally and on Ray, once their
-    start-up is paid (a batch of two recordings first, each)."""
+def warm_runs(base: Path, paths: list[Path], *, ray: bool, wait: float) -> dict[str, float]:
+    """Wall seconds of ``run_batch`` over the fleet once start-up is paid (a batch of two
+    recordings first, each): ``--jobs 1``, ``--jobs 2`` and, with ``ray``, Ray."""
     import logging
-
-    import ray
 
     from bgrerun.batch import run_batch
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             logging_level=logging.ERROR)
+    configs = [("--jobs 1", "local", 1), ("--jobs 2", "local", 2)]
+    if ray:
+        import ray as ray_module
+
+        ray_module.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                        logging_level=logging.ERROR)
+        configs.append(("ray --jobs 2", "ray", 2))
+    walls: dict[str, float] = {}
     try:
-        walls = []
-        for engine in ("local", "ray"):
-            run_batch(paths[:2], out=base / f"warm-{engine}", jobs=2, engine=engine)
+        for name, engine, jobs in configs:
+            tag = name.replace(" ", "")
+            run_batch(paths[:2], out=base / f"warm{tag}", jobs=jobs, engine=engine)
+            if wait > 0:
+                wait_idle(wait)
             t0 = time.perf_counter()
-            run_batch([base / "in"], out=base / f"hot-{engine}", jobs=2, engine=engine)
-            walls.append(time.perf_counter() - t0)
+            run_batch([base / "in"], out=base / f"hot{tag}", jobs=jobs, engine=engine)
+            walls[name] = time.perf_counter() - t0
     finally:
-        ray.shutdown()
-    return walls[0], walls[1]
+        if ray:
+            ray_module.shutdown()
+    return walls
 
 
 def _size(path: Path) -> int:
