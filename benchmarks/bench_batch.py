@@ -150,12 +150,16 @@ def main() -> None:
         print(f"load average after: {loadavg()}")
 
         median = {name: statistics.median(w) for name, w in walls.items()}
+        best = {name: min(w) for name, w in walls.items()}
         one = median["--jobs 1"]
-        print(f"\n{'configuration':<22} {'wall s':>8} {'rec/s':>8} {'speed-up':>9}")
+        print(f"\n{'configuration':<22} {'median s':>9} {'rec/s':>7} {'speed-up':>9}"
+              f" {'best s':>8} {'speed-up':>9}")
         for name, wall in median.items():
-            print(f"{name:<22} {wall:8.2f} {n / wall:8.2f} {one / wall:8.2f}x")
-        print(f"\n--jobs 2 speed-up over --jobs 1: {one / median['--jobs 2']:.2f}x "
-              f"(target >= 1.7x on 2 cores)")
+            print(f"{name:<22} {wall:9.2f} {n / wall:7.2f} {one / wall:8.2f}x"
+                  f" {best[name]:8.2f} {best['--jobs 1'] / best[name]:8.2f}x")
+        print(f"\n--jobs 2 speed-up over --jobs 1: {one / median['--jobs 2']:.2f}x median, "
+              f"{best['--jobs 1'] / best['--jobs 2']:.2f}x best of {args.repeat} "
+              "(target >= 1.7x on 2 cores)")
         if have_ray:
             ray_wall = median["--engine ray --jobs 2"]
             print(f"Ray overhead: {(ray_wall - median['--jobs 2']) / n * 1000:.0f} ms per "
