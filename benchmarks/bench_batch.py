@@ -176,6 +176,9 @@ def main() -> None:
             print(f"  Ray's per-task overhead: "
                   f"{(warm['ray --jobs 2'] - warm['--jobs 2']) / n * 1000:.0f} ms per recording")
 
+        print(f"the machine's ceiling: two processes analyse {ceiling(paths, args.wait_idle):.2f}x "
+              "as fast as one (analyze_path loops, no batch machinery)")
+
         indexes = []
         for name in median:
             out = next(base.glob(f"out-0-0-{name.replace(' ', '')}"))
@@ -186,6 +189,33 @@ def main() -> None:
         print(f"indexes identical across configurations (minus runtime): {same}; "
               f"{len(indexes[0])} rows, {failed} failed")
         shutil.rmtree(base, ignore_errors=True)
+
+
+def _analyse_loop(paths: list[Path]) -> float:
+    """Seconds per recording of ``analyze_path`` over ``paths`` in this process."""
+    from bgrerun.commands.analyze import analyze_path
+
+    analyze_path(str(paths[0]))
+    t0 = time.perf_counter()
+    for p in paths:
+        analyze_path(str(p))
+    return (time.perf_counter() - t0) / len(paths)
+
+
+def ceiling(paths: list[Path], wait: float) -> float:
+    """How much faster two processes analyse than one, with no batch machinery at all:
+    ``analyze_path`` loops in one process, then in two at once (the machine's own limit)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    subset = paths[:12]
+    with ctx.Pool(2) as pool:
+        pool.map(_analyse_loop, [subset[:1], subset[:1]])  # imports paid
+        if wait > 0:
+            wait_idle(wait)
+        solo = pool.apply(_analyse_loop, (subset,))
+        pair = pool.map(_analyse_loop, [subset, subset])
+    return 2 * solo / statistics.mean(pair)
 
 
 def warm_runs(base: Path, paths: list[Path], *, ray: bool, wait: float) -> dict[str, float]:
