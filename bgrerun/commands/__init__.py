@@ -9,6 +9,6 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from bgrerun.commands import analyze, annotate, demo, inspect
+from bgrerun.commands import analyze, annotate, batch, demo, inspect
 
-COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate, demo)
+COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate, batch, demo)

@@ -1,0 +1,258 @@
+"""Batch benchmark: ``bgrerun batch`` over 40 generated recordings with ``--jobs 1``,
+``--jobs 2`` and ``--engine ray`` (``--jobs 2``), in one run, a fresh output directory each.
+
+Writes (seeded) 40 small recordings (150-300 frames; the eight recipes in turn; MCAP ROS 2,
+MCAP ROS 1, ROS 1 bag, ROS 2 bag sqlite3 and MCAP storage in turn), then runs each
+configuration as a user does, ``python -m bgrerun.cli batch DIR --out OUT --quiet ...`` in
+a new process, so the wall times include start-up (imports, the pool's fork server, Ray's
+local instance). Prints wall time, recordings per second, the speed-up over ``--jobs 1``,
+Ray's overhead per recording ((ray wall - jobs-2 wall) / 40), the load of the machine
+(other processes may be running: each run waits for idle CPUs first, ``--wait-idle``) and
+whether the three indexes agree (minus runtimes). The sum of the per-recording runtimes
+(from the index) shows contention: it grows when the workers do not get a core each.
+
+Usage::
+
+    PYTHONPATH=. python benchmarks/bench_batch.py [--recordings 40] [--repeat 1] [--no-ray]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bgrerun.batch_index import read_index
+from bgrerun.synth.generators import RECIPES, make_scene
+from readers.writers import write_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYOUTS = ("mcap-ros2", "mcap-ros1", "ros1bag", "ros2bag-sqlite3", "ros2bag-mcap")
+SUFFIX = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros1bag": ".bag"}
+
+
+def write_fleet(directory: Path, n: int, seed: int) -> list[Path]:
+    """``n`` seeded recordings of 150-300 frames, mixed recipes and layouts."""
+    rng = np.random.default_rng(seed)
+    recipes = list(RECIPES)
+    out = []
+    for i in range(n):
+        recipe, layout = recipes[i % len(recipes)], LAYOUTS[i % len(LAYOUTS)]
+        frames = int(rng.integers(150, 301))
+        scene = make_scene(recipe, rng=np.random.default_rng(seed * 1000 + i),
+                           noise="realistic", frames=frames)
+        target = directory / f"part{i % 4}" / f"{i:02d}_{recipe}{SUFFIX.get(layout, '')}"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        out.append(write_recording(target, scene.recording.segments, layout=layout))
+    return out
+
+
+def run_cli(inputs: Path, out: Path, *args: str) -> tuple[float, float]:
+    """Wall seconds of one ``bgrerun batch``, and the sum of its per-recording runtimes
+    (the workers' seconds, from the index)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "bgrerun.cli", "batch", str(inputs), "--out", str(out),
+         "--quiet", *args],
+        env=env, cwd=ROOT, capture_output=True, text=True, check=False,
+    )
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        msg = f"bgrerun batch {' '.join(args)} failed ({done.returncode}): {done.stderr}"
+        raise SystemExit(msg)
+    work = sum(r.runtime_s for r in read_index(out / "index.parquet").values())
+    return wall, work
+
+
+def cpu_idle(seconds: float = 2.0) -> float | None:
+    """Idle fraction of all CPUs over ``seconds`` (Linux ``/proc/stat``), else ``None``."""
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as fh:
+            values = [int(v) for v in fh.readline().split()[1:]]
+        return values[3] + values[4], sum(values)
+
+    try:
+        idle0, total0 = sample()
+        time.sleep(seconds)
+        idle1, total1 = sample()
+    except OSError:
+        return None
+    return (idle1 - idle0) / max(1, total1 - total0)
+
+
+def wait_idle(limit: float) -> str:
+    """Wait (at most ``limit`` s) until the CPUs are at least 90 % idle; say how idle."""
+    deadline = time.monotonic() + limit
+    idle = cpu_idle()
+    while idle is not None and idle < 0.9 and time.monotonic() < deadline:
+        idle = cpu_idle()
+    return "n/a" if idle is None else f"{idle:.0%} idle before"
+
+
+def loadavg() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f} {five:.2f} {fifteen:.2f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recordings", type=int, default=40)
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="runs per configuration; the median is reported")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--no-ray", action="store_true", help="skip --engine ray")
+    parser.add_argument("--wait-idle", type=float, default=120.0, metavar="S",
+                        help="before each run, wait up to S seconds for idle CPUs (other "
+                        "processes may share the machine; 0: do not wait)")
+    args = parser.parse_args()
+    try:
+        import ray  # noqa: F401
+        have_ray = not args.no_ray
+    except ImportError:
+        have_ray = False
+        print("ray is not installed: --engine ray skipped (pip install 'bgrerun[ray]')")
+
+    configs: list[tuple[str, list[str]]] = [("--jobs 1", ["--jobs", "1"]),
+                                            ("--jobs 2", ["--jobs", "2"])]
+    if have_ray:
+        configs.append(("--engine ray --jobs 2", ["--engine", "ray", "--jobs", "2"]))
+
+    with tempfile.TemporaryDirectory(prefix="bench_batch.") as tmp:
+        base = Path(tmp)
+        t0 = time.perf_counter()
+        paths = write_fleet(base / "in", args.recordings, args.seed)
+        n = len(paths)
+        print(f"wrote {n} recordings in {time.perf_counter() - t0:.1f} s "
+              f"({sum(_size(p) for p in paths) / 1e6:.1f} MB)")
+        print(f"CPUs: {os.cpu_count()}; load average before: {loadavg()}")
+        single = run_cli(paths[0], base / "out-startup", "--jobs", "1")[0]
+        print(f"start-up: a batch of one recording takes {single:.2f} s")
+        walls: dict[str, list[float]] = {name: [] for name, _ in configs}
+        for rep in range(args.repeat):
+            for name, extra in configs:
+                out = base / f"out-{rep}-{len(walls[name])}-{name.replace(' ', '')}"
+                idle = wait_idle(args.wait_idle) if args.wait_idle > 0 else "no wait"
+                wall, work = run_cli(base / "in", out, *extra)
+                walls[name].append(wall)
+                print(f"  {name:<22} run {rep + 1}: {wall:6.2f} s wall, {work:6.2f} s in "
+                      f"recordings ({idle}; load {loadavg()})")
+        print(f"load average after: {loadavg()}")
+
+        median = {name: statistics.median(w) for name, w in walls.items()}
+        best = {name: min(w) for name, w in walls.items()}
+        one = median["--jobs 1"]
+        print(f"\n{'configuration':<22} {'median s':>9} {'rec/s':>7} {'speed-up':>9}"
+              f" {'best s':>8} {'speed-up':>9}")
+        for name, wall in median.items():
+            print(f"{name:<22} {wall:9.2f} {n / wall:7.2f} {one / wall:8.2f}x"
+                  f" {best[name]:8.2f} {best['--jobs 1'] / best[name]:8.2f}x")
+        print(f"\n--jobs 2 speed-up over --jobs 1: {one / median['--jobs 2']:.2f}x median, "
+              f"{best['--jobs 1'] / best['--jobs 2']:.2f}x best of {args.repeat} "
+              "(target >= 1.7x on 2 cores)")
+        if have_ray:
+            ray_wall = median["--engine ray --jobs 2"]
+            print(f"Ray overhead: {(ray_wall - median['--jobs 2']) / n * 1000:.0f} ms per "
+                  f"recording ((ray wall - jobs-2 wall) / {n}; includes starting the local "
+                  "Ray instance)")
+
+        warm = warm_runs(base, paths, ray=have_ray, wait=args.wait_idle)
+        print("\nwarm, in one process (start-up paid: the pool's fork server, Ray's instance "
+              "and workers up):")
+        for name, wall in warm.items():
+            print(f"  {name:<22} {wall:6.2f} s  {n / wall:6.2f} rec/s  "
+                  f"{warm['--jobs 1'] / wall:5.2f}x")
+        if have_ray:
+            print(f"  Ray's per-task overhead: "
+                  f"{(warm['ray --jobs 2'] - warm['--jobs 2']) / n * 1000:.0f} ms per recording")
+
+        print(f"the machine's ceiling: two processes analyse {ceiling(paths, args.wait_idle):.2f}x "
+              "as fast as one (analyze_path loops, no batch machinery)")
+
+        indexes = []
+        for name in median:
+            out = next(base.glob(f"out-0-0-{name.replace(' ', '')}"))
+            rows = read_index(out / "index.parquet")
+            indexes.append({p: dataclasses.replace(r, runtime_s=0.0) for p, r in rows.items()})
+        same = all(ix == indexes[0] for ix in indexes)
+        failed = sum(1 for r in indexes[0].values() if r.error is not None)
+        print(f"indexes identical across configurations (minus runtime): {same}; "
+              f"{len(indexes[0])} rows, {failed} failed")
+        shutil.rmtree(base, ignore_errors=True)
+
+
+def _analyse_loop(paths: list[Path]) -> float:
+    """Seconds per recording of ``analyze_path`` over ``paths`` in this process."""
+    from bgrerun.commands.analyze import analyze_path
+
+    analyze_path(str(paths[0]))
+    t0 = time.perf_counter()
+    for p in paths:
+        analyze_path(str(p))
+    return (time.perf_counter() - t0) / len(paths)
+
+
+def ceiling(paths: list[Path], wait: float) -> float:
+    """How much faster two processes analyse than one, with no batch machinery at all:
+    ``analyze_path`` loops in one process, then in two at once (the machine's own limit)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    subset = paths[:12]
+    with ctx.Pool(2) as pool:
+        pool.map(_analyse_loop, [subset[:1], subset[:1]])  # imports paid
+        if wait > 0:
+            wait_idle(wait)
+        solo = pool.apply(_analyse_loop, (subset,))
+        pair = pool.map(_analyse_loop, [subset, subset])
+    return 2 * solo / statistics.mean(pair)
+
+
+def warm_runs(base: Path, paths: list[Path], *, ray: bool, wait: float) -> dict[str, float]:
+    """Wall seconds of ``run_batch`` over the fleet once start-up is paid (a batch of two
+    recordings first, each): ``--jobs 1``, ``--jobs 2`` and, with ``ray``, Ray."""
+    import logging
+
+    from bgrerun.batch import run_batch
+
+    configs = [("--jobs 1", "local", 1), ("--jobs 2", "local", 2)]
+    if ray:
+        import ray as ray_module
+
+        ray_module.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                        logging_level=logging.ERROR)
+        configs.append(("ray --jobs 2", "ray", 2))
+    walls: dict[str, float] = {}
+    try:
+        for name, engine, jobs in configs:
+            tag = name.replace(" ", "")
+            run_batch(paths[:2], out=base / f"warm{tag}", jobs=jobs, engine=engine)
+            if wait > 0:
+                wait_idle(wait)
+            t0 = time.perf_counter()
+            run_batch([base / "in"], out=base / f"hot{tag}", jobs=jobs, engine=engine)
+            walls[name] = time.perf_counter() - t0
+    finally:
+        if ray:
+            ray_module.shutdown()
+    return walls
+
+
+def _size(path: Path) -> int:
+    if path.is_dir():
+        return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    return path.stat().st_size
+
+
+if __name__ == "__main__":
+    main()
