@@ -384,7 +384,7 @@ def _locked(out: Path) -> Iterator[None]:
         raise BatchError(msg) from err
     with handle:
         try:
-            import fcntl  # noqa: PLC0415 - POSIX only
+            import fcntl
         except ImportError:  # pragma: no cover - Windows: no lock
             yield
             return
@@ -472,7 +472,7 @@ class _IndexWriter:
 
 
 def _make_engine(engine: str | Engine, jobs: int, ray_address: str | None) -> Engine:
-    from bgrerun.batch_engines import LocalEngine, RayEngine  # noqa: PLC0415
+    from bgrerun.batch_engines import LocalEngine, RayEngine
 
     if not isinstance(engine, str):
         return engine

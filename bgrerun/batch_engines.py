@@ -93,7 +93,7 @@ class LocalEngine:
     def prepare(self) -> None:
         """Start the fork server (it imports the scorer once for all workers)."""
         if self._context().get_start_method() == "forkserver":
-            from multiprocessing import forkserver  # noqa: PLC0415
+            from multiprocessing import forkserver
 
             forkserver.ensure_running()
 
@@ -184,7 +184,7 @@ def _terminate(executor: ProcessPoolExecutor) -> None:
 def import_ray() -> Any:
     """The ``ray`` module; :class:`BatchError` with the install hint when missing."""
     try:
-        import ray  # noqa: PLC0415 - optional extra
+        import ray
     except ImportError as err:
         raise BatchError(RAY_MISSING) from err
     return ray

@@ -195,8 +195,8 @@ def one_line(text: str) -> str:
 def describe(err: BaseException) -> tuple[str, str]:
     """``(message, error_type)`` of an exception, for the index."""
     # Imported here: the readers package imports numpy and mcap.
-    from bgrerun.errors import BgrerunError  # noqa: PLC0415
-    from readers.errors import ReaderError  # noqa: PLC0415
+    from bgrerun.errors import BgrerunError
+    from readers.errors import ReaderError
 
     kind = type(err).__name__
     if isinstance(err, ReaderError):
@@ -258,7 +258,7 @@ def init_worker(parent_pid: int) -> None:
 
 def run_job(job: Job) -> Outcome:
     """:func:`bgrerun.batch_worker.process_job` (imported on first use, in the worker)."""
-    from bgrerun.batch_worker import process_job  # noqa: PLC0415 - keeps the batch light
+    from bgrerun.batch_worker import process_job
 
     return process_job(job)
 

@@ -89,7 +89,7 @@ def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
         fields["analysis_json"] = rel
         if job.rrd:
             # Imported on use: Rerun is needed only for reports.
-            from bgrerun.report import write_rrd  # noqa: PLC0415
+            from bgrerun.report import write_rrd
 
             rel = job.output("rrd")
             # The recording id follows the content: a viewer shows one report per recording.

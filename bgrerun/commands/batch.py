@@ -108,7 +108,7 @@ def run(
     seed: int = 0,
 ) -> int:
     """Run the batch; print the summary. Exit code (see the command's description)."""
-    from bgrerun.batch import BatchInterrupted, main_summary, run_batch  # noqa: PLC0415
+    from bgrerun.batch import BatchInterrupted, main_summary, run_batch
 
     def work() -> int:
         try:
