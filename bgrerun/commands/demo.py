@@ -20,7 +20,7 @@ from typing import Any
 from bgrerun.commands._common import Progress, atomic_output, guarded
 
 DEFAULT_OUT = "bgrerun-demo"
-SEED = 7
+SEED = 4
 
 
 def add_parser(sub: Any) -> None:
