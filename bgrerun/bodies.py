@@ -68,8 +68,11 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     paired = pair_tracks(a.as_segment(), b.as_segment(), tolerance_ns=tolerance_ns)
     if paired.frames < min_frames:
         return None
-    ra, rb = a.rot[paired.index_a], b.rot[paired.index_b]
-    ta, tb = a.pos[paired.index_a], b.pos[paired.index_b]
+    # a uniform subsample is plenty for one similarity
+    step = max(1, paired.frames // 3000)
+    ia, ib = paired.index_a[::step], paired.index_b[::step]
+    ra, rb = a.rot[ia], b.rot[ib]
+    ta, tb = a.pos[ia], b.pos[ib]
     rel = ra @ rb.transpose(0, 2, 1)
     q = mean_rotation(rel)
     dev = np.rad2deg(np.linalg.norm(rotation_log(q.T @ rel), axis=1))

@@ -51,7 +51,9 @@ MAX_SPIN_DEG_S = 90.0
 #: Frames used for the residual curve over the grid (the refinement uses all).
 CURVE_FRAMES = 500
 #: Frames used at all (uniform subsample of longer pairs).
-MAX_FRAMES = 2000
+MAX_FRAMES = 1200
+#: Frames used for the lever arm and the camera's own heading.
+AUX_FRAMES = 600
 BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
 #: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
@@ -95,7 +97,7 @@ def _skew(w: F64) -> F64:
 
 
 def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
-                  *, iterations: int = 6) -> tuple[float, F64]:
+                  *, iterations: int = 4) -> tuple[float, F64]:
     """Heading with a lever arm: the point that obeys heading (a car's rear axle) is not the
     centroid but ``r`` away from it in the body frame, so the centroid's body-frame
     velocity is ``s(i) f + omega_b(i) x r``. Alternates the heading direction ``f`` (the
@@ -126,7 +128,7 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     return float(np.log(m)), r
 
 
-def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 5) -> tuple[float, F64]:
+def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[float, F64]:
     """The camera's own heading residual, with a lever arm.
 
     A camera on a vehicle sits ahead of (or beside) the point that obeys heading, the rear
@@ -242,9 +244,10 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     turn = float(np.rad2deg(np.linalg.norm(
         rotation_log(ref.T @ rot), axis=1).max()))
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
-    cam_body = (fam.r_h[idx].transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
+    cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
+    cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
     camera_residual, _ = camera_heading(
-        cam_body, body_rates(fam.r_h[idx], fam.stamps_ns[idx].astype(np.float64)))
+        cam_body, body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64)))
     camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
@@ -269,7 +272,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     else:
         i = int(np.argmin(curve))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    lm, val = minimize_bounded(f, float(lo), float(hi), xatol=1e-3)
+    lm, val = minimize_bounded(f, float(lo), float(hi), xatol=3e-3)
     i = int(np.argmin(curve))
     if curve[i] < val - 0.02:
         # the histogram peak is not where the residual is smallest: trust the residual
@@ -282,11 +285,13 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     lever = np.zeros(3)
     lm_scale = lm
     if LEVER_ARM and turn >= MIN_TURN_DEG:
-        omega = body_rates(rot, fam.stamps_ns[idx].astype(np.float64))
-        lm2, arm = lever_arm_fit(a_body, b_body, omega, lm)
+        sub = slice(None, None, max(1, idx.size // AUX_FRAMES))
+        omega = body_rates(rot[sub], fam.stamps_ns[idx][sub].astype(np.float64))
+        lm2, arm = lever_arm_fit(a_body[sub], b_body[sub], omega, lm)
         if LOG_M_RANGE[0] < lm2 < LOG_M_RANGE[1] and abs(lm2 - lm) < 1.0:
-            a_fix = a_body - _skew(omega) @ arm
-            if float(residual(a_fix, b_body, np.array([lm2]))[0]) < val:
+            a_fix = a_body[sub] - _skew(omega) @ arm
+            if (float(residual(a_fix, b_body[sub], np.array([lm2]))[0])
+                    < float(residual(a_body[sub], b_body[sub], np.array([lm]))[0])):
                 lm_scale, lever = lm2, arm
     reasons: list[str] = []
     informative = True
