@@ -91,6 +91,7 @@ class Analysis:
     bodies: Bodies
     hypotheses: tuple[str, ...]
     families: Mapping[tuple[str, str], PairFamily]
+    pair_frames: Mapping[tuple[str, str], int]
     criteria: dict[str, CriterionResult]
     verdict: Verdict
     scales: dict[str, dict[str, ScaleChoice]]
@@ -194,9 +195,9 @@ class Analysis:
                     "relative_scale": _num(choice.m),
                     "scale_from": choice.source,
                 }
-                fam = self.families.get((h, k))
-                if fam is not None:
-                    entry["frames"] = fam.frames
+                frames = self.pair_frames.get((h, k))
+                if frames is not None:
+                    entry["frames"] = frames
                 for name, res in self.criteria.items():
                     p = res.pairs.get((h, k))
                     if p is not None:

@@ -330,8 +330,13 @@ def pair_family(
     tolerance_ns: int | None = None,
     interpolate: bool = False,
     window_s: float = 2.0,
+    geometry_only: bool = False,
 ) -> PairFamily:
-    """Build the family for hypothesis ``th`` and segment ``tk`` over their common frames."""
+    """Build the family for hypothesis ``th`` and segment ``tk`` over their common frames.
+
+    ``geometry_only`` skips the velocities and angular velocities (left empty), for callers
+    that only place things (the report).
+    """
     paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tolerance_ns,
                          interpolate=interpolate)
     ia = paired.index_a
@@ -346,6 +351,15 @@ def pair_family(
     r_o = r_h @ r_k.transpose(0, 2, 1)
     u = (r_o @ t_k[:, :, None])[:, :, 0]
     stamps = paired.stamps_ns
+    if geometry_only:
+        zeros = np.zeros((stamps.shape[0], 6))
+        none = np.zeros((0, 3))
+        return PairFamily(
+            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+            a=zeros[:, :3], b=zeros[:, 3:], vel_ok=np.zeros(stamps.shape[0], dtype=bool),
+            to_raw=th.scale / tk.scale, omega_h=none, omega_o=none,
+            omega_ok=np.zeros(0, dtype=bool),
+        )
     both = np.concatenate([t, u], axis=1)
     d, ok = derivative(both, stamps, window_s=window_s)
     omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)

@@ -195,11 +195,12 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
 
 
 class Families(Mapping[tuple[str, str], PairFamily]):
-    """The scored pairs' families, rebuilt on demand (a few kept).
+    """The scored pairs' families, rebuilt on demand (the last few kept).
 
     Holding every family of a long recording would take far more memory than the poses
     (each is about 40 floats per common frame, for every ordered pair of segments), so the
-    scorer drops them and the report asks for the ones it draws.
+    scorer drops them and the report asks for the ones it draws. The rebuilt families hold
+    the geometry only (no velocities), which is what placing things needs.
     """
 
     def __init__(self, keys: list[tuple[str, str]], tracks: dict[str, Track],
@@ -220,7 +221,7 @@ class Families(Mapping[tuple[str, str], PairFamily]):
             fam = pair_family(self._tracks[h], self._tracks[k],
                               tolerance_ns=self._opts.tolerance_ns,
                               interpolate=self._opts.interpolate,
-                              window_s=self._opts.velocity_window_s)
+                              window_s=self._opts.velocity_window_s, geometry_only=True)
             self._cache[key] = fam
             while len(self._cache) > self._keep:
                 self._cache.popitem(last=False)
@@ -439,7 +440,7 @@ def analyze(
     for r in scored:
         for c, p in cast(dict[str, PairScore], r.scores).items():
             pairs[c][r.key] = p
-    families = Families([r.key for r in scored], tracks, opts)
+    families = Families([r.key for r in scored], tracks, opts, keep=len(hypotheses) + 1)
     criteria = _aggregate(pairs, scored_h) if families else {}
     if len(hypotheses) == 1:
         only = hypotheses[0]
@@ -510,6 +511,7 @@ def analyze(
         bodies=bodies,
         hypotheses=tuple(scored_h) if len(hypotheses) > 1 else tuple(hypotheses),
         families=families,
+        pair_frames={r.key: r.frames for r in scored},
         criteria=criteria,
         verdict=verdict,
         scales=scales,

@@ -17,6 +17,8 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import math
 from dataclasses import dataclass
 
@@ -228,8 +230,10 @@ def _unit(v: F64) -> F64 | None:
     return None if n < 1e-9 or not math.isfinite(n) else np.asarray(v / n, dtype=np.float64)
 
 
+@lru_cache(maxsize=32)
 def hypothesis_view(analysis: Analysis, h: str) -> View:
-    """The display frame of hypothesis ``h`` (see :class:`View`)."""
+    """The display frame of hypothesis ``h`` (see :class:`View`); computed once per
+    analysis and hypothesis (the replay and the blueprint both ask)."""
     _, rot, centre_path = analysis.camera_poses(h)
     # camera axes in h's frame, RDF: x right, y down, z forward
     up = _unit(-rot[:, :, 1].mean(axis=0))

@@ -160,8 +160,9 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
         return
     i, j = np.asarray(seg_from), np.asarray(seg_to)
     pts = np.stack([path[i], path[j]], axis=1).reshape(-1, 3)
+    # a (K, 2, 3) array takes the SDK's numpy fast path (a list would go strip by strip)
     lg.columns(entity, frames[j], stamps_ns[j], rr.LineStrips3D.columns(
-        strips=pts.reshape(-1, 2, 3).tolist()))
+        strips=np.ascontiguousarray(pts.reshape(-1, 2, 3), dtype=np.float32)))
     lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
                                                   radii=rr.Radius.ui_points(radius)))
 
