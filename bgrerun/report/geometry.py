@@ -17,10 +17,9 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
