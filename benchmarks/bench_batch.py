@@ -1,7 +1,8 @@
 """Batch benchmark: ``bgrerun batch`` over 40 generated recordings with ``--jobs 1``,
 ``--jobs 2`` and ``--engine ray`` (``--jobs 2``), in one run, a fresh output directory each.
 
-Writes (seeded) 40 small recordings (150-300 frames; the eight recipes in turn; MCAP ROS 2,
+Writes (seeded) 40 recordings (``--frames``, 5,000 to 10,000 by default; the eight recipes
+in turn; MCAP ROS 2,
 MCAP ROS 1, ROS 1 bag, ROS 2 bag sqlite3 and MCAP storage in turn), then runs each
 configuration as a user does, ``python -m bgrerun.cli batch DIR --out OUT --quiet ...`` in
 a new process, so the wall times include start-up (imports, the pool's fork server, Ray's
@@ -40,14 +41,15 @@ LAYOUTS = ("mcap-ros2", "mcap-ros1", "ros1bag", "ros2bag-sqlite3", "ros2bag-mcap
 SUFFIX = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros1bag": ".bag"}
 
 
-def write_fleet(directory: Path, n: int, seed: int) -> list[Path]:
-    """``n`` seeded recordings of 150-300 frames, mixed recipes and layouts."""
+def write_fleet(directory: Path, n: int, seed: int,
+                frames_range: tuple[int, int] = (150, 300)) -> list[Path]:
+    """``n`` seeded recordings of ``frames_range`` frames, mixed recipes and layouts."""
     rng = np.random.default_rng(seed)
     recipes = list(RECIPES)
     out = []
     for i in range(n):
         recipe, layout = recipes[i % len(recipes)], LAYOUTS[i % len(LAYOUTS)]
-        frames = int(rng.integers(150, 301))
+        frames = int(rng.integers(frames_range[0], frames_range[1] + 1))
         scene = make_scene(recipe, rng=np.random.default_rng(seed * 1000 + i),
                            noise="realistic", frames=frames)
         target = directory / f"part{i % 4}" / f"{i:02d}_{recipe}{SUFFIX.get(layout, '')}"
@@ -111,6 +113,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1,
                         help="runs per configuration; the median is reported")
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--frames", default="5000,10000", metavar="LO,HI",
+                        help="frames per recording, drawn uniformly (default: 5000,10000, "
+                        "4 to 8 minutes at 20 Hz, as a data-collection day records; with "
+                        "short recordings the batch's fixed start-up of about 2 s dominates)")
     parser.add_argument("--no-ray", action="store_true", help="skip --engine ray")
     parser.add_argument("--wait-idle", type=float, default=120.0, metavar="S",
                         help="before each run, wait up to S seconds for idle CPUs (other "
@@ -131,7 +137,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_batch.") as tmp:
         base = Path(tmp)
         t0 = time.perf_counter()
-        paths = write_fleet(base / "in", args.recordings, args.seed)
+        lo, hi = (int(x) for x in args.frames.split(","))
+        paths = write_fleet(base / "in", args.recordings, args.seed, (lo, hi))
         n = len(paths)
         print(f"wrote {n} recordings in {time.perf_counter() - t0:.1f} s "
               f"({sum(_size(p) for p in paths) / 1e6:.1f} MB)")
