@@ -56,7 +56,7 @@ import os
 import secrets
 import struct
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO, cast
@@ -71,6 +71,7 @@ from mcap.writer import Writer as McapWriter
 from bgrerun import __version__
 from bgrerun.analysis import SCHEMA as ANALYSIS_SCHEMA_NAME
 from bgrerun.errors import ReportError
+from bgrerun.options import AnalysisOptions
 from readers.api import third_party_errors
 from readers.errors import ReaderError
 
@@ -845,15 +846,7 @@ def annotate(
     *,
     analysis: Analysis | None = None,
     force: bool = False,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Annotated:
     """Analyse ``source`` (unless ``analysis`` is given) and write the annotated ``out``.
@@ -880,12 +873,7 @@ def annotate(
         # The reader/scorer glue lives with the analyze command; imported here only.
         from bgrerun.commands.analyze import analyze_path
 
-        done: Analysis = analyze_path(
-            str(src), segments=segments, mapping=mapping, camera_frame=camera_frame,
-            pose_direction=pose_direction, points_mode=points_mode, tolerance_ms=tolerance_ms,
-            interpolate=interpolate, min_frames=min_frames, seed=seed, evidence=True,
-            progress=progress,
-        )
+        done: Analysis = analyze_path(str(src), options, evidence=True, progress=progress)
     else:
         done = analysis
     for topic in done.recording.provenance.topics:

@@ -52,7 +52,6 @@ from typing import IO, TYPE_CHECKING
 from bgrerun.batch_index import INDEX_FILE, IndexRow, atomic_write, read_index, write_index
 from bgrerun.batch_jobs import (
     RECORDINGS_DIR,
-    AnalysisOptions,
     Job,
     Outcome,
     container_of,
@@ -61,6 +60,7 @@ from bgrerun.batch_jobs import (
     stat_key,
 )
 from bgrerun.errors import BatchError
+from bgrerun.options import AnalysisOptions
 
 if TYPE_CHECKING:
     from bgrerun.batch_engines import Engine
@@ -497,15 +497,7 @@ def run_batch(
     rrd: bool = False,
     annotate: bool = False,
     force: bool = False,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
     progress: IO[str] | None = None,
     progress_interval: float = 5.0,
 ) -> BatchResult:
@@ -529,9 +521,8 @@ def run_batch(
         Also write the Rerun report / the annotated MCAP (sidecar MCAP for bags).
     force:
         Analyse every recording again, whatever the index holds.
-    segments, mapping, camera_frame, pose_direction, points_mode, tolerance_ms,
-    interpolate, min_frames, seed:
-        Reader and scorer options, as of :func:`bgrerun.commands.analyze.analyze_path`.
+    options:
+        Reader and scorer options (:class:`bgrerun.options.AnalysisOptions`).
     progress:
         Stream for the progress display (``None``: none).
     progress_interval:
@@ -555,15 +546,10 @@ def run_batch(
     if rrd and importlib.util.find_spec("bgrerun.report") is None:
         msg = "--rrd needs the Rerun report module (bgrerun.report), missing from this install"
         raise BatchError(msg)
-    options = AnalysisOptions(
-        segments=tuple(segments), mapping=mapping, camera_frame=camera_frame,
-        pose_direction=pose_direction, points_mode=points_mode, tolerance_ms=tolerance_ms,
-        interpolate=interpolate, min_frames=min_frames, seed=seed,
-    )
     try:
         options_sha = options.digest()
     except OSError as err:
-        msg = f"--mapping {mapping}: cannot read ({err.strerror or err})"
+        msg = f"--mapping {options.mapping}: cannot read ({err.strerror or err})"
         raise BatchError(msg) from err
     out_dir = Path(os.path.abspath(out))
     if out_dir.exists() and not out_dir.is_dir():

@@ -10,7 +10,6 @@ an engine sends to a worker (it imports the analysis there). In a process-pool w
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import re
 import signal
@@ -18,10 +17,10 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from bgrerun import __version__
 from bgrerun.batch_index import IndexRow
+from bgrerun.options import AnalysisOptions
 
 RECORDINGS_DIR = "recordings"
 """Sub-directory of the batch directory holding the per-recording outputs."""
@@ -32,43 +31,6 @@ FINAL_ERRORS = frozenset({"ReaderError", "ScoringError"})
 retried."""
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-@dataclass(frozen=True, slots=True)
-class AnalysisOptions:
-    """The reader and scorer options of :func:`bgrerun.commands.analyze.analyze_path`."""
-
-    segments: tuple[str, ...] = ()
-    mapping: str | None = None
-    camera_frame: str | None = None
-    pose_direction: str | None = None
-    points_mode: str | None = None
-    tolerance_ms: float | None = None
-    interpolate: bool = False
-    min_frames: int = 20
-    seed: int = 0
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``analyze_path``."""
-        return {
-            "segments": self.segments, "mapping": self.mapping,
-            "camera_frame": self.camera_frame, "pose_direction": self.pose_direction,
-            "points_mode": self.points_mode, "tolerance_ms": self.tolerance_ms,
-            "interpolate": self.interpolate, "min_frames": self.min_frames, "seed": self.seed,
-        }
-
-    def digest(self) -> str:
-        """SHA-256 of the options as canonical JSON; a mapping file counts by its content.
-
-        Raises ``OSError`` when the mapping file cannot be read.
-        """
-        doc: dict[str, Any] = self.kwargs()
-        doc["segments"] = list(self.segments)
-        if self.mapping is not None:
-            with open(self.mapping, "rb") as fh:
-                doc["mapping"] = {"sha256": hashlib.file_digest(fh, "sha256").hexdigest()}
-        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
 
 
 @dataclass(frozen=True, slots=True)

@@ -78,7 +78,7 @@ def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            analysis = analyze_path(job.path, **job.options.kwargs(),
+            analysis = analyze_path(job.path, job.options,
                                     evidence=job.rrd or job.annotate)
         doc = analysis.to_json()
         fields.update(verdict_fields(doc, [f"{w.category.__name__}: {w.message}"

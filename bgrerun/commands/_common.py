@@ -40,6 +40,12 @@ def guarded(func: Callable[[], int], *, path: str | None = None) -> int:
     except KeyboardInterrupt:
         error_line("interrupted")
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``bgrerun analyze x --json - | head``): stop quietly,
+        # as a shell tool does on SIGPIPE
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 @contextlib.contextmanager
@@ -147,27 +153,6 @@ def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         help="seed of the heading criterion's random sampling (default: 0)",
     )
-
-
-def reader_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """The reader options of a parsed namespace as keyword arguments of ``run``."""
-    return {
-        "segments": tuple(args.segment),
-        "mapping": args.mapping,
-        "camera_frame": args.camera_frame,
-        "pose_direction": args.pose_direction,
-        "points_mode": args.points_mode,
-    }
-
-
-def scorer_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """The scorer options of a parsed namespace as keyword arguments of ``run``."""
-    return {
-        "tolerance_ms": args.tolerance_ms,
-        "interpolate": args.interpolate,
-        "min_frames": args.min_frames,
-        "seed": args.seed,
-    }
 
 
 class Progress:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
 from typing import Any
 
 from bgrerun.commands._common import (
@@ -15,9 +14,8 @@ from bgrerun.commands._common import (
     add_scorer_arguments,
     atomic_output,
     guarded,
-    reader_kwargs,
-    scorer_kwargs,
 )
+from bgrerun.options import AnalysisOptions
 
 DESCRIPTION = """\
 Decide which motion segment of a multi-body SfM recording is the static background.
@@ -51,22 +49,14 @@ def add_parser(sub: Any) -> None:
     add_scorer_arguments(p)
     p.set_defaults(handler=lambda a: run(
         path=a.path, json_out=a.json, rrd=a.rrd, spawn=a.spawn, connect=a.connect,
-        quiet=a.quiet, **reader_kwargs(a), **scorer_kwargs(a),
+        quiet=a.quiet, options=AnalysisOptions.from_args(a),
     ))
 
 
 def analyze_path(
     path: str,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
     *,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
     evidence: bool = False,
     progress: Any = None,
 ) -> Any:
@@ -79,15 +69,17 @@ def analyze_path(
     from readers import open_recording
     from readers.options import build_options
 
-    opts = build_options(segments=segments, mapping=mapping, camera_frame=camera_frame,
-                         pose_direction=pose_direction, points_mode=points_mode)
+    o = options
+    opts = build_options(segments=o.segments, mapping=o.mapping, camera_frame=o.camera_frame,
+                         pose_direction=o.pose_direction, points_mode=o.points_mode)
     rec = open_recording(path, opts)
-    if min_frames < 3:
+    if o.min_frames < 3:
         msg = "--min-frames must be at least 3"
         raise ScoringError(msg)
     score = ScoreOptions(
-        tolerance_ns=None if tolerance_ms is None else round(tolerance_ms * 1e6),
-        interpolate=interpolate, min_common_frames=min_frames, seed=seed, evidence=evidence,
+        tolerance_ns=None if o.tolerance_ms is None else round(o.tolerance_ms * 1e6),
+        interpolate=o.interpolate, min_common_frames=o.min_frames, seed=o.seed,
+        evidence=evidence,
     )
     if len(rec.segments) < 2:
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
@@ -108,15 +100,7 @@ def run(
     spawn: bool = False,
     connect: str | None = None,
     quiet: bool = False,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
     """Analyse ``path``; write the JSON and/or the report; print a summary. Exit code."""
 
@@ -124,12 +108,7 @@ def run(
         progress = Progress("analyze")
         want_report = bool(rrd or spawn or connect is not None)
         try:
-            analysis = analyze_path(
-                path, segments=segments, mapping=mapping, camera_frame=camera_frame,
-                pose_direction=pose_direction, points_mode=points_mode,
-                tolerance_ms=tolerance_ms, interpolate=interpolate, min_frames=min_frames,
-                seed=seed, evidence=want_report, progress=progress,
-            )
+            analysis = analyze_path(path, options, evidence=want_report, progress=progress)
         finally:
             progress.done()
         doc = analysis.to_json()

@@ -4,7 +4,6 @@ sidecar MCAP for a ROS bag), never changing a byte of what was there."""
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
 from typing import Any
 
 from bgrerun.commands._common import (
@@ -13,9 +12,8 @@ from bgrerun.commands._common import (
     add_scorer_arguments,
     error_line,
     guarded,
-    reader_kwargs,
-    scorer_kwargs,
 )
+from bgrerun.options import AnalysisOptions
 
 DESCRIPTION = """\
 Analyse a multi-body SfM recording (as 'bgrerun analyze' does) and write the result into a
@@ -67,7 +65,7 @@ def add_parser(sub: Any) -> None:
     add_scorer_arguments(p)
     p.set_defaults(handler=lambda a: run(
         path=a.path, out=a.out, force=a.force, quiet=a.quiet,
-        **reader_kwargs(a), **scorer_kwargs(a),
+        options=AnalysisOptions.from_args(a),
     ))
 
 
@@ -77,15 +75,7 @@ def run(
     out: str,
     force: bool = False,
     quiet: bool = False,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
     """Analyse ``path`` and write the annotated MCAP ``out``; print what was written.
 
@@ -106,12 +96,7 @@ def run(
             check_output(path, out, force=force)
             progress = Progress("annotate")
             try:
-                analysis = analyze_path(
-                    path, segments=segments, mapping=mapping, camera_frame=camera_frame,
-                    pose_direction=pose_direction, points_mode=points_mode,
-                    tolerance_ms=tolerance_ms, interpolate=interpolate,
-                    min_frames=min_frames, seed=seed, evidence=True, progress=progress,
-                )
+                analysis = analyze_path(path, options, evidence=True, progress=progress)
                 result = annotate(path, out, analysis=analysis, force=force,
                                   progress=progress)
             finally:

@@ -13,9 +13,8 @@ from bgrerun.commands._common import (
     add_scorer_arguments,
     error_line,
     guarded,
-    reader_kwargs,
-    scorer_kwargs,
 )
+from bgrerun.options import AnalysisOptions
 
 DESCRIPTION = """\
 Analyse many recordings (as 'bgrerun analyze' does each) into the directory DIR:
@@ -82,7 +81,7 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(handler=lambda a: run(
         inputs=a.inputs, out=a.out, jobs=a.jobs, engine=a.engine, ray_address=a.ray_address,
         force=a.force, rrd=a.rrd, annotate=a.annotate, quiet=a.quiet,
-        **reader_kwargs(a), **scorer_kwargs(a),
+        options=AnalysisOptions.from_args(a),
     ))
 
 
@@ -97,15 +96,7 @@ def run(
     rrd: bool = False,
     annotate: bool = False,
     quiet: bool = False,
-    segments: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    tolerance_ms: float | None = None,
-    interpolate: bool = False,
-    min_frames: int = 20,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
     """Run the batch; print the summary. Exit code (see the command's description)."""
     from bgrerun.batch import BatchInterrupted, main_summary, run_batch
@@ -114,11 +105,8 @@ def run(
         try:
             result = run_batch(
                 inputs, out=out, jobs=jobs, engine=engine, ray_address=ray_address,
-                force=force, rrd=rrd, annotate=annotate,
-                segments=segments, mapping=mapping, camera_frame=camera_frame,
-                pose_direction=pose_direction, points_mode=points_mode,
-                tolerance_ms=tolerance_ms, interpolate=interpolate, min_frames=min_frames,
-                seed=seed, progress=None if quiet else sys.stderr,
+                force=force, rrd=rrd, annotate=annotate, options=options,
+                progress=None if quiet else sys.stderr,
             )
         except BatchInterrupted as stop:
             r = stop.result

@@ -11,6 +11,7 @@ import pytest
 from bgrerun.batch import run_batch
 from bgrerun.batch_engines import LocalEngine
 from bgrerun.batch_index import read_index
+from bgrerun.options import AnalysisOptions
 from tests.batch.helpers import Fleet
 
 
@@ -61,13 +62,13 @@ def test_unexpected_exceptions_are_recorded_with_their_type(
     import bgrerun.batch_jobs as jobs
     import bgrerun.batch_worker as worker
 
-    def boom(path: str, **kwargs: object) -> object:
+    def boom(path: str, *args: object, **kwargs: object) -> object:
         msg = f"something broke on\n{Path(path).name}"
         raise ZeroDivisionError(msg)
 
     monkeypatch.setattr(worker, "analyze_path", boom)
     job = jobs.Job(path=str(mixed["good"]), name="good-x", container="mcap",
-                   out_dir=str(tmp_path), options=jobs.AnalysisOptions(),
+                   out_dir=str(tmp_path), options=AnalysisOptions(),
                    options_sha256="0" * 64)
     outcome = worker.process_job(job)
     assert outcome.row.error == "ZeroDivisionError: something broke on good.mcap"

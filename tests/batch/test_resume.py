@@ -11,6 +11,7 @@ import pytest
 
 from bgrerun.batch import run_batch
 from bgrerun.batch_index import read_index
+from bgrerun.options import AnalysisOptions
 from tests.batch.helpers import Fleet, copy_fleet
 
 
@@ -80,10 +81,11 @@ def test_what_is_redone(mine: Fleet, tmp_path: Path) -> None:
 def test_other_options_and_force_redo_everything(mine: Fleet, tmp_path: Path) -> None:
     out = tmp_path / "out"
     first = run_batch([mine.root], out=out, jobs=2)
-    other = run_batch([mine.root], out=out, jobs=2, seed=1)
+    other = run_batch([mine.root], out=out, jobs=2, options=AnalysisOptions(seed=1))
     assert other.analysed == len(mine.paths)
     assert {r.options_sha256 for r in other.rows} != {r.options_sha256 for r in first.rows}
-    forced = run_batch([mine.root], out=out, jobs=2, seed=1, force=True)
+    forced = run_batch([mine.root], out=out, jobs=2, options=AnalysisOptions(seed=1),
+                       force=True)
     assert forced.analysed == len(mine.paths)
     assert [r.background for r in forced.rows] == [r.background for r in other.rows]
 
@@ -119,7 +121,8 @@ def test_what_a_row_answers(tmp_path: Path) -> None:
 
     from bgrerun import __version__
     from bgrerun.batch_index import IndexRow
-    from bgrerun.batch_jobs import AnalysisOptions, Job, reusable
+    from bgrerun.batch_jobs import Job, reusable
+    from bgrerun.options import AnalysisOptions
 
     (tmp_path / "recordings").mkdir()
     (tmp_path / "recordings" / "r-1.analysis.json").write_text("{}")
@@ -140,7 +143,7 @@ def test_what_a_row_answers(tmp_path: Path) -> None:
 
 
 def test_options_hash_follows_the_mapping_file_content(tmp_path: Path) -> None:
-    from bgrerun.batch_jobs import AnalysisOptions
+    from bgrerun.options import AnalysisOptions
 
     mapping = tmp_path / "m.toml"
     mapping.write_text("[segments]\n")

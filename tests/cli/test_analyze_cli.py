@@ -107,3 +107,15 @@ def test_demo_writes_everything(tmp_path, capsys) -> None:  # type: ignore[no-un
     assert max(points, key=points.__getitem__) != truth["background"]
     assert "verdict vs truth: right" in text
     assert f"rerun {out / 'demo.rrd'}" in text
+
+
+def test_a_closed_pipe_is_not_a_traceback(recording) -> None:  # type: ignore[no-untyped-def]
+    path, _ = recording
+    proc = subprocess.Popen([sys.executable, "-m", "bgrerun.cli", "analyze", str(path),
+                             "--json", "-"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.read(10)
+    proc.stdout.close()
+    _, err = proc.communicate()
+    assert b"Traceback" not in err
+    assert proc.returncode in (0, 141)

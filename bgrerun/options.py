@@ -1,0 +1,80 @@
+"""The reader and scorer options of one analysis, as ``analyze``, ``annotate`` and
+``batch`` take them (from the command line or from Python).
+
+Kept apart from the scorer so that the batch process and the workers' job descriptions can
+carry them without importing numpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True, slots=True)
+class AnalysisOptions:
+    """How to read a recording and score it.
+
+    Attributes
+    ----------
+    segments:
+        Explicit ``NAME=POSE_TOPIC[,POINTS_TOPIC]`` mappings (empty: auto-detection).
+    mapping:
+        A TOML mapping file (see :func:`readers.load_mapping`); flags win over it.
+    camera_frame, pose_direction, points_mode:
+        As ``--camera-frame``, ``--pose-direction``, ``--points-mode`` (``None``: default).
+    tolerance_ms:
+        Stamp matching tolerance between segments (``None``: a quarter period).
+    interpolate:
+        Resample segments (linear + SLERP) instead of matching stamps.
+    min_frames:
+        Fewest common frames for two segments to be compared.
+    seed:
+        Seed of the heading criterion's sampling.
+    """
+
+    segments: tuple[str, ...] = ()
+    mapping: str | None = None
+    camera_frame: str | None = None
+    pose_direction: str | None = None
+    points_mode: str | None = None
+    tolerance_ms: float | None = None
+    interpolate: bool = False
+    min_frames: int = 20
+    seed: int = 0
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> AnalysisOptions:
+        """From a namespace parsed with the shared reader and scorer arguments
+        (:func:`bgrerun.commands._common.add_reader_arguments` and
+        :func:`~bgrerun.commands._common.add_scorer_arguments`)."""
+        return cls(
+            segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
+            pose_direction=args.pose_direction, points_mode=args.points_mode,
+            tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
+            min_frames=args.min_frames, seed=args.seed,
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options as a JSON-ready dict."""
+        return {
+            "segments": list(self.segments), "mapping": self.mapping,
+            "camera_frame": self.camera_frame, "pose_direction": self.pose_direction,
+            "points_mode": self.points_mode, "tolerance_ms": self.tolerance_ms,
+            "interpolate": self.interpolate, "min_frames": self.min_frames, "seed": self.seed,
+        }
+
+    def digest(self) -> str:
+        """SHA-256 of the options as canonical JSON; a mapping file counts by its content.
+
+        Raises ``OSError`` when the mapping file cannot be read.
+        """
+        doc = self.as_dict()
+        if self.mapping is not None:
+            with open(self.mapping, "rb") as fh:
+                doc["mapping"] = {"sha256": hashlib.file_digest(fh, "sha256").hexdigest()}
+        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
