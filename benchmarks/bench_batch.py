@@ -146,6 +146,7 @@ def main() -> None:
         single = run_cli(paths[0], base / "out-startup", "--jobs", "1")[0]
         print(f"start-up: a batch of one recording takes {single:.2f} s")
         walls: dict[str, list[float]] = {name: [] for name, _ in configs}
+        ceilings: list[float] = []
         for rep in range(args.repeat):
             for name, extra in configs:
                 out = base / f"out-{rep}-{len(walls[name])}-{name.replace(' ', '')}"
@@ -154,6 +155,9 @@ def main() -> None:
                 walls[name].append(wall)
                 print(f"  {name:<22} run {rep + 1}: {wall:6.2f} s wall, {work:6.2f} s in "
                       f"recordings ({idle}; load {loadavg()})")
+            ceilings.append(ceiling(paths, args.wait_idle))
+            print(f"  the machine's ceiling, run {rep + 1}: two processes analyse "
+                  f"{ceilings[-1]:.2f}x as fast as one (analyze_path loops, no batch)")
         print(f"load average after: {loadavg()}")
 
         median = {name: statistics.median(w) for name, w in walls.items()}
@@ -164,9 +168,15 @@ def main() -> None:
         for name, wall in median.items():
             print(f"{name:<22} {wall:9.2f} {n / wall:7.2f} {one / wall:8.2f}x"
                   f" {best[name]:8.2f} {best['--jobs 1'] / best[name]:8.2f}x")
+        ratios = [a / b for a, b in zip(walls["--jobs 1"], walls["--jobs 2"], strict=True)]
         print(f"\n--jobs 2 speed-up over --jobs 1: {one / median['--jobs 2']:.2f}x median, "
               f"{best['--jobs 1'] / best['--jobs 2']:.2f}x best of {args.repeat} "
               "(target >= 1.7x on 2 cores)")
+        print(f"per run: {', '.join(f'{r:.2f}x' for r in ratios)}; the machine's ceiling "
+              f"in the same runs: {', '.join(f'{c:.2f}x' for c in ceilings)} (median "
+              f"{statistics.median(ceilings):.2f}x); the batch reaches "
+              f"{statistics.median(r / c for r, c in zip(ratios, ceilings, strict=True)):.0%} "
+              "of it (median)")
         if have_ray:
             ray_wall = median["--engine ray --jobs 2"]
             print(f"Ray overhead: {(ray_wall - median['--jobs 2']) / n * 1000:.0f} ms per "
@@ -183,8 +193,6 @@ def main() -> None:
             print(f"  Ray's per-task overhead: "
                   f"{(warm['ray --jobs 2'] - warm['--jobs 2']) / n * 1000:.0f} ms per recording")
 
-        print(f"the machine's ceiling: two processes analyse {ceiling(paths, args.wait_idle):.2f}x "
-              "as fast as one (analyze_path loops, no batch machinery)")
 
         indexes = []
         for name in median:
@@ -199,13 +207,16 @@ def main() -> None:
 
 
 def _analyse_loop(paths: list[Path]) -> float:
-    """Seconds per recording of ``analyze_path`` over ``paths`` in this process."""
+    """Seconds per recording of ``analyze_path`` over ``paths`` in this process, as a
+    batch worker runs it (one process, one BLAS thread)."""
+    from bgrerun.batch_jobs import one_native_thread
     from bgrerun.commands.analyze import analyze_path
 
-    analyze_path(str(paths[0]))
+    analyze_path(str(paths[0]), jobs=1)
+    one_native_thread()
     t0 = time.perf_counter()
     for p in paths:
-        analyze_path(str(p))
+        analyze_path(str(p), jobs=1)
     return (time.perf_counter() - t0) / len(paths)
 
 

@@ -58,6 +58,7 @@ from bgrerun.batch_jobs import (
     output_name,
     reusable,
     stat_key,
+    tree_size,
 )
 from bgrerun.errors import BatchError
 from bgrerun.options import AnalysisOptions
@@ -471,6 +472,13 @@ class _IndexWriter:
         self._dirty = False
 
 
+def _size_or_zero(job: Job) -> int:
+    try:
+        return tree_size(job.path)
+    except OSError:
+        return 0  # the worker reports the error
+
+
 def _make_engine(engine: str | Engine, jobs: int, ray_address: str | None) -> Engine:
     from bgrerun.batch_engines import LocalEngine, RayEngine
 
@@ -595,8 +603,14 @@ def run_batch(
                            f"worker{'s' if runner.workers != 1 else ''}){extra}\n")
             progress.flush()
 
+        # Largest first: the last recordings to finish are then short ones, and no worker
+        # sits idle while another finishes a long one.
+        todo.sort(key=_size_or_zero, reverse=True)
         meter = BatchProgress(len(todo), stream=progress, interval=progress_interval)
         writer = _IndexWriter(index_path, rows)
+        # Written now (and its Parquet writer loaded) while the workers start, not while
+        # they work.
+        writer.flush()
         analysed = 0
 
         def on_result(outcome: Outcome) -> None:

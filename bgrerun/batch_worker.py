@@ -78,8 +78,9 @@ def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            # One process per recording: the batch runs one worker per core already.
             analysis = analyze_path(job.path, job.options,
-                                    evidence=job.rrd or job.annotate)
+                                    evidence=job.rrd or job.annotate, jobs=1)
         doc = analysis.to_json()
         fields.update(verdict_fields(doc, [f"{w.category.__name__}: {w.message}"
                                            for w in caught]))

@@ -160,6 +160,13 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
 _FORKED: dict[str, object] = {}
 
 
+def _one_native_thread() -> None:
+    """Pair workers share the cores: one BLAS thread each (else they oversubscribe)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def _forked_pair(key: tuple[str, str]) -> _PairResult:
     tracks = cast(dict[str, Track], _FORKED["tracks"])
     opts = cast(ScoreOptions, _FORKED["opts"])
@@ -179,7 +186,8 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
         _FORKED.update(tracks=tracks, opts=opts, ends=ends)
         try:
             with ProcessPoolExecutor(max_workers=min(jobs, len(keys)),
-                                     mp_context=mp.get_context("fork")) as pool:
+                                     mp_context=mp.get_context("fork"),
+                                     initializer=_one_native_thread) as pool:
                 for i, res in enumerate(pool.map(_forked_pair, keys, chunksize=1), 1):
                     results.append(res)
                     if progress:

@@ -59,8 +59,12 @@ def analyze_path(
     *,
     evidence: bool = False,
     progress: Any = None,
+    jobs: int = 0,
 ) -> Any:
     """Read and score one recording; returns a :class:`bgrerun.analysis.Analysis`.
+
+    ``jobs`` is the scorer's (:attr:`bgrerun.scorer.ScoreOptions.jobs`): processes for the
+    pairs of a long recording, 0 for one per CPU; a batch worker passes 1.
 
     Raises :class:`readers.ReaderError` or :class:`bgrerun.errors.ScoringError`.
     """
@@ -79,7 +83,7 @@ def analyze_path(
     score = ScoreOptions(
         tolerance_ns=None if o.tolerance_ms is None else round(o.tolerance_ms * 1e6),
         interpolate=o.interpolate, min_common_frames=o.min_frames, seed=o.seed,
-        evidence=evidence,
+        evidence=evidence, jobs=jobs,
     )
     if len(rec.segments) < 2:
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)

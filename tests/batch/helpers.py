@@ -103,3 +103,10 @@ def crash_or_process(job: object) -> object:
         msg = "the engine saw this"
         raise RuntimeError(msg)
     return local_process_job(job)
+
+
+def blas_threads() -> list[int]:
+    """Pool worker function: the thread counts of the BLAS libraries loaded here."""
+    from threadpoolctl import threadpool_info
+
+    return [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
