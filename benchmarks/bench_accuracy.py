@@ -10,7 +10,7 @@ scene's ground truth.
 Scenes: ``--per-tier`` simulated scenes per noise tier (seeds from 200000: never the
 seeds the combiner was fitted or validated on), plus the Argoverse 2 derived scenes (real
 ego and object motion from ``../shared/data/real/av2``; only each segment's similarity and
-the noise are simulated).
+the noise are simulated; ``--av2-seeds`` draws other object subsets, scales and noise).
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
@@ -24,6 +24,7 @@ camera: the segment that covers the most of the image).
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import json
 import os
@@ -72,13 +73,22 @@ def _extent(scene: Scene, name: str, *, angular: bool) -> float:
     return spread / max(depth, 1e-12)
 
 
+#: An Argoverse 2 job's seed is ``av2_seed * AV2_STRIDE + scene index``.
+AV2_STRIDE = 1000
+
+
+@functools.lru_cache(maxsize=2)
+def _av2_scenes(seed: int) -> list[Scene]:
+    from bgrerun.synth.av2 import all_av2_scenes
+
+    return all_av2_scenes(seed=seed, noise="realistic")
+
+
 def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
     """Write one scene, analyse it through the CLI, compare with the truth."""
     kind, seed, index, tmp = job
     if kind == "av2":
-        from bgrerun.synth.av2 import all_av2_scenes
-
-        scene = all_av2_scenes(seed=0, noise="realistic")[seed]
+        scene = _av2_scenes(seed // AV2_STRIDE)[seed % AV2_STRIDE]
         tier = "av2"
     else:
         tier = kind
@@ -209,6 +219,10 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--seed-base", type=int, default=200000)
     ap.add_argument("--no-av2", action="store_true")
+    ap.add_argument("--av2-seeds", default="10,11,12", metavar="S,S,...",
+                    help="seeds of the Argoverse 2 scenes (each gives up to 4 scenes per log: "
+                    "other objects, scales and noise over the same real motion; default "
+                    "10,11,12, seeds 0-2 were used while developing the scorer)")
     ap.add_argument("--out", help="also write results.json and results.md into this folder")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -220,8 +234,10 @@ def main() -> int:
             if default_av2_root() is None:
                 print("Argoverse 2 logs not found: no real-motion scenes", file=sys.stderr)
             else:
-                n = len(all_av2_scenes(seed=0, noise="realistic"))
-                jobs += [("av2", i, i, tmp) for i in range(n)]
+                for av2_seed in (int(x) for x in args.av2_seeds.split(",") if x):
+                    n = len(all_av2_scenes(seed=av2_seed, noise="realistic"))
+                    jobs += [("av2", av2_seed * AV2_STRIDE + i, len(jobs) + i, tmp)
+                             for i in range(n)]
         with Pool(args.jobs) as pool:
             rows = []
             for i, row in enumerate(pool.imap_unordered(run_one, jobs), 1):

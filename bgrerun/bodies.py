@@ -25,8 +25,16 @@ CO_MOVING_ROTATION_DEG = 4.0
 #: the segment's centroid (simulated: at most 0.05 for one body with 1.2 % pose noise and
 #: 3 % scale drift; at least 0.086 for two bodies that do not rotate relative to each other).
 CO_MOVING_RESIDUAL = 0.06
+#: ... and below this many times the two paths' measured jitter (:func:`jitter`) combined,
+#: but never below CO_MOVING_FLOOR: drift grows with the noise of a reconstruction, the
+#: motion of another body does not (simulated: one body's residual is at most 3.0 times its
+#: jitter; on Argoverse 2, objects 20-50 m away that move without turning reach 0.04-0.06
+#: of their distance in residual, 4-6 times the jitter, and were taken for the background).
+CO_MOVING_JITTER = 3.5
+CO_MOVING_FLOOR = 0.005
 #: Looser limits for "nearly one body" (drifting estimates of one path, e.g. SLAM against
 #: ground truth): reported, and the verdict is undecided when every pair is that close.
+#: Only pairs whose rotations also part (by CO_MOVING_ROTATION_DEG or more) are near.
 NEAR_ROTATION_DEG = 25.0
 NEAR_RESIDUAL = 0.2
 #: A camera is static when its normalised RMS motion and rotation stay below these, and its
@@ -59,6 +67,24 @@ def mean_rotation(r: F64) -> F64:
     u, _, vt = np.linalg.svd(r.sum(axis=0))
     d = np.sign(np.linalg.det(u @ vt))
     return np.asarray(u @ np.diag([1.0, 1.0, d]) @ vt, dtype=np.float64)
+
+
+def jitter(track: Track) -> float:
+    """Frame-to-frame noise of a camera path, in its normalised units: the robust spread
+    (MAD) of second differences per axis, divided by sqrt(6) (what white noise of that
+    standard deviation gives), combined over the axes. Smooth motion adds little."""
+    p = track.pos
+    if p.shape[0] < 5:
+        return 0.0
+    d2 = p[2:] - 2.0 * p[1:-1] + p[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    return float(np.sqrt(np.sum(mad * mad)))
+
+
+def co_moving_limit(a: Track, b: Track) -> float:
+    """Largest similarity residual (normalised units) for ``a`` and ``b`` to be one body."""
+    noise = float(np.hypot(jitter(a), jitter(b)))
+    return min(CO_MOVING_RESIDUAL, max(CO_MOVING_FLOOR, CO_MOVING_JITTER * noise))
 
 
 def fit_similarity(a: Track, b: Track, *, min_frames: int,
@@ -174,10 +200,13 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
             if sim is None or not sim.scale > 0:
                 continue
             if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
-                    and sim.residual_abs < CO_MOVING_RESIDUAL):
+                    and sim.residual_abs < co_moving_limit(tracks[a], tracks[b])):
                 parent[find(b)] = find(a)
-            elif (sim.rotation_dev_deg < NEAR_ROTATION_DEG
+            elif (CO_MOVING_ROTATION_DEG <= sim.rotation_dev_deg < NEAR_ROTATION_DEG
                     and sim.residual_abs < NEAR_RESIDUAL):
+                # Paths that turn together but part in translation are two bodies (a car
+                # driving straight past the background); a drifting estimate of one path
+                # drifts in rotation too.
                 near.append(sim)
     members: dict[str, list[str]] = {}
     for n in names:
