@@ -5,7 +5,7 @@ criterion's score, or an extra such as the rotation energy), the feature value i
 much worse ``h`` is than the best hypothesis on it,
 ``z_j(h) = log(s_j(h) + floor_j) - min_h' log(s_j(h') + floor_j)`` (0 for that feature's
 pick), split into an informative and an uninformative copy by the criterion's own
-degeneracy flags, and into one copy per scene context (:data:`CONTEXTS`: does the camera
+degeneracy flags (the camera's own heading by :func:`camera_decisive`), and into one copy per scene context (:data:`CONTEXTS`: does the camera
 obey heading, as on a vehicle?). Then
 
     P(h) = softmax_h( - sum_j w_j z_j(h) )
@@ -52,6 +52,12 @@ FEATURES: tuple[tuple[str, str, float], ...] = (
 CONTEXTS: tuple[str, ...] = ("free camera", "sideways heading camera", "vehicle camera")
 #: A camera obeys heading when its residual in the best hypothesis' frame is below this.
 HEADING_CAMERA = 0.006
+#: The camera's own heading decides between hypotheses (its feature counts as informative)
+#: when it obeys heading clearly (below this) in some hypothesis' frame and not in another's.
+#: Below it lie the true background's residuals on Argoverse 2 (0.0003-0.0013, the straight
+#: drives 0.004) and the frames of cars driving parallel with the camera; above it, the
+#: frames of objects moving across or turning apart (0.004-0.03).
+CAMERA_DECISIVE = 0.003
 #: ... and looks where it goes when its travel is within about 45 degrees of its axis.
 FORWARD = 0.7
 
@@ -69,6 +75,13 @@ def scene_context(criteria: dict[str, CriterionResult]) -> int:
         return 0
     forward = res.extra.get("camera_forward", {}).get(best, 0.0)
     return 2 if np.isfinite(forward) and forward > FORWARD else 1
+
+
+def camera_decisive(res: CriterionResult) -> bool:
+    """Whether the camera obeys heading in some hypothesis' frame and breaks it in another's
+    (see :data:`CAMERA_DECISIVE`)."""
+    cams = [float(v) for v in res.extra.get("camera", {}).values() if np.isfinite(v)]
+    return bool(cams) and min(cams) < CAMERA_DECISIVE <= max(cams)
 
 
 def feature_names() -> list[str]:
@@ -104,7 +117,10 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
                 worst = np.nanmax(np.where(np.isfinite(logv), logv, np.nan))
                 logv = np.where(np.isfinite(logv), logv, worst)
                 z = logv - logv.min()
-        informative = 1.0 if (res is not None and res.informative) else 0.0
+        if crit == "heading" and src == "camera":
+            informative = 1.0 if (res is not None and camera_decisive(res)) else 0.0
+        else:
+            informative = 1.0 if (res is not None and res.informative) else 0.0
         cols.append(z * informative)
         cols.append(z * (1.0 - informative))
     base = np.stack(cols, axis=1)

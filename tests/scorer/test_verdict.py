@@ -171,3 +171,36 @@ def test_scene_context_tells_vehicles_orbits_and_hand_held_cameras_apart() -> No
             if context != "free camera":
                 # the camera obeys heading in the true background's frame only
                 assert min(cams, key=cams.__getitem__) == scene.truth.background
+
+
+def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
+    from bgrerun.verdict import CAMERA_DECISIVE, CONTEXTS, camera_decisive
+
+    hyps = ["bg", "car", "person"]
+    names = feature_names()
+    col = names.index("heading.camera.informative [vehicle camera]")
+    deg = names.index("heading.camera.degenerate [vehicle camera]")
+
+    def criteria(camera: dict[str, float]) -> dict[str, CriterionResult]:
+        out = {c: CriterionResult(name=c, scores={h: 0.1 for h in hyps}, background=None,
+                                  informative=False, margin=0.0, reasons=(), pairs={})
+               for c in CRITERIA}
+        out["heading"] = CriterionResult(
+            name="heading", scores={h: 0.1 for h in hyps}, background=None,
+            informative=False, margin=0.0, reasons=(), pairs={},
+            extra={"camera": camera, "camera_forward": {h: 0.99 for h in hyps}})
+        return out
+
+    # Argoverse 2-like: the camera obeys heading in the background's frame only
+    clear = criteria({"bg": 0.0009, "car": 0.0042, "person": 0.0147})
+    assert camera_decisive(clear["heading"])
+    f = feature_matrix(clear, hyps)
+    assert CONTEXTS[2] == "vehicle camera"
+    assert f[0, col] == 0.0 and f[1, col] > 0.5 and f[2, col] > f[1, col]
+    assert not f[:, deg].any()
+    # a car driving alongside: the camera obeys heading in both frames, nothing is decided
+    tie = criteria({"bg": 0.0011, "car": 0.0002, "person": 0.0008})
+    assert not camera_decisive(tie["heading"])
+    f = feature_matrix(tie, hyps)
+    assert not f[:, col].any() and f[:, deg].any()
+    assert all(v < CAMERA_DECISIVE for v in tie["heading"].extra["camera"].values())
