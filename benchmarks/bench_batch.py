@@ -157,7 +157,8 @@ def main() -> None:
                       f"recordings ({idle}; load {loadavg()})")
             ceilings.append(ceiling(paths, args.wait_idle))
             print(f"  the machine's ceiling, run {rep + 1}: two processes analyse "
-                  f"{ceilings[-1]:.2f}x as fast as one (analyze_path loops, no batch)")
+                  f"{ceilings[-1]:.2f}x as fast as one (pools of analyze_path, no batch; "
+                  "2 x the ratio of summed per-recording times)")
         print(f"load average after: {loadavg()}")
 
         median = {name: statistics.median(w) for name, w in walls.items()}
@@ -206,34 +207,39 @@ def main() -> None:
         shutil.rmtree(base, ignore_errors=True)
 
 
-def _analyse_loop(paths: list[Path]) -> float:
-    """Seconds per recording of ``analyze_path`` over ``paths`` in this process, as a
-    batch worker runs it (one process, one BLAS thread)."""
+def _init_worker() -> None:
     from bgrerun.batch_jobs import one_native_thread
+
+    one_native_thread()
+
+
+def _analyse_one(path: Path) -> float:
+    """Seconds of ``analyze_path`` on one recording, as a batch worker runs it (one
+    process, one BLAS thread)."""
     from bgrerun.commands.analyze import analyze_path
 
-    analyze_path(str(paths[0]), jobs=1)
-    one_native_thread()
     t0 = time.perf_counter()
-    for p in paths:
-        analyze_path(str(p), jobs=1)
-    return (time.perf_counter() - t0) / len(paths)
+    analyze_path(str(path), jobs=1)
+    return time.perf_counter() - t0
 
 
 def ceiling(paths: list[Path], wait: float) -> float:
     """How much faster two processes analyse than one, with no batch machinery at all:
-    ``analyze_path`` loops in one process, then in two at once (the machine's own limit)."""
+    every recording analysed by a pool of one process, then by a pool of two (each taking
+    the next recording), ``2 x`` the ratio of the summed per-recording times. It measures
+    how much two analyses slow each other down on this machine (shared caches, memory
+    bandwidth, the host's other tenants), not the order or the tail of the work."""
     import multiprocessing
 
-    ctx = multiprocessing.get_context("spawn")
-    subset = paths[:12]
-    with ctx.Pool(2) as pool:
-        pool.map(_analyse_loop, [subset[:1], subset[:1]])  # imports paid
-        if wait > 0:
-            wait_idle(wait)
-        solo = pool.apply(_analyse_loop, (subset,))
-        pair = pool.map(_analyse_loop, [subset, subset])
-    return 2 * solo / statistics.mean(pair)
+    ctx = multiprocessing.get_context("forkserver")
+    sums: dict[int, float] = {}
+    for n in (1, 2):
+        with ctx.Pool(n, initializer=_init_worker) as pool:
+            pool.map(_analyse_one, paths[:n])  # imports paid
+            if wait > 0:
+                wait_idle(wait)
+            sums[n] = sum(pool.map(_analyse_one, paths, chunksize=1))
+    return 2 * sums[1] / sums[2]
 
 
 def warm_runs(base: Path, paths: list[Path], *, ray: bool, wait: float) -> dict[str, float]:
