@@ -5,8 +5,8 @@ criterion's score, or an extra such as the rotation energy), the feature value i
 much worse ``h`` is than the best hypothesis on it,
 ``z_j(h) = log(s_j(h) + floor_j) - min_h' log(s_j(h') + floor_j)`` (0 for that feature's
 pick), split into an informative and an uninformative copy by the criterion's own
-degeneracy flags (the camera's own heading by :func:`camera_decisive`), and into one copy per scene context (:data:`CONTEXTS`: does the camera
-obey heading, as on a vehicle?). Then
+degeneracy flags (the camera's own heading by :func:`camera_decisive`), and into one copy
+per scene context (:data:`CONTEXTS`: does the camera obey heading, as on a vehicle?). Then
 
     P(h) = softmax_h( - sum_j w_j z_j(h) )
 

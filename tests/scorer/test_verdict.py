@@ -182,13 +182,13 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     deg = names.index("heading.camera.degenerate [vehicle camera]")
 
     def criteria(camera: dict[str, float]) -> dict[str, CriterionResult]:
-        out = {c: CriterionResult(name=c, scores={h: 0.1 for h in hyps}, background=None,
+        out = {c: CriterionResult(name=c, scores=dict.fromkeys(hyps, 0.1), background=None,
                                   informative=False, margin=0.0, reasons=(), pairs={})
                for c in CRITERIA}
         out["heading"] = CriterionResult(
-            name="heading", scores={h: 0.1 for h in hyps}, background=None,
+            name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
             informative=False, margin=0.0, reasons=(), pairs={},
-            extra={"camera": camera, "camera_forward": {h: 0.99 for h in hyps}})
+            extra={"camera": camera, "camera_forward": dict.fromkeys(hyps, 0.99)})
         return out
 
     # Argoverse 2-like: the camera obeys heading in the background's frame only
@@ -196,11 +196,14 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     assert camera_decisive(clear["heading"])
     f = feature_matrix(clear, hyps)
     assert CONTEXTS[2] == "vehicle camera"
-    assert f[0, col] == 0.0 and f[1, col] > 0.5 and f[2, col] > f[1, col]
+    assert f[0, col] == 0.0
+    assert f[1, col] > 0.5
+    assert f[2, col] > f[1, col]
     assert not f[:, deg].any()
     # a car driving alongside: the camera obeys heading in both frames, nothing is decided
     tie = criteria({"bg": 0.0011, "car": 0.0002, "person": 0.0008})
     assert not camera_decisive(tie["heading"])
     f = feature_matrix(tie, hyps)
-    assert not f[:, col].any() and f[:, deg].any()
+    assert not f[:, col].any()
+    assert f[:, deg].any()
     assert all(v < CAMERA_DECISIVE for v in tie["heading"].extra["camera"].values())
