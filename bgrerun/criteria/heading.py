@@ -160,6 +160,30 @@ def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[f
     return best, best_r
 
 
+def noise_residual(fam: PairFamily, w: F64, *, window_s: float = 2.0) -> float:
+    """The heading residual that pose noise alone gives to velocities ``w`` of the camera
+    in ``fam.h``'s frame: ``2 s_v^2 sum(1/|w|) / sum(|w|)``, with ``s_v`` the noise of the
+    smoothed velocity per axis (the camera path's jitter, as in
+    :func:`bgrerun.bodies.jitter`, times the norm of the Savitzky-Golay derivative kernel
+    of ``window_s``)."""
+    t = fam.t
+    if t.shape[0] < 5 or w.shape[0] == 0:
+        return 0.0
+    d2 = t[2:] - 2.0 * t[1:-1] + t[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    sigma_p2 = float(np.mean(mad * mad))
+    dt = float(np.median(np.diff(fam.stamps_ns))) * 1e-9
+    if not dt > 0:
+        return 0.0
+    h = max(5, round(window_s / dt) | 1) // 2
+    kernel2 = 3.0 / (dt * dt * h * (h + 1) * (2 * h + 1))
+    speed = np.linalg.norm(w, axis=1)
+    speed = speed[speed > 0]
+    if speed.size == 0:
+        return 0.0
+    return float(2.0 * sigma_p2 * kernel2 * np.sum(1.0 / speed) / np.sum(speed))
+
+
 def _forward(cam_body: F64) -> float:
     """``|cos|`` of the angle between the camera's main direction of travel (in its own
     frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
@@ -246,8 +270,12 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
     cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
     cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
-    camera_residual, _ = camera_heading(
-        cam_body, body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64)))
+    cam_omega = body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64))
+    camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
+    # What pose noise alone gives: a slow camera's direction is noisier, which would
+    # favour frames in which it moves fast (another car's) over the true one.
+    camera_residual = max(0.0, camera_raw - noise_residual(
+        fam, cam_body - _skew(cam_omega) @ cam_arm))
     camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)

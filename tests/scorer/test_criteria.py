@@ -157,3 +157,25 @@ def test_score_options_are_deterministic() -> None:
     a.pop("seconds")
     b.pop("seconds")
     assert a == b
+
+
+def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
+    # A camera driving straight: its heading residual is pose noise only, and grows as it
+    # slows down (direction noise ~ velocity noise / speed). The prediction must follow.
+    from types import SimpleNamespace
+
+    from bgrerun.criteria.heading import noise_residual, residual
+    from bgrerun.family import derivative
+
+    rng = np.random.default_rng(5)
+    stamps = (np.arange(400) * 1e8).astype(np.int64)  # 10 Hz
+    seconds = stamps * 1e-9
+    for speed in (0.05, 0.2):
+        pos = np.column_stack([speed * seconds, np.zeros(400), np.zeros(400)])
+        pos = pos + rng.normal(0.0, 0.002, pos.shape)
+        vel, ok = derivative(pos, stamps, window_s=2.0)
+        w = vel[ok]
+        raw = float(residual(w, np.zeros_like(w), np.zeros(1))[0])
+        fam = SimpleNamespace(t=pos, stamps_ns=stamps)
+        predicted = noise_residual(fam, w)  # type: ignore[arg-type]
+        assert 0.6 < raw / predicted < 1.6, (speed, raw, predicted)
