@@ -160,18 +160,25 @@ def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[f
     return best, best_r
 
 
-def noise_residual(fam: PairFamily, w: F64, *, window_s: float = 2.0) -> float:
-    """The heading residual that pose noise alone gives to velocities ``w`` of the camera
-    in ``fam.h``'s frame: ``2 s_v^2 sum(1/|w|) / sum(|w|)``, with ``s_v`` the noise of the
-    smoothed velocity per axis (the camera path's jitter, as in
-    :func:`bgrerun.bodies.jitter`, times the norm of the Savitzky-Golay derivative kernel
-    of ``window_s``)."""
-    t = fam.t
-    if t.shape[0] < 5 or w.shape[0] == 0:
+def _jitter2(x: F64) -> float:
+    """Per-axis variance of the frame-to-frame noise of a path (MAD of second differences
+    over sqrt(6), as :func:`bgrerun.bodies.jitter`), averaged over the axes."""
+    if x.shape[0] < 5:
         return 0.0
-    d2 = t[2:] - 2.0 * t[1:-1] + t[:-2]
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
     mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
-    sigma_p2 = float(np.mean(mad * mad))
+    return float(np.mean(mad * mad))
+
+
+def noise_residual(fam: PairFamily, w: F64, *, m: float = 0.0,
+                   window_s: float = 2.0) -> float:
+    """The heading residual that pose noise alone gives to velocities ``w`` in ``fam.h``'s
+    frame: ``2 s_v^2 sum(1/|w|) / sum(|w|)``, with ``s_v`` the noise of the smoothed
+    velocity per axis: the jitter of ``t - m u`` (of the camera path ``t`` for ``m = 0``)
+    times the norm of the Savitzky-Golay derivative kernel of ``window_s``."""
+    if fam.t.shape[0] < 5 or w.shape[0] == 0:
+        return 0.0
+    sigma_p2 = _jitter2(fam.t) + (m * m * _jitter2(fam.u) if m > 0 else 0.0)
     dt = float(np.median(np.diff(fam.stamps_ns))) * 1e-9
     if not dt > 0:
         return 0.0
@@ -284,7 +291,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         spin_w = fam.omega_o[fam.omega_ok]
         spin_q = (float(np.rad2deg(np.sqrt(np.mean(np.sum(spin_w * spin_w, axis=1)))))
                   if spin_w.size else 0.0)
-        return PairScore(value=float(curve[i]), m=float(np.exp(grid[i]) * fam.to_raw),
+        m_q = float(np.exp(grid[i]))
+        quick_val = max(0.0, float(curve[i]) - noise_residual(fam, a_body - m_q * b_body, m=m_q))
+        return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
                          informative=turn >= MIN_TURN_DEG and spin_q <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
                                  "camera_forward": camera_forward,
@@ -337,6 +346,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         reasons.append("fewer than 20 two-frame candidates")
     edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH) + np.log(fam.to_raw)
     counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
+    # what pose noise alone gives at that scale (slow relative motion is noisier)
+    m_n = float(np.exp(lm))
+    val = max(0.0, val - noise_residual(fam, a_body - m_n * b_body, m=m_n))
     return PairScore(
         value=val,
         m=float(np.exp(lm_scale) * fam.to_raw),
