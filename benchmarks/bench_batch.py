@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from bgrerun.batch_index import read_index
+from bgrerun.numerics import one_native_thread
 from bgrerun.synth.generators import RECIPES, make_scene
 from readers.writers import write_recording
 
@@ -207,12 +208,6 @@ def main() -> None:
         shutil.rmtree(base, ignore_errors=True)
 
 
-def _init_worker() -> None:
-    from bgrerun.batch_jobs import one_native_thread
-
-    one_native_thread()
-
-
 def _analyse_one(path: Path) -> float:
     """Seconds of ``analyze_path`` on one recording, as a batch worker runs it (one
     process, one BLAS thread)."""
@@ -234,7 +229,7 @@ def ceiling(paths: list[Path], wait: float) -> float:
     ctx = multiprocessing.get_context("forkserver")
     sums: dict[int, float] = {}
     for n in (1, 2):
-        with ctx.Pool(n, initializer=_init_worker) as pool:
+        with ctx.Pool(n, initializer=one_native_thread) as pool:
             pool.map(_analyse_one, paths[:n])  # imports paid
             if wait > 0:
                 wait_idle(wait)

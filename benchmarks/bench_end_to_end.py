@@ -20,6 +20,7 @@ also ``analyze --json`` on an N-frame recording, for the growth with frames.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import shutil
@@ -59,7 +60,6 @@ def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path
     """Write the seeded scene as ROS 2 MCAP and ROS 1 bag; returns both paths and the size
     of the decoded arrays (MB)."""
     from bgrerun.synth.generators import Recipe, make_scene
-    from readers.records import SegmentTrack
     from readers.writers import write_recording
 
     kinds = ("car", "person", "stairs", "ball", "drone", "car", "person")
@@ -76,18 +76,7 @@ def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path
     segments = []
     for s in scene.recording.segments:
         pick = rng.choice(s.points.shape[0], size=POINTS, replace=s.points.shape[0] < POINTS)
-        segments.append(
-            SegmentTrack(
-                name=s.name,
-                pose_topic=s.pose_topic,
-                points_topic=s.points_topic,
-                frame_id=s.frame_id,
-                stamps_ns=s.stamps_ns,
-                quat_xyzw=s.quat_xyzw,
-                position=s.position,
-                points=s.points[pick],
-            )
-        )
+        segments.append(dataclasses.replace(s, points=s.points[pick]))
     mcap = write_recording(
         folder / f"e2e-{frames}.mcap", segments, layout="mcap-ros2", overwrite=True
     )

@@ -214,28 +214,19 @@ def init_worker(parent_pid: int) -> None:
     worker ends itself when the batch process dies (even by SIGKILL)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    # a batch runs one recording per core (imported here: numerics loads numpy)
+    from bgrerun.numerics import one_native_thread
+
     one_native_thread()
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
                      name="bgrerun-batch-watch-parent").start()
 
 
-def one_native_thread() -> None:
-    """Limit the native thread pools loaded in this process (OpenBLAS, OpenMP) to one
-    thread each.
-
-    A batch runs one recording per core; a BLAS call that spreads over both cores of a
-    2-core machine in each of two workers oversubscribes them (OpenBLAS' threads spin while
-    they wait). Call it after numpy is imported: a pool loaded later keeps its default.
-    """
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
-
-
 def run_job(job: Job) -> Outcome:
     """:func:`bgrerun.batch_worker.process_job` (imported on first use, in the worker),
-    with one native thread (see :func:`one_native_thread`)."""
+    with one native thread (see :func:`bgrerun.numerics.one_native_thread`)."""
     from bgrerun.batch_worker import process_job
+    from bgrerun.numerics import one_native_thread
 
     one_native_thread()
     return process_job(job)

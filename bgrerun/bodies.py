@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bgrerun.family import F64, Track, rotation_log
+from bgrerun.family import F64, Track, jitter_var, rotation_log
 from readers.pairing import pair_tracks
 
 #: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
@@ -70,15 +70,9 @@ def mean_rotation(r: F64) -> F64:
 
 
 def jitter(track: Track) -> float:
-    """Frame-to-frame noise of a camera path, in its normalised units: the robust spread
-    (MAD) of second differences per axis, divided by sqrt(6) (what white noise of that
-    standard deviation gives), combined over the axes. Smooth motion adds little."""
-    p = track.pos
-    if p.shape[0] < 5:
-        return 0.0
-    d2 = p[2:] - 2.0 * p[1:-1] + p[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
-    return float(np.sqrt(np.sum(mad * mad)))
+    """Frame-to-frame noise of a camera path, in its normalised units: the per-axis noise
+    of :func:`bgrerun.family.jitter_var` combined over the axes."""
+    return float(np.sqrt(np.sum(jitter_var(track.pos))))
 
 
 def co_moving_limit(a: Track, b: Track) -> float:

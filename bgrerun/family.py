@@ -231,6 +231,38 @@ def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
     return savgol_derivative_kernel(window, order, period_ns * 1e-9)
 
 
+def _period_ns(dt_all: I64) -> int:
+    """The median frame period of stamp differences (at least 1 ns)."""
+    return max(int(np.median(dt_all)) if dt_all.size else 1, 1)
+
+
+def _window_frames(period_ns: int, window_s: float) -> int:
+    """Frames of :func:`derivative`'s window: about ``window_s`` seconds, odd, at least 5."""
+    return max(5, round(window_s / (period_ns * 1e-9)) | 1)
+
+
+def derivative_noise_gain(stamps_ns: I64, *, window_s: float = 2.0) -> float:
+    """How :func:`derivative` passes white position noise on: per axis, noise of variance
+    ``s^2`` becomes velocity noise of variance ``s^2`` times this (1/s^2, the squared norm
+    of its Savitzky-Golay kernel for these stamps)."""
+    period = _period_ns(np.diff(stamps_ns))
+    window = _window_frames(period, window_s)
+    kernel = _sg_kernel(window, period, min(SG_ORDER, window - 2))
+    return float(np.sum(kernel * kernel))
+
+
+def jitter_var(x: F64) -> F64:
+    """Per-axis variance ``(D,)`` of the frame-to-frame noise of a path ``x`` ``(M, D)``:
+    the robust spread (MAD) of its second differences, divided by sqrt(6) (what white
+    noise of that standard deviation gives). Smooth motion adds little; zeros for fewer
+    than 5 frames."""
+    if x.shape[0] < 5:
+        return np.zeros(x.shape[1])
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    return np.asarray(mad * mad, dtype=np.float64)
+
+
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
     """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
 
@@ -246,9 +278,8 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
     if m < 5:
         return out, valid
     dt_all = np.diff(stamps_ns)
-    period = int(np.median(dt_all)) if dt_all.size else 1
-    period = max(period, 1)
-    window = max(5, round(window_s / (period * 1e-9)) | 1)
+    period = _period_ns(dt_all)
+    window = _window_frames(period, window_s)
     breaks = np.flatnonzero(dt_all > 5 * period) + 1
     starts = np.concatenate([[0], breaks])
     ends = np.concatenate([breaks, [m]])
@@ -296,6 +327,8 @@ class PairFamily:
     to_raw:
         ``m_raw = m * to_raw``: converts a normalised relative scale into the recording's units
         (``scale_h / scale_k``).
+    window_s:
+        The smoothing window (seconds) ``a`` and ``b`` were derived with.
     """
 
     h: str
@@ -312,6 +345,7 @@ class PairFamily:
     omega_h: F64
     omega_o: F64
     omega_ok: Bool
+    window_s: float = 2.0
 
     @property
     def frames(self) -> int:
@@ -367,7 +401,7 @@ def pair_family(
     return PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,
-        omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok,
+        omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
     )
 
 

@@ -126,3 +126,17 @@ def minimize_bounded(
             elif fu <= fv or v in (x, w):
                 v, fv = u, fu
     return x, fx
+
+
+def one_native_thread() -> None:
+    """Limit the native thread pools loaded in this process (OpenBLAS, OpenMP) to one
+    thread each, for processes that share the cores with others doing the same (batch
+    workers, the scorer's pair workers).
+
+    A BLAS call that spreads over both cores of a 2-core machine in each of two workers
+    oversubscribes them (OpenBLAS' threads spin while they wait). A pool loaded after the
+    call keeps its default (numpy's is loaded with this module).
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)

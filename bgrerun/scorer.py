@@ -31,6 +31,7 @@ from bgrerun.criteria import CRITERIA, heading, independence, planarity, rank, r
 from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError
 from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
+from bgrerun.numerics import one_native_thread
 from bgrerun.verdict import CombinerModel, Verdict, combine, default_model
 from readers.records import Recording
 
@@ -160,13 +161,6 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
 _FORKED: dict[str, object] = {}
 
 
-def _one_native_thread() -> None:
-    """Pair workers share the cores: one BLAS thread each (else they oversubscribe)."""
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
-
-
 def _forked_pair(key: tuple[str, str]) -> _PairResult:
     tracks = cast(dict[str, Track], _FORKED["tracks"])
     opts = cast(ScoreOptions, _FORKED["opts"])
@@ -187,7 +181,7 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
         try:
             with ProcessPoolExecutor(max_workers=min(jobs, len(keys)),
                                      mp_context=mp.get_context("fork"),
-                                     initializer=_one_native_thread) as pool:
+                                     initializer=one_native_thread) as pool:
                 for i, res in enumerate(pool.map(_forked_pair, keys, chunksize=1), 1):
                     results.append(res)
                     if progress:

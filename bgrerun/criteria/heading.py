@@ -33,7 +33,13 @@ from bgrerun.criteria.base import (
     PairScore,
     margin_of,
 )
-from bgrerun.family import LOG_M_RANGE, PairFamily, rotation_log
+from bgrerun.family import (
+    LOG_M_RANGE,
+    PairFamily,
+    derivative_noise_gain,
+    jitter_var,
+    rotation_log,
+)
 from bgrerun.numerics import minimize_bounded
 
 NAME = "heading"
@@ -160,35 +166,27 @@ def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[f
     return best, best_r
 
 
-def _jitter2(x: F64) -> float:
-    """Per-axis variance of the frame-to-frame noise of a path (MAD of second differences
-    over sqrt(6), as :func:`bgrerun.bodies.jitter`), averaged over the axes."""
-    if x.shape[0] < 5:
-        return 0.0
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
-    return float(np.mean(mad * mad))
-
-
-def noise_residual(fam: PairFamily, w: F64, *, m: float = 0.0,
-                   window_s: float = 2.0) -> float:
-    """The heading residual that pose noise alone gives to velocities ``w`` in ``fam.h``'s
-    frame: ``2 s_v^2 sum(1/|w|) / sum(|w|)``, with ``s_v`` the noise of the smoothed
-    velocity per axis: the jitter of ``t - m u`` (of the camera path ``t`` for ``m = 0``)
-    times the norm of the Savitzky-Golay derivative kernel of ``window_s``."""
-    if fam.t.shape[0] < 5 or w.shape[0] == 0:
-        return 0.0
-    sigma_p2 = _jitter2(fam.t) + (m * m * _jitter2(fam.u) if m > 0 else 0.0)
-    dt = float(np.median(np.diff(fam.stamps_ns))) * 1e-9
-    if not dt > 0:
-        return 0.0
-    h = max(5, round(window_s / dt) | 1) // 2
-    kernel2 = 3.0 / (dt * dt * h * (h + 1) * (2 * h + 1))
+def noise_residual(w: F64, velocity_var: float) -> float:
+    """The heading residual that noise alone gives to velocities ``w`` ``(n, 3)`` whose
+    per-axis noise variance is ``velocity_var``: ``2 velocity_var sum(1/|w|) / sum(|w|)``
+    (the direction of a slow velocity is the noisier)."""
     speed = np.linalg.norm(w, axis=1)
     speed = speed[speed > 0]
     if speed.size == 0:
         return 0.0
-    return float(2.0 * sigma_p2 * kernel2 * np.sum(1.0 / speed) / np.sum(speed))
+    return float(2.0 * velocity_var * np.sum(1.0 / speed) / np.sum(speed))
+
+
+def velocity_noise(fam: PairFamily) -> tuple[float, float]:
+    """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
+    jitter of ``t`` and ``u`` (:func:`bgrerun.family.jitter_var`) passed through the
+    derivative (:func:`bgrerun.family.derivative_noise_gain`). The velocity ``a - m b``
+    has ``var_a + m^2 var_b``."""
+    if fam.t.shape[0] < 5:
+        return 0.0, 0.0
+    gain = derivative_noise_gain(fam.stamps_ns, window_s=fam.window_s)
+    return (gain * float(np.mean(jitter_var(fam.t))),
+            gain * float(np.mean(jitter_var(fam.u))))
 
 
 def _forward(cam_body: F64) -> float:
@@ -281,8 +279,9 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
     # What pose noise alone gives: a slow camera's direction is noisier, which would
     # favour frames in which it moves fast (another car's) over the true one.
+    var_a, var_b = velocity_noise(fam)
     camera_residual = max(0.0, camera_raw - noise_residual(
-        fam, cam_body - _skew(cam_omega) @ cam_arm))
+        cam_body - _skew(cam_omega) @ cam_arm, var_a))
     camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
@@ -292,7 +291,8 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         spin_q = (float(np.rad2deg(np.sqrt(np.mean(np.sum(spin_w * spin_w, axis=1)))))
                   if spin_w.size else 0.0)
         m_q = float(np.exp(grid[i]))
-        quick_val = max(0.0, float(curve[i]) - noise_residual(fam, a_body - m_q * b_body, m=m_q))
+        quick_val = max(0.0, float(curve[i]) - noise_residual(
+            a_body - m_q * b_body, var_a + m_q * m_q * var_b))
         return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
                          informative=turn >= MIN_TURN_DEG and spin_q <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
@@ -348,7 +348,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
     # what pose noise alone gives at that scale (slow relative motion is noisier)
     m_n = float(np.exp(lm))
-    val = max(0.0, val - noise_residual(fam, a_body - m_n * b_body, m=m_n))
+    val = max(0.0, val - noise_residual(a_body - m_n * b_body, var_a + m_n * m_n * var_b))
     return PairScore(
         value=val,
         m=float(np.exp(lm_scale) * fam.to_raw),

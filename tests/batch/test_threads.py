@@ -10,7 +10,7 @@ import pytest
 from threadpoolctl import threadpool_info
 
 from bgrerun.batch_engines import LocalEngine
-from bgrerun.batch_jobs import one_native_thread
+from bgrerun.numerics import one_native_thread
 from tests.batch.helpers import blas_threads
 
 

@@ -162,10 +162,8 @@ def test_score_options_are_deterministic() -> None:
 def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
     # A camera driving straight: its heading residual is pose noise only, and grows as it
     # slows down (direction noise ~ velocity noise / speed). The prediction must follow.
-    from types import SimpleNamespace
-
     from bgrerun.criteria.heading import noise_residual, residual
-    from bgrerun.family import derivative
+    from bgrerun.family import derivative, derivative_noise_gain, jitter_var
 
     rng = np.random.default_rng(5)
     stamps = (np.arange(400) * 1e8).astype(np.int64)  # 10 Hz
@@ -176,6 +174,6 @@ def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
         vel, ok = derivative(pos, stamps, window_s=2.0)
         w = vel[ok]
         raw = float(residual(w, np.zeros_like(w), np.zeros(1))[0])
-        fam = SimpleNamespace(t=pos, stamps_ns=stamps)
-        predicted = noise_residual(fam, w)  # type: ignore[arg-type]
+        velocity_var = derivative_noise_gain(stamps, window_s=2.0) * float(np.mean(jitter_var(pos)))
+        predicted = noise_residual(w, velocity_var)
         assert 0.6 < raw / predicted < 1.6, (speed, raw, predicted)
