@@ -21,7 +21,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from typing import cast
+from typing import TypeGuard, cast
 
 import numpy as np
 
@@ -113,18 +113,24 @@ def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
 EVIDENCE_FRAMES = 300
 
 
+def _select(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarray
+            ) -> PairFamily:
+    """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
+    return replace(
+        fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],
+        r_o=fam.r_o[frames], r_h=fam.r_h[frames], a=fam.a[frames], b=fam.b[frames],
+        vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
+        omega_ok=fam.omega_ok[omega],
+    )
+
+
 def _subsample(fam: PairFamily, max_frames: int) -> PairFamily:
     n = fam.frames
     if n <= max_frames:
         return fam
     idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
-    widx = idx[idx < fam.omega_h.shape[0]]
     # angular velocities are over OMEGA_LAG frames: keep them as computed on all frames
-    return replace(
-        fam, stamps_ns=fam.stamps_ns[idx], t=fam.t[idx], u=fam.u[idx], r_o=fam.r_o[idx],
-        r_h=fam.r_h[idx], a=fam.a[idx], b=fam.b[idx], vel_ok=fam.vel_ok[idx],
-        omega_h=fam.omega_h[widx], omega_o=fam.omega_o[widx], omega_ok=fam.omega_ok[widx],
-    )
+    return _select(fam, idx, idx[idx < fam.omega_h.shape[0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,11 +141,17 @@ class _PairResult:
     evidence: list[dict[str, PairScore] | None]
 
 
+def _family(tracks: dict[str, Track], h: str, k: str, opts: ScoreOptions, *,
+            geometry_only: bool = False) -> PairFamily:
+    return pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
+                       interpolate=opts.interpolate, window_s=opts.velocity_window_s,
+                       geometry_only=geometry_only)
+
+
 def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
                ends: np.ndarray) -> _PairResult:
     """Everything about one (hypothesis, segment) pair; the family is dropped afterwards."""
-    fam = pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
-                      interpolate=opts.interpolate, window_s=opts.velocity_window_s)
+    fam = _family(tracks, h, k, opts)
     if fam.frames < opts.min_common_frames:
         return _PairResult((h, k), fam.frames, None, [])
     scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
@@ -219,11 +231,7 @@ class Families(Mapping[tuple[str, str], PairFamily]):
             raise KeyError(key)
         fam = self._cache.get(key)
         if fam is None:
-            h, k = key
-            fam = pair_family(self._tracks[h], self._tracks[k],
-                              tolerance_ns=self._opts.tolerance_ns,
-                              interpolate=self._opts.interpolate,
-                              window_s=self._opts.velocity_window_s, geometry_only=True)
+            fam = _family(self._tracks, *key, self._opts, geometry_only=True)
             self._cache[key] = fam
             while len(self._cache) > self._keep:
                 self._cache.popitem(last=False)
@@ -275,38 +283,32 @@ def choose_scale(per_criterion: dict[str, PairScore], *, planarity_informative: 
     pl = per_criterion.get("planarity")
     ind = per_criterion.get("independence")
 
-    def ok(p: PairScore | None) -> bool:
-        return p is not None and p.m is not None and np.isfinite(p.value)
+    def ok(p: PairScore | None) -> TypeGuard[PairScore]:
+        return p is not None and p.m is not None and bool(np.isfinite(p.value))
 
-    if (ok(hd) and hd is not None and hd.informative and hd.value < 0.02
-            and hd.detail.get("samples", 0) >= 20):
+    if ok(hd) and hd.informative and hd.value < 0.02 and hd.detail.get("samples", 0) >= 20:
         return ScaleChoice(m=hd.m, source="heading")
-    if (ok(pl) and pl is not None and planarity_informative and pl.informative
+    if (ok(pl) and planarity_informative and pl.informative
             and pl.value < 0.03 and pl.detail.get("dip_ratio", 1.0) >= 5.0):
         return ScaleChoice(m=pl.m, source="planarity")
-    if ok(hd) and hd is not None and hd.value < 0.02:
+    if ok(hd) and hd.value < 0.02:
         return ScaleChoice(m=hd.m, source="heading (few turns)")
-    if ok(pl) and pl is not None and pl.informative and pl.detail.get("dip_ratio", 1.0) >= 2.0:
+    if ok(pl) and pl.informative and pl.detail.get("dip_ratio", 1.0) >= 2.0:
         return ScaleChoice(m=pl.m, source="planarity (weak)")
-    if ok(ind) and ind is not None and ind.informative:
+    if ok(ind) and ind.informative:
         return ScaleChoice(m=ind.m, source="independence")
-    if ok(pl) and pl is not None and pl.informative:
+    if ok(pl) and pl.informative:
         return ScaleChoice(m=pl.m, source="planarity (weak)")
-    if ok(hd) and hd is not None and hd.value < 0.05:
+    if ok(hd) and hd.value < 0.05:
         return ScaleChoice(m=hd.m, source="heading (weak)")
-    if ok(ind) and ind is not None:
+    if ok(ind):
         return ScaleChoice(m=ind.m, source="independence (on the edge of the range)")
     return ScaleChoice(m=None, source="unobservable")
 
 
 def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
     n = int(np.searchsorted(fam.stamps_ns, end_ns, side="right"))
-    nw = max(n - OMEGA_LAG, 0)
-    return replace(
-        fam, stamps_ns=fam.stamps_ns[:n], t=fam.t[:n], u=fam.u[:n], r_o=fam.r_o[:n],
-        r_h=fam.r_h[:n], a=fam.a[:n], b=fam.b[:n], vel_ok=fam.vel_ok[:n],
-        omega_h=fam.omega_h[:nw], omega_o=fam.omega_o[:nw], omega_ok=fam.omega_ok[:nw],
-    )
+    return _select(fam, slice(None, n), slice(None, max(n - OMEGA_LAG, 0)))
 
 
 def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarray,
@@ -460,10 +462,9 @@ def analyze(
                 f"{n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of the viewing "
                 "distance): drifting estimates of one body?")
         near = {frozenset((n.a, n.b)) for n in bodies.near}
-        reps = [bodies.group_of(h)[0] for h in scored_h]
-        if (verdict.decided and verdict.method == "combiner" and len(reps) >= 2
-                and all(frozenset((x, y)) in near for i, x in enumerate(reps)
-                        for y in reps[i + 1:])):
+        if (verdict.decided and verdict.method == "combiner" and len(scored_h) >= 2
+                and all(frozenset((x, y)) in near for i, x in enumerate(scored_h)
+                        for y in scored_h[i + 1:])):
             verdict = replace(
                 verdict, background=None, decided=False,
                 reasons=(*verdict.reasons, "every segment moves almost rigidly with every "

@@ -95,6 +95,14 @@ def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
     return out
 
 
+def _principal(w: F64) -> tuple[F64, F64]:
+    """The main direction ``(3,)`` of velocities ``w`` ``(n, 3)`` (the top eigenvector of
+    their speed-weighted scatter, as in :func:`residual`), and their speeds ``(n,)``."""
+    speed = np.linalg.norm(w, axis=1)
+    s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
+    return np.linalg.eigh(s)[1][:, -1], speed
+
+
 def _skew(w: F64) -> F64:
     z = np.zeros(w.shape[0])
     return np.stack([np.stack([z, -w[:, 2], w[:, 1]], 1),
@@ -115,10 +123,7 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     r = np.zeros(3)
     om = _skew(omega)  # (n, 3, 3): om @ r = omega x r
     for _ in range(iterations):
-        w = a_body - m * b_body - om @ r
-        speed = np.linalg.norm(w, axis=1)
-        s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
-        f = np.linalg.eigh(s)[1][:, -1]
+        f, speed = _principal(a_body - m * b_body - om @ r)
         p = np.eye(3) - np.outer(f, f)
         # p (A - m B - om r) = 0  ->  [p B, p om] [m, r] = p A
         pa = a_body @ p.T
@@ -130,7 +135,7 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
         sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
         if not np.all(np.isfinite(sol)) or sol[0] <= 0:
             break
-        m, r = float(sol[0]), sol[1:]
+        m, r = float(sol[0]), np.asarray(sol[1:], dtype=np.float64)
     return float(np.log(m)), r
 
 
@@ -148,10 +153,7 @@ def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[f
     best = float(residual(cam_body, zeros, np.zeros(1))[0])
     best_r = r
     for _ in range(iterations):
-        w = cam_body - om @ r
-        speed = np.linalg.norm(w, axis=1)
-        s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
-        f = np.linalg.eigh(s)[1][:, -1]
+        f, speed = _principal(cam_body - om @ r)
         p = np.eye(3) - np.outer(f, f)
         design = (p @ om).reshape(-1, 3)
         rhs = (cam_body @ p.T).reshape(-1)
@@ -159,7 +161,7 @@ def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[f
         sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
         if not np.all(np.isfinite(sol)):
             break
-        r = sol
+        r = np.asarray(sol, dtype=np.float64)
         val = float(residual(cam_body - om @ r, zeros, np.zeros(1))[0])
         if val < best:
             best, best_r = val, r
@@ -193,11 +195,8 @@ def _forward(cam_body: F64) -> float:
     """``|cos|`` of the angle between the camera's main direction of travel (in its own
     frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
     front or rear camera), 0 for one moving sideways (an orbit, a dolly)."""
-    speed = np.linalg.norm(cam_body, axis=1)
-    if not np.any(speed > 0):
-        return 0.0
-    s = (cam_body / np.maximum(speed, 1e-300)[:, None]).T @ cam_body
-    return float(abs(np.linalg.eigh(s)[1][2, -1]))
+    f, speed = _principal(cam_body)
+    return float(abs(f[2])) if np.any(speed > 0) else 0.0
 
 
 def candidates(
@@ -285,19 +284,19 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     camera_forward = _forward(cam_body)
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
+    # RMS rate of the object's rotation in h's frame, degrees per second
+    ok_w = fam.omega_o[fam.omega_ok]
+    spin = float(np.rad2deg(np.sqrt(np.mean(np.sum(ok_w * ok_w, axis=1))))) if ok_w.size else 0.0
     if quick:
         i = int(np.argmin(curve))
-        spin_w = fam.omega_o[fam.omega_ok]
-        spin_q = (float(np.rad2deg(np.sqrt(np.mean(np.sum(spin_w * spin_w, axis=1)))))
-                  if spin_w.size else 0.0)
         m_q = float(np.exp(grid[i]))
         quick_val = max(0.0, float(curve[i]) - noise_residual(
             a_body - m_q * b_body, var_a + m_q * m_q * var_b))
         return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
-                         informative=turn >= MIN_TURN_DEG and spin_q <= MAX_SPIN_DEG_S,
+                         informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
                                  "camera_forward": camera_forward,
-                                 "spinning": spin_q > MAX_SPIN_DEG_S})
+                                 "spinning": spin > MAX_SPIN_DEG_S})
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
     mode, mass, spread = _peak(cand)
 
@@ -335,8 +334,6 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     if turn < MIN_TURN_DEG:
         reasons.append(f"the object turns by only {turn:.0f} degrees")
         informative = False
-    ok_w = fam.omega_o[fam.omega_ok]
-    spin = float(np.rad2deg(np.sqrt(np.mean(np.sum(ok_w * ok_w, axis=1))))) if ok_w.size else 0.0
     if spin > MAX_SPIN_DEG_S:
         # a spinning body has no frontal axis; seen from it, anything moves along
         # omega x r, which looks like a steady heading
@@ -374,13 +371,13 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     best_obj: dict[str, float] = {}
     camera: dict[str, float] = {}
     forward: dict[str, float] = {}
+    def mean_detail(h: str, key: str) -> float:
+        vals = [p.detail[key] for (hh, _), p in pairs.items() if hh == h and key in p.detail]
+        return float(np.mean(vals)) if vals else float("nan")
+
     for h in hypotheses:
-        cams = [p.detail["camera_residual"] for (hh, _), p in pairs.items()
-                if hh == h and "camera_residual" in p.detail]
-        camera[h] = float(np.mean(cams)) if cams else float("nan")
-        fwd = [p.detail["camera_forward"] for (hh, _), p in pairs.items()
-               if hh == h and "camera_forward" in p.detail]
-        forward[h] = float(np.mean(fwd)) if fwd else float("nan")
+        camera[h] = mean_detail(h, "camera_residual")
+        forward[h] = mean_detail(h, "camera_forward")
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
         own = [p.value for (hh, _), p in pairs.items()
