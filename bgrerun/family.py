@@ -18,7 +18,6 @@ This module is numpy only and does no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -225,9 +224,9 @@ def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
 SG_ORDER = 2
 
 
-@lru_cache(maxsize=64)
 def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
-    """Savitzky-Golay first-derivative kernel for convolution."""
+    """Savitzky-Golay first-derivative kernel for convolution (cached by
+    :func:`bgrerun.numerics.savgol_derivative_kernel`)."""
     return savgol_derivative_kernel(window, order, period_ns * 1e-9)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 
@@ -59,13 +59,9 @@ class AnalysisOptions:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        """The options as a JSON-ready dict."""
-        return {
-            "segments": list(self.segments), "mapping": self.mapping,
-            "camera_frame": self.camera_frame, "pose_direction": self.pose_direction,
-            "points_mode": self.points_mode, "tolerance_ms": self.tolerance_ms,
-            "interpolate": self.interpolate, "min_frames": self.min_frames, "seed": self.seed,
-        }
+        """The options as a JSON-ready dict (every field, so that the digest covers any
+        option added later)."""
+        return {**asdict(self), "segments": list(self.segments)}
 
     def digest(self) -> str:
         """SHA-256 of the options as canonical JSON; a mapping file counts by its content.
