@@ -75,9 +75,10 @@ def jitter(track: Track) -> float:
     return float(np.sqrt(np.sum(jitter_var(track.pos))))
 
 
-def co_moving_limit(a: Track, b: Track) -> float:
-    """Largest similarity residual (normalised units) for ``a`` and ``b`` to be one body."""
-    noise = float(np.hypot(jitter(a), jitter(b)))
+def co_moving_limit(jitter_a: float, jitter_b: float) -> float:
+    """Largest similarity residual (normalised units) for two camera paths of these
+    jitters (:func:`jitter`) to be one body."""
+    noise = float(np.hypot(jitter_a, jitter_b))
     return min(CO_MOVING_RESIDUAL, max(CO_MOVING_FLOOR, CO_MOVING_JITTER * noise))
 
 
@@ -182,6 +183,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
         n for n in names if is_static(tracks[n], [tracks[o] for o in names if o != n])
     )
     near: list[Similarity] = []
+    jitters = {n: jitter(tracks[n]) for n in names}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             if (a in static) != (b in static):
@@ -194,7 +196,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
             if sim is None or not sim.scale > 0:
                 continue
             if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
-                    and sim.residual_abs < co_moving_limit(tracks[a], tracks[b])):
+                    and sim.residual_abs < co_moving_limit(jitters[a], jitters[b])):
                 parent[find(b)] = find(a)
             elif (CO_MOVING_ROTATION_DEG <= sim.rotation_dev_deg < NEAR_ROTATION_DEG
                     and sim.residual_abs < NEAR_RESIDUAL):

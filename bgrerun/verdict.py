@@ -52,23 +52,29 @@ FEATURES: tuple[tuple[str, str, float], ...] = (
 CONTEXTS: tuple[str, ...] = ("free camera", "sideways heading camera", "vehicle camera")
 #: A camera obeys heading when its residual in the best hypothesis' frame is below this.
 HEADING_CAMERA = 0.006
+#: ... and looks where it goes when its travel is within about 45 degrees of its axis.
+FORWARD = 0.7
 #: The camera's own heading decides between hypotheses (its feature counts as informative)
 #: when it obeys heading clearly (below this) in some hypothesis' frame and not in another's.
 #: Below it lie the true background's residuals on Argoverse 2 (0.0003-0.0013, the straight
 #: drives 0.004) and the frames of cars driving parallel with the camera; above it, the
 #: frames of objects moving across or turning apart (0.004-0.03).
 CAMERA_DECISIVE = 0.003
-#: ... and looks where it goes when its travel is within about 45 degrees of its axis.
-FORWARD = 0.7
+
+
+def _camera_residuals(res: CriterionResult | None) -> dict[str, float]:
+    """The camera's own heading residual per hypothesis (finite ones) from the heading
+    criterion's result."""
+    if res is None:
+        return {}
+    return {h: float(v) for h, v in res.extra.get("camera", {}).items() if np.isfinite(v)}
 
 
 def scene_context(criteria: dict[str, CriterionResult]) -> int:
     """Index into :data:`CONTEXTS` for a scene."""
     res = criteria.get("heading")
-    if res is None:
-        return 0
-    cams = {h: v for h, v in res.extra.get("camera", {}).items() if np.isfinite(v)}
-    if not cams:
+    cams = _camera_residuals(res)
+    if res is None or not cams:
         return 0
     best = min(cams, key=cams.__getitem__)
     if cams[best] >= HEADING_CAMERA:
@@ -80,7 +86,7 @@ def scene_context(criteria: dict[str, CriterionResult]) -> int:
 def camera_decisive(res: CriterionResult) -> bool:
     """Whether the camera obeys heading in some hypothesis' frame and breaks it in another's
     (see :data:`CAMERA_DECISIVE`)."""
-    cams = [float(v) for v in res.extra.get("camera", {}).values() if np.isfinite(v)]
+    cams = _camera_residuals(res).values()
     return bool(cams) and min(cams) < CAMERA_DECISIVE <= max(cams)
 
 
@@ -242,8 +248,7 @@ def combine(
     ctx = scene_context(criteria)
     if ctx > 0:
         # a camera that obeys heading does so in the true background's frame only
-        cams = {h: v for h, v in criteria["heading"].extra.get("camera", {}).items()
-                if np.isfinite(v)}
+        cams = _camera_residuals(criteria["heading"])
         if cams and min(cams, key=cams.__getitem__) == pick:
             agree.append("the camera's own heading")
             informative.append("camera heading")
