@@ -18,8 +18,8 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -229,10 +229,20 @@ def _unit(v: F64) -> F64 | None:
     return None if n < 1e-9 or not math.isfinite(n) else np.asarray(v / n, dtype=np.float64)
 
 
-@lru_cache(maxsize=32)
+_VIEWS: weakref.WeakKeyDictionary[Analysis, dict[str, View]] = weakref.WeakKeyDictionary()
+
+
 def hypothesis_view(analysis: Analysis, h: str) -> View:
     """The display frame of hypothesis ``h`` (see :class:`View`); computed once per
-    analysis and hypothesis (the replay and the blueprint both ask)."""
+    analysis and hypothesis (the replay and the blueprint both ask), and kept only as long
+    as the analysis is (a batch worker writes many reports)."""
+    views = _VIEWS.setdefault(analysis, {})
+    if h not in views:
+        views[h] = _hypothesis_view(analysis, h)
+    return views[h]
+
+
+def _hypothesis_view(analysis: Analysis, h: str) -> View:
     _, rot, centre_path = analysis.camera_poses(h)
     # camera axes in h's frame, RDF: x right, y down, z forward
     up = _unit(-rot[:, :, 1].mean(axis=0))
