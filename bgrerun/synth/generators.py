@@ -256,15 +256,15 @@ class Road:
     xy: F64
     yaw: F64
 
-    def at(self, s: F64, offset: float = 0.0) -> tuple[F64, F64]:
+    def at(self, s: F64, offset: float | F64 = 0.0) -> tuple[F64, F64]:
         """Positions ``(N, 3)`` (on the ground) and yaw ``(N,)`` at arc lengths ``s``, shifted
-        ``offset`` metres to the left of the centreline."""
+        ``offset`` metres (one, or one per position) to the left of the centreline."""
         s = np.clip(s, self.s[0], self.s[-1])
         x = np.interp(s, self.s, self.xy[:, 0])
         y = np.interp(s, self.s, self.xy[:, 1])
         yaw = np.interp(s, self.s, self.yaw)
         left = np.column_stack([-np.sin(yaw), np.cos(yaw)])
-        xy = np.column_stack([x, y]) + offset * left
+        xy = np.column_stack([x, y]) + np.reshape(offset, (-1, 1)) * left
         return np.column_stack([xy, np.zeros(s.shape[0])]), yaw
 
 
@@ -335,11 +335,8 @@ def road_pedestrian(rng: np.random.Generator, t: F64, road: Road, *, name: str, 
         cross = np.clip((np.arange(n) - c) / (2 * abs(side) / 1.3 * (n / (t[-1] - t[0]))), 0, 1)
         offset = side * (1.0 - 2.0 * cross)
         arc = np.where(np.arange(n) > c, arc[c], arc)
-    x = np.interp(arc, road.s, road.xy[:, 0])
-    y = np.interp(arc, road.s, road.xy[:, 1])
-    ryaw = np.interp(arc, road.s, road.yaw)
-    pos = np.column_stack([x - offset * np.sin(ryaw), y + offset * np.cos(ryaw), np.full(n, 0.9)])
-    pos[:, 2] += 0.03 * np.sin(2 * np.pi * 1.8 * t)
+    pos, _ = road.at(arc, offset)
+    pos[:, 2] = 0.9 + 0.03 * np.sin(2 * np.pi * 1.8 * t)
     d = np.gradient(pos[:, :2], axis=0)
     moving = np.linalg.norm(d, axis=1) > 1e-6
     yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
@@ -394,10 +391,7 @@ def road_scene(rng: np.random.Generator, t: F64, *, counts: list[int]
     k = max(200, int(3 * max(counts)))
     sample = rng.uniform(road.s[0], road.s[-1], k)
     side = rng.choice([-1.0, 1.0], k) * rng.uniform(9.0, 20.0, k)
-    pts, _ = road.at(sample, 0.0)
-    ryaw = np.interp(sample, road.s, road.yaw)
-    pts[:, 0] -= side * np.sin(ryaw)
-    pts[:, 1] += side * np.cos(ryaw)
+    pts, _ = road.at(sample, side)
     pts[:, 2] = np.where(rng.random(k) < 0.5, rng.uniform(0.0, 10.0, k), rng.normal(0, 0.02, k))
     return camera, bodies, pts
 
@@ -582,9 +576,7 @@ def make_scene(
             bodies.append(BODY_MAKERS[kind](rng, t, name=name, near=near, points=count))
     if partial:
         bodies = [_partial(rng, b) for b in bodies]
-    if rec.camera == "road":
-        pass
-    elif rec.camera == "hand-held":
+    if rec.camera == "hand-held":
         def target() -> F64:
             return np.mean([b.position for b in bodies], axis=0)  # type: ignore[no-any-return]
         camera = handheld_camera(rng, t, target=target)
@@ -598,7 +590,7 @@ def make_scene(
         bodies = [_recentre(b, camera.position.mean(axis=0), rng) for b in bodies]
     elif rec.camera == "static":
         camera = static_camera(rng, t, centre=centre)
-    else:  # pragma: no cover - recipes are fixed
+    elif rec.camera != "road":  # pragma: no cover - recipes are fixed (the road brings its own)
         msg = f"unknown camera kind {rec.camera!r}"
         raise ValueError(msg)
     identity = np.tile(np.array([0.0, 0.0, 0.0, 1.0]), (n, 1))
