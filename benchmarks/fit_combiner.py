@@ -1,6 +1,8 @@
 """Fit the verdict combiner on simulated scenes and write ``bgrerun/combiner.json``.
 
-    python benchmarks/fit_combiner.py [--train 400] [--valid 200] [--jobs 2] [--write]
+    python benchmarks/fit_combiner.py [--train 700] [--valid 300] [--jobs 2] [--write]
+
+The defaults are what the shipped ``combiner.json`` was fitted with.
 
 Scenes: :func:`bgrerun.synth.generators.random_scene` over the noise tiers, seeds
 ``[0, train)`` for fitting and ``[100000, 100000 + valid)`` for the threshold and the
@@ -89,8 +91,8 @@ def main() -> int:
     """Fit, validate, print, optionally write."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--train", type=int, default=400)
-    ap.add_argument("--valid", type=int, default=200)
+    ap.add_argument("--train", type=int, default=700)
+    ap.add_argument("--valid", type=int, default=300)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--l2", type=float, default=1e-3)
     ap.add_argument("--threshold", type=float, default=0.5)
