@@ -49,7 +49,11 @@ class Similarity:
     """``t_a = scale * Q t_b + offset`` between two co-moving segments (normalised units).
 
     ``scale_raw`` is the same scale in the recording's units: the factor that brings
-    ``b``'s reconstruction into ``a``'s units.
+    ``b``'s reconstruction into ``a``'s units. ``residual`` is the fit's RMS residual over
+    the RMS spread of ``a``'s path; ``residual_abs`` is the larger of the two RMS residuals
+    (``b`` fitted onto ``a`` in ``a``'s normalised units, and ``a`` onto ``b`` in ``b``'s), so
+    the co-moving tests do not depend on which segment comes first. ``rotation_dev_deg`` is
+    symmetric already.
     """
 
     a: str
@@ -107,10 +111,15 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
                           float(np.percentile(dev, 90)), float("inf"), paired.frames)
     s = float(np.sum(ac * bc)) / den
     rms = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1))))
+    # the same fit the other way round (``a`` onto ``b``, in ``b``'s units): a body that
+    # moves little is explained by any other only one way, and the test must not depend
+    # on which of the two a recording lists first
+    s_back = float(np.sum(ac * bc)) / float(np.sum(ac * ac))
+    rms_back = float(np.sqrt(np.mean(np.sum((bc - s_back * ac) ** 2, axis=1))))
     return Similarity(
         a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
         rotation_dev_deg=float(np.percentile(dev, 90)), residual=rms / spread,
-        frames=paired.frames, residual_abs=rms,
+        frames=paired.frames, residual_abs=max(rms, rms_back),
     )
 
 

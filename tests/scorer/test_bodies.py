@@ -4,9 +4,10 @@ paths themselves show."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
-from bgrerun.bodies import find_bodies, jitter
+from bgrerun.bodies import find_bodies, fit_similarity, jitter
 from bgrerun.family import prepare_track
 from readers.records import SegmentTrack
 
@@ -104,3 +105,29 @@ def test_an_estimate_that_drifts_in_rotation_is_near_not_merged() -> None:
     groups, near = _groups(a, b)
     assert groups == {frozenset({"truth"}), frozenset({"slam"})}
     assert near == 1
+
+
+def test_the_one_body_tests_do_not_depend_on_which_segment_comes_first() -> None:
+    # A fit of one path onto another leaves a residual in the first one's units: a camera
+    # path that barely moves (seen from a car driving alongside) is "explained" by any
+    # other one way and not the other. The tests take the larger of the two, so a
+    # recording listing its topics in another order gets the same bodies.
+    rng = np.random.default_rng(5)
+    cam_rot, cam_pos = _drive(rng)
+    t = np.arange(FRAMES) / RATE_HZ
+    alongside = cam_pos + np.column_stack([0.5 * t, 4.0 + 0.02 * t**2, np.zeros(FRAMES)])
+    drift_rot = Rotation.from_euler("z", (np.deg2rad(10.0) * (t / t[-1]) ** 2)[:, None])
+    bg = _segment("background", cam_rot, cam_pos, *_still(), scale=1.0,
+                  frame=Rotation.identity(), rng=rng)
+    car = _segment("car", cam_rot, cam_pos, drift_rot * Rotation.identity(FRAMES), alongside,
+                   scale=3.0, frame=Rotation.from_euler("x", 30, degrees=True), rng=rng)
+    tracks = {s.name: prepare_track(s, drop_outliers=True) for s in (bg, car)}
+    forward = fit_similarity(tracks["background"], tracks["car"], min_frames=20)
+    backward = fit_similarity(tracks["car"], tracks["background"], min_frames=20)
+    assert forward is not None
+    assert backward is not None
+    one_way = np.sqrt(np.mean(np.sum(np.square(
+        tracks["car"].pos - tracks["car"].pos.mean(axis=0)), axis=1)))
+    assert forward.residual_abs == pytest.approx(backward.residual_abs, rel=1e-9)
+    assert forward.residual_abs >= 0.5 * one_way  # the car's own path is not explained
+    assert _groups(bg, car) == _groups(car, bg)
