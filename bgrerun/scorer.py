@@ -32,7 +32,13 @@ from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError
 from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.numerics import one_native_thread
-from bgrerun.verdict import CombinerModel, Verdict, combine, default_model
+from bgrerun.verdict import (
+    CombinerModel,
+    Verdict,
+    camera_tells_apart,
+    combine,
+    default_model,
+)
 from readers.records import Recording
 
 Progress = Callable[[str, int, int], None]
@@ -456,12 +462,14 @@ def analyze(
         )
     else:
         verdict = _static_verdict(bodies, scored_h) or combine(criteria, scored_h, mdl)
-        for n in bodies.near:
+        close = [n for n in bodies.near
+                 if not camera_tells_apart(criteria.get("heading"), n.a, n.b)]
+        for n in close:
             warnings.append(
                 f"segments {n.a!r} and {n.b!r} move almost rigidly together (rotation within "
                 f"{n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of the viewing "
                 "distance): drifting estimates of one body?")
-        near = {frozenset((n.a, n.b)) for n in bodies.near}
+        near = {frozenset((n.a, n.b)) for n in close}
         if (verdict.decided and verdict.method == "combiner" and len(scored_h) >= 2
                 and all(frozenset((x, y)) in near for i, x in enumerate(scored_h)
                         for y in scored_h[i + 1:])):

@@ -90,6 +90,25 @@ def camera_decisive(res: CriterionResult) -> bool:
     return bool(cams) and min(cams) < CAMERA_DECISIVE <= max(cams)
 
 
+#: Two hypotheses' frames are told apart by the camera's heading when it obeys heading
+#: clearly in one (below :data:`CAMERA_DECISIVE`) and not at all in the other (above
+#: :data:`HEADING_CAMERA` and this many times the first).
+APART_RATIO = 10.0
+
+
+def camera_tells_apart(res: CriterionResult | None, a: str, b: str) -> bool:
+    """Whether the camera obeys heading clearly in one of two hypotheses' frames and not at
+    all in the other's (:data:`APART_RATIO`): then they are not two estimates of one body,
+    however close their paths. (Drifting estimates of one vehicle's path differ a little:
+    ``evo/ROS_example.bag`` gives 0.0018 against 0.0054; an Argoverse 2 background against
+    slow cars, 0.0001 against 0.011.)"""
+    cams = _camera_residuals(res)
+    if a not in cams or b not in cams:
+        return False
+    lo, hi = sorted((cams[a], cams[b]))
+    return lo < CAMERA_DECISIVE and hi >= max(HEADING_CAMERA, APART_RATIO * lo)
+
+
 def feature_names() -> list[str]:
     """Names of the model's inputs, ``<criterion>.<source>.<informative|degenerate>`` per
     scene context."""

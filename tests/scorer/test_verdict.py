@@ -207,3 +207,23 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     assert not f[:, col].any()
     assert f[:, deg].any()
     assert all(v < CAMERA_DECISIVE for v in tie["heading"].extra["camera"].values())
+
+
+def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
+    from bgrerun.verdict import camera_tells_apart
+
+    def heading(camera: dict[str, float]) -> CriterionResult:
+        return CriterionResult(name="heading", scores=dict.fromkeys(camera, 0.1),
+                               background=None, informative=False, margin=0.0, reasons=(),
+                               pairs={}, extra={"camera": camera})
+
+    # Argoverse 2: the background against slow cars that turn with it
+    res = heading({"bg": 0.0001, "car": 0.011, "van": 0.0021})
+    assert camera_tells_apart(res, "bg", "car")
+    assert camera_tells_apart(res, "car", "bg")
+    assert not camera_tells_apart(res, "bg", "van")  # obeys heading in both frames
+    # evo/ROS_example.bag: ground truth against a drifting SLAM estimate of the same path
+    res = heading({"groundtruth": 0.0018, "ORB-SLAM": 0.0054, "S-PTAM": 0.0022})
+    assert not camera_tells_apart(res, "groundtruth", "ORB-SLAM")
+    assert not camera_tells_apart(res, "groundtruth", "missing")
+    assert not camera_tells_apart(None, "groundtruth", "ORB-SLAM")
