@@ -1,17 +1,29 @@
-"""Fit the verdict combiner on simulated scenes and write ``bgrerun/combiner.json``.
+"""Fit the verdict combiner on simulated and real-motion scenes; write ``bgrerun/combiner.json``.
 
-    python benchmarks/fit_combiner.py [--train 700] [--valid 300] [--jobs 2] [--write]
+    python benchmarks/fit_combiner.py [--train 700] [--valid 300] [--av2-seeds 0-9]
+                                      [--av2-valid-seeds 10-12] [--jobs 2] [--write]
 
 The defaults are what the shipped ``combiner.json`` was fitted with.
 
 Scenes: :func:`bgrerun.synth.generators.random_scene` over the noise tiers, seeds
 ``[0, train)`` for fitting and ``[100000, 100000 + valid)`` for the threshold and the
-calibration table (never the scenes the weights were fitted on). The model is the
-conditional logit of :mod:`bgrerun.verdict`; weights are constrained to be >= 0 (a
-criterion can only count for the hypothesis it favours) and lightly L2-regularised.
-The undecided threshold is 0.5: a verdict is given only when its hypothesis is more likely
-than all the others together (``--threshold`` to change it); the script prints what other
-thresholds would give on the validation scenes.
+calibration table (never the scenes the weights were fitted on); and, where the Argoverse 2
+logs are present (``../shared/data/real/av2`` or ``$BGRERUN_REAL_DATA/av2``), the
+real-motion scenes of :func:`bgrerun.synth.av2.all_av2_scenes` for ``--av2-seeds``
+(realistic noise, analysed as ``bgrerun analyze`` does), fitted alongside.
+
+There are only four logs, so the real-motion check is **leave one log out**: for each log,
+the weights are fitted again without that log's scenes and scored on its scenes of
+``--av2-valid-seeds`` (other objects, scales and noise, same real motion; the seeds
+``bench_accuracy.py`` uses). That figure is the one to quote for driving data the model
+has not seen; the shipped model's own figure on those seeds is printed too, but its logs
+were fitted on.
+
+The model is the conditional logit of :mod:`bgrerun.verdict`; weights are constrained to
+be >= 0 (a criterion can only count for the hypothesis it favours) and lightly
+L2-regularised. The undecided threshold is 0.5: a verdict is given only when its
+hypothesis is more likely than all the others together (``--threshold`` to change it); the
+script prints what other thresholds would give on the validation scenes.
 """
 
 from __future__ import annotations
@@ -23,6 +35,7 @@ import sys
 import time
 from multiprocessing import Pool
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
@@ -34,7 +47,10 @@ from bgrerun.verdict import CombinerModel, feature_matrix, feature_names, probab
 TIERS = ("clean", "realistic", "hard")
 
 
-def scene_features(job: tuple[int, str]) -> tuple[str, int, np.ndarray, int] | None:
+Row = tuple[str, int, np.ndarray, int]
+
+
+def scene_features(job: tuple[int, str]) -> Row | None:
     """``(tier, seed, features (H, F), index of the true hypothesis)`` or ``None`` when the
     scene is decided without the combiner (static camera, one body)."""
     seed, tier = job
@@ -49,7 +65,31 @@ def scene_features(job: tuple[int, str]) -> tuple[str, int, np.ndarray, int] | N
     return tier, seed, feature_matrix(a.criteria, hyps), hyps.index(truth)
 
 
-def collect(seeds: range, jobs: int) -> list[tuple[str, int, np.ndarray, int]]:
+_AV2_CACHE: dict[int, list[Any]] = {}
+
+
+def av2_features(job: tuple[int, int]) -> Row | None:
+    """As :func:`scene_features` for scene ``index`` of the Argoverse 2 scenes of ``seed``;
+    the tier is ``av2:<log id>``."""
+    from bgrerun.synth.av2 import all_av2_scenes
+
+    seed, index = job
+    if seed not in _AV2_CACHE:
+        _AV2_CACHE.clear()
+        _AV2_CACHE[seed] = all_av2_scenes(seed=seed, noise="realistic")
+    scene = _AV2_CACHE[seed][index]
+    a = analyze(scene.recording)
+    if a.verdict.method != "combiner":
+        return None
+    hyps = list(a.hypotheses)
+    truth = a.bodies.group_of(scene.truth.background)[0]
+    if truth not in hyps:
+        return None
+    return scene.recording.provenance.path, seed, feature_matrix(a.criteria, hyps), \
+        hyps.index(truth)
+
+
+def collect(seeds: range, jobs: int) -> list[Row]:
     """Features of every scene of every tier."""
     work = [(s, t) for t in TIERS for s in seeds]
     with Pool(jobs) as pool:
@@ -57,7 +97,28 @@ def collect(seeds: range, jobs: int) -> list[tuple[str, int, np.ndarray, int]]:
     return [r for r in rows if r is not None]
 
 
-def nll(w: np.ndarray, rows: list[tuple[str, int, np.ndarray, int]], l2: float) -> float:
+def collect_av2(seeds: list[int], jobs: int) -> list[Row]:
+    """Features of the Argoverse 2 scenes of ``seeds`` (empty without the logs)."""
+    from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
+
+    if not seeds or default_av2_root() is None:
+        return []
+    work = [(s, i) for s in seeds for i in range(len(all_av2_scenes(seed=s, noise="realistic")))]
+    with Pool(jobs) as pool:
+        rows = pool.map(av2_features, work, chunksize=16)
+    return [r for r in rows if r is not None]
+
+
+def seed_list(text: str) -> list[int]:
+    """``"0-9"`` or ``"10,11,12"`` (or empty) as a list of seeds."""
+    out: list[int] = []
+    for part in (p for p in text.split(",") if p.strip()):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def nll(w: np.ndarray, rows: list[Row], l2: float) -> float:
     """Negative log-likelihood of the true hypotheses, plus ``l2 |w|^2``."""
     total = 0.0
     for _, _, feats, truth in rows:
@@ -67,15 +128,12 @@ def nll(w: np.ndarray, rows: list[tuple[str, int, np.ndarray, int]], l2: float) 
     return total / len(rows) + l2 * float(w @ w)
 
 
-def fit(rows: list[tuple[str, int, np.ndarray, int]], *, l2: float) -> np.ndarray:
+def fit(rows: list[Row], *, l2: float) -> np.ndarray:
     """Weights (>= 0) of the conditional logit."""
     n = rows[0][2].shape[1]
     res = minimize(nll, np.full(n, 0.5), args=(rows, l2), method="L-BFGS-B",
                    bounds=[(0.0, 50.0)] * n)
     return np.asarray(res.x)
-
-
-Row = tuple[str, int, np.ndarray, int]
 
 
 def evaluate(rows: list[Row], w: np.ndarray) -> list[tuple[str, float, bool]]:
@@ -93,6 +151,10 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", type=int, default=700)
     ap.add_argument("--valid", type=int, default=300)
+    ap.add_argument("--av2-seeds", default="0-9", metavar="SEEDS",
+                    help="Argoverse 2 scene seeds fitted alongside (default 0-9; '' for none)")
+    ap.add_argument("--av2-valid-seeds", default="10-12", metavar="SEEDS",
+                    help="Argoverse 2 seeds of the leave-one-log-out check (default 10-12)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--l2", type=float, default=1e-3)
     ap.add_argument("--threshold", type=float, default=0.5)
@@ -101,8 +163,14 @@ def main() -> int:
     t0 = time.perf_counter()
     train = collect(range(args.train), args.jobs)
     valid = collect(range(100000, 100000 + args.valid), args.jobs)
-    print(f"features of {len(train)} + {len(valid)} scenes in {time.perf_counter() - t0:.0f} s")
-    w = fit(train, l2=args.l2)
+    av2_seeds = seed_list(args.av2_seeds)
+    av2 = collect_av2(av2_seeds, args.jobs)
+    av2_valid = collect_av2(seed_list(args.av2_valid_seeds), args.jobs) if av2 else []
+    if av2_seeds and not av2:
+        print("Argoverse 2 logs not found: fitting on simulated scenes only", file=sys.stderr)
+    print(f"features of {len(train)} + {len(av2)} real-motion scenes (fit), {len(valid)} + "
+          f"{len(av2_valid)} (check) in {time.perf_counter() - t0:.0f} s")
+    w = fit(train + av2, l2=args.l2)
     for name, v in zip(feature_names(), w, strict=True):
         print(f"  {name:45s} {v:7.3f}")
     ev = evaluate(valid, w)
@@ -132,13 +200,31 @@ def main() -> int:
             table.append((lo, min(hi, 1.0), len(sub), float(np.mean(sub))))
             print(f"  confidence [{lo:.2f}, {min(hi, 1.0):.2f}): n={len(sub):4d} "
                   f"accuracy {np.mean(sub):.3f}")
+    if av2_valid:
+        logs = sorted({r[0] for r in av2_valid})
+        held: list[tuple[str, float, bool]] = []
+        for log in logs:
+            w_out = fit(train + [r for r in av2 if r[0] != log], l2=args.l2)
+            held += [(log, c, ok) for _, c, ok in evaluate(
+                [r for r in av2_valid if r[0] == log], w_out)]
+        print(f"real motion, leave one log out (seeds {args.av2_valid_seeds}; right / wrong / "
+              "undecided at the threshold):")
+        for name, sub in [(log, [x for x in held if x[0] == log]) for log in logs] + [
+                ("all logs", held), ("shipped model", [("", c, ok) for _, c, ok in
+                                                       evaluate(av2_valid, w)])]:
+            right = sum(1 for _, c, ok in sub if c >= threshold and ok)
+            wrong = sum(1 for _, c, ok in sub if c >= threshold and not ok)
+            print(f"  {name:40s} n={len(sub):3d} {right / len(sub):.3f} / "
+                  f"{wrong / len(sub):.3f} / {(len(sub) - right - wrong) / len(sub):.3f}")
     if args.write:
+        real = (f"; and {len(av2)} real-motion scenes from {len({r[0] for r in av2})} "
+                f"Argoverse 2 logs (bgrerun.synth.av2, seeds {args.av2_seeds})") if av2 else ""
         model = CombinerModel(
             weights=tuple(float(x) for x in w), threshold=threshold,
             fitted_on=(f"benchmarks/fit_combiner.py: {len(train)} simulated scenes "
-                       f"(tiers {', '.join(TIERS)}, seeds 0-{args.train - 1}); threshold and "
-                       f"calibration on {len(valid)} other scenes (seeds 100000-"
-                       f"{100000 + args.valid - 1})"),
+                       f"(tiers {', '.join(TIERS)}, seeds 0-{args.train - 1}){real}; "
+                       f"threshold and calibration on {len(valid)} other simulated scenes "
+                       f"(seeds 100000-{100000 + args.valid - 1})"),
             calibration=tuple(table),
         )
         path = Path(__file__).resolve().parents[1] / "bgrerun" / "combiner.json"

@@ -10,9 +10,10 @@ per scene context (:data:`CONTEXTS`: does the camera obey heading, as on a vehic
 
     P(h) = softmax_h( - sum_j w_j z_j(h) )
 
-The weights ``w`` are fitted by maximum likelihood on simulated scenes
-(``benchmarks/fit_combiner.py``) and checked on other seeds and on the Argoverse-derived
-real-motion scenes; they ship in ``combiner.json`` and are printed in the report. The
+The weights ``w`` are fitted by maximum likelihood on simulated scenes and on scenes built
+from real Argoverse 2 motion (``benchmarks/fit_combiner.py``), checked on other simulated
+seeds and, leaving one driving log out at a time, on the log left out; they ship in
+``combiner.json`` and are printed in the report. The
 confidence is ``P`` of the pick; below :attr:`CombinerModel.threshold` the verdict is
 undecided (``background: null``), as it is when no criterion is informative.
 """
@@ -30,18 +31,27 @@ from bgrerun.criteria.base import F64, CriterionResult
 
 #: Each feature: (criterion, where the per-hypothesis values come from, floor).
 #: ``scores`` is the criterion's own score; anything else names an entry of ``extra``.
+#: Lower is better, except for :data:`SUPPORT` sources.
 FEATURES: tuple[tuple[str, str, float], ...] = (
     ("independence", "scores", 0.02),
     ("independence", "paper", 0.05),
     ("heading", "scores", 0.005),
     ("heading", "min", 0.002),
     ("heading", "camera", 0.002),
+    ("heading", "camera_turn", 10.0),
     ("planarity", "scores", 1e-3),
     ("planarity", "mean_log", 0.0),
     ("rotation_independence", "scores", 0.02),
     ("rotation_independence", "energy", 0.5),
     ("rank", "scores", 0.05),
 )
+
+#: Sources where more is better: the degrees the camera turns in a hypothesis' frame while
+#: it obeys heading clearly there (below :data:`CAMERA_DECISIVE`; 0 where it does not).
+#: Driving straight, a camera obeys heading in the frame of anything else that drives
+#: straight (a car seen only before the turn); obeying it through a turn is what singles
+#: out the background. ``z = log(best + floor) - log(v + floor)``.
+SUPPORT: frozenset[str] = frozenset({"camera_turn"})
 
 #: The scene context the weights depend on, from the camera's own motion: a *free* camera
 #: (hand-held, following), a camera that obeys heading in some hypothesis' frame while
@@ -131,7 +141,14 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
     for crit, src, floor in FEATURES:
         res = criteria.get(crit)
         z = np.zeros(len(hypotheses))
-        if res is not None:
+        if res is not None and src in SUPPORT:
+            cams = _camera_residuals(res)
+            vals = _values(res, src)
+            raw = np.array([vals.get(h, 0.0) if cams.get(h, np.inf) < CAMERA_DECISIVE else 0.0
+                            for h in hypotheses], dtype=float)
+            logv = np.log(np.where(np.isfinite(raw), np.maximum(raw, 0.0), 0.0) + floor)
+            z = logv.max() - logv
+        elif res is not None:
             vals = _values(res, src)
             raw = np.array([vals.get(h, np.nan) for h in hypotheses], dtype=float)
             if src == "mean_log":
@@ -144,6 +161,8 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
                 z = logv - logv.min()
         if crit == "heading" and src == "camera":
             informative = 1.0 if (res is not None and camera_decisive(res)) else 0.0
+        elif src in SUPPORT:
+            informative = 1.0 if res is not None and z.any() else 0.0
         else:
             informative = 1.0 if (res is not None and res.informative) else 0.0
         cols.append(z * informative)

@@ -282,6 +282,11 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     camera_residual = max(0.0, camera_raw - noise_residual(
         cam_body - _skew(cam_omega) @ cam_arm, var_a))
     camera_forward = _forward(cam_body)
+    # how far the camera turns in h's frame over these frames: obeying heading while
+    # turning is what tells a vehicle's frame (driving straight, anything complies)
+    cam_ref = fam.r_h[cidx[cidx.size // 2]]
+    camera_turn = float(np.rad2deg(np.linalg.norm(
+        rotation_log(cam_ref.T @ fam.r_h[cidx]), axis=1).max()))
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
     # RMS rate of the object's rotation in h's frame, degrees per second
@@ -295,6 +300,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
                          informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
+                                 "camera_turn_deg": camera_turn,
                                  "camera_forward": camera_forward,
                                  "spinning": spin > MAX_SPIN_DEG_S})
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
@@ -359,6 +365,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                 "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
                 "spinning": spin > MAX_SPIN_DEG_S,
                 "camera_residual": camera_residual,
+                "camera_turn_deg": camera_turn,
                 "camera_forward": camera_forward,
                 "lever_arm": float(np.linalg.norm(lever)),
                 "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
@@ -366,17 +373,27 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
-    """Per hypothesis: the mean heading residual over its segments (spinning ones left out)."""
+    """Per hypothesis: the mean heading residual over its segments (spinning ones left out).
+
+    ``extra``: ``min`` (the best segment's residual), ``camera`` (the camera's own heading
+    residual, mean over the pairs), ``camera_forward`` (mean), ``camera_turn`` (degrees the
+    camera turns in the hypothesis' frame, the most over its pairs' common frames).
+    """
     scores: dict[str, float] = {}
     best_obj: dict[str, float] = {}
     camera: dict[str, float] = {}
     forward: dict[str, float] = {}
+    camera_turn: dict[str, float] = {}
+
     def mean_detail(h: str, key: str) -> float:
         vals = [p.detail[key] for (hh, _), p in pairs.items() if hh == h and key in p.detail]
         return float(np.mean(vals)) if vals else float("nan")
 
     for h in hypotheses:
         camera[h] = mean_detail(h, "camera_residual")
+        turns = [p.detail["camera_turn_deg"] for (hh, _), p in pairs.items()
+                 if hh == h and "camera_turn_deg" in p.detail]
+        camera_turn[h] = float(max(turns)) if turns else float("nan")
         forward[h] = mean_detail(h, "camera_forward")
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
@@ -398,5 +415,6 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"min": best_obj, "camera": camera, "camera_forward": forward},
+        extra={"min": best_obj, "camera": camera, "camera_forward": forward,
+               "camera_turn": camera_turn},
     )

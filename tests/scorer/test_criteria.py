@@ -177,3 +177,20 @@ def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
         velocity_var = derivative_noise_gain(stamps, window_s=2.0) * float(np.mean(jitter_var(pos)))
         predicted = noise_residual(w, velocity_var)
         assert 0.6 < raw / predicted < 1.6, (speed, raw, predicted)
+
+
+def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
+    from scipy.spatial.transform import Rotation
+
+    scene = make_scene("road", rng=np.random.default_rng(3), noise="clean")
+    res = analyze(scene.recording).criteria["heading"]
+    turn = res.extra["camera_turn"]
+    bg = scene.truth.background
+    seg = next(s for s in scene.recording.segments if s.name == bg)
+    rot = Rotation.from_quat(seg.quat_xyzw)
+    # the camera's rotation in the background's frame, against its middle frame
+    whole = float(np.rad2deg((rot[len(rot) // 2].inv() * rot).magnitude().max()))
+    assert whole > 20.0, "the road scene should turn"
+    # measured over the pairs' common frames with valid velocities: at most the whole range
+    assert 0.6 * whole < turn[bg] <= whole + 0.5
+    assert set(turn) == set(res.scores)

@@ -227,3 +227,35 @@ def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
     assert not camera_tells_apart(res, "groundtruth", "ORB-SLAM")
     assert not camera_tells_apart(res, "groundtruth", "missing")
     assert not camera_tells_apart(None, "groundtruth", "ORB-SLAM")
+
+
+def test_the_camera_turning_while_it_obeys_heading_supports_a_frame() -> None:
+    from bgrerun.verdict import CAMERA_DECISIVE
+
+    hyps = ["bg", "car", "person"]
+    names = feature_names()
+    col = names.index("heading.camera_turn.informative [vehicle camera]")
+
+    def criteria(camera: dict[str, float], turn: dict[str, float]) -> dict[str, CriterionResult]:
+        out = {c: CriterionResult(name=c, scores=dict.fromkeys(hyps, 0.1), background=None,
+                                  informative=False, margin=0.0, reasons=(), pairs={})
+               for c in CRITERIA}
+        out["heading"] = CriterionResult(
+            name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
+            informative=False, margin=0.0, reasons=(), pairs={},
+            extra={"camera": camera, "camera_forward": dict.fromkeys(hyps, 0.99),
+                   "camera_turn": turn})
+        return out
+
+    # Argoverse 2 7fab2350: a car seen only while the ego drives straight; the camera obeys
+    # heading in its frame as in the background's, but turns 58 degrees in the latter only
+    f = feature_matrix(criteria({"bg": 0.0009, "car": 0.0003, "person": 0.012},
+                                {"bg": 58.0, "car": 5.0, "person": 50.0}), hyps)
+    assert f[0, col] == 0.0
+    assert f[1, col] == pytest.approx(np.log(68.0 / 15.0))
+    # where the camera breaks heading its turning supports nothing
+    assert f[2, col] == pytest.approx(np.log(68.0 / 10.0))
+    # nobody obeys heading clearly: the feature says nothing
+    f = feature_matrix(criteria(dict.fromkeys(hyps, 2 * CAMERA_DECISIVE),
+                                dict.fromkeys(hyps, 40.0)), hyps)
+    assert not f[:, col].any()
