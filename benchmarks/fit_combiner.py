@@ -1,7 +1,8 @@
 """Fit the verdict combiner on simulated and real-motion scenes; write ``bgrerun/combiner.json``.
 
     python benchmarks/fit_combiner.py [--train 700] [--valid 300] [--av2-seeds 0-9]
-                                      [--av2-valid-seeds 10-12] [--jobs 2] [--write]
+                                      [--av2-valid-seeds 10-12] [--av2-noise realistic,hard]
+                                      [--jobs 2] [--write]
 
 The defaults are what the shipped ``combiner.json`` was fitted with.
 
@@ -9,8 +10,8 @@ Scenes: :func:`bgrerun.synth.generators.random_scene` over the noise tiers, seed
 ``[0, train)`` for fitting and ``[100000, 100000 + valid)`` for the threshold and the
 calibration table (never the scenes the weights were fitted on); and, where the Argoverse 2
 logs are present (``../shared/data/real/av2`` or ``$BGRERUN_REAL_DATA/av2``), the
-real-motion scenes of :func:`bgrerun.synth.av2.all_av2_scenes` for ``--av2-seeds``
-(realistic noise, analysed as ``bgrerun analyze`` does), fitted alongside.
+real-motion scenes of :func:`bgrerun.synth.av2.all_av2_scenes` for ``--av2-seeds`` at the
+``--av2-noise`` tiers (analysed as ``bgrerun analyze`` does), fitted alongside.
 
 There are only four logs, so the real-motion check is **leave one log out**: for each log,
 the weights are fitted again without that log's scenes and scored on its scenes of
@@ -65,19 +66,20 @@ def scene_features(job: tuple[int, str]) -> Row | None:
     return tier, seed, feature_matrix(a.criteria, hyps), hyps.index(truth)
 
 
-_AV2_CACHE: dict[int, list[Any]] = {}
+_AV2_CACHE: dict[tuple[int, str], list[Any]] = {}
 
 
-def av2_features(job: tuple[int, int]) -> Row | None:
-    """As :func:`scene_features` for scene ``index`` of the Argoverse 2 scenes of ``seed``;
-    the tier is ``av2:<log id>``."""
+def av2_features(job: tuple[int, int, str]) -> Row | None:
+    """As :func:`scene_features` for scene ``index`` of the Argoverse 2 scenes of ``seed``
+    at noise tier ``noise``; the tier is ``av2:<log id>``."""
     from bgrerun.synth.av2 import all_av2_scenes
 
-    seed, index = job
-    if seed not in _AV2_CACHE:
+    seed, index, noise = job
+    key = (seed, noise)
+    if key not in _AV2_CACHE:
         _AV2_CACHE.clear()
-        _AV2_CACHE[seed] = all_av2_scenes(seed=seed, noise="realistic")
-    scene = _AV2_CACHE[seed][index]
+        _AV2_CACHE[key] = all_av2_scenes(seed=seed, noise=noise)
+    scene = _AV2_CACHE[key][index]
     a = analyze(scene.recording)
     if a.verdict.method != "combiner":
         return None
@@ -97,13 +99,15 @@ def collect(seeds: range, jobs: int) -> list[Row]:
     return [r for r in rows if r is not None]
 
 
-def collect_av2(seeds: list[int], jobs: int) -> list[Row]:
-    """Features of the Argoverse 2 scenes of ``seeds`` (empty without the logs)."""
+def collect_av2(seeds: list[int], noise: str, jobs: int) -> list[Row]:
+    """Features of the Argoverse 2 scenes of ``seeds`` at one noise tier (empty without the
+    logs)."""
     from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 
     if not seeds or default_av2_root() is None:
         return []
-    work = [(s, i) for s in seeds for i in range(len(all_av2_scenes(seed=s, noise="realistic")))]
+    work = [(s, i, noise) for s in seeds
+            for i in range(len(all_av2_scenes(seed=s, noise=noise)))]
     with Pool(jobs) as pool:
         rows = pool.map(av2_features, work, chunksize=16)
     return [r for r in rows if r is not None]
@@ -155,6 +159,8 @@ def main() -> int:
                     help="Argoverse 2 scene seeds fitted alongside (default 0-9; '' for none)")
     ap.add_argument("--av2-valid-seeds", default="10-12", metavar="SEEDS",
                     help="Argoverse 2 seeds of the leave-one-log-out check (default 10-12)")
+    ap.add_argument("--av2-noise", default="realistic,hard", metavar="TIERS",
+                    help="noise tiers of the Argoverse 2 scenes (default realistic,hard)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--l2", type=float, default=1e-3)
     ap.add_argument("--threshold", type=float, default=0.5)
@@ -164,12 +170,14 @@ def main() -> int:
     train = collect(range(args.train), args.jobs)
     valid = collect(range(100000, 100000 + args.valid), args.jobs)
     av2_seeds = seed_list(args.av2_seeds)
-    av2 = collect_av2(av2_seeds, args.jobs)
-    av2_valid = collect_av2(seed_list(args.av2_valid_seeds), args.jobs) if av2 else []
+    av2_tiers = [t for t in args.av2_noise.split(",") if t]
+    av2 = [r for t in av2_tiers for r in collect_av2(av2_seeds, t, args.jobs)]
+    av2_valid = {t: collect_av2(seed_list(args.av2_valid_seeds), t, args.jobs)
+                 for t in av2_tiers} if av2 else {}
     if av2_seeds and not av2:
         print("Argoverse 2 logs not found: fitting on simulated scenes only", file=sys.stderr)
     print(f"features of {len(train)} + {len(av2)} real-motion scenes (fit), {len(valid)} + "
-          f"{len(av2_valid)} (check) in {time.perf_counter() - t0:.0f} s")
+          f"{sum(map(len, av2_valid.values()))} (check) in {time.perf_counter() - t0:.0f} s")
     w = fit(train + av2, l2=args.l2)
     for name, v in zip(feature_names(), w, strict=True):
         print(f"  {name:45s} {v:7.3f}")
@@ -200,25 +208,26 @@ def main() -> int:
             table.append((lo, min(hi, 1.0), len(sub), float(np.mean(sub))))
             print(f"  confidence [{lo:.2f}, {min(hi, 1.0):.2f}): n={len(sub):4d} "
                   f"accuracy {np.mean(sub):.3f}")
-    if av2_valid:
-        logs = sorted({r[0] for r in av2_valid})
+    for tier, rows in av2_valid.items():
+        logs = sorted({r[0] for r in rows})
         held: list[tuple[str, float, bool]] = []
         for log in logs:
             w_out = fit(train + [r for r in av2 if r[0] != log], l2=args.l2)
             held += [(log, c, ok) for _, c, ok in evaluate(
-                [r for r in av2_valid if r[0] == log], w_out)]
-        print(f"real motion, leave one log out (seeds {args.av2_valid_seeds}; right / wrong / "
-              "undecided at the threshold):")
+                [r for r in rows if r[0] == log], w_out)]
+        print(f"real motion, {tier} noise, leave one log out (seeds {args.av2_valid_seeds}; "
+              "right / wrong / undecided at the threshold):")
         for name, sub in [(log, [x for x in held if x[0] == log]) for log in logs] + [
                 ("all logs", held), ("shipped model", [("", c, ok) for _, c, ok in
-                                                       evaluate(av2_valid, w)])]:
+                                                       evaluate(rows, w)])]:
             right = sum(1 for _, c, ok in sub if c >= threshold and ok)
             wrong = sum(1 for _, c, ok in sub if c >= threshold and not ok)
             print(f"  {name:40s} n={len(sub):3d} {right / len(sub):.3f} / "
                   f"{wrong / len(sub):.3f} / {(len(sub) - right - wrong) / len(sub):.3f}")
     if args.write:
         real = (f"; and {len(av2)} real-motion scenes from {len({r[0] for r in av2})} "
-                f"Argoverse 2 logs (bgrerun.synth.av2, seeds {args.av2_seeds})") if av2 else ""
+                f"Argoverse 2 logs (bgrerun.synth.av2, seeds {args.av2_seeds}, noise "
+                f"{args.av2_noise})") if av2 else ""
         model = CombinerModel(
             weights=tuple(float(x) for x in w), threshold=threshold,
             fitted_on=(f"benchmarks/fit_combiner.py: {len(train)} simulated scenes "

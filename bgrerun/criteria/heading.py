@@ -179,6 +179,20 @@ def noise_residual(w: F64, velocity_var: float) -> float:
     return float(2.0 * velocity_var * np.sum(1.0 / speed) / np.sum(speed))
 
 
+#: How well :func:`noise_residual` predicts what noise alone gives (the prediction is off
+#: by up to about a quarter: ``tests/scorer/test_criteria.py``), so what is left after
+#: subtracting it is never taken as smaller than this fraction of it. A residual that pose
+#: noise explains entirely shows no violation but no compliance either: a pedestrian 50 m
+#: away, whose reconstruction is noisy, would otherwise see the camera obey heading exactly.
+NOISE_RESOLUTION = 0.25
+
+
+def beyond_noise(raw: float, noise: float) -> float:
+    """A heading residual less what noise alone gives, but at least
+    :data:`NOISE_RESOLUTION` times that noise."""
+    return max(raw - noise, NOISE_RESOLUTION * noise, 0.0)
+
+
 def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
     jitter of ``t`` and ``u`` (:func:`bgrerun.family.jitter_var`) passed through the
@@ -279,7 +293,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     # What pose noise alone gives: a slow camera's direction is noisier, which would
     # favour frames in which it moves fast (another car's) over the true one.
     var_a, var_b = velocity_noise(fam)
-    camera_residual = max(0.0, camera_raw - noise_residual(
+    camera_residual = beyond_noise(camera_raw, noise_residual(
         cam_body - _skew(cam_omega) @ cam_arm, var_a))
     camera_forward = _forward(cam_body)
     # how far the camera turns in h's frame over these frames: obeying heading while
@@ -295,7 +309,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     if quick:
         i = int(np.argmin(curve))
         m_q = float(np.exp(grid[i]))
-        quick_val = max(0.0, float(curve[i]) - noise_residual(
+        quick_val = beyond_noise(float(curve[i]), noise_residual(
             a_body - m_q * b_body, var_a + m_q * m_q * var_b))
         return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
                          informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
@@ -351,7 +365,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
     # what pose noise alone gives at that scale (slow relative motion is noisier)
     m_n = float(np.exp(lm))
-    val = max(0.0, val - noise_residual(a_body - m_n * b_body, var_a + m_n * m_n * var_b))
+    val = beyond_noise(val, noise_residual(a_body - m_n * b_body, var_a + m_n * m_n * var_b))
     return PairScore(
         value=val,
         m=float(np.exp(lm_scale) * fam.to_raw),

@@ -18,6 +18,7 @@ from bgrerun.report.geometry import (
     display_target,
     settle_index,
 )
+from bgrerun.verdict import CAMERA_DECISIVE, HEADING_CAMERA
 
 CRITERION_TITLES = {
     "independence": "independence (velocity RV)",
@@ -309,6 +310,18 @@ def hypothesis_note(a: Analysis, h: str) -> str:
             lines.append(f"| {cname} | {fmt(res.scores.get(h))} | "
                          f"{f'{r} of {n}' if r else '–'} | {res.background or '–'}"
                          f"{'' if res.informative else ' (not informative)'} |")
+        lines.append("")
+    hd = a.criteria.get("heading")
+    cam = hd.extra.get("camera", {}).get(h) if hd is not None else None
+    if hd is not None and cam is not None and np.isfinite(cam):
+        turn = hd.extra.get("camera_turn", {}).get(h, float("nan"))
+        obeys = ("obeys heading clearly" if cam < CAMERA_DECISIVE else
+                 "obeys heading" if cam < HEADING_CAMERA else "does not obey heading")
+        degrees = f"{turn:.0f}" if np.isfinite(turn) else "–"
+        lines.append(f"The camera itself, in this frame: heading residual {fmt(cam, 4)} beyond "
+                     f"pose noise ({obeys}; clearly below {CAMERA_DECISIVE}), turning "
+                     f"{degrees} degrees. A vehicle's camera obeys heading in the true "
+                     "background's frame, and only there while it turns.")
         lines.append("")
     own = a.scales.get(h, {})
     if own:

@@ -19,6 +19,7 @@ from bgrerun.analysis import Analysis
 from bgrerun.report import log_report, report_blueprint, write_rrd
 from bgrerun.report.geometry import placement, recording_frames, segment_colors
 from bgrerun.report.paths import CURVE_GROUPS, Paths
+from bgrerun.report.text import fmt
 from bgrerun.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import make_scene
 
@@ -367,3 +368,14 @@ def test_unwritable_target_is_a_report_error(demo: Analysis, tmp_path: Path) -> 
     with pytest.raises(ReportError, match="cannot write"):
         write_rrd(demo, tmp_path / "missing" / "r.rrd")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_each_hypothesis_note_says_how_the_camera_moves_in_its_frame(
+        demo: Analysis, demo_rrd: Path) -> None:
+    cams = demo.criteria["heading"].extra["camera"]
+    turns = demo.criteria["heading"].extra["camera_turn"]
+    for h in demo.hypotheses:
+        text = component_values(demo_rrd, f"/hypotheses/{h}/note", "TextDocument:text")[0][0]
+        assert "The camera itself, in this frame" in text
+        assert f"heading residual {fmt(cams[h], 4)}" in text
+        assert f"turning {turns[h]:.0f} degrees" in text

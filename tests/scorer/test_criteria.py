@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from bgrerun.criteria import heading, independence, planarity, rank, rotation
 from bgrerun.criteria.base import dips
@@ -194,3 +195,13 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
     # measured over the pairs' common frames with valid velocities: at most the whole range
     assert 0.6 * whole < turn[bg] <= whole + 0.5
     assert set(turn) == set(res.scores)
+
+
+def test_a_residual_that_noise_explains_shows_no_compliance() -> None:
+    from bgrerun.criteria.heading import NOISE_RESOLUTION, beyond_noise
+
+    # what is left beyond the noise counts as it is...
+    assert beyond_noise(0.0062, 0.0040) == pytest.approx(0.0022)
+    # ... but a residual the noise explains entirely is not "obeys heading exactly"
+    assert beyond_noise(0.033, 0.034) == pytest.approx(NOISE_RESOLUTION * 0.034)
+    assert beyond_noise(0.0, 0.0) == 0.0

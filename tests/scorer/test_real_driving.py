@@ -49,3 +49,19 @@ def test_slow_cars_near_the_background_do_not_make_it_undecided() -> None:
     assert a.bodies.near, "the scene no longer has near pairs: pick another"
     assert a.verdict.decided
     assert a.verdict.background == scene.truth.background
+
+
+def test_a_noisy_distant_frame_does_not_make_the_camera_obey_heading() -> None:
+    # Seed 11 scene 10 at the hard noise tier: a pedestrian 53 m away, whose reconstruction
+    # is so noisy that noise explains the camera's whole heading residual in its frame. That
+    # used to read as "obeys heading exactly" (0.0), against 0.004 in the true frame, and
+    # the pedestrian was picked at confidence 1.00.
+    from bgrerun.verdict import CAMERA_DECISIVE
+
+    scene = tuple(all_av2_scenes(seed=11, noise="hard"))[10]
+    a = analyze(scene.recording)
+    cams = a.criteria["heading"].extra["camera"]
+    person = "seg-35390e11"
+    assert f"pedestrian {person}" in scene.truth.description
+    assert cams[person] >= CAMERA_DECISIVE
+    assert a.verdict.background in (None, scene.truth.background)
