@@ -1,6 +1,7 @@
 """Accuracy of the verdict, per noise tier and per criterion, through the CLI.
 
-    python benchmarks/bench_accuracy.py [--per-tier 100] [--jobs 2] [--no-av2] [--out DIR]
+    python benchmarks/bench_accuracy.py [--per-tier 100] [--jobs 2] [--no-av2] [--av2-hard]
+                                        [--out DIR]
 
 Every scene is written as a recording (the layouts rotate: ROS 2 / ROS 1 / JSON / protobuf
 MCAP, ROS 1 bag, ROS 2 sqlite3 and MCAP bags) and analysed by ``bgrerun analyze FILE --json
@@ -10,7 +11,10 @@ scene's ground truth.
 Scenes: ``--per-tier`` simulated scenes per noise tier (seeds from 200000: never the
 seeds the combiner was fitted or validated on), plus the Argoverse 2 derived scenes (real
 ego and object motion from ``../shared/data/real/av2``; only each segment's similarity and
-the noise are simulated; ``--av2-seeds`` draws other object subsets, scales and noise).
+the noise are simulated; ``--av2-seeds`` draws other object subsets, scales and noise;
+``--av2-hard`` adds them at the hard noise tier as ``av2-hard``). The combiner was fitted
+on Argoverse 2 scenes of seeds 0-9 from the same four logs: ``fit_combiner.py``'s
+leave-one-log-out check is the figure for logs it has not seen.
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
@@ -77,19 +81,23 @@ def _extent(scene: Scene, name: str, *, angular: bool) -> float:
 AV2_STRIDE = 1000
 
 
+#: The Argoverse 2 tiers: the tier's name and its reconstruction noise.
+AV2_TIERS = {"av2": "realistic", "av2-hard": "hard"}
+
+
 @functools.lru_cache(maxsize=2)
-def _av2_scenes(seed: int) -> list[Scene]:
+def _av2_scenes(seed: int, noise: str = "realistic") -> list[Scene]:
     from bgrerun.synth.av2 import all_av2_scenes
 
-    return all_av2_scenes(seed=seed, noise="realistic")
+    return all_av2_scenes(seed=seed, noise=noise)
 
 
 def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
     """Write one scene, analyse it through the CLI, compare with the truth."""
     kind, seed, index, tmp = job
-    if kind == "av2":
-        scene = _av2_scenes(seed // AV2_STRIDE)[seed % AV2_STRIDE]
-        tier = "av2"
+    if kind in AV2_TIERS:
+        scene = _av2_scenes(seed // AV2_STRIDE, AV2_TIERS[kind])[seed % AV2_STRIDE]
+        tier = kind
     else:
         tier = kind
         scene = random_scene(seed, noise=tier)
@@ -166,7 +174,7 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["| tier | scenes | right | wrong | undecided | most points right | largest extent "
              "right | widest view right | median scale error | seconds/scene |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    tiers = [t for t in (*TIERS, "av2") if any(r["tier"] == t for r in ok)]
+    tiers = [t for t in (*TIERS, *AV2_TIERS) if any(r["tier"] == t for r in ok)]
     for t in tiers:
         sub = [r for r in ok if r["tier"] == t]
         right, wrong, und = _rate(sub, lambda r: r["background"])
@@ -200,7 +208,8 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
     by_recipe: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in ok:
         by_recipe[r["recipe"].split(":")[0] + ":" + r["recipe"].split(":")[-1][:8]
-                  if r["tier"] == "av2" else r["recipe"]].append(r)
+                  + ("" if r["tier"] == "av2" else f" ({r['tier']})")
+                  if r["tier"] in AV2_TIERS else r["recipe"]].append(r)
     lines += ["", "Per recipe (all tiers): right / wrong / undecided", ""]
     for k in sorted(by_recipe):
         right, wrong, und = _rate(by_recipe[k], lambda r: r["background"])
@@ -223,6 +232,8 @@ def main() -> int:
                     help="seeds of the Argoverse 2 scenes (each gives up to 4 scenes per log: "
                     "other objects, scales and noise over the same real motion; default "
                     "10,11,12, seeds 0-2 were used while developing the scorer)")
+    ap.add_argument("--av2-hard", action="store_true",
+                    help="also run the Argoverse 2 scenes at the hard noise tier (av2-hard)")
     ap.add_argument("--out", help="also write results.json and results.md into this folder")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -234,9 +245,11 @@ def main() -> int:
             if default_av2_root() is None:
                 print("Argoverse 2 logs not found: no real-motion scenes", file=sys.stderr)
             else:
-                for av2_seed in (int(x) for x in args.av2_seeds.split(",") if x):
-                    n = len(all_av2_scenes(seed=av2_seed, noise="realistic"))
-                    jobs += [("av2", av2_seed * AV2_STRIDE + i, len(jobs) + i, tmp)
+                for av2_seed, tier in itertools.product(
+                        (int(x) for x in args.av2_seeds.split(",") if x),
+                        [t for t in AV2_TIERS if t == "av2" or args.av2_hard]):
+                    n = len(all_av2_scenes(seed=av2_seed, noise=AV2_TIERS[tier]))
+                    jobs += [(tier, av2_seed * AV2_STRIDE + i, len(jobs) + i, tmp)
                              for i in range(n)]
         with Pool(args.jobs) as pool:
             rows = []
