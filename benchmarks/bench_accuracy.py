@@ -186,6 +186,10 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
         sec = float(np.median([r["seconds"] for r in sub]))
         lines.append(f"| {t} | {len(sub)} | {right:.3f} | {wrong:.3f} | {und:.3f} | {mp:.3f} | "
                      f"{le:.3f} | {wv:.3f} | {med:.4f} | {sec:.2f} |")
+    every = [e for r in ok for e in r["scale_errors"]]
+    if every:
+        lines += ["", f"Median scale error over all {len(every)} objects of every tier: "
+                  f"{float(np.median(every)):.4f}"]
     lines += ["", "Per criterion (right / wrong / not informative):", "",
               "| tier | " + " | ".join(CRITERIA) + " |",
               "| --- |" + " --- |" * len(CRITERIA)]

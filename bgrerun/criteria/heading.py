@@ -205,6 +205,16 @@ def velocity_noise(fam: PairFamily) -> tuple[float, float]:
             gain * float(np.mean(jitter_var(fam.u))))
 
 
+def turn_span(rot: F64) -> float:
+    """How far a rotation track ``(n, 3, 3)`` turns: the largest angle (degrees) between any
+    two of its rotations (robust to frame-to-frame noise, unlike the summed increments)."""
+    if rot.shape[0] < 2:
+        return 0.0
+    flat = rot.reshape(rot.shape[0], 9)
+    cos = np.clip((flat @ flat.T - 1.0) / 2.0, -1.0, 1.0)  # tr(R_i^T R_j) = 1 + 2 cos
+    return float(np.rad2deg(np.arccos(cos.min())))
+
+
 def _forward(cam_body: F64) -> float:
     """``|cos|`` of the angle between the camera's main direction of travel (in its own
     frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
@@ -298,9 +308,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     camera_forward = _forward(cam_body)
     # how far the camera turns in h's frame over these frames: obeying heading while
     # turning is what tells a vehicle's frame (driving straight, anything complies)
-    cam_ref = fam.r_h[cidx[cidx.size // 2]]
-    camera_turn = float(np.rad2deg(np.linalg.norm(
-        rotation_log(cam_ref.T @ fam.r_h[cidx]), axis=1).max()))
+    camera_turn = turn_span(fam.r_h[cidx])
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
     # RMS rate of the object's rotation in h's frame, degrees per second
@@ -391,7 +399,8 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
 
     ``extra``: ``min`` (the best segment's residual), ``camera`` (the camera's own heading
     residual, mean over the pairs), ``camera_forward`` (mean), ``camera_turn`` (degrees the
-    camera turns in the hypothesis' frame, the most over its pairs' common frames).
+    camera turns in the hypothesis' frame, :func:`turn_span`, the most over its pairs'
+    common frames).
     """
     scores: dict[str, float] = {}
     best_obj: dict[str, float] = {}

@@ -189,8 +189,9 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
     bg = scene.truth.background
     seg = next(s for s in scene.recording.segments if s.name == bg)
     rot = Rotation.from_quat(seg.quat_xyzw)
-    # the camera's rotation in the background's frame, against its middle frame
-    whole = float(np.rad2deg((rot[len(rot) // 2].inv() * rot).magnitude().max()))
+    # the largest angle between any two of the camera's rotations in the background's frame
+    whole = max(float(np.rad2deg((rot[i].inv() * rot).magnitude().max()))
+                for i in range(len(rot)))
     assert whole > 20.0, "the road scene should turn"
     # measured over the pairs' common frames with valid velocities: at most the whole range
     assert 0.6 * whole < turn[bg] <= whole + 0.5
