@@ -51,12 +51,10 @@ TIERS = ("clean", "realistic", "hard")
 Row = tuple[str, int, np.ndarray, int]
 
 
-def scene_features(job: tuple[int, str]) -> Row | None:
-    """``(tier, seed, features (H, F), index of the true hypothesis)`` or ``None`` when the
-    scene is decided without the combiner (static camera, one body)."""
-    seed, tier = job
-    scene = random_scene(seed, noise=tier)
-    a = analyze(scene.recording, ScoreOptions(seed=seed))
+def _row(tier: str, seed: int, scene: Any, options: ScoreOptions) -> Row | None:
+    """``(tier, seed, features (H, F), index of the true hypothesis)`` of one scene, or
+    ``None`` when it is decided without the combiner (static camera, one body)."""
+    a = analyze(scene.recording, options)
     if a.verdict.method != "combiner":
         return None
     hyps = list(a.hypotheses)
@@ -66,12 +64,18 @@ def scene_features(job: tuple[int, str]) -> Row | None:
     return tier, seed, feature_matrix(a.criteria, hyps), hyps.index(truth)
 
 
+def scene_features(job: tuple[int, str]) -> Row | None:
+    """:func:`_row` of simulated scene ``seed`` at noise tier ``tier``."""
+    seed, tier = job
+    return _row(tier, seed, random_scene(seed, noise=tier), ScoreOptions(seed=seed))
+
+
 _AV2_CACHE: dict[tuple[int, str], list[Any]] = {}
 
 
 def av2_features(job: tuple[int, int, str]) -> Row | None:
-    """As :func:`scene_features` for scene ``index`` of the Argoverse 2 scenes of ``seed``
-    at noise tier ``noise``; the tier is ``av2:<log id>``."""
+    """:func:`_row` of scene ``index`` of the Argoverse 2 scenes of ``seed`` at noise tier
+    ``noise`` (analysed as ``bgrerun analyze`` does); the tier is ``av2:<log id>``."""
     from bgrerun.synth.av2 import all_av2_scenes
 
     seed, index, noise = job
@@ -80,15 +84,7 @@ def av2_features(job: tuple[int, int, str]) -> Row | None:
         _AV2_CACHE.clear()
         _AV2_CACHE[key] = all_av2_scenes(seed=seed, noise=noise)
     scene = _AV2_CACHE[key][index]
-    a = analyze(scene.recording)
-    if a.verdict.method != "combiner":
-        return None
-    hyps = list(a.hypotheses)
-    truth = a.bodies.group_of(scene.truth.background)[0]
-    if truth not in hyps:
-        return None
-    return scene.recording.provenance.path, seed, feature_matrix(a.criteria, hyps), \
-        hyps.index(truth)
+    return _row(scene.recording.provenance.path, seed, scene, ScoreOptions())
 
 
 def collect(seeds: range, jobs: int) -> list[Row]:

@@ -173,6 +173,19 @@ def test_scene_context_tells_vehicles_orbits_and_hand_held_cameras_apart() -> No
                 assert min(cams, key=cams.__getitem__) == scene.truth.background
 
 
+def _camera_criteria(hyps: list[str], **extra: dict[str, float]) -> dict[str, CriterionResult]:
+    """Uninformative criteria but for the heading criterion's ``extra`` (the camera's own
+    heading residual, its turn), with a forward-looking camera."""
+    out = {c: CriterionResult(name=c, scores=dict.fromkeys(hyps, 0.1), background=None,
+                              informative=False, margin=0.0, reasons=(), pairs={})
+           for c in CRITERIA}
+    out["heading"] = CriterionResult(
+        name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
+        informative=False, margin=0.0, reasons=(), pairs={},
+        extra={"camera_forward": dict.fromkeys(hyps, 0.99), **extra})
+    return out
+
+
 def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     from bgrerun.verdict import CAMERA_DECISIVE, CONTEXTS, camera_decisive
 
@@ -182,14 +195,7 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     deg = names.index("heading.camera.degenerate [vehicle camera]")
 
     def criteria(camera: dict[str, float]) -> dict[str, CriterionResult]:
-        out = {c: CriterionResult(name=c, scores=dict.fromkeys(hyps, 0.1), background=None,
-                                  informative=False, margin=0.0, reasons=(), pairs={})
-               for c in CRITERIA}
-        out["heading"] = CriterionResult(
-            name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
-            informative=False, margin=0.0, reasons=(), pairs={},
-            extra={"camera": camera, "camera_forward": dict.fromkeys(hyps, 0.99)})
-        return out
+        return _camera_criteria(hyps, camera=camera)
 
     # Argoverse 2-like: the camera obeys heading in the background's frame only
     clear = criteria({"bg": 0.0009, "car": 0.0042, "person": 0.0147})
@@ -237,15 +243,7 @@ def test_the_camera_turning_while_it_obeys_heading_supports_a_frame() -> None:
     col = names.index("heading.camera_turn.informative [vehicle camera]")
 
     def criteria(camera: dict[str, float], turn: dict[str, float]) -> dict[str, CriterionResult]:
-        out = {c: CriterionResult(name=c, scores=dict.fromkeys(hyps, 0.1), background=None,
-                                  informative=False, margin=0.0, reasons=(), pairs={})
-               for c in CRITERIA}
-        out["heading"] = CriterionResult(
-            name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
-            informative=False, margin=0.0, reasons=(), pairs={},
-            extra={"camera": camera, "camera_forward": dict.fromkeys(hyps, 0.99),
-                   "camera_turn": turn})
-        return out
+        return _camera_criteria(hyps, camera=camera, camera_turn=turn)
 
     # Argoverse 2 7fab2350: a car seen only while the ego drives straight; the camera obeys
     # heading in its frame as in the background's, but turns 58 degrees in the latter only
