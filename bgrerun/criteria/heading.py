@@ -205,11 +205,18 @@ def velocity_noise(fam: PairFamily) -> tuple[float, float]:
             gain * float(np.mean(jitter_var(fam.u))))
 
 
+#: Rotations :func:`turn_span` compares (evenly spaced): all pairs of them.
+TURN_SPAN_FRAMES = 150
+
+
 def turn_span(rot: F64) -> float:
     """How far a rotation track ``(n, 3, 3)`` turns: the largest angle (degrees) between any
-    two of its rotations (robust to frame-to-frame noise, unlike the summed increments)."""
+    two of its rotations (robust to frame-to-frame noise, unlike the summed increments),
+    over at most :data:`TURN_SPAN_FRAMES` evenly spaced ones."""
     if rot.shape[0] < 2:
         return 0.0
+    n = rot.shape[0]
+    rot = rot[np.unique(np.linspace(0, n - 1, min(n, TURN_SPAN_FRAMES)).round().astype(int))]
     flat = rot.reshape(rot.shape[0], 9)
     cos = np.clip((flat @ flat.T - 1.0) / 2.0, -1.0, 1.0)  # tr(R_i^T R_j) = 1 + 2 cos
     return float(np.rad2deg(np.arccos(cos.min())))
