@@ -93,6 +93,23 @@ def scene_context(criteria: dict[str, CriterionResult]) -> int:
     return 2 if np.isfinite(forward) and forward > FORWARD else 1
 
 
+def _supported(res: CriterionResult, src: str, hypotheses: list[str]) -> dict[str, float]:
+    """A :data:`SUPPORT` source per hypothesis where the camera obeys heading clearly there
+    (0 elsewhere, and where missing or not finite)."""
+    cams = _camera_residuals(res)
+    vals = _values(res, src)
+    out = {}
+    for h in hypotheses:
+        v = float(vals.get(h, 0.0))
+        out[h] = max(v, 0.0) if np.isfinite(v) and cams.get(h, np.inf) < CAMERA_DECISIVE else 0.0
+    return out
+
+
+#: The camera's turn backs a pick (in the verdict's reasons) when it turns this many
+#: degrees more in the pick's frame, obeying heading clearly, than in any other.
+TURN_SUPPORT_DEG = 10.0
+
+
 def camera_decisive(res: CriterionResult) -> bool:
     """Whether the camera obeys heading in some hypothesis' frame and breaks it in another's
     (see :data:`CAMERA_DECISIVE`)."""
@@ -142,11 +159,8 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
         res = criteria.get(crit)
         z = np.zeros(len(hypotheses))
         if res is not None and src in SUPPORT:
-            cams = _camera_residuals(res)
-            vals = _values(res, src)
-            raw = np.array([vals.get(h, 0.0) if cams.get(h, np.inf) < CAMERA_DECISIVE else 0.0
-                            for h in hypotheses], dtype=float)
-            logv = np.log(np.where(np.isfinite(raw), np.maximum(raw, 0.0), 0.0) + floor)
+            raw = np.array(list(_supported(res, src, hypotheses).values()))
+            logv = np.log(raw + floor)
             z = logv.max() - logv
         elif res is not None:
             vals = _values(res, src)
@@ -290,6 +304,13 @@ def combine(
         if cams and min(cams, key=cams.__getitem__) == pick:
             agree.append("the camera's own heading")
             informative.append("camera heading")
+        # ... and where it turns while obeying it, no other frame explains it as well
+        turns = _supported(criteria["heading"], "camera_turn", hypotheses)
+        others = max((t for h, t in turns.items() if h != pick), default=0.0)
+        if turns.get(pick, 0.0) >= others + TURN_SUPPORT_DEG:
+            agree.append(f"the camera turning {turns[pick]:.0f} degrees while it obeys "
+                         "heading")
+            informative.append("camera turn")
     disagree = [c for c in informative
                 if c in criteria and criteria[c].background not in (None, pick)]
     if agree:

@@ -253,6 +253,12 @@ def test_the_camera_turning_while_it_obeys_heading_supports_a_frame() -> None:
     assert f[1, col] == pytest.approx(np.log(68.0 / 15.0))
     # where the camera breaks heading its turning supports nothing
     assert f[2, col] == pytest.approx(np.log(68.0 / 10.0))
+    crit = criteria({"bg": 0.0009, "car": 0.0003, "person": 0.012},
+                    {"bg": 58.0, "car": 5.0, "person": 50.0})
+    v = combine(crit, hyps, default_model())
+    # the camera obeys heading best in the car's frame, but turns there 5 degrees only
+    assert v.pick == "bg"
+    assert v.reasons[0] == "supported by the camera turning 58 degrees while it obeys heading"
     # nobody obeys heading clearly: the feature says nothing
     f = feature_matrix(criteria(dict.fromkeys(hyps, 2 * CAMERA_DECISIVE),
                                 dict.fromkeys(hyps, 40.0)), hyps)
