@@ -136,6 +136,15 @@ def fit(rows: list[Row], *, l2: float) -> np.ndarray:
     return np.asarray(res.x)
 
 
+def rates(outcomes: list[tuple[float, bool]], threshold: float) -> tuple[float, float]:
+    """Right and wrong fractions of ``(confidence, right)`` outcomes decided at
+    ``threshold`` (the rest is undecided)."""
+    n = max(len(outcomes), 1)
+    right = sum(1 for c, ok in outcomes if c >= threshold and ok)
+    wrong = sum(1 for c, ok in outcomes if c >= threshold and not ok)
+    return right / n, wrong / n
+
+
 def evaluate(rows: list[Row], w: np.ndarray) -> list[tuple[str, float, bool]]:
     """Per scene: tier, confidence, right."""
     out = []
@@ -182,20 +191,16 @@ def main() -> int:
     for tau in (0.5, 0.6, 0.7, 0.8):
         cells = []
         for tier in TIERS:
-            sub = [(c, ok) for t, c, ok in ev if t == tier]
-            right = sum(1 for c, ok in sub if c >= tau and ok) / max(len(sub), 1)
-            wrong = sum(1 for c, ok in sub if c >= tau and not ok) / max(len(sub), 1)
+            right, wrong = rates([(c, ok) for t, c, ok in ev if t == tier], tau)
             cells.append(f"{tier} {right:.3f}/{wrong:.3f}")
         print(f"  threshold {tau:.2f}: right/wrong " + ", ".join(cells))
     print(f"threshold {threshold:.3f}")
     for tier in TIERS:
         sub = [(c, ok) for t, c, ok in ev if t == tier]
-        right = sum(1 for c, ok in sub if c >= threshold and ok)
-        wrong = sum(1 for c, ok in sub if c >= threshold and not ok)
-        n = len(sub)
-        pick = sum(ok for _, ok in sub) / n
-        print(f"  {tier:10s} n={n:4d} right {right / n:.3f} wrong {wrong / n:.3f} "
-              f"undecided {(n - right - wrong) / n:.3f} (pick right {pick:.3f})")
+        right, wrong = rates(sub, threshold)
+        pick = sum(ok for _, ok in sub) / len(sub)
+        print(f"  {tier:10s} n={len(sub):4d} right {right:.3f} wrong {wrong:.3f} "
+              f"undecided {1 - right - wrong:.3f} (pick right {pick:.3f})")
     edges = [0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0001]
     table = []
     for lo, hi in itertools.pairwise(edges):
@@ -204,22 +209,21 @@ def main() -> int:
             table.append((lo, min(hi, 1.0), len(sub), float(np.mean(sub))))
             print(f"  confidence [{lo:.2f}, {min(hi, 1.0):.2f}): n={len(sub):4d} "
                   f"accuracy {np.mean(sub):.3f}")
+    # the weights without each log, fitted once for every noise tier's check
+    logs = sorted({r[0] for rows in av2_valid.values() for r in rows})
+    w_without = {log: fit(train + [r for r in av2 if r[0] != log], l2=args.l2)
+                 for log in logs}
     for tier, rows in av2_valid.items():
-        logs = sorted({r[0] for r in rows})
-        held: list[tuple[str, float, bool]] = []
-        for log in logs:
-            w_out = fit(train + [r for r in av2 if r[0] != log], l2=args.l2)
-            held += [(log, c, ok) for _, c, ok in evaluate(
-                [r for r in rows if r[0] == log], w_out)]
+        held = [(log, c, ok) for log in logs
+                for _, c, ok in evaluate([r for r in rows if r[0] == log], w_without[log])]
         print(f"real motion, {tier} noise, leave one log out (seeds {args.av2_valid_seeds}; "
               "right / wrong / undecided at the threshold):")
         for name, sub in [(log, [x for x in held if x[0] == log]) for log in logs] + [
                 ("all logs", held), ("shipped model", [("", c, ok) for _, c, ok in
                                                        evaluate(rows, w)])]:
-            right = sum(1 for _, c, ok in sub if c >= threshold and ok)
-            wrong = sum(1 for _, c, ok in sub if c >= threshold and not ok)
-            print(f"  {name:40s} n={len(sub):3d} {right / len(sub):.3f} / "
-                  f"{wrong / len(sub):.3f} / {(len(sub) - right - wrong) / len(sub):.3f}")
+            right, wrong = rates([(c, ok) for _, c, ok in sub], threshold)
+            print(f"  {name:40s} n={len(sub):3d} {right:.3f} / {wrong:.3f} / "
+                  f"{1 - right - wrong:.3f}")
     if args.write:
         real = (f"; and {len(av2)} real-motion scenes from {len({r[0] for r in av2})} "
                 f"Argoverse 2 logs (bgrerun.synth.av2, seeds {args.av2_seeds}, noise "

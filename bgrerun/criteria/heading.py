@@ -23,6 +23,8 @@ vehicle obeys heading in the true background's frame only.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from bgrerun.criteria.base import (
@@ -326,7 +328,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         m_q = float(np.exp(grid[i]))
         quick_val = beyond_noise(float(curve[i]), noise_residual(
             a_body - m_q * b_body, var_a + m_q * m_q * var_b))
-        return PairScore(value=quick_val, m=float(np.exp(grid[i]) * fam.to_raw),
+        return PairScore(value=quick_val, m=m_q * fam.to_raw,
                          informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
                          detail={"camera_residual": camera_residual,
                                  "camera_turn_deg": camera_turn,
@@ -415,16 +417,14 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     forward: dict[str, float] = {}
     camera_turn: dict[str, float] = {}
 
-    def mean_detail(h: str, key: str) -> float:
+    def detail(h: str, key: str, how: Callable[[list[float]], float]) -> float:
         vals = [p.detail[key] for (hh, _), p in pairs.items() if hh == h and key in p.detail]
-        return float(np.mean(vals)) if vals else float("nan")
+        return float(how(vals)) if vals else float("nan")
 
     for h in hypotheses:
-        camera[h] = mean_detail(h, "camera_residual")
-        turns = [p.detail["camera_turn_deg"] for (hh, _), p in pairs.items()
-                 if hh == h and "camera_turn_deg" in p.detail]
-        camera_turn[h] = float(max(turns)) if turns else float("nan")
-        forward[h] = mean_detail(h, "camera_forward")
+        camera[h] = detail(h, "camera_residual", np.mean)
+        camera_turn[h] = detail(h, "camera_turn_deg", max)
+        forward[h] = detail(h, "camera_forward", np.mean)
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
         own = [p.value for (hh, _), p in pairs.items()
