@@ -72,6 +72,7 @@ from bgrerun import __version__
 from bgrerun.analysis import SCHEMA as ANALYSIS_SCHEMA_NAME
 from bgrerun.errors import ReportError
 from bgrerun.options import AnalysisOptions
+from bgrerun.outputs import OutputError, check_outputs
 from readers.api import third_party_errors
 from readers.errors import ReaderError
 
@@ -321,15 +322,6 @@ def is_mcap(path: str | Path) -> bool:
         return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
-def _bag_dir(source: Path) -> Path | None:
-    """The ROS 2 bag directory ``source`` is or lies in (``None`` if neither)."""
-    if source.is_dir():
-        return source
-    if (source.parent / "metadata.yaml").is_file():
-        return source.parent
-    return None
-
-
 def check_output(source: str | Path, out: str | Path, *, force: bool = False) -> None:
     """Refuse an output that is (or would overwrite) the input, lies inside the input's bag
     directory, is a directory, exists without ``force``, or has no parent directory.
@@ -344,21 +336,12 @@ def check_output(source: str | Path, out: str | Path, *, force: bool = False) ->
     src, dst = Path(source), Path(out)
     if not os.path.lexists(src):
         raise ReaderError(src, "no such file or directory")
-    src_real = src.resolve()
-    dst_real = dst.resolve()
-    if dst_real == src_real or (dst.exists() and os.path.samefile(dst, src)):
-        raise AnnotateError(dst, f"is the input ({src}); choose another output file")
-    bag = _bag_dir(src)
-    if bag is not None and dst_real.is_relative_to(bag.resolve()):
-        raise AnnotateError(
-            dst, f"lies inside the input bag directory {bag}; write the output elsewhere"
-        )
-    if dst.is_dir():
-        raise AnnotateError(dst, "is a directory")
+    try:  # the input, its bag directory, not a regular file, no directory to live in
+        check_outputs([src], [dst])
+    except OutputError as err:
+        raise AnnotateError(err.path, err.problem) from None
     if os.path.lexists(dst) and not force:
         raise AnnotateError(dst, "exists (use --force to replace it)")
-    if not dst_real.parent.is_dir():
-        raise AnnotateError(dst, f"directory {dst.parent} does not exist")
 
 
 def content_sha256(path: str | Path) -> str:

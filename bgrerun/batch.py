@@ -62,6 +62,7 @@ from bgrerun.batch_jobs import (
 )
 from bgrerun.errors import BatchError
 from bgrerun.options import AnalysisOptions
+from bgrerun.outputs import OutputError, check_not_input
 
 if TYPE_CHECKING:
     from bgrerun.batch_engines import Engine
@@ -570,6 +571,11 @@ def run_batch(
         msg = (f"no recordings found in {shown} (looked for .mcap and .bag files and "
                "ROS 2 bag directories)")
         raise BatchError(msg)
+    try:  # never write into an input (a ROS 2 bag directory) or over one
+        check_not_input(paths, out_dir)
+    except OutputError as err:
+        msg = f"--out {out_dir}: {err.problem}"
+        raise BatchError(msg) from None
     try:
         (out_dir / RECORDINGS_DIR).mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -13,6 +13,7 @@ from readers.errors import ReaderError
 from readers.options import build_options, load_mapping, parse_segment_arg
 from readers.pairing import PairedFrames, pair_tracks
 from readers.records import (
+    CameraIntrinsics,
     Provenance,
     ReadOptions,
     Recording,
@@ -23,6 +24,7 @@ from readers.records import (
 )
 
 __all__ = [
+    "CameraIntrinsics",
     "PairedFrames",
     "Provenance",
     "ReadOptions",

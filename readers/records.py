@@ -167,14 +167,55 @@ class Provenance:
     end_ns: int | None
 
 
+@dataclass(frozen=True, slots=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of the video's camera, for projecting points into its images.
+
+    From ``sensor_msgs/CameraInfo``, ``foxglove.CameraCalibration`` or a COLMAP
+    ``cameras`` file. Pixel coordinates follow OpenCV / ROS: ``u = fx X/Z + cx``,
+    ``v = fy Y/Z + cy`` in the camera's optical frame (x right, y down, z forward).
+
+    Attributes
+    ----------
+    width, height:
+        Image size in pixels.
+    fx, fy, cx, cy:
+        Focal lengths and principal point, pixels.
+    model:
+        Distortion model as the source names it (``plumb_bob``, ``OPENCV``, ``pinhole``...).
+    distortion:
+        Its coefficients (empty: none).
+    frame_id:
+        The camera frame the intrinsics belong to.
+    source:
+        Topic or file they were read from.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    model: str = "pinhole"
+    distortion: tuple[float, ...] = ()
+    frame_id: str = ""
+    source: str | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class Recording:
-    """A whole multi-body recording as the scorer sees it."""
+    """A whole multi-body recording as the scorer sees it.
+
+    ``intrinsics`` are the video camera's, when the recording carries them (``None``
+    otherwise); the scorer never needs them, the report's camera view does.
+    """
 
     provenance: Provenance
     segments: tuple[SegmentTrack, ...]
     detections: tuple[SegmentDetection, ...] = ()
     warnings: tuple[str, ...] = ()
+    intrinsics: CameraIntrinsics | None = None
 
     def segment(self, name: str) -> SegmentTrack:
         """The segment called ``name`` (``KeyError`` if absent)."""

@@ -1,17 +1,18 @@
-"""Pieces shared by the sub-commands: reader options, error reporting, atomic output."""
+"""Pieces shared by the sub-commands: reader options, error reporting, progress."""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import sys
-import tempfile
-from collections.abc import Callable, Iterator
-from pathlib import Path
-from typing import IO, Any
+from collections.abc import Callable
+from typing import IO
 
 from bgrerun.errors import BgrerunError
+from bgrerun.outputs import OutputError, atomic_output
+
+__all__ = ["PROG", "Progress", "add_reader_arguments", "add_scorer_arguments", "atomic_output",
+           "error_line", "guarded"]
 from readers.errors import ReaderError
 
 PROG = "bgrerun"
@@ -31,7 +32,7 @@ def guarded(func: Callable[[], int], *, path: str | None = None) -> int:
     """
     try:
         return func()
-    except ReaderError as err:
+    except (ReaderError, OutputError) as err:  # both name their file themselves
         error_line(str(err))
         return 2
     except BgrerunError as err:
@@ -46,41 +47,6 @@ def guarded(func: Callable[[], int], *, path: str | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file beside ``path``; rename it over ``path`` only on success.
-
-    On any exception the temporary file is removed and ``path`` is left as it was.
-    """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, mode) as handle:
-            yield handle
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """A temporary path beside ``path`` for writers that want a file name, renamed on success."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def add_reader_arguments(parser: argparse.ArgumentParser) -> None:

@@ -12,7 +12,6 @@ from bgrerun.commands._common import (
     Progress,
     add_reader_arguments,
     add_scorer_arguments,
-    atomic_output,
     guarded,
 )
 from bgrerun.options import AnalysisOptions
@@ -109,24 +108,31 @@ def run(
     """Analyse ``path``; write the JSON and/or the report; print a summary. Exit code."""
 
     def work() -> int:
+        from bgrerun.outputs import Staging, check_outputs
+
+        check_outputs([path], [json_out, rrd])
         progress = Progress("analyze")
         want_report = bool(rrd or spawn or connect is not None)
-        try:
-            analysis = analyze_path(path, options, evidence=want_report, progress=progress)
-        finally:
-            progress.done()
-        doc = analysis.to_json()
-        if json_out == "-":
-            json.dump(doc, sys.stdout, indent=2, allow_nan=False)
-            sys.stdout.write("\n")
-        elif json_out:
-            with atomic_output(json_out) as fh:
-                json.dump(doc, fh, indent=2, allow_nan=False)
-                fh.write("\n")
-        if want_report:
-            from bgrerun.report import emit_report
+        with Staging() as staged:
+            # every output is a temporary file until the whole run has succeeded
+            json_tmp = staged.path(json_out) if json_out and json_out != "-" else None
+            rrd_tmp = staged.path(rrd) if rrd else None
+            try:
+                analysis = analyze_path(path, options, evidence=want_report, progress=progress)
+            finally:
+                progress.done()
+            doc = analysis.to_json()
+            if json_out == "-":
+                json.dump(doc, sys.stdout, indent=2, allow_nan=False)
+                sys.stdout.write("\n")
+            elif json_tmp is not None:
+                with json_tmp.open("w") as fh:
+                    json.dump(doc, fh, indent=2, allow_nan=False)
+                    fh.write("\n")
+            if want_report:
+                from bgrerun.report import emit_report
 
-            emit_report(analysis, rrd=rrd, spawn=spawn, connect=connect)
+                emit_report(analysis, rrd=rrd_tmp, spawn=spawn, connect=connect)
         if not quiet and json_out != "-":
             print("\n".join(analysis.summary_lines()))
             for target in (json_out, rrd):

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from bgrerun.commands._common import Progress, atomic_output, guarded
+from bgrerun.outputs import OutputError
 
 DEFAULT_OUT = "bgrerun-demo"
 SEED = 4
@@ -55,7 +56,11 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         started = time.perf_counter()
         progress = Progress("demo")
         folder = Path(out)
-        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputError(folder, f"cannot make the output directory "
+                                      f"({err.strerror or err})") from None
         progress("simulating the scene", 0, 4)
         scene = make_scene("demo", rng=np.random.default_rng(seed), noise=noise,
                            largest_is_background=False)

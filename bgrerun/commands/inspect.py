@@ -170,6 +170,9 @@ def run(
             pose_direction=pose_direction,
             points_mode=points_mode,
         )
+        from bgrerun.outputs import check_outputs
+
+        check_outputs([path], [json_out])
         rec = inspect_recording(path, options)
         doc = to_json(rec)
         if json_out == "-":

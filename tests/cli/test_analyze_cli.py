@@ -25,7 +25,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
 
 def test_analyze_writes_json_and_summary(recording, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     path, scene = recording
-    out = tmp_path / "out" / "a.json"
+    out = tmp_path / "a.json"
     assert main(["analyze", str(path), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["schema"] == "bgrerun.analysis/1"

@@ -20,7 +20,7 @@ KEYS = {"schema", "input", "container", "start_ns", "end_ns", "topics", "segment
 def test_json_contract(tmp_path: Path, segments: list[SegmentTrack],
                        capsys: pytest.CaptureFixture[str]) -> None:
     rec = write_recording(tmp_path / "r.mcap", segments)
-    out = tmp_path / "out" / "inspect.json"
+    out = tmp_path / "inspect.json"
     assert main(["inspect", str(rec), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert set(doc) >= KEYS
