@@ -6,7 +6,8 @@ import json
 import sqlite3
 import struct
 import zlib
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
 from functools import cache
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from readers.collect import Collector
 from readers.discover import discover
 from readers.errors import ReaderError
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
-from readers.sources import open_source
+from readers.sources import FILE_KINDS, detect, open_source
 
 
 @cache
@@ -74,10 +75,40 @@ def _why_none(rec_topics: int, detections: list[SegmentDetection], pose_topics: 
     return f"no segment found: {reasons}{more}"
 
 
-def _read(
-    path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None
+Inputs = str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
+"""One input path, or several (file inputs: one segment per trajectory file or model)."""
+
+
+def input_paths(inputs: Inputs) -> list[Path]:
+    """The input paths, as a list."""
+    if isinstance(inputs, str | os.PathLike):
+        return [Path(inputs)]
+    return [Path(p) for p in inputs]
+
+
+def _read_inputs(
+    paths: list[Path], options: ReadOptions, progress: Callable[[int, int], None] | None
 ) -> Recording:
-    source = open_source(path)
+    if not paths:
+        raise ReaderError("-", "no input given")
+    kinds = [detect(p) for p in paths]
+    files = [k in FILE_KINDS for k in kinds]
+    if all(files):
+        from readers.sources.files import read_files
+
+        return read_files(paths, kinds, options)
+    if len(paths) > 1:
+        k = next(i for i, f in enumerate(files) if not f)
+        raise ReaderError(paths[k], f"a recording ({kinds[k]}) is read alone; several inputs "
+                          "are for segment files (trajectories, COLMAP models), one segment each")
+    return _read(paths[0], options, progress, kinds[0])
+
+
+def _read(
+    path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None,
+    kind: str | None = None,
+) -> Recording:
+    source = open_source(path, kind)
     collector = Collector(path, options)
     result = source.scan(collector.select, progress)
     poses, points = collector.finish()
@@ -129,7 +160,7 @@ def _read(
 
 
 def open_recording(
-    path: str | Path,
+    path: Inputs,
     options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
     *,
     progress: Callable[[int, int], None] | None = None,
@@ -139,7 +170,9 @@ def open_recording(
     Parameters
     ----------
     path:
-        MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``).
+        MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``); or one or several
+        segment files (TUM / KITTI / EuRoC trajectories, COLMAP model directories) or
+        directories of them (:mod:`readers.sources.files`).
     options:
         Segment mapping and conventions (:class:`~readers.records.ReadOptions`).
     progress:
@@ -156,17 +189,18 @@ def open_recording(
     ReaderError
         Anything wrong with the input; every third-party exception is wrapped.
     """
-    p = Path(path)
+    paths = input_paths(path)
     try:
-        return _read(p, options, progress)
+        return _read_inputs(paths, options, progress)
     except ReaderError:
         raise
     except third_party_errors() as err:
-        raise ReaderError(p, _describe(err)) from err
+        where = getattr(err, "filename", None) or (paths[0] if paths else "-")
+        raise ReaderError(where, _describe(err)) from err
 
 
 def inspect_recording(
-    path: str | Path,
+    path: Inputs,
     options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
 ) -> Recording:
     """What :func:`open_recording` makes of a recording; ``detections`` tell why.

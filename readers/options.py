@@ -18,6 +18,7 @@ segments.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,7 +30,7 @@ from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
 
 _DIRECTIONS = get_args(PoseDirection)
 _MODES = get_args(PointsMode)
-_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode")
+_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode", "fps")
 
 
 def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
@@ -137,7 +138,17 @@ def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
         if value not in _MODES:
             raise ReaderError(path, f"points-mode must be one of {list(_MODES)}, got {value!r}")
         opts["points_mode"] = value
+    if "fps" in norm:
+        opts["fps"] = _fps(path, norm["fps"])
     return ReadOptions(**opts)
+
+
+def _fps(source: str | Path, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or \
+            not math.isfinite(value) or not 0 < value <= 1e6:
+        raise ReaderError(source, f"fps must be a frame rate above 0 (frames per second), "
+                          f"got {value!r}")
+    return float(value)
 
 
 def build_options(
@@ -147,6 +158,7 @@ def build_options(
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    fps: float | None = None,
 ) -> ReadOptions:
     """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
     base = load_mapping(mapping) if mapping else ReadOptions()
@@ -160,4 +172,5 @@ def build_options(
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
+        fps=_fps("--fps", fps) if fps is not None else base.fps,
     )

@@ -72,12 +72,17 @@ class ReadOptions:
         world-to-camera); the latter is inverted on reading.
     points_mode:
         When a points topic carries several clouds: use the ``latest`` one, or the ``union``.
+    fps:
+        Frame rate for inputs whose poses carry no stamps (COLMAP models: frame index from
+        the image name; KITTI trajectories: pose index); ``None``: the stamps come from the
+        input (times file, ``timestamps.txt``, image names).
     """
 
     segments: tuple[SegmentSpec, ...] = ()
     camera_frame: str = "camera"
     pose_direction: PoseDirection = "camera-in-segment"
     points_mode: PointsMode = "latest"
+    fps: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
