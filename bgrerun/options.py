@@ -34,6 +34,8 @@ class AnalysisOptions:
         Fewest common frames for two segments to be compared.
     seed:
         Seed of the heading criterion's sampling.
+    fps:
+        As ``--fps``: frame rate of inputs without stamps (COLMAP models, KITTI files).
     """
 
     segments: tuple[str, ...] = ()
@@ -45,6 +47,7 @@ class AnalysisOptions:
     interpolate: bool = False
     min_frames: int = 20
     seed: int = 0
+    fps: float | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> AnalysisOptions:
@@ -55,7 +58,7 @@ class AnalysisOptions:
             segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
             pose_direction=args.pose_direction, points_mode=args.points_mode,
             tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
-            min_frames=args.min_frames, seed=args.seed,
+            min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -69,6 +72,8 @@ class AnalysisOptions:
         Raises ``OSError`` when the mapping file cannot be read.
         """
         doc = self.as_dict()
+        if doc.get("fps") is None:
+            del doc["fps"]  # added later: digests of runs without it stay as they were
         if self.mapping is not None:
             with open(self.mapping, "rb") as fh:
                 doc["mapping"] = {"sha256": hashlib.file_digest(fh, "sha256").hexdigest()}

@@ -1,4 +1,5 @@
-"""Readers: recordings (MCAP, ROS 1 bags, ROS 2 bags) into typed multi-body records.
+"""Readers: recordings (MCAP, ROS 1 bags, ROS 2 bags) and segment files (COLMAP models,
+TUM / KITTI / EuRoC trajectories) into typed multi-body records.
 
 Nothing in this package imports from ``bgrerun``.
 
@@ -8,7 +9,7 @@ Entry points: :func:`open_recording` (path -> :class:`Recording`), :func:`inspec
 :func:`build_options` (CLI-style values -> :class:`ReadOptions`).
 """
 
-from readers.api import inspect_recording, open_recording
+from readers.api import input_files, inspect_recording, open_recording
 from readers.errors import ReaderError
 from readers.options import build_options, load_mapping, parse_segment_arg
 from readers.pairing import PairedFrames, pair_tracks
@@ -35,6 +36,7 @@ __all__ = [
     "SegmentTrack",
     "TopicInfo",
     "build_options",
+    "input_files",
     "inspect_recording",
     "load_mapping",
     "open_recording",

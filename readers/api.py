@@ -86,6 +86,16 @@ def input_paths(inputs: Inputs) -> list[Path]:
     return [Path(p) for p in inputs]
 
 
+def input_files(inputs: Inputs) -> list[Path]:
+    """Every path a read of ``inputs`` may open: the inputs, and the points and times files
+    beside trajectory files (what outputs must never overwrite)."""
+    from readers.sources.files import companions
+
+    paths = input_paths(inputs)
+    extra = [c for p in paths for c in companions(p)]
+    return paths + extra
+
+
 def _read_inputs(
     paths: list[Path], options: ReadOptions, progress: Callable[[int, int], None] | None
 ) -> Recording:

@@ -9,6 +9,6 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from bgrerun.commands import analyze, annotate, batch, demo, inspect
+from bgrerun.commands import analyze, annotate, batch, convert, demo, inspect
 
-COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, annotate, batch, demo)
+COMMANDS: tuple[ModuleType, ...] = (inspect, analyze, convert, annotate, batch, demo)

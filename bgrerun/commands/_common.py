@@ -11,7 +11,7 @@ from typing import IO
 from bgrerun.errors import BgrerunError
 from bgrerun.outputs import OutputError, atomic_output
 
-__all__ = ["PROG", "Progress", "add_reader_arguments", "add_scorer_arguments", "atomic_output",
+__all__ = ["INPUTS_HELP", "PROG", "Progress", "add_reader_arguments", "add_scorer_arguments", "atomic_output",
            "error_line", "guarded"]
 from readers.errors import ReaderError
 
@@ -53,9 +53,10 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
     """The reader options shared by ``inspect``, ``analyze`` and ``annotate``."""
     group = parser.add_argument_group(
         "reading",
-        "How topics become segments. With none of these, segments are auto-detected "
-        "(see docs/input-layout.md: /sfm/<seg>/camera_pose, /sfm/<seg>/odom, "
-        "/sfm/<seg>/points, /tf).",
+        "How inputs become segments. With none of these, a recording's segments are "
+        "auto-detected (see docs/input-layout.md: /sfm/<seg>/camera_pose, /sfm/<seg>/odom, "
+        "/sfm/<seg>/points, /tf, TF chains to the camera frame); a trajectory file or a "
+        "COLMAP model is one segment, named by its file or directory.",
     )
     group.add_argument(
         "--segment",
@@ -82,11 +83,27 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         help="camera-in-segment (default) or segment-in-camera (world-to-camera, e.g. COLMAP)",
     )
     group.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        metavar="N",
+        help="frame rate for inputs without stamps: COLMAP models (frame index = the last "
+        "number in the image name) and KITTI trajectories (pose index); default: the "
+        "input's own times (times file, timestamps.txt, image names that are times)",
+    )
+    group.add_argument(
         "--points-mode",
         choices=["latest", "union"],
         default=None,
         help="several clouds on one points topic: use the latest (default) or their union",
     )
+
+
+INPUTS_HELP = (
+    "a recording (MCAP file, ROS 1 bag, ROS 2 bag directory or .db3), or segment files, "
+    "one segment each: TUM / KITTI / EuRoC CSV trajectories (points from <stem>.ply or "
+    "<stem>.xyz beside them), COLMAP model directories, or a directory of either"
+)
 
 
 def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,9 +6,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from bgrerun.commands._common import (
+    INPUTS_HELP,
     Progress,
     add_reader_arguments,
     add_scorer_arguments,
@@ -36,7 +38,7 @@ def add_parser(sub: Any) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    p.add_argument("path", nargs="+", metavar="INPUT", help=INPUTS_HELP)
     out = p.add_argument_group("output")
     out.add_argument("--json", metavar="OUT", help="write the analysis JSON to OUT ('-': stdout)")
     out.add_argument("--rrd", metavar="OUT.rrd", help="write the Rerun report to OUT.rrd")
@@ -53,14 +55,15 @@ def add_parser(sub: Any) -> None:
 
 
 def analyze_path(
-    path: str,
+    path: str | Sequence[str],
     options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
     *,
     evidence: bool = False,
     progress: Any = None,
     jobs: int = 0,
 ) -> Any:
-    """Read and score one recording; returns a :class:`bgrerun.analysis.Analysis`.
+    """Read and score one recording (``path``: one input, or several segment files);
+    returns a :class:`bgrerun.analysis.Analysis`.
 
     ``jobs`` is the scorer's (:attr:`bgrerun.scorer.ScoreOptions.jobs`): processes for the
     pairs of a long recording, 0 for one per CPU; a batch worker passes 1.
@@ -74,7 +77,8 @@ def analyze_path(
 
     o = options
     opts = build_options(segments=o.segments, mapping=o.mapping, camera_frame=o.camera_frame,
-                         pose_direction=o.pose_direction, points_mode=o.points_mode)
+                         pose_direction=o.pose_direction, points_mode=o.points_mode,
+                         fps=o.fps)
     rec = open_recording(path, opts)
     if o.min_frames < 3:
         msg = "--min-frames must be at least 3"
@@ -97,7 +101,7 @@ def analyze_path(
 
 def run(
     *,
-    path: str,
+    path: str | Sequence[str],
     json_out: str | None = None,
     rrd: str | None = None,
     spawn: bool = False,
@@ -105,12 +109,15 @@ def run(
     quiet: bool = False,
     options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
-    """Analyse ``path``; write the JSON and/or the report; print a summary. Exit code."""
+    """Analyse ``path`` (one input or several segment files); write the JSON and/or the
+    report; print a summary. Exit code."""
+    paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
         from bgrerun.outputs import Staging, check_outputs
+        from readers import input_files
 
-        check_outputs([path], [json_out, rrd])
+        check_outputs(input_files(paths), [json_out, rrd])
         progress = Progress("analyze")
         want_report = bool(rrd or spawn or connect is not None)
         with Staging() as staged:
@@ -118,7 +125,8 @@ def run(
             json_tmp = staged.path(json_out) if json_out and json_out != "-" else None
             rrd_tmp = staged.path(rrd) if rrd else None
             try:
-                analysis = analyze_path(path, options, evidence=want_report, progress=progress)
+                analysis = analyze_path(paths[0] if len(paths) == 1 else paths, options,
+                                        evidence=want_report, progress=progress)
             finally:
                 progress.done()
             doc = analysis.to_json()
@@ -140,4 +148,4 @@ def run(
                     print(f"wrote {target}")
         return 0
 
-    return guarded(work, path=path)
+    return guarded(work, path=", ".join(paths))

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any, TextIO
 
-from bgrerun.commands._common import add_reader_arguments, atomic_output, guarded
+from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, atomic_output, guarded
 from readers import Recording, build_options, inspect_recording
 
 SCHEMA = "bgrerun.inspect/1"
@@ -32,7 +32,7 @@ def add_parser(sub: Any) -> None:
         description="List a recording's topics and the segments detected in it, with the "
         "reason each candidate was or was not taken.",
     )
-    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    p.add_argument("path", nargs="+", metavar="INPUT", help=INPUTS_HELP)
     p.add_argument(
         "--json",
         dest="json_out",
@@ -50,6 +50,7 @@ def add_parser(sub: Any) -> None:
             camera_frame=a.camera_frame,
             pose_direction=a.pose_direction,
             points_mode=a.points_mode,
+            fps=a.fps,
         )
     )
 
@@ -152,15 +153,18 @@ def render(rec: Recording, out: TextIO) -> None:
 
 def run(
     *,
-    path: str,
+    path: str | Sequence[str],
     json_out: str | None = None,
     segment: Sequence[str] = (),
     mapping: str | None = None,
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    fps: float | None = None,
 ) -> int:
-    """Inspect ``path``; returns the exit status (0 readable, 2 unreadable)."""
+    """Inspect ``path`` (one input, or several segment files); returns the exit status
+    (0 readable, 2 unreadable)."""
+    paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
         options = build_options(
@@ -169,11 +173,13 @@ def run(
             camera_frame=camera_frame,
             pose_direction=pose_direction,
             points_mode=points_mode,
+            fps=fps,
         )
         from bgrerun.outputs import check_outputs
+        from readers import input_files
 
-        check_outputs([path], [json_out])
-        rec = inspect_recording(path, options)
+        check_outputs(input_files(paths), [json_out])
+        rec = inspect_recording(paths, options)
         doc = to_json(rec)
         if json_out == "-":
             json.dump(doc, sys.stdout, indent=2)
@@ -186,4 +192,4 @@ def run(
         render(rec, sys.stdout)
         return 0
 
-    return guarded(work, path=path)
+    return guarded(work, path=", ".join(paths))

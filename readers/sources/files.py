@@ -100,6 +100,14 @@ def trajectory_files(directory: Path) -> list[Path]:
     return out
 
 
+def companions(path: Path) -> list[Path]:
+    """The files read beside a trajectory file input (points, times), where they exist."""
+    if not path.is_file():
+        return []
+    found = [trajectory.points_file(path), trajectory.times_file(path)]
+    return [p for p in found if p is not None]
+
+
 def sniff_trajectory(path: Path) -> str | None:
     """The trajectory format of a file, or ``None``."""
     try:
