@@ -69,8 +69,14 @@ def build_track(
     msg = np.concatenate(msg_l)
     idx = np.concatenate(idx_l)
     src = np.concatenate(topic_l)
+    if take.composed is not None:
+        # a TF chain, already composed at the camera's stamps (readers.tf)
+        stamps, quat, pos = take.composed.stamps, take.composed.quat, take.composed.pos
+        warnings.extend(take.composed.warnings)
 
     def where(i: int) -> tuple[str, str]:
+        if take.composed is not None:
+            return take.pose_topic, f"composed TF sample {i} (stamp {int(stamps[i])})"
         part = take.parts[int(src[i])]
         kind = part.topic.kind
         detail = f"message {int(msg[i])}"

@@ -275,6 +275,10 @@ class Collector:
         self.wanted: set[str] = set()
         for spec in options.segments:
             self.wanted.add(spec.pose_topic.strip("/"))
+            head, _sep, base = spec.pose_topic.strip("/").rpartition("/")
+            if base == "tf":
+                # a TF chain may run through static transforms: read the sibling topic too
+                self.wanted.add(f"{head}/tf_static" if head else "tf_static")
             if spec.points_topic:
                 self.wanted.add(spec.points_topic.strip("/"))
         self.sinks: dict[str, tuple[ChannelDesc, Sink]] = {}

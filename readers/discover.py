@@ -30,6 +30,7 @@ from readers import msgtypes as mt
 from readers.collect import PointsTopic, PoseTopic
 from readers.errors import ReaderError
 from readers.records import ReadOptions, SegmentDetection, TopicInfo
+from readers.tf import Chain, Composed, Edge, chain_from, compose, find_chains, make_edge
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
 _NAME_BAD = re.compile(r"[^A-Za-z0-9_-]+")
@@ -55,6 +56,7 @@ class Take:
     reason: str
     points: PointsTopic | None = None
     points_reason: str = ""
+    composed: Composed | None = None
 
 
 @dataclass
@@ -68,6 +70,7 @@ class _Cand:
     reason: str
     samples: int
     problem: str | None = None
+    composed: Composed | None = None
 
 
 @dataclass
@@ -186,6 +189,54 @@ def _tf_pairs(
     return pairs
 
 
+def _is_static_topic(topic: str) -> bool:
+    return basename(topic) == "tf_static"
+
+
+def _tf_edges(pairs: dict[tuple[str, str], list[Part]]) -> dict[tuple[str, str], Edge]:
+    """Every parent -> child pair as a :class:`readers.tf.Edge` (static when it only comes
+    from ``tf_static`` topics)."""
+    edges: dict[tuple[str, str], Edge] = {}
+    for (parent, child), parts in pairs.items():
+        stamps, quats, poss = [], [], []
+        for part in parts:
+            t, rows = part.topic, part.rows
+            stamps.append(np.where(t.stamped[rows], t.stamp[rows], t.log_time[rows]))
+            quats.append(t.quat[rows])
+            poss.append(t.pos[rows])
+        static = all(_is_static_topic(p.topic.topic) for p in parts)
+        edges[(parent, child)] = make_edge(
+            parent, child, np.concatenate(stamps).astype(np.int64), np.concatenate(quats),
+            np.concatenate(poss), sorted({p.topic.topic for p in parts}), static=static)
+    return edges
+
+
+def _chain_cand(
+    path: Path | None, name: str, chain: Chain, pairs: dict[tuple[str, str], list[Part]],
+    how: str,
+) -> _Cand:
+    """A candidate whose poses are a composed TF chain."""
+    from readers.tf import camera_edge
+
+    lead = camera_edge(chain)
+    parts = pairs[(lead.parent, lead.child)]
+    label = _tf_topic_label([p for e in chain.edges for p in pairs[(e.parent, e.child)]])
+    reason = f"{how}: TF chain {chain.describe()}, composed at the stamps of {lead.label}"
+    cand = _Cand(name=name, topic=label, type=parts[0].topic.type, frame_id=chain.root,
+                 parts=parts, rank=(1, mt.PREFERENCE.get(mt.TF_MESSAGE, 9), label),
+                 reason=reason, samples=0)
+    try:
+        composed = compose(chain, str(path) if path is not None else "-")
+    except ReaderError as err:
+        cand.problem = err.what
+        return cand
+    cand.composed = composed
+    cand.samples = int(composed.stamps.shape[0])
+    if composed.warnings:
+        cand.reason += "; " + "; ".join(composed.warnings)
+    return cand
+
+
 def _tf_topic_label(parts: list[Part]) -> str:
     names = sorted({p.topic.topic for p in parts}, key=lambda s: (basename(s) != "tf", s))
     return names[0]
@@ -240,14 +291,34 @@ def _auto(
             cands.append(_pose_candidate(t))
     pairs = _tf_pairs(tf_topics)
     children = sorted({c for (_p, c) in pairs})
+    edges = _tf_edges(pairs)
+    chains, problems = find_chains(edges, camera)
+    on_chain = {(e.parent, e.child) for ch in chains.values() for e in ch.edges}
+    for prob in problems:
+        detections.append(SegmentDetection(name=sanitise(prob.frame) or None,
+                                           pose_topic=_tf_topic_label(
+                                               [p for ps in pairs.values() for p in ps]),
+                                           points_topic=None, taken=False, reason=prob.reason))
+    for root, chain in chains.items():
+        if len(chain.edges) > 1:
+            cands.append(_chain_cand(None, sanitise(root) or "segment", chain, pairs,
+                                     "TF tree"))
     for (parent, child), parts in pairs.items():
         label = _tf_topic_label(parts)
         n = sum(int(p.rows.shape[0]) for p in parts)
         name = sanitise(parent)
+        direct_root = parent in chains and len(chains[parent].edges) == 1
+        if child == camera and not direct_root and (parent, child) in on_chain and \
+                edges[(parent, child)].static:
+            continue  # a static camera mount inside a longer chain (described there)
+        if child != camera and (parent, child) in on_chain:
+            continue  # a link of a chain (described there)
         if child != camera:
             hint = ""
             if camera not in children:
                 hint = f"; no transform in the recording has child {camera!r} (--camera-frame)"
+            else:
+                hint = f"; not on a TF chain down to {camera!r}"
             detections.append(
                 SegmentDetection(
                     name=name or None,
@@ -294,7 +365,8 @@ def _auto(
         if not usable:
             continue
         win = usable[0]
-        takes.append(Take(win.name, win.topic, win.frame_id, win.parts, win.reason))
+        takes.append(Take(win.name, win.topic, win.frame_id, win.parts, win.reason,
+                          composed=win.composed))
         for lose in usable[1:]:
             detections.append(
                 _detection(
@@ -419,26 +491,36 @@ def _explicit(
             why = unsupported.get(topic, "no decoder")
             raise ReaderError(path, f"segment {spec.name!r}: {topic} cannot be decoded ({why})",
                               topic=topic)
+        composed: Composed | None = None
         if _is_tf(t):
             pairs = _tf_pairs([t])
             parts = pairs.get((strip_frame(spec.name), camera))
-            if not parts:
-                have = ", ".join(f"{p}->{c}" for p, c in sorted(pairs)) or "none"
-                raise ReaderError(
-                    path,
-                    f"segment {spec.name!r}: no transform {spec.name!r} -> camera frame "
-                    f"{camera!r} (transforms: {have})",
-                    topic=topic,
-                )
             frame = strip_frame(spec.name)
             reason = f"explicit mapping: TF {frame!r} -> {camera!r}"
+            if not parts:
+                tf_all = [x for x in poses.values() if _is_tf(x)]
+                all_pairs = _tf_pairs(tf_all)
+                found = chain_from(_tf_edges(all_pairs), frame, camera)
+                if isinstance(found, str):
+                    have = ", ".join(f"{p}->{c}" for p, c in sorted(all_pairs)) or "none"
+                    raise ReaderError(
+                        path,
+                        f"segment {spec.name!r}: no transform chain {frame!r} -> camera frame "
+                        f"{camera!r}: {found} (transforms: {have})",
+                        topic=topic,
+                    )
+                cand = _chain_cand(path, spec.name, found, all_pairs, "explicit mapping")
+                if cand.problem is not None:
+                    raise ReaderError(path, f"segment {spec.name!r}: {cand.problem}",
+                                      topic=topic)
+                parts, reason, composed = cand.parts, cand.reason, cand.composed
         else:
             parts = [Part(t, _all(t))]
             frame = _main_frame(t)[0]
             reason = f"explicit mapping: {mt.short_name(t.type)} topic"
             for note in t.notes:
                 reason += f"; {note}"
-        take = Take(spec.name, topic, frame, parts, reason)
+        take = Take(spec.name, topic, frame, parts, reason, composed=composed)
         if spec.points_topic:
             ptopic = _resolve(spec.points_topic, types)
             if ptopic is None:
