@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import struct
 import zlib
-import os
 from collections.abc import Callable, Sequence
 from functools import cache
 from pathlib import Path

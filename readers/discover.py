@@ -7,7 +7,9 @@ Auto-detection:
   its segment name is the topic's parent path (``/sfm/<seg>/camera_pose`` -> ``<seg>``), or,
   for a top-level topic, its frame id (``/odom`` with frame ``odom`` -> ``odom``);
 - TF (TFMessage, FrameTransforms, and transforms on a topic named ``tf``/``tf_static``): each
-  distinct parent frame with a transform to the camera frame is a segment;
+  root frame (nobody's child) with a chain of transforms down to the camera frame is a
+  segment, the chain composed at the camera's stamps (:mod:`readers.tf`); with the default
+  layout that chain is one ``<seg> -> camera`` edge;
 - when several candidates give one segment name, the preferred one is taken (a
   ``camera_pose`` topic first, then by type: PoseStamped/PoseInFrame, covariance pose,
   transform, path, odometry, TF) and the others say why they were not;
@@ -207,7 +209,7 @@ def _tf_edges(pairs: dict[tuple[str, str], list[Part]]) -> dict[tuple[str, str],
         static = all(_is_static_topic(p.topic.topic) for p in parts)
         edges[(parent, child)] = make_edge(
             parent, child, np.concatenate(stamps).astype(np.int64), np.concatenate(quats),
-            np.concatenate(poss), sorted({p.topic.topic for p in parts}), static=static)
+            np.concatenate(poss), topics=sorted({p.topic.topic for p in parts}), static=static)
     return edges
 
 
@@ -308,11 +310,18 @@ def _auto(
         n = sum(int(p.rows.shape[0]) for p in parts)
         name = sanitise(parent)
         direct_root = parent in chains and len(chains[parent].edges) == 1
-        if child == camera and not direct_root and (parent, child) in on_chain and \
-                edges[(parent, child)].static:
-            continue  # a static camera mount inside a longer chain (described there)
-        if child != camera and (parent, child) in on_chain:
+        if not direct_root and (parent, child) in on_chain:
             continue  # a link of a chain (described there)
+        if child == camera and not direct_root:
+            above = sorted(p for (p, c) in pairs if c == parent)
+            why = (f"{parent!r} has a parent ({', '.join(repr(a) for a in above)}), so it is "
+                   "a link of a TF chain, not a segment" if above else
+                   "not used (see the TF problems listed)")
+            detections.append(SegmentDetection(
+                name=name or None, pose_topic=label, points_topic=None, taken=False,
+                reason=f"TF {parent!r} -> {child!r}: {why}; map it explicitly "
+                f"(--segment {name or parent}={label}) to use it", frames=n))
+            continue
         if child != camera:
             hint = ""
             if camera not in children:

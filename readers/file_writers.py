@@ -34,7 +34,7 @@ def seconds_text(ns: int) -> str:
     return f"{sign}{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"
 
 
-def _row(values: Sequence[float]) -> str:
+def _row(values: Sequence[float] | F64) -> str:
     return " ".join(_G.format(float(v)) for v in values)
 
 

@@ -8,7 +8,10 @@ come from a ``tf_static`` topic are static (their latest value holds at all time
 - **Segments**: every *root* frame (one that is nobody's child) from which the camera frame
   can be reached is a segment; its pose is the composition of the chain from the root down
   to the camera (``X_root = T_1 T_2 ... T_k X_cam``). A direct ``<seg> -> camera`` edge is
-  the chain of length one (the default layout). An explicit mapping may name any ancestor
+  the chain of length one (the default layout, where the camera frame has one parent per
+  segment); a root with a direct edge uses it, whatever longer paths there are. A frame
+  that has a parent is a link of its root's chain, not a segment of its own (a robot's
+  ``base_link``, a pan-tilt's ``camera_link``); an explicit mapping may name any ancestor
   of the camera (``--segment odom=/tf``).
 - **Stamps**: the chain is evaluated at the camera's stamps, those of the dynamic edge
   nearest the camera; every other dynamic edge is interpolated there (linear positions,
@@ -84,8 +87,8 @@ class Composed:
 
 
 def make_edge(
-    parent: str, child: str, stamps: I64, quat: F64, pos: F64, topics: Sequence[str],
-    *, static: bool,
+    parent: str, child: str, stamps: I64, quat: F64, pos: F64, *, topics: Sequence[str],
+    static: bool,
 ) -> Edge:
     """An edge with its samples sorted by stamp (duplicates: the last one kept), quaternions
     normalised."""
@@ -125,7 +128,7 @@ def find_chains(
             return
         for e in ups:
             if e.parent in on_path:
-                loop = on_path[on_path.index(e.parent):] + [e.parent]
+                loop = [*on_path[on_path.index(e.parent):], e.parent]
                 key = tuple(sorted(set(loop)))
                 if key not in cycles:
                     cycles.add(key)
@@ -139,6 +142,10 @@ def find_chains(
         walk(camera, [], [camera])
     chains: dict[str, Chain] = {}
     for root, paths in found.items():
+        direct = [p for p in paths if len(p) == 1]
+        if len(paths) > 1 and direct:
+            chains[root] = Chain(root, direct[0])  # a direct edge is the segment's own pose
+            continue
         if len(paths) > 1:
             texts = "; ".join(Chain(root, p).describe() for p in paths[:3])
             problems.append(TfProblem(root, f"{len(paths)} TF paths lead from {root!r} to the "

@@ -11,7 +11,8 @@ from typing import IO
 from bgrerun.errors import BgrerunError
 from bgrerun.outputs import OutputError, atomic_output
 
-__all__ = ["INPUTS_HELP", "PROG", "Progress", "add_reader_arguments", "add_scorer_arguments", "atomic_output",
+__all__ = ["INPUTS_HELP", "PROG", "Progress",
+           "add_reader_arguments", "add_scorer_arguments", "atomic_output",
            "error_line", "guarded"]
 from readers.errors import ReaderError
 

@@ -181,12 +181,14 @@ def test_nav2_odometry_matches_rosbags(real: Path) -> None:
 
     path = real / "evo" / "nav2_turtlebot.mcap"
     rec = open_recording(path, ReadOptions(camera_frame="base_link"))
-    # TF odom -> base_link gives segment 'odom' too, but the /odom topic is preferred
+    # TF map -> odom -> base_link is a chain from the root 'map' ('odom' has a parent, so it
+    # is a link, not a segment); the /amcl_pose topic is preferred for 'map'
     odom = rec.segment("odom")
     assert odom.pose_topic == "/odom"
-    (tf_det,) = [d for d in rec.detections if d.name == "odom" and d.pose_topic == "/tf"]
+    assert rec.segment("map").pose_topic == "/amcl_pose"
+    (tf_det,) = [d for d in rec.detections if d.name == "map" and d.pose_topic == "/tf"]
     assert not tf_det.taken
-    assert "already taken from /odom" in tf_det.reason
+    assert "already taken from /amcl_pose" in tf_det.reason
     with AnyReader([path]) as reader:
         conns = [c for c in reader.connections if c.topic == "/odom"]
         pos = []
