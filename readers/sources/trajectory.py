@@ -51,7 +51,8 @@ from readers.sources.textfile import (
 FORMATS = ("tum", "kitti", "euroc")
 POINTS_SUFFIXES = (".ply", ".xyz")
 SNIFF_BYTES = 64 * 1024
-_NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+_NUM = re.compile(r"^[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|nan|inf|infinity)$",
+                  re.IGNORECASE)
 
 
 def _numeric(tokens: list[str]) -> bool:
@@ -78,19 +79,17 @@ def sniff_text(head: bytes) -> str | None:
     if not data:
         return None
     sample = data[:20]
-    if all("," in ln for ln in sample):
+    # a format is recognised when most sampled lines fit it (the parser then names the line
+    # that does not), and the first data line does
+    if sum("," in ln for ln in sample) * 2 > len(sample):
         rows = [[t.strip() for t in ln.split(",")] for ln in sample]
-        if all(len(r) >= 8 and _numeric(r) and r[0].isdigit() for r in rows):
-            return "euroc"
-        return None
+        fits = [len(r) >= 8 and _numeric(r) and r[0].isdigit() for r in rows]
+        return "euroc" if fits[0] and sum(fits) * 2 > len(fits) else None
     rows = [ln.split() for ln in sample]
-    if not all(_numeric(r) for r in rows):
-        return None
-    counts = {len(r) for r in rows}
-    if counts == {8}:
-        return "tum"
-    if counts == {12}:
-        return "kitti"
+    for fmt, width in (("tum", 8), ("kitti", 12)):
+        fits = [len(r) == width and _numeric(r) for r in rows]
+        if fits[0] and sum(fits) * 2 > len(fits):
+            return fmt
     return None
 
 

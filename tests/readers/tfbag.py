@@ -121,3 +121,26 @@ def write_tf_tree_bag(
                                     typestore=_TS)
             w.write(conn, stamp, _TS.serialize_cdr(cloud, "sensor_msgs/msg/PointCloud2"))
     return path
+
+
+def write_edges(
+    path: Path,
+    edges: list[tuple[str, str, np.ndarray, np.ndarray, np.ndarray, bool]],
+) -> Path:
+    """A ROS 2 bag of arbitrary TF edges ``(parent, child, stamps, quat_xyzw, pos, static)``
+    (static edges: their first sample, on ``/tf_static``)."""
+    static = [_tf(int(s[0]), p, c, q[0], t[0]) for p, c, s, q, t, st in edges if st]
+    dynamic = sorted(
+        ((int(s[k]), _tf(int(s[k]), p, c, q[k], t[k])) for p, c, s, q, t, st in edges
+         if not st for k in range(len(s))),
+        key=lambda x: x[0])
+    with Writer(path, version=9) as w:
+        c_tf = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=_TS)
+        if static:
+            c_static = w.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=_TS)
+            w.write(c_static, 1, _TS.serialize_cdr(
+                _T["tf2_msgs/msg/TFMessage"](transforms=static), "tf2_msgs/msg/TFMessage"))
+        for stamp, msg in dynamic:
+            w.write(c_tf, stamp, _TS.serialize_cdr(
+                _T["tf2_msgs/msg/TFMessage"](transforms=[msg]), "tf2_msgs/msg/TFMessage"))
+    return path
