@@ -39,6 +39,16 @@ def _raises(path: Path | list[Path], *words: str, names: Path | None = None,
     return info.value
 
 
+def _read_or_error(path: Path, options: ReadOptions) -> str | None:
+    """``None`` when the input reads, else the reader's message (any other exception
+    fails the test)."""
+    try:
+        open_recording(path, options)
+    except ReaderError as err:
+        return str(err)
+    return None
+
+
 # ------------------------------------------------------------------ trajectories
 
 
@@ -157,10 +167,8 @@ def test_trajectory_fuzz(tmp_path: Path, data: st.DataObject) -> None:
         i = data.draw(st.integers(0, len(raw) - 1))
         raw[i] = data.draw(st.sampled_from(list(b"0-.e,n \n#\xff\x00")))
     p.write_bytes(bytes(raw))
-    try:
-        open_recording(p, ReadOptions(fps=10.0))
-    except ReaderError as err:
-        assert str(err).startswith(str(p.parent)), err
+    message = _read_or_error(p, ReadOptions(fps=10.0))
+    assert message is None or message.startswith(str(p.parent)), message
 
 
 # ------------------------------------------------------------------ COLMAP
@@ -242,10 +250,8 @@ def test_colmap_fuzz(tmp_path: Path, data: st.DataObject) -> None:
         i = data.draw(st.integers(0, len(raw) - 1))
         raw[i] = data.draw(st.integers(0, 255))
     f.write_bytes(bytes(raw[: data.draw(st.integers(1, len(raw)))]))
-    try:
-        open_recording(root, ReadOptions(fps=30.0))
-    except ReaderError as err:
-        assert str(err).startswith(str(root)), err
+    message = _read_or_error(root, ReadOptions(fps=30.0))
+    assert message is None or message.startswith(str(root)), message
 
 
 def test_cli_bad_segment_file_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
