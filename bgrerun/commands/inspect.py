@@ -1,4 +1,5 @@
-"""``bgrerun inspect PATH``: what a recording holds and which segments were detected, and why.
+"""``bgrerun inspect INPUT...``: what a recording (or a set of segment files) holds and which
+segments were detected, and why.
 
 Like ``mcap info`` for our purpose: container, time span, every topic with type, encoding and
 message count, the segments (pose topic, points topic, frames, points) and every candidate
@@ -92,7 +93,17 @@ def to_json(rec: Recording) -> dict[str, Any]:
             for d in rec.detections
         ],
         "warnings": list(rec.warnings),
+        "intrinsics": None if rec.intrinsics is None else {
+            "width": rec.intrinsics.width, "height": rec.intrinsics.height,
+            "fx": rec.intrinsics.fx, "fy": rec.intrinsics.fy, "cx": rec.intrinsics.cx,
+            "cy": rec.intrinsics.cy, "model": rec.intrinsics.model,
+            "distortion": list(rec.intrinsics.distortion), "source": rec.intrinsics.source,
+        },
     }
+
+
+def _is_files(rec: Recording) -> bool:
+    return all(part in ("trajectory", "colmap") for part in rec.provenance.container.split("+"))
 
 
 def _stamp(ns: int | None) -> str:
@@ -123,11 +134,23 @@ def render(rec: Recording, out: TextIO) -> None:
     else:
         print("time span:  - (no messages)", file=out)
     total = sum(t.count for t in prov.topics)
-    print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
+    files = _is_files(rec)
+    if files:
+        # segment files: one "topic" per file read (poses, points)
+        print(f"files:      {len(prov.topics)} ({total} poses and points)", file=out)
+    else:
+        print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
     if prov.topics:
-        rows: list[tuple[str, ...]] = [("TOPIC", "TYPE", "ENCODING", "COUNT")]
+        head = ("FILE", "CONTENT", "FORMAT", "COUNT") if files else \
+            ("TOPIC", "TYPE", "ENCODING", "COUNT")
+        rows: list[tuple[str, ...]] = [head]
         rows += [(t.topic, t.type, t.encoding, str(t.count)) for t in prov.topics]
         _table(rows, out)
+    if rec.intrinsics is not None:
+        k = rec.intrinsics
+        dist = f", distortion {list(k.distortion)}" if k.distortion else ""
+        print(f"intrinsics: {k.model} {k.width}x{k.height}, fx {k.fx:g} fy {k.fy:g} cx {k.cx:g} "
+              f"cy {k.cy:g}{dist} (from {k.source or '-'})", file=out)
     print(f"segments:   {len(rec.segments)}", file=out)
     if rec.segments:
         rows = [("NAME", "POSE TOPIC", "POINTS TOPIC", "FRAMES", "POINTS")]
