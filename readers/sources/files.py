@@ -228,13 +228,13 @@ def _trajectory(path: Path, options: ReadOptions, warnings: list[str]) -> _Built
     name = sanitise(path.stem) or "segment"
     pfile = trajectory.points_file(path)
     points = trajectory.read_points(pfile) if pfile is not None else np.zeros((0, 3))
-    lines = traj.lines
+    line_of = traj.line_of
     track = finish_track(
         path, name=name, pose_source=str(path),
         points_source=str(pfile) if pfile is not None else None, stamps=traj.stamps,
         quat_xyzw=traj.quat_xyzw, position=traj.position, points=points,
         direction=options.pose_direction, warnings=warnings,
-        where=lambda i: f"line {int(lines[i])}",
+        where=lambda i: f"line {line_of(i)}",
     )
     label = _FORMAT_LABEL[fmt]
     reason = (f"{label} trajectory {path.name} (sniffed from its content); stamps from "
@@ -260,8 +260,9 @@ def _timestamps(seg_dir: Path) -> tuple[Path, dict[str, int]] | None:
                 if len(toks) != 2:
                     raise ReaderError(cand, f"line {n}: expected NAME SECONDS")
                 names.append(toks[0])
-                secs.append((n, toks[1]))
-            ns = stamps_from_seconds(cand, secs)
+                secs.append(toks[1])
+            lines = [n for n, _ln in rows]
+            ns = stamps_from_seconds(cand, secs, lines.__getitem__)
             return cand, dict(zip(names, (int(v) for v in ns), strict=True))
     return None
 

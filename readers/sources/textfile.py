@@ -5,7 +5,10 @@ exact decimal stamps.
 
 from __future__ import annotations
 
+import io
 import re
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -87,11 +90,86 @@ def number_table(
     return table
 
 
-def stamps_from_seconds(path: Path, rows: list[tuple[int, str]]) -> I64:
+def fast_table(
+    path: Path,
+    text: str,
+    *,
+    columns: int,
+    what: str,
+    delimiter: str | None = None,
+    usecols: tuple[int, ...] | None = None,
+    at_least: bool = False,
+) -> F64:
+    """``(N, columns)`` float64 of every non-comment line, parsed by numpy's C reader; on
+    anything odd (wrong counts, words, non-finite values) the slow line-by-line parser
+    (:func:`number_table`) runs to name the line."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table = np.loadtxt(io.StringIO(text), comments="#", delimiter=delimiter,
+                               usecols=usecols, ndmin=2, dtype=np.float64)
+        if table.shape[1] == columns and bool(np.isfinite(table).all()):
+            return np.ascontiguousarray(table)
+    except ValueError:
+        pass
+    rows = data_lines(text)
+    toks = [(n, _split(ln, delimiter)) for n, ln in rows]
+    if usecols is not None:
+        width = max(usecols) + 1
+        for n, t in toks:
+            if len(t) < width:
+                raise ReaderError(path, f"line {n}: expected at least {width} values for "
+                                  f"{what}, got {len(t)}")
+        toks = [(n, [t[c] for c in usecols]) for n, t in toks]
+    return number_table(path, toks, columns=columns, what=what, at_least=at_least)
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    if delimiter is None:
+        return line.split()
+    return [t.strip() for t in line.split(delimiter)]
+
+
+def data_line_numbers(text: str, *, comment: str = "#") -> list[int]:
+    """Line numbers of the data lines (for naming a sample in an error)."""
+    return [n for n, _ln in data_lines(text, comment=comment)]
+
+
+def first_tokens(text: str, delimiter: str | None = None) -> list[str]:
+    """The first token of every data line."""
+    out = []
+    for raw in text.splitlines():
+        line = raw.strip()
+        if line and not line.startswith("#"):
+            out.append(line.split(delimiter, 1)[0].strip())
+    return out
+
+
+LineOf = Callable[[int], int]
+"""Line number of data row ``k`` (computed only when an error needs it)."""
+
+
+def line_finder(text: str) -> LineOf:
+    """A :data:`LineOf` for ``text`` (data lines: non-empty, not comments)."""
+    cache: list[list[int]] = []
+
+    def line_of(k: int) -> int:
+        if not cache:
+            cache.append(data_line_numbers(text))
+        return cache[0][k]
+
+    return line_of
+
+
+def stamps_from_seconds(path: Path, toks: list[str], line_of: LineOf) -> I64:
     """Integer nanoseconds from decimal seconds written as text, exactly where the text is
     a plain decimal (``1305031098.6659`` -> ``1305031098665900000``), else rounded."""
-    out = np.empty(len(rows), dtype=np.int64)
-    for k, (lineno, tok) in enumerate(rows):
+    out = np.empty(len(toks), dtype=np.int64)
+    for k, tok in enumerate(toks):
+        whole, _dot, frac = tok.partition(".")
+        if whole.isdigit() and len(whole) <= 10 and (not frac or frac.isdigit()):
+            out[k] = int(whole) * 1_000_000_000 + int(frac[:9].ljust(9, "0"))
+            continue
         m = _DECIMAL.match(tok)
         if m is not None and len(m.group(2)) <= 10:
             frac = (m.group(3) or "")[:9].ljust(9, "0")
@@ -100,21 +178,21 @@ def stamps_from_seconds(path: Path, rows: list[tuple[int, str]]) -> I64:
         try:
             value = float(tok)
         except ValueError:
-            raise ReaderError(path, f"line {lineno}: stamp {tok[:40]!r} is not a number"
+            raise ReaderError(path, f"line {line_of(k)}: stamp {tok[:40]!r} is not a number"
                               ) from None
         if not np.isfinite(value) or value < 0 or value > 9.2e9:
-            raise ReaderError(path, f"line {lineno}: stamp {tok[:40]!r} is not a time in "
+            raise ReaderError(path, f"line {line_of(k)}: stamp {tok[:40]!r} is not a time in "
                               "seconds (finite, 0 to 9.2e9)")
         out[k] = round(value * 1e9)
     return out
 
 
-def stamps_from_nanoseconds(path: Path, rows: list[tuple[int, str]]) -> I64:
+def stamps_from_nanoseconds(path: Path, toks: list[str], line_of: LineOf) -> I64:
     """Integer nanoseconds from integer text."""
-    out = np.empty(len(rows), dtype=np.int64)
-    for k, (lineno, tok) in enumerate(rows):
+    out = np.empty(len(toks), dtype=np.int64)
+    for k, tok in enumerate(toks):
         if not tok.isdigit() or len(tok) > 19 or int(tok) >= 2**63:
-            raise ReaderError(path, f"line {lineno}: stamp {tok[:40]!r} is not an integer "
+            raise ReaderError(path, f"line {line_of(k)}: stamp {tok[:40]!r} is not an integer "
                               "number of nanoseconds")
         out[k] = int(tok)
     return out

@@ -41,7 +41,11 @@ from scipy.spatial.transform import Rotation
 from readers.errors import ReaderError
 from readers.records import F64, I64
 from readers.sources.textfile import (
+    LineOf,
     data_lines,
+    fast_table,
+    first_tokens,
+    line_finder,
     number_table,
     read_text,
     stamps_from_nanoseconds,
@@ -102,7 +106,7 @@ class Trajectory:
     stamps: I64
     quat_xyzw: F64
     position: F64
-    lines: I64
+    line_of: LineOf
     stamps_from: str
 
 
@@ -136,38 +140,37 @@ def read_trajectory(path: Path, fmt: str, *, fps: float | None = None) -> Trajec
     raise ReaderError(path, f"unknown trajectory format {fmt!r}")
 
 
-def _need_rows(path: Path, rows: list[tuple[int, str]], what: str) -> None:
-    if not rows:
+def _need_rows(path: Path, n: int, what: str) -> None:
+    if not n:
         raise ReaderError(path, f"{what} file holds no poses")
 
 
 def _tum(path: Path, text: str) -> Trajectory:
-    rows = data_lines(text)
-    _need_rows(path, rows, "TUM trajectory")
-    toks = [(n, ln.split()) for n, ln in rows]
-    table = number_table(path, toks, columns=8, what="a TUM pose (t x y z qx qy qz qw)")
-    stamps = stamps_from_seconds(path, [(n, t[0]) for n, t in toks])
+    first = first_tokens(text)
+    _need_rows(path, len(first), "TUM trajectory")
+    table = fast_table(path, text, columns=8, what="a TUM pose (t x y z qx qy qz qw)")
+    line_of = line_finder(text)
+    stamps = stamps_from_seconds(path, first, line_of)
     return Trajectory(path, "tum", stamps, table[:, 4:8].copy(), table[:, 1:4].copy(),
-                      np.array([n for n, _ in rows], dtype=np.int64), "the file (seconds)")
+                      line_of, "the file (seconds)")
 
 
 def _kitti(path: Path, text: str, fps: float | None) -> Trajectory:
-    rows = data_lines(text)
-    _need_rows(path, rows, "KITTI trajectory")
-    toks = [(n, ln.split()) for n, ln in rows]
-    table = number_table(path, toks, columns=12, what="a KITTI pose (3x4 matrix)")
+    n = len(first_tokens(text))
+    _need_rows(path, n, "KITTI trajectory")
+    table = fast_table(path, text, columns=12, what="a KITTI pose (3x4 matrix)")
+    line_of = line_finder(text)
     mats = table.reshape(-1, 3, 4)
     rot = mats[:, :, :3]
     det = np.linalg.det(rot)
     bad = np.flatnonzero(np.abs(det - 1.0) > 0.05)
     if bad.size:
         i = int(bad[0])
-        raise ReaderError(path, f"line {rows[i][0]}: the 3x3 part is not a rotation "
+        raise ReaderError(path, f"line {line_of(i)}: the 3x3 part is not a rotation "
                           f"(determinant {det[i]:.4g})")
     quat = Rotation.from_matrix(rot).as_quat()
-    lines = np.array([n for n, _ in rows], dtype=np.int64)
     if fps is not None:
-        stamps = np.round(np.arange(len(rows)) * (1e9 / fps)).astype(np.int64)
+        stamps = np.round(np.arange(n) * (1e9 / fps)).astype(np.int64)
         how = f"--fps {fps:g} (pose i at i / fps s)"
     else:
         tfile = times_file(path)
@@ -175,18 +178,19 @@ def _kitti(path: Path, text: str, fps: float | None) -> Trajectory:
             raise ReaderError(path, f"KITTI poses carry no stamps: give --fps N, or put a "
                               f"times file beside it ({path.stem}_times.txt or times.txt, "
                               "one time in seconds per line)")
-        trows = data_lines(read_text(tfile, what="times file"))
-        ttoks = [(n, ln.split()) for n, ln in trows]
-        if any(len(t) != 1 for _n, t in ttoks):
-            n = next(n for n, t in ttoks if len(t) != 1)
-            raise ReaderError(tfile, f"line {n}: expected one time in seconds per line")
-        if len(trows) != len(rows):
-            raise ReaderError(tfile, f"holds {len(trows)} times for the {len(rows)} poses of "
+        ttext = read_text(tfile, what="times file")
+        trows = data_lines(ttext)
+        bad_rows = [ln for ln, row in trows if len(row.split()) != 1]
+        if bad_rows:
+            raise ReaderError(tfile, f"line {bad_rows[0]}: expected one time in seconds per "
+                              "line")
+        if len(trows) != n:
+            raise ReaderError(tfile, f"holds {len(trows)} times for the {n} poses of "
                               f"{path.name}")
-        number_table(tfile, ttoks, columns=1, what="a time in seconds")
-        stamps = stamps_from_seconds(tfile, [(n, t[0]) for n, t in ttoks])
+        stamps = stamps_from_seconds(tfile, [row for _ln, row in trows],
+                                     lambda k: trows[k][0])
         how = f"times file {tfile.name}"
-    return Trajectory(path, "kitti", stamps, quat, mats[:, :, 3].copy(), lines, how)
+    return Trajectory(path, "kitti", stamps, quat, mats[:, :, 3].copy(), line_of, how)
 
 
 def _euroc_columns(path: Path, header: str) -> list[int]:
@@ -207,26 +211,19 @@ def _euroc_columns(path: Path, header: str) -> list[int]:
 
 
 def _euroc(path: Path, text: str) -> Trajectory:
-    all_lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), start=1)
-                 if ln.strip()]
+    head = next((ln.strip() for ln in text.splitlines() if ln.strip()), "")
     cols = list(range(8))
-    if all_lines and all_lines[0][1].startswith("#"):
-        cols = _euroc_columns(path, all_lines[0][1])
-    rows = [(n, ln) for n, ln in all_lines if not ln.startswith("#")]
-    _need_rows(path, rows, "EuRoC CSV trajectory")
-    width = max(cols) + 1
-    toks = [(n, [t.strip() for t in ln.split(",")]) for n, ln in rows]
-    for n, t in toks:
-        if len(t) < width:
-            raise ReaderError(path, f"line {n}: expected at least {width} comma-separated "
-                              f"values, got {len(t)}")
-    picked = [(n, [t[c] for c in cols]) for n, t in toks]
-    stamps = stamps_from_nanoseconds(path, [(n, t[0]) for n, t in picked])
-    table = number_table(path, [(n, t[1:]) for n, t in picked], columns=7,
-                         what="a EuRoC pose (p_x p_y p_z q_w q_x q_y q_z)")
+    if head.startswith("#"):
+        cols = _euroc_columns(path, head)
+    first = first_tokens(text, ",")
+    _need_rows(path, len(first), "EuRoC CSV trajectory")
+    line_of = line_finder(text)
+    stamps = stamps_from_nanoseconds(path, first, line_of)
+    table = fast_table(path, text, columns=7, delimiter=",", usecols=tuple(cols[1:]),
+                       what="a EuRoC pose (p_x p_y p_z q_w q_x q_y q_z)")
     quat = table[:, [4, 5, 6, 3]].copy()
-    return Trajectory(path, "euroc", stamps, quat, table[:, 0:3].copy(),
-                      np.array([n for n, _ in rows], dtype=np.int64), "the file (nanoseconds)")
+    return Trajectory(path, "euroc", stamps, quat, table[:, 0:3].copy(), line_of,
+                      "the file (nanoseconds)")
 
 
 # --------------------------------------------------------------------------- points files
@@ -244,11 +241,11 @@ def read_points(path: Path) -> F64:
     if path.suffix.lower() == ".ply":
         return _ply(path)
     text = read_text(path, what="points file")
-    rows = data_lines(text)
-    if not rows:
+    if not first_tokens(text):
         return np.zeros((0, 3))
-    return number_table(path, [(n, ln.replace(",", " ").split()) for n, ln in rows],
-                        columns=3, what="a point (x y z)", at_least=True)
+    delimiter = "," if "," in text[:4096] else None
+    return fast_table(path, text, columns=3, delimiter=delimiter, usecols=(0, 1, 2),
+                      what="a point (x y z)")
 
 
 def _ply(path: Path) -> F64:
