@@ -92,9 +92,12 @@ def analyze_path(
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
         why = "; ".join(d.reason for d in rec.detections if not d.taken)
         detail = "; ".join(x for x in (f"found {found}" if found else "", why) if x)
+        files = all(c in ("trajectory", "colmap") for c in rec.provenance.container.split("+"))
+        hint = ("give one trajectory file or COLMAP model per segment, or the directory "
+                "holding them" if files else "map topics to segments with --segment "
+                "NAME=POSE_TOPIC (see 'bgrerun inspect')")
         msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
-               f"at least two are needed ({detail or 'no pose topics'}); map topics to "
-               "segments with --segment NAME=POSE_TOPIC (see 'bgrerun inspect')")
+               f"at least two are needed ({detail or 'no pose topics'}); {hint}")
         raise ScoringError(msg)
     return analyze(rec, score, progress=progress)
 
