@@ -25,7 +25,7 @@ import numpy as np
 
 from readers.errors import ReaderError
 from readers.records import F64, CameraIntrinsics
-from readers.sources.textfile import read_text
+from readers.sources.textfile import read_bytes, read_text
 
 MODEL_FILES = ("cameras", "images", "points3D")
 
@@ -210,10 +210,7 @@ def _points_txt(path: Path) -> F64:
 class _Buf:
     def __init__(self, path: Path) -> None:
         self.path = path
-        try:
-            self.data = path.read_bytes()
-        except OSError as err:
-            raise ReaderError(path, f"cannot read: {err.strerror or err}") from err
+        self.data = read_bytes(path, what=f"COLMAP {path.stem} file")
         self.at = 0
 
     def take(self, fmt: str, what: str) -> tuple[int | float, ...]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import re
+import stat
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -22,19 +23,26 @@ MAX_TEXT_BYTES = 2 << 30
 _DECIMAL = re.compile(r"^([+]?)(\d+)(?:\.(\d*))?$")
 
 
-def read_text(path: Path, *, what: str) -> str:
-    """The whole file as text (UTF-8, undecodable bytes refused)."""
+def read_bytes(path: Path, *, what: str) -> bytes:
+    """The whole of a regular file (FIFOs, devices and oversized files refused)."""
     try:
-        size = path.stat().st_size
-        if size > MAX_TEXT_BYTES:
-            raise ReaderError(path, f"{what} is {size} bytes; larger than {MAX_TEXT_BYTES}")
-        data = path.read_bytes()
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise ReaderError(path, f"{what} is not a regular file")
+        if st.st_size > MAX_TEXT_BYTES:
+            raise ReaderError(path, f"{what} is {st.st_size} bytes; larger than "
+                              f"{MAX_TEXT_BYTES}")
+        with path.open("rb") as f:
+            return f.read(MAX_TEXT_BYTES + 1)
     except FileNotFoundError as err:
         raise ReaderError(path, "no such file or directory") from err
-    except IsADirectoryError as err:
-        raise ReaderError(path, f"{what} is a directory") from err
     except OSError as err:
         raise ReaderError(path, f"cannot read {what}: {err.strerror or err}") from err
+
+
+def read_text(path: Path, *, what: str) -> str:
+    """The whole file as text (UTF-8, undecodable bytes refused)."""
+    data = read_bytes(path, what=what)
     if b"\x00" in data:
         raise ReaderError(path, f"{what} holds NUL bytes (a binary file, not text)")
     try:

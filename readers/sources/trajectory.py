@@ -47,6 +47,7 @@ from readers.sources.textfile import (
     first_tokens,
     line_finder,
     number_table,
+    read_bytes,
     read_text,
     stamps_from_nanoseconds,
     stamps_from_seconds,
@@ -249,10 +250,7 @@ def read_points(path: Path) -> F64:
 
 
 def _ply(path: Path) -> F64:
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise ReaderError(path, f"cannot read points file: {err.strerror or err}") from err
+    data = read_bytes(path, what="points file")
     if not data.startswith(b"ply"):
         raise ReaderError(path, "not a PLY file (no 'ply' magic)")
     end = data.find(b"end_header")
