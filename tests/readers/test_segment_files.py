@@ -246,3 +246,29 @@ def test_convert_refuses_to_overwrite_an_input(scene: Any, tmp_path: Path, capsy
     assert len(err) == 2
     assert all(e.startswith("bgrerun: error: ") for e in err)
     assert (a.read_bytes(), (tmp_path / "a.xyz").read_bytes()) == before
+
+
+def test_inspect_says_what_it_took_from_each_file(scene: Any, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    segs = scene.recording.segments
+    a = write_trajectory(tmp_path / "a.csv", segs[0], "euroc")
+    write_points(tmp_path / "a.ply", segs[0].points)
+    b = write_trajectory(tmp_path / "b.tum", segs[1], "tum")
+    assert main(["inspect", str(a), str(b), "--json", "-"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["container"] == "trajectory"
+    assert doc["input"] == f"{a}, {b}"
+    assert [t["type"] for t in doc["topics"]] == ["trajectory/euroc", "points/ply",
+                                                  "trajectory/tum"]
+    assert [s["name"] for s in doc["segments"]] == ["a", "b"]
+    assert doc["segments"][0]["points"] == segs[0].points.shape[0]
+    reasons = [d["reason"] for d in doc["detections"]]
+    assert reasons[0].startswith("EuRoC/ASL CSV trajectory a.csv (sniffed from its content)")
+    assert "points from a.ply" in reasons[0]
+    assert "no points file (b.ply or b.xyz)" in reasons[1]
+    assert doc["intrinsics"] is None
+    root = _write_colmap(scene, tmp_path / "m", binary=False, sparse=True)
+    assert main(["inspect", str(root)]) == 0
+    text = capsys.readouterr().out
+    assert "intrinsics: OPENCV 1280x720, fx 900 fy 905 cx 640.5 cy 360.25" in text
+    assert "world-to-camera poses inverted; stamps from" in text
