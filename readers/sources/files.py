@@ -27,7 +27,8 @@ COLMAP stamps, in this order of preference:
    (``1305031098.6659.png``, TUM).
 
 Frames are thus matched across segments by image name: the same video frame gets the same
-stamp in every model.
+stamp in every model. (The file is not called ``frames.txt``: COLMAP 3.12 and later write
+one of their own, rig frames, into every model.)
 """
 
 from __future__ import annotations
