@@ -5,6 +5,7 @@ recording readers: truncations at every byte, flipped bytes, NaN rows, unsorted 
 from __future__ import annotations
 
 import struct
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -352,3 +353,29 @@ def test_tf_composition_is_the_product(tmp_path: Path) -> None:
     assert seg.stamps_ns[k] == e2[2][k]
     np.testing.assert_allclose(seg.position[k], t, atol=1e-12)
     assert abs(abs(float(np.dot(seg.quat_xyzw[k], r.as_quat()))) - 1.0) < 1e-12
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_tf_random_graphs(tmp_path: Path, data: st.DataObject) -> None:
+    """Any graph of transforms (cycles, diamonds, islands, static and dynamic, disjoint
+    times): a recording or one ReaderError; every TF segment taken is a root frame with a
+    finite composed pose."""
+    frames = ["a", "b", "c", "d", "camera"]
+    pairs = data.draw(st.lists(st.tuples(st.sampled_from(frames), st.sampled_from(frames))
+                               .filter(lambda pc: pc[0] != pc[1]), min_size=1, max_size=7,
+                               unique=True))
+    edges = [_edge(p, c, n=data.draw(st.integers(1, 12)), static=data.draw(st.booleans()),
+                   start=10**9 + data.draw(st.integers(0, 10)) * 10**8) for p, c in pairs]
+    bag = write_edges(Path(tempfile.mkdtemp(dir=tmp_path)) / "bag", edges)
+    message = _read_or_error(bag, ReadOptions())
+    if message is not None:
+        assert message.startswith(str(bag)), message
+        return
+    rec = open_recording(bag)
+    children = {c for _p, c in pairs}
+    for seg in rec.segments:
+        assert seg.name not in children, (seg.name, pairs)
+        assert np.isfinite(seg.position).all()
+        assert np.isfinite(seg.quat_xyzw).all()
