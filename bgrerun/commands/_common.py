@@ -81,7 +81,9 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         "--pose-direction",
         choices=["camera-in-segment", "segment-in-camera"],
         default=None,
-        help="camera-in-segment (default) or segment-in-camera (world-to-camera, e.g. COLMAP)",
+        help="camera-in-segment (default) or segment-in-camera (world-to-camera poses in a "
+        "recording or a trajectory file; COLMAP models are world-to-camera by definition and "
+        "always inverted)",
     )
     group.add_argument(
         "--fps",

@@ -39,12 +39,12 @@ def add_parser(sub: Any) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("paths", nargs="+", metavar="INPUT... OUT.mcap",
-                   help=f"{INPUTS_HELP}; the last argument is the MCAP file to write")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUTS_HELP)
+    p.add_argument("out", metavar="OUT.mcap", help="the MCAP file to write")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     add_reader_arguments(p)
     p.set_defaults(handler=lambda a: run(
-        inputs=a.paths[:-1], out=a.paths[-1], quiet=a.quiet, segment=a.segment,
+        inputs=a.inputs, out=a.out, quiet=a.quiet, segment=a.segment,
         mapping=a.mapping, camera_frame=a.camera_frame, pose_direction=a.pose_direction,
         points_mode=a.points_mode, fps=a.fps,
     ))
