@@ -22,7 +22,7 @@ topic is missing or of the wrong type.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,17 @@ from readers import msgtypes as mt
 from readers.collect import PointsTopic, PoseTopic
 from readers.errors import ReaderError
 from readers.records import ReadOptions, SegmentDetection, TopicInfo
-from readers.tf import Chain, Composed, Edge, chain_from, compose, find_chains, make_edge
+from readers.tf import (
+    Chain,
+    Composed,
+    Edge,
+    chain_from,
+    compose,
+    find_chains,
+    make_edge,
+    qmul,
+    rotate,
+)
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
 _NAME_BAD = re.compile(r"[^A-Za-z0-9_-]+")
@@ -59,6 +69,10 @@ class Take:
     points: PointsTopic | None = None
     points_reason: str = ""
     composed: Composed | None = None
+    static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(
+        default_factory=dict)
+    """Frames of a TF chain fixed to the segment's frame (static edges from the root): their
+    pose in it, for points given in one of them."""
 
 
 @dataclass
@@ -73,6 +87,8 @@ class _Cand:
     samples: int
     problem: str | None = None
     composed: Composed | None = None
+    static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(
+        default_factory=dict)
 
 
 @dataclass
@@ -226,7 +242,7 @@ def _chain_cand(
     reason = f"{how}: TF chain {chain.describe()}, composed at the stamps of {lead.label}"
     cand = _Cand(name=name, topic=label, type=parts[0].topic.type, frame_id=chain.root,
                  parts=parts, rank=(1, mt.PREFERENCE.get(mt.TF_MESSAGE, 9), label),
-                 reason=reason, samples=0)
+                 reason=reason, samples=0, static_frames=static_prefix(chain))
     try:
         composed = compose(chain, str(path) if path is not None else "-")
     except ReaderError as err:
@@ -237,6 +253,30 @@ def _chain_cand(
     if composed.warnings:
         cand.reason += "; " + "; ".join(composed.warnings)
     return cand
+
+
+def static_prefix(chain: Chain) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Frames reached from the chain's root through static edges only, with their pose
+    (quaternion ``x, y, z, w``, position) in the root frame."""
+    q = np.array([[0.0, 0.0, 0.0, 1.0]])
+    t = np.zeros((1, 3))
+    out: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    for e in chain.edges:
+        if not e.static:
+            break
+        t = t + rotate(q, e.pos[-1:])
+        q = qmul(q, e.quat[-1:])
+        out[e.child] = (q[0].copy(), t[0].copy())
+    return out
+
+
+def _moved(points: NDArray[np.float64], q: NDArray[np.float64], t: NDArray[np.float64]
+           ) -> NDArray[np.float64]:
+    """Points from a frame into the root frame: ``R(q) p + t``."""
+    if points.shape[0] == 0:
+        return points
+    qq = np.broadcast_to(q, (points.shape[0], 4))
+    return np.ascontiguousarray(rotate(np.ascontiguousarray(qq), points) + t)
 
 
 def _tf_topic_label(parts: list[Part]) -> str:
@@ -375,7 +415,7 @@ def _auto(
             continue
         win = usable[0]
         takes.append(Take(win.name, win.topic, win.frame_id, win.parts, win.reason,
-                          composed=win.composed))
+                          composed=win.composed, static_frames=win.static_frames))
         for lose in usable[1:]:
             detections.append(
                 _detection(
@@ -404,8 +444,13 @@ def _match_points(
     by_frame: dict[str, Take] = {}
     for t in takes:
         by_frame.setdefault(strip_frame(t.frame_id), t)
+    fixed: dict[str, tuple[Take, tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
+    for t in takes:
+        for f, pose in t.static_frames.items():
+            fixed.setdefault(f, (t, pose))
     claims: dict[str, list[tuple[tuple[int, int, str], PointsTopic, str]]] = {}
-    for pt in points.values():
+    for given in points.values():
+        pt = given
         parent = parent_name(pt.topic)
         frame = strip_frame(pt.frame_id)
         target: Take | None = None
@@ -417,6 +462,12 @@ def _match_points(
             target, how, prio = by_frame[frame], f"frame id {frame!r}", 1
         elif frame and sanitise(frame) in by_name:
             target, how, prio = by_name[sanitise(frame)], f"frame id {frame!r}", 1
+        elif frame and frame in fixed:
+            target, (fq, ft) = fixed[frame]
+            how = (f"frame id {frame!r}, fixed to {target.frame_id!r} by static transforms, "
+                   f"moved into it")
+            prio = 2
+            pt = replace(pt, points=_moved(pt.points, fq, ft))
         if target is None:
             want = []
             if parent is not None:
@@ -501,6 +552,7 @@ def _explicit(
             raise ReaderError(path, f"segment {spec.name!r}: {topic} cannot be decoded ({why})",
                               topic=topic)
         composed: Composed | None = None
+        static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         if _is_tf(t):
             pairs = _tf_pairs([t])
             parts = pairs.get((strip_frame(spec.name), camera))
@@ -523,13 +575,15 @@ def _explicit(
                     raise ReaderError(path, f"segment {spec.name!r}: {cand.problem}",
                                       topic=topic)
                 parts, reason, composed = cand.parts, cand.reason, cand.composed
+                static_frames = cand.static_frames
         else:
             parts = [Part(t, _all(t))]
             frame = _main_frame(t)[0]
             reason = f"explicit mapping: {mt.short_name(t.type)} topic"
             for note in t.notes:
                 reason += f"; {note}"
-        take = Take(spec.name, topic, frame, parts, reason, composed=composed)
+        take = Take(spec.name, topic, frame, parts, reason, composed=composed,
+                    static_frames=static_frames)
         if spec.points_topic:
             ptopic = _resolve(spec.points_topic, types)
             if ptopic is None:

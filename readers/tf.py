@@ -33,7 +33,7 @@ from readers.errors import ReaderError
 from readers.pairing import median_period_ns, slerp
 from readers.records import F64, I64
 
-__all__ = ["Chain", "Composed", "Edge", "TfProblem", "compose", "find_chains"]
+__all__ = ["Chain", "Composed", "Edge", "TfProblem", "compose", "find_chains", "qmul", "rotate"]
 
 
 @dataclass
@@ -193,13 +193,13 @@ def chain_from(
     return Chain(start, paths[0])
 
 
-def _rotate(q: F64, v: F64) -> F64:
+def rotate(q: F64, v: F64) -> F64:
     u, w = q[:, :3], q[:, 3:4]
     uv = np.cross(u, v)
     return np.asarray(v + 2.0 * w * uv + 2.0 * np.cross(u, uv), dtype=np.float64)
 
 
-def _qmul(a: F64, b: F64) -> F64:
+def qmul(a: F64, b: F64) -> F64:
     ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
     bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
     return np.stack([
@@ -272,8 +272,8 @@ def compose(chain: Chain, path: str) -> Composed:
             )
         keep &= cov
         # X_root = R_acc (R_e X + p_e) + p_acc
-        pos = pos + _rotate(quat, p)
-        quat = _qmul(quat, q)
+        pos = pos + rotate(quat, p)
+        quat = qmul(quat, q)
     if not bool(keep.any()):
         raise ReaderError(path, f"TF chain {chain.describe()}: no camera stamp lies within "
                           "the data of every transform (no extrapolation)")

@@ -379,3 +379,39 @@ def test_tf_random_graphs(tmp_path: Path, data: st.DataObject) -> None:
         assert seg.name not in children, (seg.name, pairs)
         assert np.isfinite(seg.position).all()
         assert np.isfinite(seg.quat_xyzw).all()
+
+
+def test_points_in_a_frame_fixed_to_the_root_are_moved_into_it(tmp_path: Path) -> None:
+    """A static ``map -> world`` above the default layout's ``world -> camera``: the segment
+    is ``map``, and ``world``'s points are moved into ``map``'s frame."""
+    from rosbags.rosbag2 import Writer
+    from scipy.spatial.transform import Rotation
+
+    from tests.readers.tfbag import _TS, _T, _cloud, _tf
+
+    rng = np.random.default_rng(2)
+    static_q = Rotation.random(random_state=3).as_quat()
+    static_t = np.array([1.0, -2.0, 0.5])
+    cam = _edge("world", "camera")
+    pts = rng.normal(size=(40, 3))
+    bag = tmp_path / "b"
+    with Writer(bag, version=9) as w:
+        c_static = w.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=_TS)
+        c_tf = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=_TS)
+        c_pts = w.add_connection("/sfm/world/points", "sensor_msgs/msg/PointCloud2",
+                                 typestore=_TS)
+        w.write(c_static, 1, _TS.serialize_cdr(_T["tf2_msgs/msg/TFMessage"](
+            transforms=[_tf(1, "map", "world", static_q, static_t)]), "tf2_msgs/msg/TFMessage"))
+        for k, s in enumerate(cam[2]):
+            w.write(c_tf, int(s), _TS.serialize_cdr(_T["tf2_msgs/msg/TFMessage"](
+                transforms=[_tf(int(s), "world", "camera", cam[3][k], cam[4][k])]),
+                "tf2_msgs/msg/TFMessage"))
+        w.write(c_pts, int(cam[2][-1]), _TS.serialize_cdr(_cloud(int(cam[2][-1]), "world", pts),
+                                                          "sensor_msgs/msg/PointCloud2"))
+    rec = open_recording(bag)
+    seg = rec.segment("map")
+    r = Rotation.from_quat(static_q)
+    np.testing.assert_allclose(seg.points, r.apply(pts) + static_t, atol=1e-12)
+    np.testing.assert_allclose(seg.position, r.apply(cam[4]) + static_t, atol=1e-12)
+    (det,) = [d for d in rec.detections if d.taken]
+    assert "fixed to 'map' by static transforms, moved into it" in det.reason
