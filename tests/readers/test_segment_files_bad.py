@@ -387,7 +387,7 @@ def test_points_in_a_frame_fixed_to_the_root_are_moved_into_it(tmp_path: Path) -
     from rosbags.rosbag2 import Writer
     from scipy.spatial.transform import Rotation
 
-    from tests.readers.tfbag import _TS, _T, _cloud, _tf
+    from tests.readers.tfbag import _T, _TS, _cloud, _tf
 
     rng = np.random.default_rng(2)
     static_q = Rotation.random(random_state=3).as_quat()
