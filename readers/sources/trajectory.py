@@ -6,8 +6,8 @@ The format is sniffed from the content (:func:`sniff_text`), never from the suff
 format      one line per pose                                                     stamps
 ==========  ====================================================================  =========
 ``tum``     ``t x y z qx qy qz qw`` (space separated; ``#`` comments)              seconds
-``kitti``   the 12 numbers of the 3x4 matrix ``[R | t]``, row-major              times file
-                                                                                  or ``fps``
+``kitti``   the 12 numbers of the 3x4 matrix ``[R | t]``, row-major (or the 16   times file
+            of the 4x4 matrix, last row ``0 0 0 1``)                              or ``fps``
 ``euroc``   CSV ``timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z[, ...]``            ns
 ==========  ====================================================================  =========
 
@@ -91,7 +91,7 @@ def sniff_text(head: bytes) -> str | None:
         fits = [len(r) >= 8 and _numeric(r) and r[0].isdigit() for r in rows]
         return "euroc" if fits[0] and sum(fits) * 2 > len(fits) else None
     rows = [ln.split() for ln in sample]
-    for fmt, width in (("tum", 8), ("kitti", 12)):
+    for fmt, width in (("tum", 8), ("kitti", 12), ("kitti", 16)):
         fits = [len(r) == width and _numeric(r) for r in rows]
         if fits[0] and sum(fits) * 2 > len(fits):
             return fmt
@@ -157,10 +157,21 @@ def _tum(path: Path, text: str) -> Trajectory:
 
 
 def _kitti(path: Path, text: str, fps: float | None) -> Trajectory:
-    n = len(first_tokens(text))
+    first = first_tokens(text)
+    n = len(first)
     _need_rows(path, n, "KITTI trajectory")
-    table = fast_table(path, text, columns=12, what="a KITTI pose (3x4 matrix)")
     line_of = line_finder(text)
+    head = next(ln for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#"))
+    if len(head.split()) == 16:
+        table = fast_table(path, text, columns=16, what="a pose as a 4x4 matrix")
+        last = table[:, 12:]
+        off = np.flatnonzero(np.abs(last - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1) > 1e-6)
+        if off.size:
+            raise ReaderError(path, f"line {line_of(int(off[0]))}: the 4x4 matrix's last row "
+                              f"is {last[int(off[0])].tolist()}, not 0 0 0 1")
+        table = table[:, :12]
+    else:
+        table = fast_table(path, text, columns=12, what="a KITTI pose (3x4 matrix)")
     mats = table.reshape(-1, 3, 4)
     rot = mats[:, :, :3]
     det = np.linalg.det(rot)

@@ -415,3 +415,15 @@ def test_points_in_a_frame_fixed_to_the_root_are_moved_into_it(tmp_path: Path) -
     np.testing.assert_allclose(seg.position, r.apply(cam[4]) + static_t, atol=1e-12)
     (det,) = [d for d in rec.detections if d.taken]
     assert "fixed to 'map' by static transforms, moved into it" in det.reason
+
+
+def test_kitti_4x4_rows(tmp_path: Path) -> None:
+    seg = _seg()
+    p = write_trajectory(tmp_path / "a.txt", seg, "kitti")
+    rows = [ln + " 0 0 0 1" for ln in p.read_text().splitlines()]
+    p.write_text("\n".join(rows) + "\n")
+    got = open_recording(p).segments[0]
+    np.testing.assert_allclose(got.position, seg.position, atol=1e-12)
+    rows[4] = rows[4][: rows[4].rindex(" 0 0 0 1")] + " 0 0 1 1"
+    p.write_text("\n".join(rows) + "\n")
+    _raises(p, "line 5", "not 0 0 0 1")
