@@ -20,8 +20,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.hostile import corpus  # noqa: E402
-from tests.hostile.probe import COMMANDS, argv, digest, run  # noqa: E402
+from tests.hostile import corpus
+from tests.hostile.probe import COMMANDS, argv, digest, run
 
 
 def main() -> int:

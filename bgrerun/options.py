@@ -34,6 +34,9 @@ class AnalysisOptions:
         Fewest common frames for two segments to be compared.
     seed:
         Seed of the heading criterion's sampling.
+    max_inflate_ratio, max_inflate_bytes:
+        As ``--max-inflate-ratio``, ``--max-inflate-size`` (``None``: the readers' defaults,
+        :class:`readers.ReadOptions`).
     """
 
     segments: tuple[str, ...] = ()
@@ -45,6 +48,8 @@ class AnalysisOptions:
     interpolate: bool = False
     min_frames: int = 20
     seed: int = 0
+    max_inflate_ratio: float | None = None
+    max_inflate_bytes: int | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> AnalysisOptions:
@@ -56,12 +61,18 @@ class AnalysisOptions:
             pose_direction=args.pose_direction, points_mode=args.points_mode,
             tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
             min_frames=args.min_frames, seed=args.seed,
+            max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
+            max_inflate_bytes=getattr(args, "max_inflate_size", None),
         )
 
     def as_dict(self) -> dict[str, Any]:
         """The options as a JSON-ready dict (every field, so that the digest covers any
         option added later)."""
-        return {**asdict(self), "segments": list(self.segments)}
+        doc = {**asdict(self), "segments": list(self.segments)}
+        for key in ("max_inflate_ratio", "max_inflate_bytes"):
+            if doc[key] is None:  # unset: digests of earlier batch indexes stay valid
+                del doc[key]
+        return doc
 
     def digest(self) -> str:
         """SHA-256 of the options as canonical JSON; a mapping file counts by its content.

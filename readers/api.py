@@ -23,6 +23,8 @@ from readers.discover import discover
 from readers.errors import ReaderError
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import open_source
+from readers.sources.inflate import InflateLimits
+from readers.sources.inflate import limits as inflate_limits
 
 
 @cache
@@ -157,8 +159,10 @@ def open_recording(
         Anything wrong with the input; every third-party exception is wrapped.
     """
     p = Path(path)
+    bounds = InflateLimits(ratio=options.max_inflate_ratio, max_bytes=options.max_inflate_bytes)
     try:
-        return _read(p, options, progress)
+        with inflate_limits(bounds):
+            return _read(p, options, progress)
     except ReaderError:
         raise
     except third_party_errors() as err:

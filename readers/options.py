@@ -147,6 +147,8 @@ def build_options(
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> ReadOptions:
     """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
     base = load_mapping(mapping) if mapping else ReadOptions()
@@ -155,9 +157,17 @@ def build_options(
         raise ReaderError("--pose-direction", f"must be one of {list(_DIRECTIONS)}")
     if points_mode is not None and points_mode not in _MODES:
         raise ReaderError("--points-mode", f"must be one of {list(_MODES)}")
+    if max_inflate_ratio is not None and not max_inflate_ratio >= 1:
+        raise ReaderError("--max-inflate-ratio", "must be a number of at least 1")
+    if max_inflate_bytes is not None and max_inflate_bytes < 1:
+        raise ReaderError("--max-inflate-size", "must be a positive size")
     return ReadOptions(
         segments=specs,
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
+        max_inflate_ratio=base.max_inflate_ratio if max_inflate_ratio is None
+        else max_inflate_ratio,
+        max_inflate_bytes=base.max_inflate_bytes if max_inflate_bytes is None
+        else max_inflate_bytes,
     )

@@ -72,12 +72,19 @@ class ReadOptions:
         world-to-camera); the latter is inverted on reading.
     points_mode:
         When a points topic carries several clouds: use the ``latest`` one, or the ``union``.
+    max_inflate_ratio, max_inflate_bytes:
+        How far one compressed unit (chunk, message, file) may inflate: a declared or
+        actual size above ``max_inflate_ratio`` times its compressed size (1 MiB at least)
+        or above ``max_inflate_bytes`` is refused as a decompression bomb
+        (:mod:`readers.sources.inflate`).
     """
 
     segments: tuple[SegmentSpec, ...] = ()
     camera_frame: str = "camera"
     pose_direction: PoseDirection = "camera-in-segment"
     points_mode: PointsMode = "latest"
+    max_inflate_ratio: float = 1000.0
+    max_inflate_bytes: int = 1 << 30
 
 
 @dataclass(frozen=True, eq=False)

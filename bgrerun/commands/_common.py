@@ -87,6 +87,42 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="several clouds on one points topic: use the latest (default) or their union",
     )
+    bombs = parser.add_argument_group(
+        "decompression limits",
+        "Compressed chunks, messages and files are inflated incrementally and refused as "
+        "decompression bombs (exit 2) when they declare or reach more than these; raise "
+        "them only for a recording you trust (e.g. chunks of blank images).",
+    )
+    bombs.add_argument(
+        "--max-inflate-ratio",
+        type=float,
+        default=None,
+        metavar="R",
+        help="largest inflated / compressed size of one chunk or message (default: 1000; "
+        "1 MiB is always allowed)",
+    )
+    bombs.add_argument(
+        "--max-inflate-size",
+        type=parse_size,
+        default=None,
+        metavar="SIZE",
+        help="largest inflated size of one chunk or message, e.g. 4G, 512M "
+        "(default: 1G)",
+    )
+
+
+def parse_size(text: str) -> int:
+    """``"512M"``, ``"4G"``, ``"1048576"``: a size in bytes (binary units)."""
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    num, unit = (t[:-1], t[-1]) if t and t[-1] in units else (t, "")
+    try:
+        value = float(num) * units[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a size: {text!r} (e.g. 4G, 512M)") from None
+    if not value >= 1:
+        raise argparse.ArgumentTypeError(f"not a positive size: {text!r}")
+    return int(value)
 
 
 def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:

@@ -74,7 +74,9 @@ def analyze_path(
 
     o = options
     opts = build_options(segments=o.segments, mapping=o.mapping, camera_frame=o.camera_frame,
-                         pose_direction=o.pose_direction, points_mode=o.points_mode)
+                         pose_direction=o.pose_direction, points_mode=o.points_mode,
+                         max_inflate_ratio=o.max_inflate_ratio,
+                         max_inflate_bytes=o.max_inflate_bytes)
     rec = open_recording(path, opts)
     if o.min_frames < 3:
         msg = "--min-frames must be at least 3"

@@ -50,6 +50,8 @@ def add_parser(sub: Any) -> None:
             camera_frame=a.camera_frame,
             pose_direction=a.pose_direction,
             points_mode=a.points_mode,
+            max_inflate_ratio=a.max_inflate_ratio,
+            max_inflate_bytes=a.max_inflate_size,
         )
     )
 
@@ -159,6 +161,8 @@ def run(
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> int:
     """Inspect ``path``; returns the exit status (0 readable, 2 unreadable)."""
 
@@ -169,6 +173,8 @@ def run(
             camera_frame=camera_frame,
             pose_direction=pose_direction,
             points_mode=points_mode,
+            max_inflate_ratio=max_inflate_ratio,
+            max_inflate_bytes=max_inflate_bytes,
         )
         from bgrerun.outputs import check_outputs
 

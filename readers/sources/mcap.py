@@ -1,10 +1,13 @@
 """MCAP files (any profile), read with a lean record walker instead of ``mcap``'s reader.
 
 The file is streamed once, front to back, in blocks. Chunks are decompressed (zstd, lz4 or
-none) and their CRC checked; inside a chunk the Python loop only notes where each message
-record starts, and channel ids, log times and payload offsets are then gathered with numpy
-and handed per channel to the sinks. The data section CRC (DataEnd) and the summary CRC
-(Footer) are checked when the writer stored them, and the file must end with the magic.
+none) through :func:`readers.sources.inflate.inflate`, bounded by the size their header
+declares (itself refused when implausible), and their CRC checked; opcode 0x00 (outside the
+spec's ranges: what a zeroed region reads as) ends the walk at once; inside a chunk the
+Python loop only notes where each message record starts, and channel ids, log times and
+payload offsets are then gathered with numpy and handed per channel to the sinks. The data
+section CRC (DataEnd) and the summary CRC (Footer) are checked when the writer stored them,
+and the file must end with the magic.
 """
 
 from __future__ import annotations
@@ -16,15 +19,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-import lz4.frame
 import numpy as np
-import zstandard
 from numpy.typing import NDArray
 
 from readers.decode.vector import Buffer, gather
 from readers.errors import ReaderError
 from readers.msgtypes import normalise_type
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, TopicCounter
+from readers.sources.inflate import InflateError, inflate
 
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")
@@ -32,7 +34,6 @@ _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _BLOCK = 1 << 22
-_MAX_CHUNK = 1 << 34
 _RUN = 1 << 14
 
 OP_HEADER = 0x01
@@ -55,25 +56,6 @@ def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
     if pos + ln > end:
         raise ValueError("string past the record end")
     return bytes(buf[pos : pos + ln]).decode("utf-8"), pos + ln
-
-
-def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        raw = bytes(data)
-        known = zstandard.frame_content_size(raw)
-        if known >= 0:
-            if known != size:
-                raise ValueError(f"zstd frame holds {known} bytes, the chunk header says {size}")
-            return zstandard.ZstdDecompressor().decompress(raw)
-        # no size in the frame: stream, so a corrupt header size allocates nothing
-        out_z: bytes = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
-        return out_z
-    if compression == "lz4":
-        out: bytes = lz4.frame.decompress(bytes(data))
-        return out
-    raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
 class _Walker:
@@ -206,6 +188,9 @@ class _Walker:
                 self.schema(buf, pos + 9, min(end, pos + 9 + ln))
             elif op == OP_CHANNEL:
                 self.channel(buf, pos + 9, min(end, pos + 9 + ln))
+            elif op == 0:
+                raise self.fail(f"chunk records: invalid opcode 0x00 at chunk offset {pos} "
+                                "(a zeroed or corrupt region)")
             pos += 9 + ln
         if pos != end:
             raise self.fail("chunk records do not add up to the chunk size (corrupt chunk)")
@@ -226,13 +211,14 @@ class _Walker:
         p += 8
         if p + rlen != end:
             raise self.fail(f"chunk at offset {offset}: records length does not match")
-        if usize > _MAX_CHUNK:
-            raise self.fail(f"chunk at offset {offset} claims {usize} uncompressed bytes")
-        data = _decompress(compression, body[p:end], usize)
-        if len(data) != usize:
-            raise self.fail(
-                f"chunk at offset {offset} decompressed to {len(data)} bytes, expected {usize}"
-            )
+        if compression not in ("", "zstd", "lz4"):
+            raise self.fail(f"chunk at offset {offset}: unsupported chunk compression "
+                            f"{compression!r}")
+        try:
+            data = inflate(compression, body[p:end], declared=usize,
+                           what=f"chunk at offset {offset}")
+        except InflateError as err:
+            raise self.fail(str(err)) from None
         if ucrc and zlib.crc32(data) != ucrc:
             raise self.fail(f"chunk at offset {offset}: CRC mismatch (corrupt data)")
         self.walk(data, 0, usize)
@@ -329,6 +315,9 @@ def scan_mcap(
                                     "without a footer)")
         start = blocks.offset()
         op, ln = _REC.unpack_from(blocks.buf, blocks.pos)
+        if op == 0:
+            raise ReaderError(path, f"corrupt MCAP file: invalid record opcode 0x00 at offset "
+                                    f"{start} (a zeroed or corrupt region)")
         if start + 9 + ln > size:
             raise ReaderError(
                 path,

@@ -12,11 +12,10 @@ temporary copy.
 
 from __future__ import annotations
 
-import bz2
 import contextlib
 import itertools
 import os
-import shutil
+import sqlite3
 import struct
 import tempfile
 from collections.abc import Iterator
@@ -24,9 +23,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import apsw
-import lz4.frame
 import numpy as np
-import zstandard
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
@@ -41,6 +38,7 @@ from readers.sources.base import (
     Sink,
     TopicCounter,
 )
+from readers.sources.inflate import InflateError, inflate, inflate_file
 from readers.sources.mcap import McapSource
 
 BATCH = 32768
@@ -90,20 +88,6 @@ def _u32(fields: dict[bytes, bytes], name: bytes) -> int:
     return int(_U32.unpack(v)[0])
 
 
-def _bag_decompress(compression: str, data: bytes, size: int | None) -> bytes:
-    if compression == "none":
-        out = data
-    elif compression == "bz2":
-        out = bz2.decompress(data)
-    elif compression == "lz4":
-        out = lz4.frame.decompress(data)
-    else:
-        raise ValueError(f"unsupported chunk compression {compression!r}")
-    if size is not None and len(out) != size:
-        raise ValueError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
-    return out
-
-
 class Ros1BagSource:
     """A ROS 1 bag (version 2.0, chunks none/bz2/lz4), walked front to back.
 
@@ -150,8 +134,16 @@ class Ros1BagSource:
                     first = False
                 elif op == _OP_CHUNK:
                     compression = fields.get(b"compression", b"").decode("ascii")
+                    if compression not in ("none", "bz2", "lz4"):
+                        raise self.fail(f"chunk at offset {pos}: unsupported chunk "
+                                        f"compression {compression!r}")
                     usize = _u32(fields, b"size")
-                    self._chunk(_bag_decompress(compression, data, usize), pos)
+                    try:
+                        raw = inflate(compression, data, declared=usize,
+                                      what=f"chunk at offset {pos}")
+                    except InflateError as err:
+                        raise self.fail(str(err)) from None
+                    self._chunk(raw, pos)
                     if progress is not None:
                         progress(end, size)
                 elif op == _OP_CONNECTION:
@@ -210,7 +202,7 @@ class Ros1BagSource:
         self.counts[cid] = 0
         self.sinks[cid] = self.select(desc)
 
-    def _chunk(self, data: bytes, at: int) -> None:
+    def _chunk(self, data: Buffer, at: int) -> None:
         n = len(data)
         pos = 0
         conns: list[int] = []
@@ -290,8 +282,13 @@ def _connect(path: Path) -> apsw.Connection:
     return apsw.Connection(uri, flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
 
 
-def _zstd_message_decompressor() -> Any:
-    return zstandard.ZstdDecompressor()
+def _inflate_blob(report: Path, blob: Buffer, index: int, stamp: int) -> Buffer:
+    """One per-message zstd blob, bounded (:mod:`readers.sources.inflate`)."""
+    try:
+        return inflate("zstd", blob, declared=None,
+                       what=f"message {index} (stamp {stamp})")
+    except InflateError as err:
+        raise ReaderError(report, str(err)) from None
 
 
 def scan_db3(
@@ -348,7 +345,6 @@ def scan_db3(
         total = 0
         counts: dict[int, int] = dict.fromkeys(descs, 0)
         done = 0
-        dctx = _zstd_message_decompressor() if message_compression else None
         if selected:
             where = ""
             if len(selected) < len(rows):
@@ -359,8 +355,10 @@ def scan_db3(
                 if not batch:
                     break
                 tids, stamps, blobs = zip(*batch, strict=True)
-                if dctx is not None:
-                    blobs = tuple(dctx.decompress(b) for b in blobs)
+                if message_compression:
+                    blobs = tuple(_inflate_blob(report, b, i, stamp)
+                                  for i, (b, stamp) in enumerate(zip(blobs, stamps,
+                                                                     strict=True), done))
                 n = len(blobs)
                 lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
                 offsets = np.zeros(n, dtype=np.int64)
@@ -433,20 +431,40 @@ def _metadata(path: Path) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def _decompressed(files: list[Path], fmt: str) -> Iterator[list[Path]]:
-    """File-compressed bag files, decompressed into a temporary directory."""
+def _decompressed(bag: Path, files: list[Path], fmt: str) -> Iterator[list[Path]]:
+    """File-compressed bag files, inflated (bounded: :func:`inflate_file`) into a temporary
+    directory that is removed afterwards."""
     if fmt != "zstd":
-        raise ValueError(f"unsupported compression format {fmt!r}")
-
+        raise ReaderError(bag, f"unsupported compression format {fmt!r}")
     with tempfile.TemporaryDirectory(prefix="bgrerun-") as tmp:
         out: list[Path] = []
         for f in files:
             target = Path(tmp) / (f.stem if f.suffix == ".zstd" else f.name)
-            with f.open("rb") as src, target.open("wb") as dst:
-                reader = zstandard.ZstdDecompressor().stream_reader(src)
-                shutil.copyfileobj(reader, dst)
+            try:
+                with f.open("rb") as src, target.open("wb") as dst:
+                    inflate_file(fmt, src, dst, compressed=os.fstat(src.fileno()).st_size,
+                                 what=f.name)
+            except InflateError as err:
+                raise ReaderError(bag, str(err)) from None
+            except OSError as err:
+                raise ReaderError(bag, f"{f.name}: cannot inflate ({err.strerror or err})"
+                                  ) from None
             out.append(target)
         yield out
+
+
+def _as_input(bag: Path, inflated: Path, original: Path, err: BaseException) -> ReaderError:
+    """An error met reading the temporary inflated copy of ``original``, said of the input
+    (the temporary file is gone by the time anyone reads the message)."""
+    if isinstance(err, ReaderError):
+        what = err.what
+    elif isinstance(err, apsw.Error | sqlite3.Error):
+        what = f"unreadable sqlite3 database ({' '.join(str(err).split())})"
+    else:
+        what = f"corrupt or unreadable ({type(err).__name__}: {' '.join(str(err).split())})"
+    what = what.replace(str(inflated), original.name)
+    topic = err.topic if isinstance(err, ReaderError) else None
+    return ReaderError(bag, f"{original.name} (inflated from zstd): {what}", topic=topic)
 
 
 class Ros2BagSource:
@@ -478,37 +496,48 @@ class Ros2BagSource:
 
     def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
         """Scan every storage file in order."""
-        with contextlib.ExitStack() as stack:
-            files = self.files
-            if self.compression_mode == "file":
-                files = stack.enter_context(_decompressed(files, self.compression_format))
-            if self.storage == "sqlite3":
-                counter = TopicCounter()
-                for f in files:
-                    scan_db3(
-                        f,
-                        self.path,
-                        select,
-                        counter,
-                        message_compression=self.compression_mode == "message",
-                        progress=progress,
-                    )
-                return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
-            if self.compression_mode == "message":
-                raise ReaderError(self.path, "per-message compression of MCAP storage is not "
-                                  "supported")
-            merged = TopicCounter()
-            shared: dict[tuple[str, str, str], Sink | None] = {}
+        if self.compression_mode != "file":
+            return self._scan(self.files, select, progress)
+        from readers.api import third_party_errors  # lazy: readers.api imports this module
 
-            def select_once(desc: ChannelDesc) -> Sink | None:
-                key = (desc.topic, desc.type, desc.encoding)
-                if key not in shared:
-                    shared[key] = select(desc)
-                return shared[key]
+        with _decompressed(self.path, self.files, self.compression_format) as files:
+            caught: tuple[type[BaseException], ...] = (ReaderError, *third_party_errors())
+            try:
+                return self._scan(files, select, progress)
+            except caught as err:
+                inflated = next((f for f in files if str(f) in str(err)), files[0])
+                original = self.files[files.index(inflated)]
+                raise _as_input(self.path, inflated, original, err) from None
 
+    def _scan(self, files: list[Path], select: Select, progress: Progress | None
+              ) -> ScanResult:
+        if self.storage == "sqlite3":
+            counter = TopicCounter()
             for f in files:
-                res = McapSource(f).scan(select_once, progress)
-                for t in res.topics:
-                    merged.add(ChannelDesc(t.topic, t.type, t.encoding), t.count)
-                merged.span_values(res.start_ns, res.end_ns)
-            return ScanResult("mcap", merged.topics(), merged.start, merged.end)
+                scan_db3(
+                    f,
+                    self.path,
+                    select,
+                    counter,
+                    message_compression=self.compression_mode == "message",
+                    progress=progress,
+                )
+            return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
+        if self.compression_mode == "message":
+            raise ReaderError(self.path, "per-message compression of MCAP storage is not "
+                              "supported")
+        merged = TopicCounter()
+        shared: dict[tuple[str, str, str], Sink | None] = {}
+
+        def select_once(desc: ChannelDesc) -> Sink | None:
+            key = (desc.topic, desc.type, desc.encoding)
+            if key not in shared:
+                shared[key] = select(desc)
+            return shared[key]
+
+        for f in files:
+            res = McapSource(f).scan(select_once, progress)
+            for t in res.topics:
+                merged.add(ChannelDesc(t.topic, t.type, t.encoding), t.count)
+            merged.span_values(res.start_ns, res.end_ns)
+        return ScanResult("mcap", merged.topics(), merged.start, merged.end)
