@@ -377,6 +377,12 @@ def _num(v: float) -> float | None:
     return f if math.isfinite(f) else None
 
 
+def _text(name: str) -> str:
+    """A file name as UTF-8 text: bytes that are not UTF-8 (held as surrogates by Python)
+    are written as ``\\xNN`` escapes, so that MCAP's UTF-8 strings can hold any name."""
+    return os.fsencode(name).decode("utf-8", "backslashreplace")
+
+
 def _dumps(doc: Mapping[str, Any]) -> bytes:
     return json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
 
@@ -870,8 +876,8 @@ def annotate(
     except OSError as err:
         raise ReaderError(src, f"cannot read: {err.strerror or err}") from err
     source_meta = {
-        "path": str(src),
-        "name": src.name,
+        "path": _text(str(src)),
+        "name": _text(src.name),
         "sha256": digest,
         "sha256_of": "directory manifest" if src.is_dir() else "file",
         "size": str(size),

@@ -17,6 +17,16 @@ from bgrerun import __version__
 from bgrerun.commands import COMMANDS
 
 
+def _any_file_name() -> None:
+    """Let stdout and stderr print any file name: a name whose bytes are not valid in the
+    locale's encoding (held by Python as surrogates) is written back as its own bytes, as
+    ``ls`` does, instead of raising ``UnicodeEncodeError`` in the middle of a run."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
+            reconfigure(errors="surrogateescape")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (every sub-command registered)."""
     parser = argparse.ArgumentParser(
@@ -37,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen sub-command; returns the exit status."""
+    _any_file_name()
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = args.handler

@@ -14,11 +14,16 @@ Exit status:
   bag that holds no analysable multi-body SfM recording (fewer than two segments, too few
   common frames, degenerate poses): other importers may well show that bag, ours has
   nothing to add;
-- 1 for a file that looked like a bag but cannot be read (damaged, truncated): one
-  ``bgrerun: error: ...`` line on stderr, so the viewer reports the failure;
+- 2 for a file that looked like a bag but cannot be read (damaged, truncated, a
+  decompression bomb, poses out of range): one ``bgrerun: error: ...`` line on stderr, as
+  the CLI says it, so the viewer reports the failure; it is read under the same bounds as
+  by the CLI (:mod:`readers.sources.inflate`);
 - 0 after the report was written.
 
-Nothing but the RRD stream is written to stdout; logs go to stderr.
+Nothing but the RRD stream is written to stdout; logs go to stderr, and while the recording
+is read and scored descriptor 1 itself points at stderr (:mod:`bgrerun.fdguard`), so that
+not even C or Fortran code (LAPACK) can write into the stream. Only regular files and
+directories are looked at: a FIFO, socket or device is 66 at once, never opened.
 """
 
 from __future__ import annotations
@@ -167,7 +172,7 @@ def run(
             analysis = analyze_path(path, evidence=True)
         except ReaderError as err:
             _say(f"error: {err}")
-            return 1
+            return 2
         except BgrerunError as err:
             _say(f"{path}: nothing to show ({err})")
             return INCOMPATIBLE

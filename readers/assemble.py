@@ -4,6 +4,9 @@
   stamp, and for a whole topic whose stamps are all zero;
 - non-finite positions or quaternions and zero quaternions: :class:`ReaderError` naming the
   file, topic and sample;
+- magnitudes outside what the scorer computes with (:data:`MAX_MAGNITUDE`,
+  :data:`MIN_MAGNITUDE`): :class:`ReaderError` naming the topic and message, found here at
+  the edge rather than as a failed SVD (and LAPACK text) deep in the scorer;
 - quaternions normalised (silently when near unit, with a warning otherwise);
 - ``segment-in-camera`` poses inverted;
 - stamps sorted (stable) and exact duplicates dropped (first kept), with counts in warnings.
@@ -11,6 +14,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +26,14 @@ from readers.records import F64, PoseDirection, SegmentTrack
 NEAR_UNIT = 1e-3
 """Quaternions whose norm differs from 1 by more than this are reported."""
 ZERO_NORM = 1e-12
+MAX_MAGNITUDE = 1e100
+"""Largest coordinate a position or point may have. The scorer squares and sums
+coordinates (scatter matrices, SVDs); it was measured exact up to 1e150 on a street scene,
+and fails near 1e154 (squares overflow); 1e100 leaves room for long recordings."""
+MIN_MAGNITUDE = 1e-8
+"""A segment whose largest coordinate (positions and points) is below this, and not zero,
+is refused: the scorer's tolerances are absolute near 1e-12 (measured: results change for a
+scene scaled by 1e-14), so a reconstruction in such units cannot be scored faithfully."""
 
 
 def invert(quat_xyzw: F64, position: F64) -> tuple[F64, F64]:
@@ -34,6 +46,34 @@ def invert(quat_xyzw: F64, position: F64) -> tuple[F64, F64]:
     uv = np.cross(u, v)
     rotated = v + 2.0 * w * uv + 2.0 * np.cross(u, uv)
     return np.ascontiguousarray(q), np.ascontiguousarray(rotated)
+
+
+def _check_range(
+    path: Path, take: Take, pos: F64, pts: F64, where: Callable[[int], tuple[str, str]]
+) -> None:
+    """Refuse magnitudes the scorer cannot compute with (module docstring)."""
+    mag = np.abs(pos).max(axis=1) if pos.shape[0] else np.zeros(0)
+    pmag = np.abs(pts[np.isfinite(pts).all(axis=1)]).max(axis=1) if pts.shape[0] else mag[:0]
+    hint = "rescale the reconstruction (any scale will do: each segment's is unknown anyway)"
+    if mag.shape[0] and float(mag.max()) > MAX_MAGNITUDE:
+        i = int(np.argmax(mag))
+        topic, at = where(i)
+        raise ReaderError(path, f"segment {take.name!r}: position {pos[i].tolist()} at {at} "
+                          f"is out of range (|x| above {MAX_MAGNITUDE:g} overflows the "
+                          f"scorer's arithmetic); {hint}", topic=topic)
+    if pmag.shape[0] and float(pmag.max()) > MAX_MAGNITUDE and take.points is not None:
+        j = int(np.argmax(pmag))
+        raise ReaderError(path, f"segment {take.name!r}: point {j} of the cloud is out of range "
+                          f"(|x| = {float(pmag[j]):.3g}, above {MAX_MAGNITUDE:g}, overflows "
+                          f"the scorer's arithmetic); {hint}", topic=take.points.topic)
+    largest = max(float(mag.max()) if mag.shape[0] else 0.0,
+                  float(pmag.max()) if pmag.shape[0] else 0.0)
+    if 0.0 < largest < MIN_MAGNITUDE:
+        i = int(np.argmax(mag)) if mag.shape[0] else 0
+        topic, at = where(i)
+        raise ReaderError(path, f"segment {take.name!r}: every position and point is within "
+                          f"{largest:.3g} of the origin (largest at {at}), below the "
+                          f"{MIN_MAGNITUDE:g} the scorer resolves; {hint}", topic=topic)
 
 
 def build_track(
@@ -88,6 +128,8 @@ def build_track(
             f"quaternion {quat[i].tolist()}",
             topic=topic,
         )
+    pts = take.points.points if take.points is not None else np.zeros((0, 3))
+    _check_range(path, take, pos, pts, where)
     norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
     zero = norms < ZERO_NORM
     if bool(zero.any()):
@@ -122,7 +164,6 @@ def build_track(
                 f"{take.pose_topic}: {ndup} samples with duplicate stamps dropped "
                 f"(segment {take.name!r}, {int(keep.sum())} kept)"
             )
-    pts = take.points.points if take.points is not None else np.zeros((0, 3))
     return SegmentTrack(
         name=take.name,
         pose_topic=take.pose_topic,

@@ -67,9 +67,7 @@ def analyze_path(
 
     Raises :class:`readers.ReaderError` or :class:`bgrerun.errors.ScoringError`.
     """
-    from bgrerun.errors import ScoringError
-    from bgrerun.scorer import ScoreOptions, analyze
-    from readers import open_recording
+    from bgrerun.fdguard import stdout_to_stderr
     from readers.options import build_options
 
     o = options
@@ -77,6 +75,16 @@ def analyze_path(
                          pose_direction=o.pose_direction, points_mode=o.points_mode,
                          max_inflate_ratio=o.max_inflate_ratio,
                          max_inflate_bytes=o.max_inflate_bytes)
+    with stdout_to_stderr():  # no library text ever reaches descriptor 1 (fdguard)
+        return _analyze(path, opts, o, evidence=evidence, progress=progress, jobs=jobs)
+
+
+def _analyze(path: str, opts: Any, o: AnalysisOptions, *, evidence: bool, progress: Any,
+             jobs: int) -> Any:
+    from bgrerun.errors import ScoringError
+    from bgrerun.scorer import ScoreOptions, analyze
+    from readers import open_recording
+
     rec = open_recording(path, opts)
     if o.min_frames < 3:
         msg = "--min-frames must be at least 3"

@@ -6,12 +6,14 @@ recognised by its first bytes (MCAP magic, ``#ROSBAG V2.0``, ``SQLite format 3``
 
 from __future__ import annotations
 
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from readers.errors import ReaderError
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, Source
+from readers.sources.files import check_openable
 from readers.sources.mcap import MAGIC, McapSource
 from readers.sources.rosbag import ROSBAG1_MAGIC, Ros1BagSource, Ros2BagSource, Ros2Db3Source
 
@@ -53,11 +55,11 @@ def open_source(path: Path) -> Source:
     Raises
     ------
     ReaderError
-        Missing path, empty file, directory without ``metadata.yaml``, unknown format.
+        Missing path, symbolic link loop, FIFO / socket / device, empty file, directory
+        without ``metadata.yaml``, unknown format.
     """
-    if not path.exists():
-        raise ReaderError(path, "no such file or directory")
-    if path.is_dir():
+    st = check_openable(path)  # regular files and directories only (no FIFO, device, loop)
+    if stat.S_ISDIR(st.st_mode):
         return Ros2BagSource(path)
     try:
         with path.open("rb") as f:

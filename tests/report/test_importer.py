@@ -141,7 +141,7 @@ def test_damaged_bag_is_one_error_line(bags: dict[str, Path], tmp_path: Path) ->
     broken = tmp_path / "broken.bag"
     broken.write_bytes(data[: len(data) // 3])
     res = _run_importer(str(broken))
-    assert res.returncode not in (0, 66)
+    assert res.returncode == 2
     assert res.stdout == b""
     lines = res.stderr.decode().strip().splitlines()
     assert len(lines) == 1
