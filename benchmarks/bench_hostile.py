@@ -61,7 +61,8 @@ def main() -> int:
                 if row.expect == "error":
                     ok = ok and res.seconds < 2.0 and res.peak_mb < 200
                 if row.expect == "warning" and command in ("inspect", "analyze"):
-                    ok = ok and any(row.warning in ln for ln in res.stderr)
+                    ok = ok and any(row.warning in ln and "missing" in ln
+                                   for ln in res.stderr + res.stdout_head.splitlines())
                 changed = digest(path) != before
                 ok = ok and not changed
                 bad += not ok

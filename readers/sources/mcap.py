@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -35,6 +36,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _BLOCK = 1 << 22
 _RUN = 1 << 14
+_MAX_SUMMARY = 1 << 26  # summaries larger than this are CRC-checked, not compared
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -71,6 +73,7 @@ class _Walker:
         self.counter = TopicCounter()
         self.profile = ""
         self.encodings: dict[str, int] = {}
+        self.chunks_seen: list[tuple[int, int, int]] = []  # (start, end log time, size)
 
     def fail(self, what: str) -> ReaderError:
         return ReaderError(self.path, what)
@@ -203,7 +206,8 @@ class _Walker:
         end = len(body)
         if end < 32:
             raise self.fail(f"chunk at offset {offset} is too short")
-        _t0, _t1, usize, ucrc = struct.unpack_from("<QQQI", body, 0)
+        t0, t1, usize, ucrc = struct.unpack_from("<QQQI", body, 0)
+        self.chunks_seen.append((t0, t1, usize))
         compression, p = _string(body, 28, end)
         if p + 8 > end:
             raise self.fail(f"chunk at offset {offset} is truncated")
@@ -309,6 +313,7 @@ def scan_mcap(
             pending.clear()
 
     footer_seen = False
+    summary = b""
     while True:
         if not blocks.ensure(9, flush):
             raise ReaderError(path, f"truncated MCAP file (ends at offset {blocks.offset()} "
@@ -356,8 +361,8 @@ def scan_mcap(
                 summary_start, _summary_offset, summary_crc = struct.unpack_from(
                     "<QQI", buf, p
                 )
-                _check_summary(path, f, summary_start=summary_start,
-                               summary_crc=summary_crc, footer_at=start)
+                summary = _check_summary(path, f, summary_start=summary_start,
+                                         summary_crc=summary_crc, footer_at=start)
                 footer_seen = True
         blocks.pos = end
         if footer_seen:
@@ -367,19 +372,83 @@ def scan_mcap(
         raise ReaderError(path, "MCAP file does not end with the magic after its footer")
     if progress is not None:
         progress(size, size)
-    return walker.result()
+    result = walker.result()
+    result.warnings.extend(_missing(walker, summary))
+    return result
+
+
+_OP_CHUNK_INDEX = 0x08
+_OP_STATISTICS = 0x0B
+
+
+def _missing(walker: _Walker, summary: bytes) -> list[str]:
+    """What the summary section lists that the data section does not hold: chunks its
+    chunk indexes name (by log time span and size) and messages its statistics count."""
+    indexed: list[tuple[int, int, int]] = []
+    stats_count: int | None = None
+    pos = 0
+    try:
+        while pos + 9 <= len(summary):
+            op, ln = _REC.unpack_from(summary, pos)
+            body = pos + 9
+            if body + ln > len(summary):
+                break
+            if op == _OP_CHUNK_INDEX and ln >= 40:
+                t0, t1, _start, _length = struct.unpack_from("<QQQQ", summary, body)
+                (map_len,) = _U32.unpack_from(summary, body + 32)
+                p = body + 36 + map_len + 8
+                (clen,) = _U32.unpack_from(summary, p)
+                p += 4 + clen + 8
+                (usize,) = _U64.unpack_from(summary, p)
+                indexed.append((t0, t1, usize))
+            elif op == _OP_STATISTICS and ln >= 8:
+                (stats_count,) = _U64.unpack_from(summary, body)
+            pos = body + ln
+    except struct.error:
+        return ["summary section unreadable past its chunk indexes (not used)"]
+    out: list[str] = []
+    seen = Counter(walker.chunks_seen)
+    lost = []
+    for c in indexed:
+        if seen[c] > 0:
+            seen[c] -= 1
+        else:
+            lost.append(c)
+    if lost:
+        span = f"log times {min(c[0] for c in lost)}..{max(c[1] for c in lost)} ns"
+        out.append(f"{len(lost)} of the {len(indexed)} chunks the summary indexes are not in "
+                   f"the file ({span}, {sum(c[2] for c in lost)} bytes uncompressed): "
+                   "removed or lost, their messages are missing")
+    held = sum(walker.counts.values())
+    if stats_count is not None and stats_count > held:
+        out.append(f"the summary counts {stats_count} messages, the file holds {held}: "
+                   f"{stats_count - held} missing")
+    return out
 
 
 def _check_summary(
     path: Path, f: BinaryIO, *, summary_start: int, summary_crc: int, footer_at: int
-) -> None:
-    if not summary_crc or not summary_start:
-        return
+) -> bytes:
+    """The summary section (empty when there is none), its CRC checked when stored."""
+    if not summary_start:
+        return b""
     if summary_start > footer_at:
         raise ReaderError(path, "footer points past itself (corrupt footer)")
     here = f.tell()
     f.seek(summary_start)
-    data = f.read(footer_at + 1 + 8 + 8 + 8 - summary_start)
+    left = footer_at + 1 + 8 + 8 + 8 - summary_start
+    crc = 0
+    kept: list[bytes] = []
+    keep = footer_at - summary_start <= _MAX_SUMMARY
+    while left > 0:  # in blocks: a corrupt summary start costs no memory
+        block = f.read(min(left, _BLOCK))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        if keep:
+            kept.append(block)
+        left -= len(block)
     f.seek(here)
-    if zlib.crc32(data) != summary_crc:
+    if summary_crc and crc != summary_crc:
         raise ReaderError(path, "summary section CRC mismatch (corrupt file)")
+    return b"".join(kept)[: footer_at - summary_start]

@@ -18,6 +18,7 @@ import os
 import sqlite3
 import struct
 import tempfile
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -112,6 +113,8 @@ class Ros1BagSource:
         self.counts: dict[int, int] = {}
         self.select = select
         self.counter = TopicCounter()
+        self.infos: list[tuple[int, int, int]] = []  # the index's chunks
+        self.seen: list[tuple[int, int, int]] = []  # the chunks walked
         with open(self.path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             magic = f.read(len(ROSBAG1_MAGIC))
@@ -148,6 +151,8 @@ class Ros1BagSource:
                         progress(end, size)
                 elif op == _OP_CONNECTION:
                     self._connection(fields, data)
+                elif op == _OP_CHUNK_INFO:
+                    self._chunk_info(fields, data)
                 elif op == _OP_MSG:
                     self._messages(data_msgs=[(fields, data)])
                 pos = end
@@ -162,7 +167,35 @@ class Ros1BagSource:
             topics=self.counter.topics(),
             start_ns=self.counter.start,
             end_ns=self.counter.end,
+            warnings=self._missing(),
         )
+
+    def _chunk_info(self, fields: dict[bytes, bytes], data: Buffer) -> None:
+        """A chunk info record of the index: the chunk's message time span and count."""
+        t0, t1 = fields.get(b"start_time", b""), fields.get(b"end_time", b"")
+        if len(t0) != 8 or len(t1) != 8:
+            return
+        s0, n0 = _TIME.unpack(t0)
+        s1, n1 = _TIME.unpack(t1)
+        total = sum(_U32.unpack_from(data, p + 4)[0] for p in range(0, len(data) - 7, 8))
+        self.infos.append((s0 * 1_000_000_000 + n0, s1 * 1_000_000_000 + n1, total))
+
+    def _missing(self) -> list[str]:
+        """The chunks the index lists (by time span and message count) that the walk did
+        not meet: cut out of the file, their messages missing."""
+        seen = Counter(self.seen)
+        lost = []
+        for c in self.infos:
+            if seen[c] > 0:
+                seen[c] -= 1
+            else:
+                lost.append(c)
+        if not lost:
+            return []
+        return [f"{len(lost)} of the {len(self.infos)} chunks the bag's index lists are not in "
+                f"the file (stamps {min(c[0] for c in lost)}..{max(c[1] for c in lost)} ns, "
+                f"{sum(c[2] for c in lost)} messages): removed or lost, their messages are "
+                "missing"]
 
     def _record(self, f: BinaryIO, pos: int, size: int) -> tuple[dict[bytes, bytes], bytes, int]:
         f.seek(pos)
@@ -237,6 +270,8 @@ class Ros1BagSource:
             elif op == _OP_CONNECTION:
                 self._connection(fields, memoryview(data)[ds:de])
             pos = de
+        if times:
+            self.seen.append((min(times), max(times), len(times)))
         self._dispatch(data, conns, times, offs, lens)
 
     def _messages(self, data_msgs: list[tuple[dict[bytes, bytes], bytes]]) -> None:

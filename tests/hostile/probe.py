@@ -30,6 +30,7 @@ class Outcome:
     seconds: float
     peak_mb: float
     killed: str = ""  # why the watchdog killed it, if it did
+    stdout_head: str = ""  # the first 64 KiB of stdout, as text
 
     def line(self) -> str:
         return self.stderr[-1] if self.stderr else ""
@@ -92,11 +93,14 @@ def run(cmd: Sequence[str], *, timeout: float = 30.0, max_mb: float = 1500.0) ->
                 return
 
     out_n = [0]
+    head: list[bytes] = []
     err: list[bytes] = []
 
     def drain_out() -> None:
         assert proc.stdout is not None
         while chunk := proc.stdout.read(1 << 16):
+            if out_n[0] < 1 << 16:
+                head.append(chunk)
             out_n[0] += len(chunk)
 
     def drain_err() -> None:
@@ -115,7 +119,8 @@ def run(cmd: Sequence[str], *, timeout: float = 30.0, max_mb: float = 1500.0) ->
     text = b"".join(err).decode("utf-8", "backslashreplace")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     return Outcome(code=proc.returncode, stderr=lines, stdout_bytes=out_n[0], seconds=seconds,
-                   peak_mb=peak[0], killed=killed[0] if killed else "")
+                   peak_mb=peak[0], killed=killed[0] if killed else "",
+                   stdout_head=b"".join(head)[: 1 << 16].decode("utf-8", "replace"))
 
 
 def digest(path: Path) -> str:
