@@ -322,7 +322,8 @@ def extreme(d: Path, factor: float, layout: str = "mcap-ros2") -> Path:
                                  stamps_ns=s.stamps_ns, quat_xyzw=s.quat_xyzw,
                                  position=s.position * factor, points=s.points * factor))
     suffix = {"mcap-ros2": ".mcap", "ros1bag": ".bag"}[layout]
-    return write_recording(d / f"extreme-{factor:g}{suffix}", segs, layout=layout)
+    return write_recording(d / f"extreme-{factor:g}{suffix}", segs, layout=layout,
+                           cloud_layout="xyz64")
 
 
 def valid(d: Path, layout: str) -> Path:

@@ -115,6 +115,9 @@ def run(cmd: Sequence[str], *, timeout: float = 30.0, max_mb: float = 1500.0) ->
     done.set()
     for t in threads:
         t.join()
+    for pipe in (proc.stdout, proc.stderr):
+        if pipe is not None:
+            pipe.close()
     proc.returncode = os.waitstatus_to_exitcode(status)
     text = b"".join(err).decode("utf-8", "backslashreplace")
     lines = [ln for ln in text.splitlines() if ln.strip()]
