@@ -49,6 +49,7 @@ the input's ROS 2 bag directory.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -353,6 +354,13 @@ def content_sha256(path: str | Path) -> str:
     """
     p = Path(path)
     if not p.is_dir():
+        if not p.is_file():  # never open a FIFO (it would block), a device, a link loop
+            from readers.sources.files import check_openable
+
+            try:
+                check_openable(p)
+            except ReaderError as err:
+                raise OSError(errno.EINVAL, err.what, str(p)) from None
         with p.open("rb") as f:
             return hashlib.file_digest(f, "sha256").hexdigest()
     lines: list[str] = []

@@ -93,6 +93,8 @@ def container_of(path: str) -> str:
     p = Path(path)
     if p.is_dir():
         return "ros2bag"
+    if not p.is_file():  # a FIFO, socket or device is never opened (a FIFO would block)
+        return "unknown"
     try:
         with p.open("rb") as fh:
             head = fh.read(16)

@@ -37,7 +37,7 @@ FUZZ_SECONDS = 20.0  # generous: the machine is shared; a hang is killed at 30 s
 FUZZ_MB = 400.0
 
 
-def _check(command: str, out: Outcome, outputs: Path, before: str, path: Path,
+def _check(command: str, out: Outcome, outputs: Path, before: str, path: Path, *,
            allowed: tuple[int, ...]) -> None:
     assert not out.killed, f"{command}: killed ({out.killed}); stderr {out.stderr[-3:]}"
     assert out.code in allowed, f"{command}: exit {out.code}; stderr {out.stderr[-5:]}"
@@ -75,7 +75,7 @@ def test_row(row: corpus.Row, rows_dir: Path) -> None:
             want: tuple[int, ...] = (row.importer,)
         else:
             want = (2,) if row.expect == "error" else (0,)
-        _check(command, out, outputs, before, path, want)
+        _check(command, out, outputs, before, path, allowed=want)
         if row.expect == "error":
             assert out.seconds < ROW_SECONDS, f"{command}: {out.seconds:.2f} s"
             assert out.peak_mb < ROW_MB, f"{command}: {out.peak_mb:.0f} MB"
@@ -111,16 +111,18 @@ def test_output_paths_never_touch_the_input(tmp_path: Path) -> None:
     before = {p: digest(p) for p in (src, bag, fifo)}
     for cmd in cases:
         out = run(cmd, timeout=30.0)
-        assert out.code == 2 and len(out.stderr) == 1, (cmd, out.stderr)
+        assert out.code == 2, (cmd, out.stderr)
+        assert len(out.stderr) == 1, (cmd, out.stderr)
         assert {p: digest(p) for p in (src, bag, fifo)} == before, cmd
     assert not (tmp_path / "o.json").exists()
 
 
 # ---------------------------------------------------------------------------- the fuzz suite
 
-CONTAINERS: tuple[tuple[str, str], ...] = tuple(
-    (layout, compression) for layout, comps in COMPRESSIONS.items() for compression in comps
-) + (("ros2bag-sqlite3-db3", "none"),)
+CONTAINERS: tuple[tuple[str, str], ...] = (
+    *((layout, compression) for layout, comps in COMPRESSIONS.items() for compression in comps),
+    ("ros2bag-sqlite3-db3", "none"),
+)
 """Every layout the writers make, with each of its compressions, and a bare ``.db3``."""
 
 
@@ -229,7 +231,7 @@ def test_fuzz(case: tuple[tuple[str, str], str, list[tuple[float, int]], str],
         outputs.mkdir()
         out = run(argv(command, path, outputs), timeout=30.0, max_mb=1000.0)
         allowed = (0, 2, 66) if command == "importer" else (0, 2)
-        _check(command, out, outputs, before, path, allowed)
+        _check(command, out, outputs, before, path, allowed=allowed)
         assert out.seconds < FUZZ_SECONDS, f"{command} {container} {kind}: {out.seconds:.1f} s"
         assert out.peak_mb < FUZZ_MB, f"{command} {container} {kind}: {out.peak_mb:.0f} MB"
     finally:
