@@ -18,6 +18,7 @@ segments.
 
 from __future__ import annotations
 
+import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,6 +66,10 @@ def _str(path: Path, key: str, value: Any) -> str:
     return value
 
 
+MAX_TEXT = 16 << 20
+"""Largest mapping file or ``metadata.yaml`` read (16 MiB; real ones are a few KB)."""
+
+
 def load_mapping(toml_path: str | Path) -> ReadOptions:
     """A :class:`ReadOptions` from a TOML mapping file (see the module docstring).
 
@@ -74,6 +79,13 @@ def load_mapping(toml_path: str | Path) -> ReadOptions:
         Missing or unreadable file, invalid TOML, unknown keys or values.
     """
     path = Path(toml_path)
+    if os.path.lexists(path) and not path.is_file():
+        from readers.sources.files import check_openable
+
+        check_openable(path)  # a FIFO would block, a directory or a link loop: one line
+        raise ReaderError(path, "mapping file is not a regular file")
+    if path.is_file() and path.stat().st_size > MAX_TEXT:
+        raise ReaderError(path, f"mapping file is over {MAX_TEXT >> 20} MiB: not a mapping")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as err:

@@ -3,7 +3,8 @@
 The file is streamed once, front to back, in blocks. Chunks are decompressed (zstd, lz4 or
 none) through :func:`readers.sources.inflate.inflate`, bounded by the size their header
 declares (itself refused when implausible), and their CRC checked; opcode 0x00 (outside the
-spec's ranges: what a zeroed region reads as) ends the walk at once; inside a chunk the
+spec's ranges: what a zeroed region reads as) and an empty record of a spec opcode end the
+walk at once; inside a chunk the
 Python loop only notes where each message record starts, and channel ids, log times and
 payload offsets are then gathered with numpy and handed per channel to the sinks. The data
 section CRC (DataEnd) and the summary CRC (Footer) are checked when the writer stored them,
@@ -48,6 +49,15 @@ OP_DATA_END = 0x0F
 
 _DT_U16 = np.dtype("<u2")
 _DT_U64 = np.dtype("<u8")
+
+
+def _bad_record(op: int) -> str:
+    """Why a record header cannot be real: opcode 0x00 is outside the spec's ranges, and
+    every record the spec defines (0x01-0x7F) has a non-empty body. Refusing these at once
+    keeps a corrupt region from being walked 9 bytes at a time."""
+    if op == 0:
+        return "invalid record opcode 0x00"
+    return f"empty record of opcode 0x{op:02x}"
 
 
 def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
@@ -191,8 +201,8 @@ class _Walker:
                 self.schema(buf, pos + 9, min(end, pos + 9 + ln))
             elif op == OP_CHANNEL:
                 self.channel(buf, pos + 9, min(end, pos + 9 + ln))
-            elif op == 0:
-                raise self.fail(f"chunk records: invalid opcode 0x00 at chunk offset {pos} "
+            elif op == 0 or (ln == 0 and op < 0x80):
+                raise self.fail(f"chunk records: {_bad_record(op)} at chunk offset {pos} "
                                 "(a zeroed or corrupt region)")
             pos += 9 + ln
         if pos != end:
@@ -320,9 +330,9 @@ def scan_mcap(
                                     "without a footer)")
         start = blocks.offset()
         op, ln = _REC.unpack_from(blocks.buf, blocks.pos)
-        if op == 0:
-            raise ReaderError(path, f"corrupt MCAP file: invalid record opcode 0x00 at offset "
-                                    f"{start} (a zeroed or corrupt region)")
+        if op == 0 or (ln == 0 and op < 0x80):
+            raise ReaderError(path, f"corrupt MCAP file: {_bad_record(op)} at offset {start} "
+                                    "(a zeroed or corrupt region)")
         if start + 9 + ln > size:
             raise ReaderError(
                 path,

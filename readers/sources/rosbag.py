@@ -43,6 +43,19 @@ from readers.sources.inflate import InflateError, inflate, inflate_file
 from readers.sources.mcap import McapSource
 
 BATCH = 32768
+_MAX_METADATA = 16 << 20
+
+
+def _text(path: Path, info: dict[str, Any], key: str) -> str:
+    """A scalar of ``metadata.yaml`` as text; anything else (a list, a mapping, an alias
+    to a huge nested structure) is refused rather than turned into text."""
+    value = info.get(key)
+    if value is None:
+        return ""
+    if not isinstance(value, str | int | float | bool):
+        raise ReaderError(path, f"metadata.yaml: {key} is not a scalar "
+                          f"({type(value).__name__})")
+    return str(value)
 
 
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
@@ -444,8 +457,9 @@ class Ros2Db3Source:
         compressed = False
         if (self.path.parent / "metadata.yaml").is_file():
             info = _metadata(self.path.parent)
-            mode = str(info.get("compression_mode") or "").lower()
-            compressed = mode == "message" and info.get("compression_format") == "zstd"
+            mode = _text(self.path, info, "compression_mode").lower()
+            compressed = mode == "message" and _text(self.path, info,
+                                                     "compression_format") == "zstd"
         scan_db3(self.path, self.path, select, counter, message_compression=compressed,
                  progress=progress)
         return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
@@ -455,6 +469,9 @@ def _metadata(path: Path) -> dict[str, Any]:
     meta = path / "metadata.yaml"
     if not meta.is_file():
         raise ReaderError(path, "ROS 2 bag directory without metadata.yaml")
+    if meta.stat().st_size > _MAX_METADATA:
+        raise ReaderError(path, f"metadata.yaml is over {_MAX_METADATA >> 20} MiB: not a "
+                          "rosbag2 metadata file")
     try:
         doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
     except (YAMLError, UnicodeDecodeError) as err:
@@ -510,20 +527,22 @@ class Ros2BagSource:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.info = _metadata(path)
-        storage = self.info.get("storage_identifier")
+        storage = _text(path, self.info, "storage_identifier")
         if storage not in ("sqlite3", "mcap"):
             raise ReaderError(path, f"unsupported rosbag2 storage {storage!r}")
         self.storage = str(storage)
         files = self.info.get("relative_file_paths")
         if not isinstance(files, list) or not files:
             raise ReaderError(path, "metadata.yaml lists no relative_file_paths")
+        if not all(isinstance(f, str) for f in files):
+            raise ReaderError(path, "metadata.yaml: relative_file_paths holds non-strings")
         self.files = [path / Path(str(f)).name for f in files]
         missing = [f.name for f in self.files if not f.is_file()]
         if missing:
             raise ReaderError(path, f"bag files listed in metadata.yaml are missing: {missing}")
-        mode = str(self.info.get("compression_mode") or "").lower()
+        mode = _text(path, self.info, "compression_mode").lower()
         self.compression_mode = "" if mode in ("", "none") else mode
-        self.compression_format = str(self.info.get("compression_format") or "")
+        self.compression_format = _text(path, self.info, "compression_format")
         if self.compression_mode not in ("", "file", "message"):
             raise ReaderError(path, f"unsupported compression mode {mode!r}")
         if self.compression_mode and self.compression_format != "zstd":

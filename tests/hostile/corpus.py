@@ -134,19 +134,46 @@ def mcap_bomb(d: Path, codec: str, size: int, *, declared: int | None = None) ->
     return p
 
 
-def mcap_zeros(d: Path, size: int = 200_000_000) -> Path:
-    """Header, ``size`` zero bytes, DataEnd, footer, magic."""
-    p = d / "zeros.mcap"
+def mcap_zeros(d: Path, size: int = 200_000_000, *, fill: bytes = b"\0") -> Path:
+    """Header, ``size`` bytes of ``fill`` repeated (zeros; or e.g. empty records of a
+    reserved opcode), DataEnd, footer, magic."""
+    p = d / f"fill-{fill[0]:02x}.mcap"
+    block = _ZEROS if fill == b"\0" else fill * (len(_ZEROS) // len(fill))
     with p.open("wb") as f:
         f.write(MCAP_MAGIC + _mcap_record(0x01, _mcap_str("ros2") + _mcap_str("hostile")))
+        left = size - size % len(fill)
+        while left > 0:
+            n = min(left, len(block))
+            f.write(memoryview(block)[:n])
+            left -= n
+        f.write(_mcap_record(0x0F, struct.pack("<I", 0))
+                + _mcap_record(0x02, struct.pack("<QQI", 0, 0, 0)) + MCAP_MAGIC)
+    return p
+
+
+def bag_zeros(d: Path, size: int = 200_000_000) -> Path:
+    """A ROS 1 bag header followed by ``size`` zero bytes."""
+    p = d / "zeros.bag"
+    with p.open("wb") as f:
+        f.write(BAG_MAGIC + _bag_header())
         left = size
         while left > 0:
             n = min(left, len(_ZEROS))
             f.write(memoryview(_ZEROS)[:n])
             left -= n
-        f.write(_mcap_record(0x0F, struct.pack("<I", 0))
-                + _mcap_record(0x02, struct.pack("<QQI", 0, 0, 0)) + MCAP_MAGIC)
     return p
+
+
+def yaml_laughs(d: Path) -> Path:
+    """A ROS 2 bag whose metadata.yaml nests aliases ten deep (a billion laughs)."""
+    bag = write_recording(d / "laughs", segments(), layout="ros2bag-sqlite3")
+    meta = bag / "metadata.yaml"
+    lines = ["a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 10)]
+    text = meta.read_text()
+    text = text.replace("compression_mode: ''", "compression_mode: *a9")
+    meta.write_text("\n".join(lines) + "\n" + text)
+    return bag
 
 
 def ros2_message_bomb(d: Path, size: int, *, content_size: bool = True) -> Path:
@@ -357,6 +384,10 @@ ROWS: tuple[Row, ...] = (
         lambda d: mcap_bomb(d, "zstd", 3 * GiB, declared=1 << 20), "error", 66),
     Row("mcap lz4 chunk -> 2.5 GiB", lambda d: mcap_bomb(d, "lz4", 5 * GiB // 2), "error", 66),
     Row("mcap 200 MB of zeros", mcap_zeros, "error", 66),
+    Row("mcap 200 MB of empty 0x10 records",
+        lambda d: mcap_zeros(d, fill=b"\x10" + bytes(8)), "error", 66),
+    Row("ros1 bag header + 200 MB of zeros", bag_zeros, "error", 2),
+    Row("ros2 metadata.yaml billion laughs", yaml_laughs, "error", 2),
     Row("fifo .mcap", lambda d: fifo(d, ".mcap"), "error", 66),
     Row("fifo .bag", lambda d: fifo(d, ".bag"), "error", 66),
     Row("socket .mcap", unix_socket, "error", 66),

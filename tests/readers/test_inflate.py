@@ -69,12 +69,12 @@ BOMBS = {
 @pytest.mark.parametrize("declared", [None, 3 * GiB, 1 << 20])
 def test_bombs_are_refused_fast_and_small(name: str, declared: int | None) -> None:
     bomb = BOMBS[name]()
-    codec = name.split("-")[0]
+    codec = name.split("-", maxsplit=1)[0]
     if codec != "zstd" and declared is None:
         declared = 1 << 22  # ROS 1 and MCAP chunks always declare their size
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
-    with pytest.raises(InflateError, match="bomb|declares"):
+    with pytest.raises(InflateError, match=r"bomb|declares"):
         inflate(codec, bomb, declared=declared, what="chunk")
     assert time.perf_counter() - t0 < 1.0
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
@@ -102,7 +102,7 @@ def zstd_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_read_options_carry_the_limits(zstd_mcap: Path) -> None:
     assert open_recording(zstd_mcap).segments
-    with pytest.raises(ReaderError, match="64.0 KiB cap"):
+    with pytest.raises(ReaderError, match=r"64\.0 KiB cap"):
         open_recording(zstd_mcap, ReadOptions(max_inflate_bytes=1 << 16))
 
 
