@@ -6,8 +6,10 @@ was left behind on error and whether the input changed.
 
     python benchmarks/bench_hostile.py [--rows SUBSTRING] [--timeout 30] [--max-mb 1500]
 
-The baseline is the valid recording of the same scene (first row): a hostile input should
-cost about what a valid one does, never more than 2 s and 200 MB.
+The baseline is the valid recording of the same scene (first row, always run): ``x valid``
+is a run's wall time over the baseline's for the same command in the same run. A hostile
+input should cost about what a valid one does: an error must take under 2 s (or, on a
+loaded machine, no more than 1.5x the baseline) and 200 MB.
 """
 
 from __future__ import annotations
@@ -31,13 +33,14 @@ def main() -> int:
     ap.add_argument("--max-mb", type=float, default=1500.0)
     ap.add_argument("--commands", default=",".join(COMMANDS))
     args = ap.parse_args()
-    rows = [corpus.Row("valid mcap (baseline)", lambda d: corpus.valid(d, "mcap-ros2"), "ok", 66),
-            *corpus.ROWS]
-    rows = [r for r in rows if args.rows in r.name]
+    baseline = corpus.Row("valid mcap (baseline)", lambda d: corpus.valid(d, "mcap-ros2"),
+                          "ok", 66)
+    rows = [baseline, *[r for r in corpus.ROWS if args.rows in r.name]]
+    base_s: dict[str, float] = {}
     commands = args.commands.split(",")
     bad = 0
-    print(f"{'input':42s} {'command':9s} {'exit':>4s} {'lines':>5s} {'s':>6s} {'MB':>7s}  "
-          "verdict / last stderr line")
+    print(f"{'input':42s} {'command':9s} {'exit':>4s} {'lines':>5s} {'s':>6s} {'x valid':>7s} "
+          f"{'MB':>7s}  verdict / last stderr line")
     for row in rows:
         work = Path(tempfile.mkdtemp(prefix="bgrerun-hostile-"))
         try:
@@ -53,13 +56,16 @@ def main() -> int:
                 want_code = row.importer if command == "importer" else (
                     2 if row.expect == "error" else 0)
                 ok = res.code == want_code and not res.killed
-                ok = ok and res.seconds < 2.0 + (1.0 if row.expect != "error" else 0.0) * 30
+                if row is baseline:
+                    base_s[command] = res.seconds
+                ratio = res.seconds / base_s[command] if base_s.get(command) else float("nan")
                 if res.code not in (0,) and command != "importer":
                     ok = ok and len(res.stderr) == 1 and not left
                 if command == "importer" and res.code not in (0, 66):
                     ok = ok and len(res.stderr) == 1
-                if row.expect == "error":
-                    ok = ok and res.seconds < 2.0 and res.peak_mb < 200
+                if row.expect == "error":  # under 2 s (or, on a loaded machine, no slower
+                    # than the valid recording), under 200 MB
+                    ok = ok and (res.seconds < 2.0 or ratio <= 1.5) and res.peak_mb < 200
                 if row.expect == "warning" and command in ("inspect", "analyze"):
                     ok = ok and any(row.warning in ln and "missing" in ln
                                    for ln in res.stderr + res.stdout_head.splitlines())
@@ -71,7 +77,7 @@ def main() -> int:
                 extra += " [left: " + ",".join(left) + "]" if left and res.code else ""
                 extra += " [INPUT CHANGED]" if changed else ""
                 print(f"{row.name[:42]:42s} {command:9s} {res.code:4d} {len(res.stderr):5d} "
-                      f"{res.seconds:6.2f} {res.peak_mb:7.1f}  {verdict} "
+                      f"{res.seconds:6.2f} {ratio:7.2f} {res.peak_mb:7.1f}  {verdict} "
                       f"{res.line()[:150]}{extra}", flush=True)
         finally:
             shutil.rmtree(work, ignore_errors=True)

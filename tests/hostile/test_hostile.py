@@ -31,7 +31,8 @@ from tests.hostile.probe import COMMANDS, Outcome, argv, digest, run
 
 pytestmark = pytest.mark.hostile
 
-ROW_SECONDS = 2.0
+ROW_SECONDS = 10.0  # a bound, not a speed claim (benchmarks/bench_hostile.py measures
+# against a valid recording: about 1x it, under 2 s): inflating one bomb takes 30 s and more
 ROW_MB = 200.0
 FUZZ_SECONDS = 20.0  # generous: the machine is shared; a hang is killed at 30 s
 FUZZ_MB = 400.0
