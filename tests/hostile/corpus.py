@@ -190,13 +190,17 @@ def ros2_message_bomb(d: Path, size: int, *, content_size: bool = True) -> Path:
     return bag
 
 
-def ros2_file_compressed(d: Path, *, damage: str) -> Path:
-    """A ROS 2 sqlite3 bag with ``compression_mode: file``, damaged: ``truncate`` cuts the
-    zstd file in half; ``inner`` zeroes the middle of the database before compressing."""
-    bag = write_recording(d / f"filecomp-{damage}", segments(), layout="ros2bag-sqlite3")
-    db = next(bag.glob("*.db3"))
+def ros2_file_compressed(d: Path, *, damage: str, storage: str = "sqlite3") -> Path:
+    """A ROS 2 bag (``storage`` sqlite3 or mcap) with ``compression_mode: file``, damaged:
+    ``truncate`` cuts the zstd file in half; ``inner`` damages the storage file before
+    compressing it (zeroes in the sqlite header and middle; the MCAP cut in half)."""
+    bag = write_recording(d / f"filecomp-{damage}-{storage}", segments(),
+                          layout=f"ros2bag-{storage}")
+    db = next(bag.glob("*.db3" if storage == "sqlite3" else "*.mcap"))
     raw = bytearray(db.read_bytes())
-    if damage == "inner":
+    if damage == "inner" and storage == "mcap":
+        raw = raw[: len(raw) // 2]
+    elif damage == "inner":
         mid = len(raw) // 2
         raw[mid - 2048 : mid + 2048] = bytes(4096)
         raw[0:100] = raw[0:16] + bytes(84)
@@ -370,6 +374,7 @@ class Row:
     expect: str  # "error", "ok" or "warning"
     importer: int  # the importer's exit status
     warning: str = ""  # a word the warning must hold
+    says: str = ""  # text the error line must hold
 
 
 ROWS: tuple[Row, ...] = (
@@ -402,6 +407,9 @@ ROWS: tuple[Row, ...] = (
         lambda d: ros2_file_compressed(d, damage="truncate"), "error", 2),
     Row("ros2 file compression, damaged inside",
         lambda d: ros2_file_compressed(d, damage="inner"), "error", 2),
+    Row("ros2 mcap file compression, damaged inside",
+        lambda d: ros2_file_compressed(d, damage="inner", storage="mcap"), "error", 2,
+        says=".mcap.zstd (inflated from zstd): truncated"),
     Row("mcap chunk removed", mcap_chunk_removed, "warning", 66, "chunk"),
     Row("ros1 bag chunk removed", bag_chunk_removed, "warning", 0, "chunk"),
 )

@@ -82,6 +82,7 @@ def test_row(row: corpus.Row, rows_dir: Path) -> None:
             assert out.peak_mb < ROW_MB, f"{command}: {out.peak_mb:.0f} MB"
             if command != "importer" or out.code == 2:
                 assert os.fsdecode(path) in out.line() or path.name in out.line(), out.line()
+                assert row.says in out.line()
         if row.expect == "warning" and command in ("inspect", "analyze"):
             text = out.stderr + out.stdout_head.splitlines()
             assert any(row.warning in ln and "missing" in ln for ln in text), text[-5:]
