@@ -49,6 +49,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import re
 import secrets
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -224,8 +225,32 @@ def read_index(path: str | Path) -> dict[str, IndexRow]:
     return rows
 
 
+_ESCAPED = re.compile(r"\\x([89a-f][0-9a-f])")
+
+
+def to_text(value: str) -> str:
+    """``value`` as valid UTF-8 text: the bytes of a file name that are not UTF-8 (held by
+    Python as surrogates) become ``\\xNN``, which :func:`from_text` turns back."""
+    return value.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+def from_text(value: str) -> str:
+    """The inverse of :func:`to_text` (``\\x80``-``\\xff`` back to surrogates)."""
+    if "\\x" not in value:
+        return value
+    return _ESCAPED.sub(lambda m: chr(0xDC00 + int(m.group(1), 16)), value)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, str):
+        return to_text(value)
+    if isinstance(value, tuple | list):
+        return [_clean(v) for v in value]
+    return value
+
+
 def _to_dict(row: IndexRow) -> dict[str, Any]:
-    return {f: getattr(row, f) for f in _COLUMN_ORDER}
+    return {f: _clean(getattr(row, f)) for f in _COLUMN_ORDER}
 
 
 def _from_dict(record: Mapping[str, Any]) -> IndexRow:
@@ -235,6 +260,8 @@ def _from_dict(record: Mapping[str, Any]) -> IndexRow:
             continue  # a column added by a later version
         if isinstance(value, list):
             kwargs[key] = tuple(value)
+        elif key in ("path", "name") and isinstance(value, str):
+            kwargs[key] = from_text(value)
         else:
             kwargs[key] = value
     if kwargs.get("warnings") is None:

@@ -238,3 +238,32 @@ def test_fuzz(case: tuple[tuple[str, str], str, list[tuple[float, int]], str],
         assert out.peak_mb < FUZZ_MB, f"{command} {container} {kind}: {out.peak_mb:.0f} MB"
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def test_batch_takes_odd_names_and_special_files(tmp_path: Path) -> None:
+    """``batch`` over a non-UTF-8 name, a FIFO and a link loop: no traceback, the odd name
+    analysed (and skipped when run again), the others failed rows saying why."""
+    import sys
+
+    from bgrerun.batch_index import read_index
+
+    src = tmp_path / "in"
+    src.mkdir()
+    odd = corpus.odd_name(src)
+    fifo = corpus.fifo(src, ".mcap")
+    loop = corpus.self_link(src)
+    before = {p: digest(p) for p in (odd, fifo, loop)}
+    cmd = [sys.executable, "-m", "bgrerun.cli", "batch", os.fsdecode(odd), os.fsdecode(fifo),
+           os.fsdecode(loop), "--out", str(tmp_path / "out"), "--jobs", "1"]
+    first = run(cmd, timeout=60.0)
+    assert first.code in (0, 1), first.stderr[-5:]
+    assert not any("Traceback" in ln for ln in first.stderr), first.stderr[-8:]
+    rows = read_index(tmp_path / "out" / "index.parquet")
+    assert rows[os.path.abspath(odd)].error is None
+    assert "FIFO" in str(rows[os.path.abspath(fifo)].error)
+    assert "link loop" in str(rows[os.path.abspath(loop)].error)
+    again = run(cmd, timeout=60.0)
+    assert not any("Traceback" in ln for ln in again.stderr), again.stderr[-8:]
+    assert any("skipped (already in the index): 1" in ln  # the odd name; the others retry
+               for ln in again.stdout_head.splitlines()), again.stdout_head[-500:]
+    assert {p: digest(p) for p in (odd, fifo, loop)} == before
