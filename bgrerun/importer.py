@@ -162,7 +162,42 @@ def run(
             return INCOMPATIBLE  # another call of this importer shows this bag
         path = str(root)
     # the heavy imports only once the file is ours: 66 comes back at once for the rest
-    with contextlib.redirect_stdout(sys.stderr):  # stray prints must not corrupt the stream
+    try:
+        stream_fd = os.dup(1)  # the RRD stream; descriptor 1 itself points at stderr below
+    except OSError:
+        return INCOMPATIBLE
+    try:
+        return _run(path, stream_fd, application_id=application_id, recording_id=recording_id,
+                    opened_application_id=opened_application_id,
+                    opened_recording_id=opened_recording_id,
+                    entity_path_prefix=entity_path_prefix, extra_times=extra_times)
+    finally:
+        os.close(stream_fd)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _run(
+    path: str,
+    stream_fd: int,
+    *,
+    application_id: str | None,
+    recording_id: str | None,
+    opened_application_id: str | None,
+    opened_recording_id: str | None,
+    entity_path_prefix: str | None,
+    extra_times: Sequence[tuple[str, Any, int]],
+) -> int:
+    from bgrerun.fdguard import stdout_to_stderr
+
+    # Everything below runs with descriptor 1 pointing at stderr: no print, no LAPACK or
+    # other C-level text can reach the stream; the RRD bytes go to ``stream_fd`` only.
+    with stdout_to_stderr():
         from bgrerun.errors import BgrerunError
         from readers.errors import ReaderError
 
@@ -185,11 +220,22 @@ def run(
         app = application_id or opened_application_id or PREFIX
         rid = recording_id or opened_recording_id or str(uuid.uuid4())
         rec = rr.RecordingStream(app, recording_id=rid)
-        rec.stdout(default_blueprint=report_blueprint(analysis, prefix=prefix))
+        # encoded in memory and written to the real stdout in one piece at the end (the
+        # SDK's partial reads of a binary stream do not concatenate into one valid RRD);
+        # the report is drawn from at most 5,000 frames, so it stays small
+        stream = rec.binary_stream()  # type: ignore[misc]
+        rec.send_blueprint(report_blueprint(analysis, prefix=prefix), make_active=False,
+                           make_default=True)
         log_report(analysis, rec, prefix=prefix, extra_times=extra_times,
                    recording_name=False)
         rec.flush()
+        data = stream.read(flush=True) or b""
         rec.disconnect()
+        try:
+            _write_all(stream_fd, data)
+        except OSError as err:
+            _say(f"{path}: the viewer closed the stream ({err.strerror or err})")
+            return 1
         _say(f"{path}: {analysis.summary_lines()[0]}")
     return 0
 

@@ -50,3 +50,10 @@ def test_importer_stream_holds_only_rrd(tmp_path: Path) -> None:
     assert b"a stray print" not in res.stdout
     assert b"DLASCL" in res.stderr
     assert res.stdout[:4] == b"RRF2"  # the RRD stream's magic
+    out = tmp_path / "stdout.rrd"
+    out.write_bytes(res.stdout)
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(out)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) >= 1  # the report's default blueprint rides along
