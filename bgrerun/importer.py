@@ -20,9 +20,10 @@ Exit status:
   by the CLI (:mod:`readers.sources.inflate`);
 - 0 after the report was written.
 
-Nothing but the RRD stream is written to stdout; logs go to stderr, and while the recording
-is read and scored descriptor 1 itself points at stderr (:mod:`bgrerun.fdguard`), so that
-not even C or Fortran code (LAPACK) can write into the stream. Only regular files and
+Nothing but the RRD stream is written to stdout; logs go to stderr, and for the whole run
+descriptor 1 itself points at stderr (:mod:`bgrerun.fdguard`), so that not even C or
+Fortran code (LAPACK) can write into the stream: the report is encoded in memory and
+written to the saved descriptor at the end. Only regular files and
 directories are looked at: a FIFO, socket or device is 66 at once, never opened.
 """
 
