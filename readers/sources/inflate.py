@@ -10,7 +10,10 @@ A compressed unit is inflated incrementally and never past what it may hold:
   for the file: more than :attr:`InflateLimits.ratio` times the compressed size (with a
   floor of :data:`FLOOR` bytes, so tiny messages are never refused) or more than the
   absolute cap :attr:`InflateLimits.max_bytes`; a unit with no declared size is inflated
-  up to that same bound and refused past it.
+  up to that same bound and refused past it;
+- within one read (:func:`limits`, which :func:`readers.open_recording` enters), the ratio
+  holds for the recording as a whole too (everything inflated so far against everything
+  compressed so far, plus one floor), so that many small units cannot add up.
 
 Memory is therefore at most one unit of the allowed size at a time (plus what the decoders
 keep), never what a unit claims. The defaults (ratio 1000, cap 1 GiB per unit) are far
@@ -64,6 +67,22 @@ _LIMITS: contextvars.ContextVar[InflateLimits] = contextvars.ContextVar(
 )
 
 
+@dataclass(slots=True)
+class _Budget:
+    """What one read has inflated so far: the ratio holds for the recording as a whole
+    too, so that many small units (each within the 1 MiB floor) cannot add up to more
+    than ``ratio`` times what the file holds."""
+
+    compressed: int = 0
+    inflated: int = 0
+    units: int = 0
+
+
+_BUDGET: contextvars.ContextVar[_Budget | None] = contextvars.ContextVar(
+    "bgrerun_inflate_budget", default=None
+)
+
+
 class InflateError(ValueError):
     """A compressed unit is refused; the message says why (no file name)."""
 
@@ -75,11 +94,14 @@ def current() -> InflateLimits:
 
 @contextlib.contextmanager
 def limits(value: InflateLimits) -> Iterator[InflateLimits]:
-    """Use ``value`` for the reads inside the ``with`` block (this thread / task only)."""
+    """Use ``value`` for the reads inside the ``with`` block (this thread / task only),
+    which count as one recording for the whole-recording ratio."""
     token = _LIMITS.set(value)
+    budget = _BUDGET.set(_Budget())
     try:
         yield value
     finally:
+        _BUDGET.reset(budget)
         _LIMITS.reset(token)
 
 
@@ -100,13 +122,33 @@ def _bound(what: str, compressed: int, declared: int | None) -> int:
                f"over the {_fmt(lim.max_bytes)} cap")
         raise InflateError(f"{what} declares {declared} bytes uncompressed from {compressed} "
                            f"compressed ({why}; a decompression bomb or corrupt size)")
+    budget = _BUDGET.get()
+    if budget is not None:
+        room = int(lim.ratio * (budget.compressed + compressed)) + FLOOR - budget.inflated
+        if (declared if declared is not None else 1) > room:
+            raise InflateError(
+                f"{what}: the recording inflates to more than {lim.ratio:g} times its "
+                f"compressed bytes ({budget.inflated} from {budget.compressed} in "
+                f"{budget.units} units before this one): a decompression bomb")
+        allowed = min(allowed, room)
     return allowed
+
+
+def _spent(compressed: int, out: Buffer) -> Buffer:
+    budget = _BUDGET.get()
+    if budget is not None:
+        budget.compressed += compressed
+        budget.inflated += len(out)
+        budget.units += 1
+    return out
 
 
 def _too_big(what: str, compressed: int, allowed: int) -> InflateError:
     lim = current()
+    per_unit = lim.allowed(compressed)
     why = (f"the {_fmt(lim.max_bytes)} cap" if allowed >= lim.max_bytes else
-           f"{lim.ratio:g} times its {compressed} compressed bytes")
+           f"{lim.ratio:g} times its {compressed} compressed bytes" if allowed >= per_unit
+           else f"the recording as a whole past {lim.ratio:g} times its compressed bytes")
     return InflateError(f"{what} inflates past {allowed} bytes ({why}): a decompression bomb "
                         "or corrupt data")
 
@@ -223,9 +265,9 @@ def inflate(codec: str, data: Buffer, *, declared: int | None, what: str) -> Buf
     allowed = _bound(what, len(data), declared)
     try:
         if codec == "zstd":
-            return _zstd(data, declared, allowed, what)
+            return _spent(len(data), _zstd(data, declared, allowed, what))
         if codec in ("lz4", "bz2"):
-            return _streams(codec, data, declared, allowed, what)
+            return _spent(len(data), _streams(codec, data, declared, allowed, what))
     except (zstandard.ZstdError, RuntimeError, OSError, EOFError) as err:
         text = " ".join(str(err).split()) or type(err).__name__
         raise InflateError(f"{what}: corrupt {codec} data ({text})") from err

@@ -330,6 +330,35 @@ def _connect(path: Path) -> apsw.Connection:
     return apsw.Connection(uri, flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
 
 
+_PIECE_BYTES = 32 << 20
+"""Inflated bytes handed to the sinks at a time (per-message compression): each blob is
+bounded on its own, and a batch is cut once its blobs add up to this, so that many small
+blobs that each inflate to the 1 MiB floor cannot add up to gigabytes."""
+
+
+def _pieces(
+    report: Path, batch: list[tuple[Any, ...]], first: int, compressed: bool
+) -> Iterator[tuple[tuple[Any, ...], tuple[Any, ...], tuple[Buffer, ...]]]:
+    """``(topic ids, stamps, blobs)`` of a batch of rows, blobs inflated when
+    ``compressed``, in pieces of at most about :data:`_PIECE_BYTES` inflated bytes."""
+    tids, stamps, blobs = zip(*batch, strict=True)
+    if not compressed:
+        yield tids, stamps, blobs
+        return
+    start = 0
+    size = 0
+    out: list[Buffer] = []
+    for i, (blob, stamp) in enumerate(zip(blobs, stamps, strict=True)):
+        raw = _inflate_blob(report, blob, first + i, stamp)
+        out.append(raw)
+        size += len(raw)
+        if size >= _PIECE_BYTES:
+            yield tids[start : i + 1], stamps[start : i + 1], tuple(out)
+            start, size, out = i + 1, 0, []
+    if out:
+        yield tids[start:], stamps[start:], tuple(out)
+
+
 def _inflate_blob(report: Path, blob: Buffer, index: int, stamp: int) -> Buffer:
     """One per-message zstd blob, bounded (:mod:`readers.sources.inflate`)."""
     try:
@@ -402,32 +431,28 @@ def scan_db3(
                 batch = list(itertools.islice(q, BATCH))
                 if not batch:
                     break
-                tids, stamps, blobs = zip(*batch, strict=True)
-                if message_compression:
-                    blobs = tuple(_inflate_blob(report, b, i, stamp)
-                                  for i, (b, stamp) in enumerate(zip(blobs, stamps,
-                                                                     strict=True), done))
-                n = len(blobs)
-                lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
-                offsets = np.zeros(n, dtype=np.int64)
-                np.cumsum(lengths[:-1], out=offsets[1:])
-                buf = b"".join(blobs)
-                tid = np.fromiter(tids, dtype=np.int64, count=n)
-                ts = np.fromiter(stamps, dtype=np.int64, count=n)
-                ids = np.unique(tid).tolist()
-                for t in ids:
-                    if t not in selected:
-                        raise ReaderError(report, f"message of unknown topic id {t}")
-                    if len(ids) == 1:
-                        counts[t] += n
-                        selected[t].feed(buf, offsets, lengths, ts)
-                    else:
-                        m = tid == t
-                        counts[t] += int(m.sum())
-                        selected[t].feed(buf, offsets[m], lengths[m], ts[m])
-                done += n
-                if progress is not None:
-                    progress(done, max(done, total))
+                for tids, stamps, blobs in _pieces(report, batch, done, message_compression):
+                    n = len(blobs)
+                    lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+                    offsets = np.zeros(n, dtype=np.int64)
+                    np.cumsum(lengths[:-1], out=offsets[1:])
+                    buf = b"".join(blobs)
+                    tid = np.fromiter(tids, dtype=np.int64, count=n)
+                    ts = np.fromiter(stamps, dtype=np.int64, count=n)
+                    ids = np.unique(tid).tolist()
+                    for t in ids:
+                        if t not in selected:
+                            raise ReaderError(report, f"message of unknown topic id {t}")
+                        if len(ids) == 1:
+                            counts[t] += n
+                            selected[t].feed(buf, offsets, lengths, ts)
+                        else:
+                            m = tid == t
+                            counts[t] += int(m.sum())
+                            selected[t].feed(buf, offsets[m], lengths[m], ts[m])
+                    done += n
+                    if progress is not None:
+                        progress(done, max(done, total))
         others = [t for t in descs if t not in selected]
         if others:
             # counts of the other topics: one GROUP BY scan that does not read the blobs

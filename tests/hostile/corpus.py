@@ -190,6 +190,20 @@ def ros2_message_bomb(d: Path, size: int, *, content_size: bool = True) -> Path:
     return bag
 
 
+def ros2_many_small(d: Path, size: int = 1 << 20) -> Path:
+    """A per-message zstd ROS 2 bag whose every message (921) inflates to ``size`` zero
+    bytes, each within the 1 MiB per-unit floor: about 1 GB from a small file."""
+    bag = write_recording(d / "many-small", segments(), layout="ros2bag-sqlite3",
+                          compression="zstd")
+    db = next(bag.glob("*.db3"))
+    con = sqlite3.connect(db)
+    con.execute("UPDATE messages SET data = ?", (zstd_zeros(size),))
+    con.commit()
+    con.execute("VACUUM")
+    con.close()
+    return bag
+
+
 def ros2_file_compressed(d: Path, *, damage: str, storage: str = "sqlite3") -> Path:
     """A ROS 2 bag (``storage`` sqlite3 or mcap) with ``compression_mode: file``, damaged:
     ``truncate`` cuts the zstd file in half; ``inner`` damages the storage file before
@@ -384,6 +398,7 @@ ROWS: tuple[Row, ...] = (
         lambda d: ros2_message_bomb(d, 3 * GiB), "error", 2),
     Row("ros2 per-message zstd, no size -> 3 GiB",
         lambda d: ros2_message_bomb(d, 3 * GiB, content_size=False), "error", 2),
+    Row("ros2 921 messages of 1 MiB zeros each", ros2_many_small, "error", 2),
     Row("mcap zstd chunk -> 3 GiB", lambda d: mcap_bomb(d, "zstd", 3 * GiB), "error", 66),
     Row("mcap zstd chunk -> 3 GiB, says 1 MB",
         lambda d: mcap_bomb(d, "zstd", 3 * GiB, declared=1 << 20), "error", 66),
