@@ -46,6 +46,9 @@ OP_CHANNEL = 0x04
 OP_MESSAGE = 0x05
 OP_CHUNK = 0x06
 OP_DATA_END = 0x0F
+_NEEDED = frozenset({OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK,
+                     OP_DATA_END})
+"""Top-level records the scan reads; any other record larger than a block is skipped."""
 
 _DT_U16 = np.dtype("<u2")
 _DT_U64 = np.dtype("<u8")
@@ -283,6 +286,30 @@ class _Blocks:
         self.crc_from = 0
         return len(self.buf) >= need
 
+    def skip(self, n: int) -> None:
+        """Consume ``n`` bytes from ``pos`` (they exist: the caller checked the file size),
+        CRC included, reading past the buffer in blocks that are not kept."""
+        self.crc = zlib.crc32(memoryview(self.buf)[self.crc_from : self.pos], self.crc)
+        have = len(self.buf) - self.pos
+        if n <= have:
+            self.crc = zlib.crc32(memoryview(self.buf)[self.pos : self.pos + n], self.crc)
+            self.pos += n
+            self.crc_from = self.pos
+            return
+        self.crc = zlib.crc32(memoryview(self.buf)[self.pos :], self.crc)
+        left = n - have
+        self.base += len(self.buf)
+        while left > 0:
+            block = self.f.read(min(left, _BLOCK))
+            if not block:
+                raise ReaderError(self.path, "truncated MCAP file (inside a record)")
+            self.crc = zlib.crc32(block, self.crc)
+            left -= len(block)
+            self.base += len(block)
+        self.buf = b""
+        self.pos = 0
+        self.crc_from = 0
+
     def crc_upto(self, pos: int) -> int:
         return zlib.crc32(memoryview(self.buf)[self.crc_from : pos], self.crc)
 
@@ -339,6 +366,12 @@ def scan_mcap(
                 f"truncated or corrupt MCAP file: record at offset {start} (opcode 0x{op:02x}) "
                 f"claims {ln} bytes, past the end of the file ({size} bytes)",
             )
+        if ln > _BLOCK and op not in _NEEDED:
+            # an attachment, metadata or index record we do not read: CRC it in blocks
+            # and skip it, never holding it (a video attachment can be gigabytes)
+            flush()
+            blocks.skip(9 + ln)
+            continue
         if not blocks.ensure(9 + ln, flush):
             raise ReaderError(path, f"truncated MCAP file (record at offset {start})")
         p = blocks.pos + 9

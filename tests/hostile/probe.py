@@ -1,7 +1,8 @@
 """Run a command on an input in a subprocess, as a user would, and record what it costs:
-exit status, stderr lines, stdout bytes, wall time and peak resident memory (``VmHWM``,
-polled every 10 ms), with a watchdog that kills it past a time or memory limit. Also digests an
-input (file or bag directory) to check that it is left unchanged.
+exit status, stderr lines, stdout bytes, wall time and peak resident memory (the command's
+own ``ru_maxrss``, through a small launcher, and ``/proc`` polled every 10 ms), with a
+watchdog that kills it past a time or memory limit. Also digests an input (file or bag
+directory) to check that it is left unchanged.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Sequence
@@ -51,11 +53,30 @@ def argv(command: str, path: Path, out: Path) -> list[str]:
     raise ValueError(command)
 
 
+_LAUNCHER = """
+import os, sys
+pid = os.fork()
+if pid == 0:
+    try:
+        os.execvp(sys.argv[2], sys.argv[2:])
+    finally:
+        os._exit(127)
+_, status, usage = os.wait4(pid, 0)
+with open(sys.argv[1], "w") as f:
+    f.write(f"{usage.ru_maxrss} {status}")
+sys.exit(0)
+"""
+"""Runs the command as its own child and reports that child's ``ru_maxrss`` and raw wait
+status. A child's ``ru_maxrss`` starts at its parent's size at fork (kept across
+``exec``), so the command is forked from this small interpreter, never from the (large)
+test process; polling ``/proc`` alone misses a peak in the last milliseconds before exit."""
+
+
 def _mem_mb(pid: int) -> tuple[float, float]:
     """``(resident, peak resident)`` in MB from ``/proc``; zeros once the process is gone.
 
-    The peak is polled rather than taken from ``wait4``: a child's ``ru_maxrss`` starts at
-    the parent's size at fork, which would charge it with this process' own memory.
+    Polled for the watchdog (and as a floor of the peak: the launcher's report is lost
+    when the watchdog kills it).
     """
     rss = hwm = 0.0
     try:
@@ -73,8 +94,12 @@ def _mem_mb(pid: int) -> tuple[float, float]:
 def run(cmd: Sequence[str], *, timeout: float = 30.0, max_mb: float = 1500.0) -> Outcome:
     """Run ``cmd``; kill it after ``timeout`` seconds or above ``max_mb`` MB resident."""
     env = dict(os.environ, RERUN_ANALYTICS="0", PYTHONUNBUFFERED="1")
+    fd, report_name = tempfile.mkstemp(prefix="bgrerun-probe-")
+    os.close(fd)
+    report = Path(report_name)
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-I", "-S", "-c", _LAUNCHER, report_name, *cmd],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env=env, start_new_session=True)
     killed: list[str] = []
     peak = [0.0]
@@ -119,6 +144,12 @@ def run(cmd: Sequence[str], *, timeout: float = 30.0, max_mb: float = 1500.0) ->
         if pipe is not None:
             pipe.close()
     proc.returncode = os.waitstatus_to_exitcode(status)
+    text_report = report.read_text() if report.exists() else ""
+    report.unlink(missing_ok=True)
+    if text_report:  # the command's own peak and exit status, from its launcher
+        maxrss, child_status = (int(x) for x in text_report.split())
+        peak[0] = max(peak[0], maxrss / 1024.0)
+        proc.returncode = os.waitstatus_to_exitcode(child_status)
     text = b"".join(err).decode("utf-8", "backslashreplace")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     return Outcome(code=proc.returncode, stderr=lines, stdout_bytes=out_n[0], seconds=seconds,

@@ -21,6 +21,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -267,3 +268,30 @@ def test_batch_takes_odd_names_and_special_files(tmp_path: Path) -> None:
     assert any("skipped (already in the index): 1" in ln  # the odd name; the others retry
                for ln in again.stdout_head.splitlines()), again.stdout_head[-500:]
     assert {p: digest(p) for p in (odd, fifo, loop)} == before
+
+
+def test_big_attachment_is_skipped_not_held(tmp_path: Path) -> None:
+    """An MCAP attachment (a video, say) is CRC-checked in blocks and skipped: reading the
+    file costs no memory for it; a byte flipped inside it is still a CRC error."""
+    import sys
+
+    from mcap.writer import Writer
+
+    path = tmp_path / "attached.mcap"
+    blob = np.random.default_rng(0).integers(0, 256, size=96 << 20, dtype=np.uint8).tobytes()
+    with path.open("wb") as f:
+        w = Writer(f, enable_data_crcs=True)
+        w.start(profile="ros2", library="test")
+        w.add_attachment(create_time=0, log_time=0, name="video.mp4",
+                         media_type="video/mp4", data=blob)
+        w.finish()
+    cmd = [sys.executable, "-m", "bgrerun.cli", "inspect", str(path)]
+    ok = run(cmd, timeout=60.0)
+    assert ok.code == 0, ok.stderr
+    assert ok.peak_mb < 150, ok.peak_mb  # the interpreter is about 40 MB; the blob 96 MB
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    bad = run(cmd, timeout=60.0)
+    assert bad.code == 2, bad.stderr
+    assert "CRC" in bad.line()
