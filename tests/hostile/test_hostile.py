@@ -107,6 +107,8 @@ def test_output_paths_never_touch_the_input(tmp_path: Path) -> None:
         [*py, "analyze", str(bag), "--json", str(db3)],
         [*py, "analyze", str(src), "--json", str(fifo)],
         [*py, "analyze", str(src), "--json", "/proc/x.json"],
+        [*py, "analyze", str(src), "--rrd", "/proc/x.rrd"],
+        [*py, "analyze", str(src), "--json", "/dev/full"],
         [*py, "analyze", str(src), "--json", str(src / "sub" / "x.json")],
         [*py, "analyze", str(src), "--json", str(tmp_path / "o.json"), "--rrd",
          str(tmp_path / "nodir" / "x.rrd")],
