@@ -39,7 +39,7 @@ from readers.sources.base import (
     Sink,
     TopicCounter,
 )
-from readers.sources.inflate import InflateError, inflate, inflate_file
+from readers.sources.inflate import InflateError, inflate, inflate_file, inflate_zstd_blobs
 from readers.sources.mcap import McapSource
 
 BATCH = 32768
@@ -346,26 +346,20 @@ def _pieces(
         yield tids, stamps, blobs
         return
     start = 0
-    size = 0
-    out: list[Buffer] = []
-    for i, (blob, stamp) in enumerate(zip(blobs, stamps, strict=True)):
-        raw = _inflate_blob(report, blob, first + i, stamp)
-        out.append(raw)
-        size += len(raw)
-        if size >= _PIECE_BYTES:
-            yield tids[start : i + 1], stamps[start : i + 1], tuple(out)
-            start, size, out = i + 1, 0, []
-    if out:
-        yield tids[start:], stamps[start:], tuple(out)
+    while start < len(blobs):
+        rest = stamps[start:]
+        at = first + start
 
+        def what(i: int, rest: tuple[Any, ...] = rest, at: int = at) -> str:
+            return f"message {at + i} (stamp {rest[i]})"
 
-def _inflate_blob(report: Path, blob: Buffer, index: int, stamp: int) -> Buffer:
-    """One per-message zstd blob, bounded (:mod:`readers.sources.inflate`)."""
-    try:
-        return inflate("zstd", blob, declared=None,
-                       what=f"message {index} (stamp {stamp})")
-    except InflateError as err:
-        raise ReaderError(report, str(err)) from None
+        try:
+            out = inflate_zstd_blobs(blobs[start:], what, max_total=_PIECE_BYTES)
+        except InflateError as err:
+            raise ReaderError(report, str(err)) from None
+        stop = start + len(out)
+        yield tids[start:stop], stamps[start:stop], tuple(out)
+        start = stop
 
 
 def scan_db3(

@@ -116,3 +116,24 @@ def test_cli_flags(zstd_mcap: Path, capsys: pytest.CaptureFixture[str]) -> None:
                  "--max-inflate-size", "2G"]) == 0
     with pytest.raises(SystemExit):
         main(["inspect", str(zstd_mcap), "--max-inflate-size", "lots"])
+
+
+def test_many_blobs_fast_path_and_pieces() -> None:
+    """ROS 2 per-message blobs: sized and unsized frames inflate alike, at most about
+    ``max_total`` bytes at a time (at least one blob), and a bomb among them is refused,
+    naming it."""
+    from readers.sources.inflate import inflate_zstd_blobs
+
+    msgs = [bytes([i]) * (1000 + i) for i in range(50)]
+    sized = zstandard.ZstdCompressor()
+    unsized = zstandard.ZstdCompressor(write_content_size=False)
+    blobs = [(sized if i % 2 else unsized).compress(m) for i, m in enumerate(msgs)]
+    with limits(InflateLimits()):
+        got = inflate_zstd_blobs(blobs, str, max_total=1 << 30)
+        assert [bytes(g) for g in got] == msgs
+        first = inflate_zstd_blobs(blobs, str, max_total=2500)
+        assert [bytes(g) for g in first] == msgs[:3]  # 1000 + 1001 < 2500 <= + 1002
+        assert len(inflate_zstd_blobs(blobs, str, max_total=1)) == 1
+        bomb = corpus.zstd_zeros(64 << 20)
+        with pytest.raises(InflateError, match="blob 3"):
+            inflate_zstd_blobs([*blobs[:3], bomb], lambda i: f"blob {i}", max_total=1 << 30)
