@@ -98,8 +98,8 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="R",
-        help="largest inflated / compressed size of one chunk or message (default: 1000; "
-        "1 MiB is always allowed)",
+        help="largest inflated / compressed size of one chunk or message, and of the "
+        "recording as a whole (default: 1000; 1 MiB is always allowed)",
     )
     bombs.add_argument(
         "--max-inflate-size",
