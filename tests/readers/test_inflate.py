@@ -14,6 +14,8 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bgrerun.cli import main
 from readers import ReaderError, ReadOptions, open_recording
@@ -137,3 +139,22 @@ def test_many_blobs_fast_path_and_pieces() -> None:
         bomb = corpus.zstd_zeros(64 << 20)
         with pytest.raises(InflateError, match="blob 3"):
             inflate_zstd_blobs([*blobs[:3], bomb], lambda i: f"blob {i}", max_total=1 << 30)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(codec=st.sampled_from(["zstd", "lz4", "bz2"]),
+       data=st.binary(max_size=300),
+       declared=st.one_of(st.none(), st.integers(0, 1 << 40)),
+       cut=st.integers(0, 400))
+def test_garbage_only_ever_raises_inflate_error(codec: str, data: bytes,
+                                                declared: int | None, cut: int) -> None:
+    """Random bytes, or a real stream cut short or with garbage appended, under any
+    declared size: the result is the right bytes or an InflateError, nothing else."""
+    real = CODECS[codec](DATA[:5000])
+    for blob in (data, real[:cut], real + data):
+        with limits(InflateLimits()):
+            try:
+                out = inflate(codec, blob, declared=declared, what="x")
+            except InflateError:
+                continue
+        assert declared is None or len(out) == declared
