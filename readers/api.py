@@ -24,6 +24,8 @@ from readers.discover import discover
 from readers.errors import ReaderError
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import FILE_KINDS, detect, open_source
+from readers.sources.inflate import InflateLimits
+from readers.sources.inflate import limits as inflate_limits
 
 
 @cache
@@ -89,7 +91,7 @@ def input_paths(inputs: Inputs) -> list[Path]:
 def input_files(inputs: Inputs) -> list[Path]:
     """Every path a read of ``inputs`` may open: the inputs, and the points and times files
     beside trajectory files (what outputs must never overwrite)."""
-    from readers.sources.files import companions
+    from readers.sources.segment_files import companions
 
     paths = input_paths(inputs)
     extra = [c for p in paths for c in companions(p)]
@@ -104,7 +106,7 @@ def _read_inputs(
     kinds = [detect(p) for p in paths]
     files = [k in FILE_KINDS for k in kinds]
     if all(files):
-        from readers.sources.files import read_files
+        from readers.sources.segment_files import read_files
 
         return read_files(paths, kinds, options)
     if len(paths) > 1:
@@ -182,7 +184,7 @@ def open_recording(
     path:
         MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``); or one or several
         segment files (TUM / KITTI / EuRoC trajectories, COLMAP model directories) or
-        directories of them (:mod:`readers.sources.files`).
+        directories of them (:mod:`readers.sources.segment_files`).
     options:
         Segment mapping and conventions (:class:`~readers.records.ReadOptions`).
     progress:
@@ -200,8 +202,10 @@ def open_recording(
         Anything wrong with the input; every third-party exception is wrapped.
     """
     paths = input_paths(path)
+    bounds = InflateLimits(ratio=options.max_inflate_ratio, max_bytes=options.max_inflate_bytes)
     try:
-        return _read_inputs(paths, options, progress)
+        with inflate_limits(bounds):
+            return _read_inputs(paths, options, progress)
     except ReaderError:
         raise
     except third_party_errors() as err:

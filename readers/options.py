@@ -19,6 +19,7 @@ segments.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -66,6 +67,10 @@ def _str(path: Path, key: str, value: Any) -> str:
     return value
 
 
+MAX_TEXT = 16 << 20
+"""Largest mapping file or ``metadata.yaml`` read (16 MiB; real ones are a few KB)."""
+
+
 def load_mapping(toml_path: str | Path) -> ReadOptions:
     """A :class:`ReadOptions` from a TOML mapping file (see the module docstring).
 
@@ -75,6 +80,13 @@ def load_mapping(toml_path: str | Path) -> ReadOptions:
         Missing or unreadable file, invalid TOML, unknown keys or values.
     """
     path = Path(toml_path)
+    if os.path.lexists(path) and not path.is_file():
+        from readers.sources.files import check_openable
+
+        check_openable(path)  # a FIFO would block, a directory or a link loop: one line
+        raise ReaderError(path, "mapping file is not a regular file")
+    if path.is_file() and path.stat().st_size > MAX_TEXT:
+        raise ReaderError(path, f"mapping file is over {MAX_TEXT >> 20} MiB: not a mapping")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as err:
@@ -159,6 +171,8 @@ def build_options(
     pose_direction: str | None = None,
     points_mode: str | None = None,
     fps: float | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> ReadOptions:
     """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
     base = load_mapping(mapping) if mapping else ReadOptions()
@@ -167,10 +181,18 @@ def build_options(
         raise ReaderError("--pose-direction", f"must be one of {list(_DIRECTIONS)}")
     if points_mode is not None and points_mode not in _MODES:
         raise ReaderError("--points-mode", f"must be one of {list(_MODES)}")
+    if max_inflate_ratio is not None and not max_inflate_ratio >= 1:
+        raise ReaderError("--max-inflate-ratio", "must be a number of at least 1")
+    if max_inflate_bytes is not None and max_inflate_bytes < 1:
+        raise ReaderError("--max-inflate-size", "must be a positive size")
     return ReadOptions(
         segments=specs,
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
         fps=_fps("--fps", fps) if fps is not None else base.fps,
+        max_inflate_ratio=base.max_inflate_ratio if max_inflate_ratio is None
+        else max_inflate_ratio,
+        max_inflate_bytes=base.max_inflate_bytes if max_inflate_bytes is None
+        else max_inflate_bytes,
     )

@@ -76,6 +76,11 @@ class ReadOptions:
         Frame rate for inputs whose poses carry no stamps (COLMAP models: frame index from
         the image name; KITTI trajectories: pose index); ``None``: the stamps come from the
         input (times file, ``timestamps.txt``, image names).
+    max_inflate_ratio, max_inflate_bytes:
+        How far one compressed unit (chunk, message, file) may inflate: a declared or
+        actual size above ``max_inflate_ratio`` times its compressed size (1 MiB at least)
+        or above ``max_inflate_bytes`` is refused as a decompression bomb
+        (:mod:`readers.sources.inflate`).
     """
 
     segments: tuple[SegmentSpec, ...] = ()
@@ -83,6 +88,8 @@ class ReadOptions:
     pose_direction: PoseDirection = "camera-in-segment"
     points_mode: PointsMode = "latest"
     fps: float | None = None
+    max_inflate_ratio: float = 1000.0
+    max_inflate_bytes: int = 1 << 30
 
 
 @dataclass(frozen=True, eq=False)

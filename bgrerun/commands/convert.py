@@ -46,7 +46,8 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(handler=lambda a: run(
         inputs=a.inputs, out=a.out, quiet=a.quiet, segment=a.segment,
         mapping=a.mapping, camera_frame=a.camera_frame, pose_direction=a.pose_direction,
-        points_mode=a.points_mode, fps=a.fps,
+        points_mode=a.points_mode, fps=a.fps, max_inflate_ratio=a.max_inflate_ratio,
+        max_inflate_bytes=a.max_inflate_size,
     ))
 
 
@@ -61,6 +62,8 @@ def run(
     pose_direction: str | None = None,
     points_mode: str | None = None,
     fps: float | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> int:
     """Convert ``inputs`` into the MCAP ``out``. Exit code."""
     paths = list(inputs)
@@ -73,11 +76,15 @@ def run(
         if not paths:
             msg = f"{out}: give the inputs, then the MCAP file to write (INPUT... OUT.mcap)"
             raise BgrerunError(msg)
+        from bgrerun.fdguard import stdout_to_stderr
+
         options = build_options(segments=segment, mapping=mapping, camera_frame=camera_frame,
                                 pose_direction=pose_direction, points_mode=points_mode,
-                                fps=fps)
+                                fps=fps, max_inflate_ratio=max_inflate_ratio,
+                                max_inflate_bytes=max_inflate_bytes)
         check_outputs(input_files(paths), [out])
-        rec = open_recording(paths[0] if len(paths) == 1 else paths, options)
+        with stdout_to_stderr():  # no library text ever reaches descriptor 1 (fdguard)
+            rec = open_recording(paths[0] if len(paths) == 1 else paths, options)
         if not rec.segments:
             why = "; ".join(d.reason for d in rec.detections if not d.taken) or \
                 "; ".join(rec.warnings) or "no pose data"

@@ -52,6 +52,8 @@ def add_parser(sub: Any) -> None:
             pose_direction=a.pose_direction,
             points_mode=a.points_mode,
             fps=a.fps,
+            max_inflate_ratio=a.max_inflate_ratio,
+            max_inflate_bytes=a.max_inflate_size,
         )
     )
 
@@ -184,6 +186,8 @@ def run(
     pose_direction: str | None = None,
     points_mode: str | None = None,
     fps: float | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> int:
     """Inspect ``path`` (one input, or several segment files); returns the exit status
     (0 readable, 2 unreadable)."""
@@ -197,6 +201,8 @@ def run(
             pose_direction=pose_direction,
             points_mode=points_mode,
             fps=fps,
+            max_inflate_ratio=max_inflate_ratio,
+            max_inflate_bytes=max_inflate_bytes,
         )
         from bgrerun.outputs import check_outputs
         from readers import input_files

@@ -11,17 +11,19 @@
 
 Recordings (MCAP, bags) are streamed by a :class:`Source` from :func:`open_source`; the file
 inputs (:data:`FILE_KINDS`) have no topics and are read whole by
-:func:`readers.sources.files.read_files`.
+:func:`readers.sources.segment_files.read_files`.
 """
 
 from __future__ import annotations
 
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from readers.errors import ReaderError
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, Source
+from readers.sources.files import check_openable
 from readers.sources.mcap import MAGIC, McapSource
 from readers.sources.rosbag import ROSBAG1_MAGIC, Ros1BagSource, Ros2BagSource, Ros2Db3Source
 
@@ -60,11 +62,11 @@ SOURCES: tuple[SourceKind, ...] = (
 
 
 FILE_KINDS: tuple[str, ...] = ("trajectory", "trajectory-dir", "colmap-model", "colmap-dir")
-"""Kinds :func:`detect` returns for inputs read by :mod:`readers.sources.files`."""
+"""Kinds :func:`detect` returns for inputs read by :mod:`readers.sources.segment_files`."""
 
 
 def _detect_dir(path: Path) -> str:
-    from readers.sources import files
+    from readers.sources import segment_files as files
 
     if (path / "metadata.yaml").exists():
         return "ros2bag"
@@ -90,11 +92,11 @@ def detect(path: Path) -> str:
     Raises
     ------
     ReaderError
-        Missing path, empty file, unknown format.
+        Missing path, symbolic link loop, FIFO / socket / device, empty file, unknown
+        format.
     """
-    if not path.exists():
-        raise ReaderError(path, "no such file or directory")
-    if path.is_dir():
+    st = check_openable(path)  # regular files and directories only (no FIFO, device, loop)
+    if stat.S_ISDIR(st.st_mode):
         try:
             return _detect_dir(path)
         except OSError as err:
