@@ -49,7 +49,7 @@ def _trail_range(a: Analysis) -> rrb.VisibleTimeRanges:
     ])
 
 
-def _replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DView:
+def replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DView:
     v = hypothesis_view(a, h)
     trail = _trail_range(a)
     trails = [paths.trail(h, "camera")] + [paths.trail(h, k) for k in a.recording.names
@@ -141,7 +141,7 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
                      f"(confidence {v.confidence:.2f})")
             tab = f"Undecided (best guess {target})"
         tabs.append(rrb.Horizontal(
-            _replay_view(a, target, paths, title),
+            replay_view(a, target, paths, title),
             rrb.Vertical(
                 _probability_view(a, paths),
                 rrb.Tabs(*_criterion_views(a, paths), name="criteria over time"),
@@ -154,7 +154,7 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
     for h in hyps:
         objects = [k for k in a.recording.names if (h, k) in a.families]
         left = rrb.Vertical(
-            _replay_view(a, h, paths, f"Replay if {h} were the background"),
+            replay_view(a, h, paths, f"Replay if {h} were the background"),
             rrb.TextDocumentView(origin=paths.note(h), name=f"If {h} were the background"),
             row_shares=[1.5, 1.0],
         )

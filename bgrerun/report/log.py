@@ -186,7 +186,10 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     size = 0.08 * view.extent
     lg.static(paths.camera(h), rr.Pinhole(
         focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
-        image_plane_distance=size, color=_rgba(CAMERA), line_width=1.5))
+        image_plane_distance=size, color=_rgba(CAMERA),
+        # a Radius: positive is scene units (1.5 of them drew a filled disc over a small
+        # scene), negative UI points
+        line_width=rr.Radius.ui_points(1.5)))
     cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:

@@ -91,3 +91,31 @@ def component_values(path: Path, entity: str, component: str) -> list[Any]:
         if component in rb.schema.names:
             vals.extend(rb.column(component).to_pylist())
     return vals
+
+
+def headless_render(parts: list[Path], out: Path, size: str = "1600x900") -> Any:
+    """Render the concatenation of ``parts`` (an ``.rrd`` and optionally a blueprint ``.rbl``
+    that then wins) with the real viewer, headless; ``(H, W, 3)`` uint8, or a skip when the
+    viewer cannot render here (it needs Vulkan, e.g. Debian ``mesa-vulkan-drivers``)."""
+    import os
+    import subprocess
+    import tempfile
+
+    from PIL import Image
+
+    data = b"".join(p.read_bytes() for p in parts)
+    runtime = tempfile.mkdtemp(prefix="xdg-")
+    os.chmod(runtime, 0o700)
+    env = {**os.environ, "XDG_RUNTIME_DIR": runtime}
+    try:
+        res = subprocess.run(
+            [str(RERUN), "-", "--headless", "--renderer", "vulkan", "--screenshot-to",
+             str(out), "--window-size", size],
+            input=data, capture_output=True, timeout=180, check=False, env=env)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        pytest.skip(f"the Rerun viewer could not run headless here: {err}")
+    if res.returncode != 0 or not out.exists():
+        pytest.skip("the Rerun viewer could not render headless here (needs Vulkan, e.g. "
+                    f"Debian mesa-vulkan-drivers): {res.stderr.decode(errors='replace')[-300:]}")
+    with Image.open(out) as im:
+        return np.asarray(im.convert("RGB"))
