@@ -188,8 +188,8 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
         focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
         image_plane_distance=size, color=_rgba(CAMERA),
         # a Radius: positive is scene units (1.5 of them drew a filled disc over a small
-        # scene), negative UI points
-        line_width=rr.Radius.ui_points(1.5)))
+        # scene), negative UI points (rr.Radius.ui_points, which Pinhole does not type)
+        line_width=-1.5))
     cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:
