@@ -21,6 +21,7 @@ from readers.assemble import build_track
 from readers.collect import Collector
 from readers.discover import discover
 from readers.errors import ReaderError
+from readers.images import mask_labels
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import open_source
 
@@ -48,7 +49,8 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-def _describe(err: BaseException) -> str:
+def describe_error(err: BaseException) -> str:
+    """One line saying what a third-party exception means for the recording."""
     text = " ".join(str(err).split()) or type(err).__name__
     if isinstance(err, FileNotFoundError):
         return f"file not found: {err.filename or text}"
@@ -120,11 +122,21 @@ def _read(
         start_ns=result.start_ns,
         end_ns=result.end_ns,
     )
+    # mask labels count segments by first stamp, ties by name (readers.images)
+    order = [t.name for t in sorted((t for t in tracks if t.frames),
+                                    key=lambda t: (int(t.stamps_ns[0]), t.name))]
+    video = collector.images.finish(order)
+    warnings += video.warnings
     return Recording(
         provenance=provenance,
         segments=tuple(tracks),
         detections=tuple(detections),
         warnings=tuple(warnings),
+        intrinsics=video.intrinsics,
+        images=video.topics,
+        video_topic=video.video,
+        mask_topic=video.mask,
+        mask_labels=mask_labels(order, options.mask_labels) if video.mask else (),
     )
 
 
@@ -162,7 +174,7 @@ def open_recording(
     except ReaderError:
         raise
     except third_party_errors() as err:
-        raise ReaderError(p, _describe(err)) from err
+        raise ReaderError(p, describe_error(err)) from err
 
 
 def inspect_recording(

@@ -35,6 +35,7 @@ from readers.decode.points import Cloud
 from readers.decode.ros import RosPoseDecoder, decode_path, decode_pointcloud2, message_stamp
 from readers.decode.vector import I32, Buffer, DecodeError
 from readers.errors import ReaderError
+from readers.images import ImageCollector
 from readers.records import F64, I64, PointsMode, ReadOptions
 from readers.sources.base import ChannelDesc, Sink
 
@@ -280,9 +281,12 @@ class Collector:
         self.sinks: dict[str, tuple[ChannelDesc, Sink]] = {}
         self.unsupported: dict[str, str] = {}
         self.warnings: list[str] = []
+        self.images = ImageCollector(path, options)
 
     def select(self, desc: ChannelDesc) -> Sink | None:
         """The sink for a channel, or ``None`` to only count it."""
+        if mt.image_kind(desc.type) is not None:
+            return self.images.select(desc)
         if self.explicit and desc.topic.strip("/") not in self.wanted:
             return None
         reason = supported(desc)

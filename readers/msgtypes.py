@@ -51,6 +51,27 @@ FOXGLOVE_TYPES = frozenset(
     {FG_POSE_IN_FRAME, FG_POSES_IN_FRAME, FG_FRAME_TRANSFORM, FG_FRAME_TRANSFORMS, FG_POINT_CLOUD}
 )
 
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+FG_COMPRESSED_IMAGE = "foxglove.CompressedImage"
+FG_RAW_IMAGE = "foxglove.RawImage"
+FG_CAMERA_CALIBRATION = "foxglove.CameraCalibration"
+
+ImageKind = Literal["encoded", "raw", "camera_info"]
+"""What an image-side type carries: an encoded image (JPEG, PNG...), a raw pixel array,
+or a camera's intrinsics."""
+
+IMAGE_KINDS: dict[str, ImageKind] = {
+    COMPRESSED_IMAGE: "encoded",
+    FG_COMPRESSED_IMAGE: "encoded",
+    IMAGE: "raw",
+    FG_RAW_IMAGE: "raw",
+    CAMERA_INFO: "camera_info",
+    FG_CAMERA_CALIBRATION: "camera_info",
+}
+"""Image and intrinsics types (kept apart from :data:`KINDS`: they never make segments)."""
+
 PREFERENCE: dict[str, int] = {
     POSE_STAMPED: 0,
     FG_POSE_IN_FRAME: 0,
@@ -78,6 +99,12 @@ SHORT: dict[str, str] = {
     FG_FRAME_TRANSFORM: "FrameTransform",
     FG_FRAME_TRANSFORMS: "FrameTransforms",
     FG_POINT_CLOUD: "PointCloud",
+    IMAGE: "Image",
+    COMPRESSED_IMAGE: "CompressedImage",
+    CAMERA_INFO: "CameraInfo",
+    FG_COMPRESSED_IMAGE: "CompressedImage",
+    FG_RAW_IMAGE: "RawImage",
+    FG_CAMERA_CALIBRATION: "CameraCalibration",
 }
 
 
@@ -97,6 +124,11 @@ def normalise_type(name: str) -> str:
 def kind_of(type_name: str) -> Kind | None:
     """The kind of a (normalised) type, or ``None`` for types the readers ignore."""
     return KINDS.get(type_name)
+
+
+def image_kind(type_name: str) -> ImageKind | None:
+    """The image-side kind of a (normalised) type, or ``None``."""
+    return IMAGE_KINDS.get(type_name)
 
 
 def short_name(type_name: str) -> str:

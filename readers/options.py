@@ -12,6 +12,13 @@ A mapping file uses the CLI flags' names (dashes or underscores)::
     pose = "/car/pose"
     points = "/car/points"
 
+    # the video and its segment masks (default: found by convention, readers.images)
+    images = "/cam/image_raw/compressed"
+    masks = "/cam/labels"
+    [mask-labels]                 # label value of each segment in the masks
+    world = 1                     # (default: its 1-based position in the recording)
+    car = 2
+
 Flags given on the command line win over the file; ``--segment`` flags replace the file's
 segments.
 """
@@ -29,7 +36,8 @@ from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
 
 _DIRECTIONS = get_args(PoseDirection)
 _MODES = get_args(PointsMode)
-_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode")
+_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode", "images",
+         "masks", "mask-labels")
 
 
 def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
@@ -137,6 +145,24 @@ def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
         if value not in _MODES:
             raise ReaderError(path, f"points-mode must be one of {list(_MODES)}, got {value!r}")
         opts["points_mode"] = value
+    if "images" in norm:
+        opts["image_topic"] = _str(path, "images", norm["images"])
+    if "masks" in norm:
+        opts["mask_topic"] = _str(path, "masks", norm["masks"])
+    if "mask-labels" in norm:
+        table = norm["mask-labels"]
+        if not isinstance(table, dict):
+            raise ReaderError(path, "mask-labels must be a table of segment = label value")
+        labels: list[tuple[str, int]] = []
+        for name, value in table.items():
+            if not isinstance(value, int) or isinstance(value, bool) or not 0 < value < 65536:
+                raise ReaderError(path, f"mask-labels.{name} must be an integer label value "
+                                  f"from 1 to 65535, got {value!r}")
+            labels.append((str(name), value))
+        values = [v for _, v in labels]
+        if len(set(values)) != len(values):
+            raise ReaderError(path, "mask-labels: two segments share a label value")
+        opts["mask_labels"] = tuple(labels)
     return ReadOptions(**opts)
 
 
@@ -160,4 +186,7 @@ def build_options(
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
+        image_topic=base.image_topic,
+        mask_topic=base.mask_topic,
+        mask_labels=base.mask_labels,
     )

@@ -72,12 +72,22 @@ class ReadOptions:
         world-to-camera); the latter is inverted on reading.
     points_mode:
         When a points topic carries several clouds: use the ``latest`` one, or the ``union``.
+    image_topic:
+        The video to show (default: found by convention, :mod:`readers.images`).
+    mask_topic:
+        The segment masks (label images) to show (default: found by convention).
+    mask_labels:
+        ``(segment, label value)`` pairs of the masks (default: the segment's 1-based
+        position in the recording's order).
     """
 
     segments: tuple[SegmentSpec, ...] = ()
     camera_frame: str = "camera"
     pose_direction: PoseDirection = "camera-in-segment"
     points_mode: PointsMode = "latest"
+    image_topic: str | None = None
+    mask_topic: str | None = None
+    mask_labels: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,12 +213,55 @@ class CameraIntrinsics:
     source: str | None = None
 
 
+ImageRole = Literal["image", "mask", "camera_info"]
+
+
+@dataclass(frozen=True, slots=True)
+class ImageTopic:
+    """One image-side topic (``bgrerun inspect`` lists them; nothing of the pixels is kept).
+
+    Attributes
+    ----------
+    topic, type:
+        As stored (type in ROS 2 spelling or the foxglove schema name).
+    role:
+        ``image`` (video), ``mask`` (segment label images) or ``camera_info`` (intrinsics).
+    count:
+        Messages on the topic.
+    frame_id:
+        The camera frame its messages are in.
+    encoding:
+        ``jpeg``, ``png`` or the raw pixel encoding (``rgb8``, ``mono8``...); for
+        intrinsics, the distortion model.
+    width, height:
+        Pixels (raw images and intrinsics; an encoded image: its camera's), 0 if unknown.
+    bad:
+        Frames that cannot be shown (a warning names the first ones).
+    camera_info:
+        The intrinsics topic of its camera, or ``None``.
+    """
+
+    topic: str
+    type: str
+    role: ImageRole
+    count: int
+    frame_id: str
+    encoding: str
+    width: int
+    height: int
+    bad: int = 0
+    camera_info: str | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class Recording:
     """A whole multi-body recording as the scorer sees it.
 
     ``intrinsics`` are the video camera's, when the recording carries them (``None``
-    otherwise); the scorer never needs them, the report's camera view does.
+    otherwise); the scorer never needs them, the report's camera view does. ``images``
+    lists the image-side topics; ``video_topic`` and ``mask_topic`` are those the report
+    shows (the images are streamed from the file then, never held here), ``mask_labels``
+    the ``(label value, segment)`` pairs of the masks.
     """
 
     provenance: Provenance
@@ -216,6 +269,10 @@ class Recording:
     detections: tuple[SegmentDetection, ...] = ()
     warnings: tuple[str, ...] = ()
     intrinsics: CameraIntrinsics | None = None
+    images: tuple[ImageTopic, ...] = ()
+    video_topic: str | None = None
+    mask_topic: str | None = None
+    mask_labels: tuple[tuple[int, str], ...] = ()
 
     def segment(self, name: str) -> SegmentTrack:
         """The segment called ``name`` (``KeyError`` if absent)."""

@@ -40,6 +40,8 @@ from typing import Any, Protocol
 
 import numpy as np
 from foxglove_schemas_protobuf import (
+    CameraCalibration_pb2,
+    CompressedImage_pb2,
     FrameTransform_pb2,
     FrameTransforms_pb2,
     PackedElementField_pb2,
@@ -48,6 +50,7 @@ from foxglove_schemas_protobuf import (
     PoseInFrame_pb2,
     PosesInFrame_pb2,
     Quaternion_pb2,
+    RawImage_pb2,
     Vector3_pb2,
 )
 from google.protobuf import timestamp_pb2
@@ -69,7 +72,7 @@ from rosbags.rosbag2 import Writer as Bag2Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from readers.records import F64, I64, SegmentTrack
+from readers.records import F64, I64, CameraIntrinsics, SegmentTrack
 
 __all__ = [
     "CLOUD_LAYOUTS",
@@ -83,6 +86,7 @@ __all__ = [
     "ROS_LAYOUTS",
     "ROS_POINTS_TYPES",
     "ROS_POSE_TYPES",
+    "Video",
     "combinations",
     "write_recording",
 ]
@@ -163,6 +167,9 @@ _ROS_TYPE = {
     "Path": "nav_msgs/msg/Path",
     "PointCloud2": "sensor_msgs/msg/PointCloud2",
     "String": "std_msgs/msg/String",
+    "CompressedImage": "sensor_msgs/msg/CompressedImage",
+    "Image": "sensor_msgs/msg/Image",
+    "CameraInfo": "sensor_msgs/msg/CameraInfo",
 }
 _TOPIC_SUFFIX = {
     "PoseStamped": "camera_pose",
@@ -263,7 +270,93 @@ class _Text:
     text: str
 
 
-_Payload = _Pose | _Poses | _Cloud | _Text
+@dataclass(frozen=True, slots=True)
+class _Encoded:
+    stamp: int
+    frame_id: str
+    format: str
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class _Raw:
+    stamp: int
+    frame_id: str
+    width: int
+    height: int
+    encoding: str
+    step: int
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class _Info:
+    stamp: int
+    frame_id: str
+    intrinsics: CameraIntrinsics
+
+
+_Payload = _Pose | _Poses | _Cloud | _Text | _Encoded | _Raw | _Info
+
+
+@dataclass(frozen=True, eq=False)
+class Video:
+    """A camera's images to write beside the segments (every layout carries them).
+
+    ROS layouts: ``sensor_msgs/CompressedImage`` on ``image_topic``,
+    ``sensor_msgs/CameraInfo`` on ``info_topic`` (one per frame, as a camera driver
+    publishes), ``sensor_msgs/Image`` (``mono8``) on ``mask_topic``. Foxglove layouts:
+    ``foxglove.CompressedImage``, ``foxglove.CameraCalibration``, ``foxglove.RawImage``.
+    Frames are built on demand while writing (one in memory at a time).
+
+    Attributes
+    ----------
+    stamps_ns:
+        ``(F,)`` the frames' stamps.
+    intrinsics:
+        The camera's (no distortion).
+    image:
+        ``image(i)``: frame ``i`` encoded (``format``, e.g. JPEG bytes).
+    mask:
+        ``mask(i)``: frame ``i``'s label image, ``(height, width)`` uint8; ``None``: no masks.
+    """
+
+    stamps_ns: I64
+    intrinsics: CameraIntrinsics
+    image: Callable[[int], bytes]
+    mask: Callable[[int], NDArray[np.uint8]] | None = None
+    image_topic: str = "/camera/image/compressed"
+    info_topic: str = "/camera/camera_info"
+    mask_topic: str = "/camera/mask"
+    frame_id: str = "camera"
+    format: str = "jpeg"
+
+    def streams(self, *, foxglove: bool) -> list[_Stream]:
+        """The topics to write."""
+        times = np.asarray(self.stamps_ns, dtype=np.int64)
+        intr = self.intrinsics
+
+        def image(i: int) -> _Payload:
+            return _Encoded(int(times[i]), self.frame_id, self.format, self.image(i))
+
+        def info(i: int) -> _Payload:
+            return _Info(int(times[i]), self.frame_id, intr)
+
+        out = [
+            _Stream(self.image_topic, "CompressedImage", times, image),
+            _Stream(self.info_topic, "CameraCalibration" if foxglove else "CameraInfo",
+                    times, info),
+        ]
+        mask = self.mask
+        if mask is not None:
+            def label(i: int) -> _Payload:
+                m = np.ascontiguousarray(mask(i), dtype=np.uint8)
+                h, w = m.shape
+                return _Raw(int(times[i]), self.frame_id, w, h, "mono8", w, m.tobytes())
+
+            out.append(_Stream(self.mask_topic, "RawImage" if foxglove else "Image", times,
+                               label))
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,6 +368,14 @@ class _Stream:
     times: I64
     make: Callable[[int], _Payload]
     latching: bool = False
+
+
+def _calibration(c: CameraIntrinsics) -> tuple[F64, F64, F64]:
+    """``K`` (9), ``R`` (9), ``P`` (12), row-major, of a distortion-free pinhole."""
+    k = np.array([c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0])
+    r = np.eye(3).reshape(9)
+    p = np.array([c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+    return k, r, p
 
 
 def _split_stamp(stamp: int) -> tuple[int, int]:
@@ -435,6 +536,27 @@ class _RosEncoder:
             )
         if type_key == "String" and isinstance(payload, _Text):
             return t["std_msgs/msg/String"](data=payload.text)
+        if type_key == "CompressedImage" and isinstance(payload, _Encoded):
+            return t["sensor_msgs/msg/CompressedImage"](
+                header=self._header(payload.stamp, payload.frame_id, seq),
+                format=payload.format, data=np.frombuffer(payload.data, dtype=np.uint8))
+        if type_key == "Image" and isinstance(payload, _Raw):
+            return t["sensor_msgs/msg/Image"](
+                header=self._header(payload.stamp, payload.frame_id, seq),
+                height=payload.height, width=payload.width, encoding=payload.encoding,
+                is_bigendian=0, step=payload.step,
+                data=np.frombuffer(payload.data, dtype=np.uint8))
+        if type_key == "CameraInfo" and isinstance(payload, _Info):
+            c = payload.intrinsics
+            k, r, pm = _calibration(c)
+            mats = {"D": np.asarray(c.distortion, dtype=np.float64), "K": k, "R": r, "P": pm}
+            return t["sensor_msgs/msg/CameraInfo"](
+                header=self._header(payload.stamp, payload.frame_id, seq),
+                height=c.height, width=c.width, distortion_model=c.model or "plumb_bob",
+                **{(name if self.ros1 else name.lower()): v for name, v in mats.items()},
+                binning_x=0, binning_y=0,
+                roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
+                                                          width=0, do_rectify=False))
         msg = f"internal: cannot encode {type(payload).__name__} as {type_key}"
         raise AssertionError(msg)
 
@@ -542,6 +664,36 @@ def _json_schema(type_key: str) -> dict[str, Any]:
             "fields": {"type": "array", "items": field},
             "data": {"type": "string", "contentEncoding": "base64"},
         }
+    elif type_key == "CompressedImage":
+        props = {
+            "timestamp": _js_time("Timestamp of image"),
+            "frame_id": {"type": "string"},
+            "data": {"type": "string", "contentEncoding": "base64"},
+            "format": {"type": "string"},
+        }
+    elif type_key == "RawImage":
+        props = {
+            "timestamp": _js_time("Timestamp of image"),
+            "frame_id": {"type": "string"},
+            "width": {"type": "integer", "minimum": 0},
+            "height": {"type": "integer", "minimum": 0},
+            "encoding": {"type": "string"},
+            "step": {"type": "integer", "minimum": 0},
+            "data": {"type": "string", "contentEncoding": "base64"},
+        }
+    elif type_key == "CameraCalibration":
+        numbers = {"type": "array", "items": {"type": "number"}}
+        props = {
+            "timestamp": _js_time("Timestamp of calibration data"),
+            "frame_id": {"type": "string"},
+            "width": {"type": "integer", "minimum": 0},
+            "height": {"type": "integer", "minimum": 0},
+            "distortion_model": {"type": "string"},
+            "D": numbers,
+            "K": {**numbers, "minItems": 9, "maxItems": 9},
+            "R": {**numbers, "minItems": 9, "maxItems": 9},
+            "P": {**numbers, "minItems": 12, "maxItems": 12},
+        }
     else:  # pragma: no cover - guarded by option validation
         msg = f"internal: no JSON schema for {type_key}"
         raise AssertionError(msg)
@@ -619,6 +771,22 @@ class _JsonEncoder:
                 ],
                 "data": base64.b64encode(payload.data).decode("ascii"),
             }
+        elif type_key == "CompressedImage" and isinstance(payload, _Encoded):
+            obj = {"timestamp": _js_stamp(payload.stamp), "frame_id": payload.frame_id,
+                   "data": base64.b64encode(payload.data).decode("ascii"),
+                   "format": payload.format}
+        elif type_key == "RawImage" and isinstance(payload, _Raw):
+            obj = {"timestamp": _js_stamp(payload.stamp), "frame_id": payload.frame_id,
+                   "width": payload.width, "height": payload.height,
+                   "encoding": payload.encoding, "step": payload.step,
+                   "data": base64.b64encode(payload.data).decode("ascii")}
+        elif type_key == "CameraCalibration" and isinstance(payload, _Info):
+            c = payload.intrinsics
+            k, r, pm = _calibration(c)
+            obj = {"timestamp": _js_stamp(payload.stamp), "frame_id": payload.frame_id,
+                   "width": c.width, "height": c.height,
+                   "distortion_model": c.model or "plumb_bob", "D": list(c.distortion),
+                   "K": k.tolist(), "R": r.tolist(), "P": pm.tolist()}
         else:  # pragma: no cover - guarded by option validation
             msg = f"internal: cannot encode {type(payload).__name__} as {type_key}"
             raise AssertionError(msg)
@@ -637,6 +805,9 @@ class _ProtobufEncoder:
             "FrameTransform": FrameTransform_pb2.FrameTransform,
             "FrameTransforms": FrameTransforms_pb2.FrameTransforms,
             "PointCloud": PointCloud_pb2.PointCloud,
+            "CompressedImage": CompressedImage_pb2.CompressedImage,
+            "RawImage": RawImage_pb2.RawImage,
+            "CameraCalibration": CameraCalibration_pb2.CameraCalibration,
         }
         self.timestamp = timestamp_pb2.Timestamp
         self.pose = Pose_pb2.Pose
@@ -714,6 +885,20 @@ class _ProtobufEncoder:
                 ],
                 data=payload.data,
             )
+        elif type_key == "CompressedImage" and isinstance(payload, _Encoded):
+            msg = cls(timestamp=self._stamp(payload.stamp), frame_id=payload.frame_id,
+                      data=payload.data, format=payload.format)
+        elif type_key == "RawImage" and isinstance(payload, _Raw):
+            msg = cls(timestamp=self._stamp(payload.stamp), frame_id=payload.frame_id,
+                      width=payload.width, height=payload.height, encoding=payload.encoding,
+                      step=payload.step, data=payload.data)
+        elif type_key == "CameraCalibration" and isinstance(payload, _Info):
+            c = payload.intrinsics
+            k, r, pm = _calibration(c)
+            msg = cls(timestamp=self._stamp(payload.stamp), frame_id=payload.frame_id,
+                      width=c.width, height=c.height,
+                      distortion_model=c.model or "plumb_bob", D=list(c.distortion),
+                      K=k.tolist(), R=r.tolist(), P=pm.tolist())
         else:  # pragma: no cover - guarded by option validation
             text = f"internal: cannot encode {type(payload).__name__} as {type_key}"
             raise AssertionError(text)
@@ -1246,6 +1431,7 @@ def write_recording(
     mcap_summary: bool = True,
     ros2bag_version: int = 9,
     overwrite: bool = False,
+    video: Video | None = None,
 ) -> Path:
     """Write ``segments`` as a multi-body SfM recording in one of :data:`LAYOUTS`.
 
@@ -1344,6 +1530,8 @@ def write_recording(
         ``metadata.yaml`` version, 8 or 9.
     overwrite:
         Replace an existing ``path``; otherwise :class:`FileExistsError`.
+    video:
+        A camera's images, intrinsics and segment masks to write too (:class:`Video`).
 
     Returns
     -------
@@ -1475,6 +1663,9 @@ def write_recording(
                 lambda i: _Text(firsts[i][0], texts[i]),
             )
         )
+
+    if video is not None:
+        streams.extend(video.streams(foxglove=foxglove))
 
     topics = [s.topic for s in streams]
     duplicated = sorted({t for t in topics if topics.count(t) > 1})

@@ -1,9 +1,10 @@
 """``bgrerun demo``: the whole job on a built-in example, no data of yours needed.
 
 A documented synthetic scene: a hand-held camera filming a car that turns and a person
-walking on a staircase (a tilted plane). Each of the three segments (the static scene, the
-car, the person) is reconstructed in its own frame with its own unknown scale, with
-realistic pose noise, gross outliers and partial tracking, and the background has fewer
+walking on a staircase (a tilted plane), with the camera's video (the points and boxes it
+sees, JPEG), its intrinsics and a segment mask per frame. Each of the three segments (the
+static scene, the car, the person) is reconstructed in its own frame with its own unknown
+scale, with realistic pose noise, gross outliers and partial tracking, and the background has fewer
 points than one of the objects, so "the largest segment is the background" is wrong.
 The scene is written as a ROS 2 MCAP, read back, analysed, and the report and JSON are
 written beside it.
@@ -51,6 +52,7 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         from bgrerun.commands.analyze import analyze_path
         from bgrerun.report import emit_report
         from bgrerun.synth.generators import make_scene
+        from bgrerun.synth.video import scene_video
         from readers.writers import write_recording
 
         started = time.perf_counter()
@@ -66,7 +68,9 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
                            largest_is_background=False)
         mcap = folder / "demo.mcap"
         progress("writing demo.mcap", 1, 4)
-        write_recording(mcap, scene.recording.segments, layout="mcap-ros2", overwrite=True)
+        # the video too: points and boxes as the true camera saw them, a mask per segment
+        write_recording(mcap, scene.recording.segments, layout="mcap-ros2", overwrite=True,
+                        video=scene_video(scene))
         points = {s.name: int(s.points.shape[0]) for s in scene.recording.segments}
         truth: dict[str, object] = {
             "description": scene.truth.description,

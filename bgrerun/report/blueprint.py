@@ -2,8 +2,10 @@
 
 Tabs, the first one open:
 
-1. **Verdict**: the 3D replay under the background (or the best guess, said so) | the
-   combiner's probability over time, each criterion's score over time (tabs), the summary.
+1. **Verdict**: the camera view (the recording's video with every segment's points, when it
+   has images and intrinsics) above the 3D replay under the background (or the best guess,
+   said so) | the combiner's probability over time, each criterion's score over time
+   (tabs), the summary.
 2. **Under <h>** for every hypothesis: its replay | its note and, per object, the curves over
    the relative scale (correlation, non-planarity, heading residual, heading histogram).
 3. **Evidence**: every time series at once.
@@ -21,6 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from bgrerun.analysis import Analysis
+from bgrerun.report.camera import camera_source
 from bgrerun.report.geometry import (
     display_target,
     hypothesis_view,
@@ -63,6 +66,17 @@ def replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DVi
         line_grid=rrb.LineGrid3D(visible=True, spacing=_grid_spacing(v.extent)),
         overrides=dict.fromkeys(trails, trail),
     )
+
+
+def camera_view(a: Analysis, h: str, paths: Paths) -> rrb.Spatial2DView:
+    """The camera view: the video, the masks and every segment's points projected through
+    its own camera pose (:mod:`bgrerun.report.camera`)."""
+    v = a.verdict
+    if v.decided:
+        name = f"Camera view: {h} is the background (grey), each object in its colour"
+    else:
+        name = f"Camera view: undecided, best guess {h} in grey"
+    return rrb.Spatial2DView(origin=paths.camera(h), contents=["$origin/**"], name=name)
 
 
 def _grid_spacing(extent: float) -> float:
@@ -140,8 +154,12 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
             title = (f"UNDECIDED: replay under the best guess {target} "
                      f"(confidence {v.confidence:.2f})")
             tab = f"Undecided (best guess {target})"
+        left: rrb.View | rrb.Container = replay_view(a, target, paths, title)
+        if camera_source(a) is not None:
+            # the first view: the video with every segment's points, then the replay
+            left = rrb.Vertical(camera_view(a, target, paths), left, row_shares=[1.0, 1.0])
         tabs.append(rrb.Horizontal(
-            replay_view(a, target, paths, title),
+            left,
             rrb.Vertical(
                 _probability_view(a, paths),
                 rrb.Tabs(*_criterion_views(a, paths), name="criteria over time"),

@@ -7,6 +7,7 @@ over the relative scale, styles) are static. Entity paths: :mod:`bgrerun.report.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from bgrerun.analysis import Analysis
 from bgrerun.criteria.base import Curve
+from bgrerun.report.camera import CameraStats, camera_source, log_camera_view, pinhole
 from bgrerun.report.geometry import (
     CAMERA,
     F64,
@@ -45,6 +47,7 @@ from bgrerun.report.text import (
     planarity_table,
     scales_table,
     summary,
+    video_lines,
 )
 
 TimeKind = Literal["sequence", "duration", "timestamp"]
@@ -82,6 +85,10 @@ class ReportStats:
         Points of every scored segment, and those drawn per replay.
     seconds:
         Time spent logging.
+    camera:
+        What the camera view showed (``None``: no video with intrinsics, or turned off).
+    warnings:
+        Problems met while writing (images that could not be read); the summary lists them.
     """
 
     entities: tuple[str, ...]
@@ -92,6 +99,8 @@ class ReportStats:
     points_total: int
     points_drawn: int
     seconds: float
+    camera: CameraStats | None = None
+    warnings: tuple[str, ...] = ()
 
 
 class _Logger:
@@ -122,6 +131,15 @@ class _Logger:
         if frames.shape[0] == 0:
             return
         self.rec.send_columns(path, indexes=self.indexes(frames, stamps_ns), columns=columns)
+        self.entities.add(path)
+
+    def row(self, path: str, frame: int, stamp_ns: int, item: rr.AsComponents) -> None:
+        """One item at one frame (for what has no column form: a decoded image), sent as a
+        one-row column batch on the report's timelines."""
+        cols = [b.partition([len(b.as_arrow_array())]) for b in item.as_component_batches()]
+        self.rec.send_columns(path, indexes=self.indexes(np.array([frame], dtype=np.int64),
+                                                         np.array([stamp_ns], dtype=np.int64)),
+                              columns=cols)
         self.entities.add(path)
 
     def static(self, path: str, *items: rr.AsComponents) -> None:
@@ -183,13 +201,8 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     quat = Rotation.from_matrix(rot[keep]).as_quat()
     lg.columns(paths.camera(h), fidx[keep], stamps[keep],
                rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
-    size = 0.08 * view.extent
-    lg.static(paths.camera(h), rr.Pinhole(
-        focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
-        image_plane_distance=size, color=_rgba(CAMERA),
-        # a Radius: positive is scene units (1.5 of them drew a filled disc over a small
-        # scene), negative UI points (rr.Radius.ui_points, which Pinhole does not type)
-        line_width=-1.5))
+    lg.static(paths.camera(h), pinhole(a.recording.intrinsics, size=0.08 * view.extent,
+                                       color=_rgba(CAMERA)))
     cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:
@@ -403,6 +416,7 @@ def log_report(
     max_points: int = 20000,
     extra_times: ExtraTimes = (),
     recording_name: bool = True,
+    camera_view: bool = True,
 ) -> ReportStats:
     """Log the whole report of ``analysis`` into ``rec``.
 
@@ -424,6 +438,10 @@ def log_report(
         Also name the recording after the verdict (the importer leaves the name of the
         viewer's recording alone). The verdict is always sent as the recording property
         ``bgrerun``.
+    camera_view:
+        Show the recording's video with every segment's points projected into it, when it
+        has images and intrinsics (:mod:`bgrerun.report.camera`; the images are read from
+        the recording's file again, a frame at a time).
     """
     started = time.perf_counter()
     a = analysis
@@ -458,8 +476,21 @@ def log_report(
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
     _curves(lg, a, paths, colors)
+    src = camera_source(a) if camera_view and target is not None else None
+    cam: CameraStats | None = None
+    problems: list[str] = []
+    if src is not None and target is not None:
+        cam = log_camera_view(rec, lg.columns, lg.row, a, paths=paths, h=target,
+                              frames=frames, colors=colors, src=src, segments=scored,
+                              warn=problems.append)
+        lg.entities |= cam.entities
+        # the summary again, now that it can say what the camera view shows
+        drawing = dataclasses.replace(drawing, video=video_lines(cam, frames),
+                                      report_warnings=tuple(problems))
+        lg.doc(paths.summary, summary(a, frames, colors, drawing))
     return ReportStats(
         entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,
         stride=frames.stride, drawn_frames=len(drawn), points_total=drawing.points_total,
         points_drawn=drawing.points_drawn, seconds=time.perf_counter() - started,
+        camera=cam, warnings=tuple(problems),
     )

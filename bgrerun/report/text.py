@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import PurePath
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from bgrerun.report.geometry import (
     settle_index,
 )
 from bgrerun.verdict import CAMERA_DECISIVE, HEADING_CAMERA
+
+if TYPE_CHECKING:
+    from bgrerun.report.camera import CameraStats
 
 CRITERION_TITLES = {
     "independence": "independence (velocity RV)",
@@ -46,6 +50,26 @@ class Drawing:
     points_drawn: int
     max_points: int
     scale_fallbacks: tuple[str, ...] = ()
+    video: tuple[str, ...] = ()
+    report_warnings: tuple[str, ...] = ()
+
+
+def video_lines(cam: CameraStats, frames: Frames) -> tuple[str, ...]:
+    """What the camera view shows, for the summary's drawing section."""
+    shown = f"{cam.frames_shown} of {cam.frames_total} frames of `{cam.video_topic}` shown"
+    how = (f"{cam.encoding.upper()}, passed on as recorded" if cam.passed_encoded
+           else f"raw {cam.encoding}" + (f", one frame in {frames.stride}"
+                                         if frames.stride > 1 else ""))
+    out = [f"camera view: {shown} ({how})"]
+    if cam.frames_bad:
+        out[0] += f"; {cam.frames_bad} could not be shown (see the warnings)"
+    if cam.mask_topic:
+        out.append(f"segment masks: {cam.masks_shown} of {cam.masks_total} frames of "
+                   f"`{cam.mask_topic}`" + (f" (one frame in {frames.stride})"
+                                            if frames.stride > 1 else ""))
+    out.append(f"camera view points: at most {cam.points_per_frame} per frame, each segment's "
+               "through its own camera pose")
+    return tuple(out)
 
 
 def fmt(x: float | None, digits: int = 3) -> str:
@@ -156,7 +180,7 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append(f"| {f} | {fmt(weights.get(f + '.informative'))} | "
                      f"{fmt(weights.get(f + '.degenerate'))} |")
     lines.append("")
-    warnings = list(a.warnings)
+    warnings = list(a.warnings) + list(drawing.report_warnings)
     if warnings:
         lines.append("## Warnings")
         lines.extend(f"- {w}" for w in warnings)
@@ -172,6 +196,7 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append(f"- points: {drawing.points_drawn} of {drawing.points_total} drawn per "
                      f"replay (at most {drawing.max_points})")
     lines.extend(f"- {s}" for s in drawing.scale_fallbacks)
+    lines.extend(f"- {s}" for s in drawing.video)
     lines.append("")
     lines.append("## How to read this report")
     lines.append(
