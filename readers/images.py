@@ -14,7 +14,7 @@ Conventions (``docs/input-layout.md``):
   label image (``mono8`` / ``mono16`` / ``8UC1`` / ``16UC1``, or a PNG of one), pixel value
   ``v`` meaning the ``v``-th segment when the segments are ordered by their first stamp,
   ties by name (1-based; 0: none; ``bgrerun inspect`` prints the table), unless the
-  mapping's ``[mask-labels]`` says otherwise;
+  mapping has a ``[mask-labels]`` table (then it labels exactly the segments it lists);
 - ``sensor_msgs/CameraInfo`` / ``foxglove.CameraCalibration`` give the intrinsics; an image
   topic belongs to the camera whose intrinsics share its frame id (else its namespace:
   ``/cam/image_raw/compressed`` and ``/cam/camera_info``);
@@ -303,15 +303,12 @@ def _match_info(topic: str, frame: str, cams: dict[str, CameraIntrinsics]) -> st
 
 def mask_labels(order: Sequence[str], overrides: Sequence[tuple[str, int]]) -> tuple[
         tuple[int, str], ...]:
-    """``(label value, segment)`` pairs: ``overrides`` (from the mapping) where given, else
-    the segment's 1-based position in ``order``."""
-    given = dict(overrides)
-    taken = set(given.values())
-    out = {v: k for k, v in given.items()}
-    for i, name in enumerate(order, start=1):
-        if name not in given and i not in taken:
-            out.setdefault(i, name)
-    return tuple(sorted(out.items()))
+    """``(label value, segment)`` pairs: the mapping's ``overrides`` when it gives any (then
+    only the segments it lists are labelled), else each segment's 1-based position in
+    ``order``."""
+    if overrides:
+        return tuple(sorted((v, k) for k, v in overrides))
+    return tuple((i, name) for i, name in enumerate(order, start=1))
 
 
 # ---------------------------------------------------------------------------- streaming

@@ -15,9 +15,9 @@ A mapping file uses the CLI flags' names (dashes or underscores)::
     # the video and its segment masks (default: found by convention, readers.images)
     images = "/cam/image_raw/compressed"
     masks = "/cam/labels"
-    [mask-labels]                 # label value of each segment in the masks
-    world = 1                     # (default: its 1-based position in the recording)
-    car = 2
+    [mask-labels]                 # label value of each segment in the masks (default:
+    world = 1                     # by first stamp, ties by name, 1-based); with this
+    car = 2                       # table, exactly the segments listed are labelled
 
 Flags given on the command line win over the file; ``--segment`` flags replace the file's
 segments.

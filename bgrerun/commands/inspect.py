@@ -90,6 +90,30 @@ def to_json(rec: Recording) -> dict[str, Any]:
             }
             for d in rec.detections
         ],
+        "images": [
+            {
+                "topic": t.topic,
+                "type": t.type,
+                "role": t.role,
+                "camera": t.frame_id,
+                "camera_info": t.camera_info,
+                "count": t.count,
+                "encoding": t.encoding,
+                "width": t.width,
+                "height": t.height,
+                "bad": t.bad,
+                "shown": t.topic in (rec.video_topic, rec.mask_topic),
+            }
+            for t in rec.images
+        ],
+        "intrinsics": None if rec.intrinsics is None else {
+            "width": rec.intrinsics.width, "height": rec.intrinsics.height,
+            "fx": rec.intrinsics.fx, "fy": rec.intrinsics.fy, "cx": rec.intrinsics.cx,
+            "cy": rec.intrinsics.cy, "model": rec.intrinsics.model,
+            "distortion": list(rec.intrinsics.distortion), "frame_id": rec.intrinsics.frame_id,
+            "source": rec.intrinsics.source,
+        },
+        "mask_labels": {str(v): name for v, name in rec.mask_labels},
         "warnings": list(rec.warnings),
     }
 
@@ -135,6 +159,24 @@ def render(rec: Recording, out: TextIO) -> None:
             for s in rec.segments
         ]
         _table(rows, out)
+    if rec.images:
+        print(f"images:     {len(rec.images)} topics (camera view: "
+              f"{rec.video_topic or 'none'}; masks: {rec.mask_topic or 'none'})", file=out)
+        rows = [("TOPIC", "ROLE", "CAMERA", "COUNT", "ENCODING", "SIZE", "SHOWN")]
+        for t in rec.images:
+            size = f"{t.width}x{t.height}" if t.width else "-"
+            bad = f" ({t.bad} bad)" if t.bad else ""
+            shown = "yes" if t.topic in (rec.video_topic, rec.mask_topic) else "-"
+            rows.append((t.topic, t.role.replace("_", " "), t.frame_id or "-",
+                         f"{t.count}{bad}", t.encoding or "-", size, shown))
+        _table(rows, out)
+        if rec.intrinsics is not None:
+            c = rec.intrinsics
+            print(f"  intrinsics: {c.width}x{c.height}, fx {c.fx:.6g}, fy {c.fy:.6g}, "
+                  f"cx {c.cx:.6g}, cy {c.cy:.6g} ({c.model}, from {c.source})", file=out)
+        if rec.mask_labels:
+            print("  mask labels: " + ", ".join(f"{v} = {n}" for v, n in rec.mask_labels),
+                  file=out)
     if rec.detections:
         print("detections:", file=out)
         rows = [("", "SEGMENT", "TOPIC", "REASON")]

@@ -179,6 +179,9 @@ class Scene:
     truth: SceneTruth
     camera: CameraMotion
     bodies: tuple[BodyMotion, ...] = field(default=())
+    #: Per body, which of its ``points_body`` its reconstruction kept (in the segment's
+    #: order), when it kept a subset; the rendered images draw exactly those.
+    kept_points: dict[str, NDArray[np.int64]] = field(default_factory=dict)
 
 
 def random_rotation(rng: np.random.Generator) -> Rotation:
@@ -237,6 +240,7 @@ def reconstruct(
     segments: list[SegmentTrack] = []
     scales: dict[str, float] = {}
     lo, hi = np.log(scale_range[0]), np.log(scale_range[1])
+    kept: dict[str, NDArray[np.int64]] = {}
     for body in bodies:
         if body.quat_xyzw.shape != (n, 4) or body.position.shape != (n, 3):
             msg = f"body {body.name!r}: motion must have {n} frames"
@@ -276,6 +280,7 @@ def reconstruct(
         if count is not None and pts.shape[0] > 0:
             pick = rng.choice(pts.shape[0], size=count, replace=count > pts.shape[0])
             pts = pts[pick]
+            kept[body.name] = np.asarray(pick, dtype=np.int64)
         if nm.points_rel > 0 and pts.shape[0] > 0:
             pts = pts + rng.normal(0.0, nm.points_rel * depth, size=pts.shape)
         position = s_k * q_k.apply(t_seg) + d_k
@@ -316,6 +321,7 @@ def reconstruct(
         truth=truth,
         camera=camera,
         bodies=tuple(bodies),
+        kept_points=kept,
     )
 
 

@@ -73,6 +73,9 @@ class SceneRenderer:
         self.c_cam = cam.position
         self.bodies = [b for b in scene.bodies if b.name in self.labels]
         self.r_body = [Rotation.from_quat(b.quat_xyzw).as_matrix() for b in self.bodies]
+        # the points each reconstruction kept (its segment's points, noise-free)
+        self.points = [b.points_body[scene.kept_points[b.name]]
+                       if b.name in scene.kept_points else b.points_body for b in self.bodies]
         colours: dict[str, tuple[int, int, int]] = {}
         j = 0
         for b in self.bodies:
@@ -96,7 +99,7 @@ class SceneRenderer:
         """Pixel positions ``(P, 2)`` and depths ``(P,)`` of a body's points at frame ``i``
         (every point; depth <= 0 behind the camera)."""
         b = self.bodies[body]
-        world = b.points_body @ self.r_body[body][i].T + b.position[i]
+        world = self.points[body] @ self.r_body[body][i].T + b.position[i]
         cam = (world - self.c_cam[i]) @ self.r_cam[i]
         z = cam[:, 2]
         safe = np.where(z > NEAR, z, 1.0)
@@ -117,7 +120,7 @@ class SceneRenderer:
         pts_body: list[NDArray[np.int64]] = []
         for j, b in enumerate(self.bodies):
             # drawn whether or not its reconstruction tracked it then: it is there
-            if b.points_body.shape[0] == 0:
+            if self.points[j].shape[0] == 0:
                 continue
             uv, z = self.project(i, j)
             front = z > NEAR
