@@ -94,8 +94,8 @@ def component_values(path: Path, entity: str, component: str) -> list[Any]:
 
 
 def headless_render(parts: list[Path], out: Path, size: str = "1600x900") -> Any:
-    """Render the concatenation of ``parts`` (an ``.rrd`` and optionally a blueprint ``.rbl``
-    that then wins) with the real viewer, headless; ``(H, W, 3)`` uint8, or a skip when the
+    """Render the concatenation of ``parts`` (e.g. a blueprint ``.rbl``, then an ``.rrd``)
+    with the real viewer, headless; ``(H, W, 3)`` uint8, or a skip when the
     viewer cannot render here (it needs Vulkan, e.g. Debian ``mesa-vulkan-drivers``)."""
     import os
     import subprocess
@@ -109,8 +109,10 @@ def headless_render(parts: list[Path], out: Path, size: str = "1600x900") -> Any
     env = {**os.environ, "XDG_RUNTIME_DIR": runtime}
     try:
         res = subprocess.run(
-            [str(RERUN), "-", "--headless", "--renderer", "vulkan", "--screenshot-to",
-             str(out), "--window-size", size],
+            # its own port: another headless viewer may hold the default one, and the data
+            # would go there
+            [str(RERUN), "-", "--headless", "--port", "auto", "--renderer", "vulkan",
+             "--screenshot-to", str(out), "--window-size", size],
             input=data, capture_output=True, timeout=180, check=False, env=env)
     except (OSError, subprocess.TimeoutExpired) as err:
         pytest.skip(f"the Rerun viewer could not run headless here: {err}")

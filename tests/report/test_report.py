@@ -310,8 +310,8 @@ def test_headless_screenshot_is_not_blank(demo_rrd: Path, tmp_path: Path) -> Non
     try:
         with demo_rrd.open("rb") as f:
             res = subprocess.run(
-                [str(RERUN), "-", "--headless", "--renderer", "vulkan", "--screenshot-to",
-                 str(png), "--window-size", "1280x720"],
+                [str(RERUN), "-", "--headless", "--port", "auto", "--renderer", "vulkan",
+                 "--screenshot-to", str(png), "--window-size", "1280x720"],
                 stdin=f, capture_output=True, timeout=120, check=False)
     except (OSError, subprocess.TimeoutExpired) as err:
         pytest.skip(f"the Rerun viewer could not run headless here: {err}")
