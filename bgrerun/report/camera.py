@@ -44,6 +44,9 @@ if TYPE_CHECKING:
 CAMERA_POINTS = 3000
 #: Frames projected per ``send_columns`` call (bounds the arrays held at once).
 BLOCK = 256
+#: Encoded images sent per ``send_columns`` call: at most this many, or this many bytes.
+IMAGE_BATCH = 32
+IMAGE_BATCH_BYTES = 2 << 20
 #: Opacity of the mask over the video; the background's class is fainter still (it covers
 #: most of the frame), the objects' classes stand out.
 MASK_OPACITY = 0.6
@@ -110,7 +113,8 @@ def pinhole(intr: CameraIntrinsics | None, *, size: float, color: list[int]) -> 
 def project(points: F64, rot: F64, centre: F64, intr: CameraIntrinsics) -> tuple[F64, F64]:
     """Pixels ``(N, P, 2)`` and depths ``(N, P)`` of ``points`` ``(P, 3)`` (segment frame)
     seen from ``N`` camera poses (``rot`` camera -> segment, ``centre`` in the segment)."""
-    cam = np.einsum("nji,npj->npi", rot, points[None, :, :] - centre[:, None, :])
+    # R^T (P - t) for every pose at once: (N, P, 3) @ (N, 3, 3)
+    cam = np.matmul(points[None, :, :] - centre[:, None, :], rot)
     z = cam[..., 2]
     safe = np.where(z > 1e-9, z, 1.0)
     uv = np.stack([intr.fx * cam[..., 0] / safe + intr.cx,
@@ -280,20 +284,43 @@ def log_camera_view(rec: rr.RecordingStream, log: Log, row: Row, a: Analysis, *,
         return True
 
     topics = [src.video.topic] + ([src.mask.topic] if src.mask else [])
-    one = np.zeros(1, dtype=np.int64)
+    if encoded:
+        rec.log(image_entity, rr.EncodedImage.from_fields(draw_order=0.0), static=True)
+    # encoded images go out a few at a time (one send per image costs more than the image),
+    # never more than about two raw frames' worth of bytes
+    blobs: list[bytes] = []
+    medias: list[str] = []
+    blob_stamps: list[int] = []
+    held = 0
+
+    def flush() -> None:
+        nonlocal held
+        if not blobs:
+            return
+        st = np.asarray(blob_stamps, dtype=np.int64)
+        log(image_entity, frames.index(st), st, rr.EncodedImage.columns(blob=blobs,
+                                                                        media_type=medias))
+        blobs.clear()
+        medias.clear()
+        blob_stamps.clear()
+        held = 0
+
     try:
         for f in stream_images(src.path, topics, keep=keep):
             if f.problem is not None:
                 continue
             fi = frames.index(np.array([f.stamp_ns], dtype=np.int64))
-            stamp = one + f.stamp_ns
             if f.topic == src.video.topic:
                 if f.kind == "encoded":
                     media = MEDIA_TYPES.get(f.format)
                     if media is None:
                         continue
-                    log(image_entity, fi, stamp, rr.EncodedImage.columns(
-                        blob=[f.data], media_type=[media], draw_order=[0.0]))
+                    blobs.append(f.data)
+                    medias.append(str(media))
+                    blob_stamps.append(f.stamp_ns)
+                    held += len(f.data)
+                    if len(blobs) >= IMAGE_BATCH or held >= IMAGE_BATCH_BYTES:
+                        flush()
                 else:
                     arr = _raw_array(f)
                     if arr is None:
@@ -317,4 +344,5 @@ def log_camera_view(rec: rr.RecordingStream, log: Log, row: Row, a: Analysis, *,
                 stats.masks_shown += 1
     except ReaderError as err:
         warn(f"the images could not all be read: {err.what}")
+    flush()
     return stats
