@@ -110,15 +110,35 @@ def pinhole(intr: CameraIntrinsics | None, *, size: float, color: list[int]) -> 
                       color=color, line_width=-1.5)
 
 
+#: Distortion models applied as OpenCV's radial-tangential (k1, k2, p1, p2[, k3]).
+RADTAN_MODELS = ("plumb_bob", "rational_polynomial", "radtan", "opencv", "pinhole",
+                 "simple_radial", "radial")
+
+
+def distortion_applied(intr: CameraIntrinsics) -> bool:
+    """Whether :func:`project` applies the intrinsics' distortion (radial-tangential
+    models) rather than ignoring it (others, e.g. equidistant: the summary says so)."""
+    return intr.model.lower() in RADTAN_MODELS or not any(intr.distortion)
+
+
 def project(points: F64, rot: F64, centre: F64, intr: CameraIntrinsics) -> tuple[F64, F64]:
     """Pixels ``(N, P, 2)`` and depths ``(N, P)`` of ``points`` ``(P, 3)`` (segment frame)
-    seen from ``N`` camera poses (``rot`` camera -> segment, ``centre`` in the segment)."""
+    seen from ``N`` camera poses (``rot`` camera -> segment, ``centre`` in the segment), with
+    the radial-tangential distortion of the intrinsics applied (OpenCV's ``k1, k2, p1, p2,
+    k3``; the ``k4..k6`` of ``rational_polynomial`` divide as in OpenCV)."""
     # R^T (P - t) for every pose at once: (N, P, 3) @ (N, 3, 3)
     cam = np.matmul(points[None, :, :] - centre[:, None, :], rot)
     z = cam[..., 2]
     safe = np.where(z > 1e-9, z, 1.0)
-    uv = np.stack([intr.fx * cam[..., 0] / safe + intr.cx,
-                   intr.fy * cam[..., 1] / safe + intr.cy], axis=-1)
+    x, y = cam[..., 0] / safe, cam[..., 1] / safe
+    d = tuple(intr.distortion) + (0.0,) * 8
+    if any(d) and distortion_applied(intr):
+        k1, k2, p1, p2, k3, k4, k5, k6 = d[:8]
+        r2 = x * x + y * y
+        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    uv = np.stack([intr.fx * x + intr.cx, intr.fy * y + intr.cy], axis=-1)
     return np.asarray(uv, dtype=np.float64), np.asarray(z, dtype=np.float64)
 
 
@@ -161,6 +181,7 @@ class CameraStats:
     masks_total: int = 0
     masks_shown: int = 0
     points_per_frame: int = 0
+    distortion_ignored: str = ""
     entities: set[str] = field(default_factory=set)
 
 
@@ -252,7 +273,9 @@ def log_camera_view(rec: rr.RecordingStream, log: Log, row: Row, a: Analysis, *,
     stats = CameraStats(video_topic=src.video.topic, encoding=src.video.encoding,
                         frames_total=src.video.count, frames_bad=src.video.bad,
                         mask_topic=src.mask.topic if src.mask else None,
-                        masks_total=src.mask.count if src.mask else 0)
+                        masks_total=src.mask.count if src.mask else 0,
+                        distortion_ignored="" if distortion_applied(src.intrinsics)
+                        else src.intrinsics.model)
     _camera_points(rec, log, a, paths=paths, h=h, frames=frames, colors=colors, src=src,
                    segments=segments, stats=stats)
     image_entity = f"{base}/image"

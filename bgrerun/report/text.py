@@ -69,6 +69,10 @@ def video_lines(cam: CameraStats, frames: Frames) -> tuple[str, ...]:
                                             if frames.stride > 1 else ""))
     out.append(f"camera view points: at most {cam.points_per_frame} per frame, each segment's "
                "through its own camera pose")
+    if cam.distortion_ignored:
+        out.append(f"camera view: the {cam.distortion_ignored} distortion of the intrinsics is "
+                   "not applied (radial-tangential only): points off the image centre may sit "
+                   "off their pixels")
     return tuple(out)
 
 

@@ -96,6 +96,10 @@ def test_demo_has_a_camera_view(demo: Analysis, demo_rrd: Path) -> None:
     assert s[f"{cam}/mask"].rows["SegmentationImage:buffer"] == video.count
     for k in rec.names:
         assert s[f"{cam}/points/{k}"].rows["Points2D:positions"] > 0, k
+    # the frustum has the recording's intrinsics (every hypothesis' camera)
+    for h in demo.hypotheses:
+        res = component_values(demo_rrd, Paths().camera(h), "Pinhole:resolution")
+        assert res == [[[640.0, 480.0]]], (h, res)
     # the same bytes as in the recording
     from readers.images import stream_images
 
@@ -240,3 +244,25 @@ def test_camera_view_shows_each_segment_in_its_colour(demo: Analysis, demo_rrd: 
             if other != k and colors[other] != colors[k]:
                 theirs = np.linalg.norm(_chroma(delta) - _chroma(np.array(colors[other])))
                 assert mine < theirs, (k, other, delta)
+
+
+def test_projection_applies_radial_tangential_distortion() -> None:
+    from bgrerun.report.camera import distortion_applied, project
+    from readers.records import CameraIntrinsics
+
+    intr = CameraIntrinsics(width=640, height=480, fx=400.0, fy=410.0, cx=320.0, cy=240.0,
+                            model="plumb_bob", distortion=(0.1, -0.02, 0.001, 0.002, 0.003))
+    pts = np.array([[0.5, -0.25, 1.0], [0.0, 0.0, 2.0], [1.0, 1.0, -1.0]])
+    uv, z = project(pts, np.eye(3)[None], np.zeros((1, 3)), intr)
+    x, y = 0.5, -0.25
+    r2 = x * x + y * y
+    k1, k2, p1, p2, k3 = intr.distortion
+    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    assert uv[0, 0] == pytest.approx([400 * xd + 320, 410 * yd + 240])
+    assert uv[0, 1] == pytest.approx([320, 240])  # the principal point does not move
+    assert z[0].tolist() == [1.0, 2.0, -1.0]
+    fisheye = dataclasses.replace(intr, model="equidistant")
+    assert not distortion_applied(fisheye)
+    assert distortion_applied(dataclasses.replace(fisheye, distortion=(0.0,) * 4))
