@@ -203,6 +203,12 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
     lines.extend(f"- {s}" for s in drawing.video)
     lines.append("")
     lines.append("## How to read this report")
+    if drawing.video:
+        lines.append(
+            "- **Camera view** (top left): the recording's video with every segment's points "
+            "projected through that segment's own camera pose: if the verdict is right, the "
+            "grey points sit on the static scene and each object's points on that object; "
+            "the segment masks, when the recording has them, tint each segment's pixels.")
     lines.append(
         "- **Verdict** tab: the scene replayed in the background's frame, every object at its "
         "recovered relative scale. If the verdict is right, objects move like real objects "

@@ -211,3 +211,31 @@ def test_ros2_bag_dir_through_the_viewer_once(bags: dict[str, Path], shim: Path,
         seg = next(x for x in scene.recording.segments if x.name == h)
         # at most one pose per recorded sample of h: not analysed three times over
         assert s[e].rows["Transform3D:translation"] <= seg.frames
+
+
+def test_bag_with_a_video_opens_on_the_camera_view(scene: Any, tmp_path: Path) -> None:
+    """The viewer plugin on a ROS 1 bag that carries images: the camera view's entities
+    under the plugin's prefix, and a blueprint whose first view is that camera view."""
+    import rerun.blueprint as rrb
+
+    from bgrerun.commands.analyze import analyze_path
+    from bgrerun.report import report_blueprint
+    from bgrerun.synth.video import scene_video
+
+    bag = write_recording(tmp_path / "video.bag", scene.recording.segments, layout="ros1bag",
+                          video=scene_video(scene))
+    res = _run_importer(str(bag), "--application-id", "app", "--recording-id", "rid")
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = tmp_path / "plugin.rrd"
+    out.write_bytes(res.stdout)
+    s = rrd_summary(out)
+    images = [e for e in s if e.startswith("/bgrerun/hypotheses/") and e.endswith(
+        "/world/camera/image")]
+    assert len(images) == 1
+    assert s[images[0]].rows["EncodedImage:blob"] == scene.camera.stamps_ns.shape[0]
+    analysis = analyze_path(str(bag))
+    node: Any = report_blueprint(analysis, prefix="bgrerun").root_container
+    while not isinstance(node, rrb.View):
+        node = next(iter(node.contents))
+    assert isinstance(node, rrb.Spatial2DView)
+    assert str(images[0]).startswith("/bgrerun/")
