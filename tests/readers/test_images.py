@@ -345,3 +345,33 @@ def test_inspect_lists_image_camera_info_and_mask_topics(tmp_path: Path) -> None
              for i in doc["images"]}
     assert roles["/camera/camera_info"] == ("camera_info", "camera", 368, "plumb_bob")
     assert doc["intrinsics"]["width"] == 640
+
+
+# ------------------------------------------------------------------ real recordings
+
+
+def test_real_ouster_images_are_listed_and_stream(real: Path) -> None:
+    """``pointcloudset/test.mcap`` (ROS 1 profile MCAP, recorded by others): three real
+    ``sensor_msgs/Image`` topics of an Ouster lidar, no intrinsics."""
+    path = real / "pointcloudset" / "test.mcap"
+    rec = open_recording(path)
+    images = {t.topic: t for t in rec.images}
+    assert set(images) == {"/img_node/intensity_image", "/img_node/noise_image",
+                           "/img_node/range_image"}
+    for t in images.values():
+        assert (t.role, t.count, t.bad) == ("image", 2, 0)
+        assert t.encoding in ("mono8", "mono16")
+        assert (t.width, t.height) == (2048, 64)
+    # no CameraInfo: no camera view, and the warning says why
+    assert rec.intrinsics is None
+    assert rec.video_topic is None
+    assert any("images without camera intrinsics" in w for w in rec.warnings)
+    frames = list(stream_images(path, sorted(images)))
+    assert len(frames) == 6
+    for f in frames:
+        assert f.problem is None
+        assert f.kind == "raw"
+        assert len(f.data) >= f.step * f.height
+        arr = np.frombuffer(f.data, np.uint8).reshape(f.height, f.step)
+        assert arr.shape[0] == 64
+    assert len({f.stamp_ns for f in frames}) == 2  # two frames per topic, shared stamps

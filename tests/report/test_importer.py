@@ -56,7 +56,8 @@ def shim(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _viewer_save(shim: Path, target: Path, out: Path) -> subprocess.CompletedProcess[str]:
     # only the shim and the system on PATH: no other importer of the same name is found
     env = {**os.environ, "PATH": f"{shim}:/usr/bin:/bin"}
-    return subprocess.run([str(RERUN), str(target), "--save", str(out)], env=env,
+    # its own port: other viewers on this machine may hold the default one
+    return subprocess.run([str(RERUN), str(target), "--port", "auto", "--save", str(out)], env=env,
                           capture_output=True, text=True, timeout=180, check=False)
 
 
