@@ -67,7 +67,8 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--mapping",
         metavar="TOML",
-        help="read the segment mapping and the options below from a TOML file",
+        help="read the segment mapping and the options below from a TOML file (it may also "
+        "name the video and mask topics: images, masks, [mask-labels])",
     )
     group.add_argument(
         "--camera-frame",

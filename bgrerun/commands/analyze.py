@@ -39,7 +39,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
     out = p.add_argument_group("output")
     out.add_argument("--json", metavar="OUT", help="write the analysis JSON to OUT ('-': stdout)")
-    out.add_argument("--rrd", metavar="OUT.rrd", help="write the Rerun report to OUT.rrd")
+    out.add_argument("--rrd", metavar="OUT.rrd",
+                     help="write the Rerun report to OUT.rrd (with a camera view of the "
+                     "recording's video when it has images and CameraInfo; the images are "
+                     "read from the recording again, a frame at a time)")
     out.add_argument("--spawn", action="store_true", help="open the report in a Rerun viewer")
     out.add_argument("--connect", metavar="URL", nargs="?", const="",
                      help="send the report to a running viewer (default URL: Rerun's)")

@@ -159,8 +159,8 @@ def role_label(a: Analysis, k: str) -> str:
     target = v.background or v.pick
     if is_background(a, k):
         if v.decided:
-            return f"{k}: background ({v.confidence:.2f})"
-        return f"{k}: background? (undecided, best guess {v.confidence:.2f})"
+            return f"{k}: the background ({v.confidence:.2f})"
+        return f"{k}: the background? (undecided, best guess, {v.confidence:.2f})"
     ch = a.scales.get(target or "", {}).get(k)
     if ch is not None and ch.m is not None:
         return f"{k}: moving object (relative scale {ch.m:.3g})"
