@@ -319,12 +319,20 @@ class Video:
         ``image(i)``: frame ``i`` encoded (``format``, e.g. JPEG bytes).
     mask:
         ``mask(i)``: frame ``i``'s label image, ``(height, width)`` uint8; ``None``: no masks.
+    raw:
+        ``raw(i)``: frame ``i`` as ``(height, width, 3)`` uint8 RGB; when given, the images are
+        written raw (``sensor_msgs/Image`` / ``foxglove.RawImage``, ``rgb8``) instead of
+        ``image(i)``'s encoded bytes.
+    mask_png:
+        Write the masks as PNG (``CompressedImage``) instead of raw ``mono8``.
     """
 
     stamps_ns: I64
     intrinsics: CameraIntrinsics
     image: Callable[[int], bytes]
     mask: Callable[[int], NDArray[np.uint8]] | None = None
+    raw: Callable[[int], NDArray[np.uint8]] | None = None
+    mask_png: bool = False
     image_topic: str = "/camera/image/compressed"
     info_topic: str = "/camera/camera_info"
     mask_topic: str = "/camera/mask"
@@ -336,14 +344,22 @@ class Video:
         times = np.asarray(self.stamps_ns, dtype=np.int64)
         intr = self.intrinsics
 
+        raw = self.raw
+        raw_type = "RawImage" if foxglove else "Image"
+
         def image(i: int) -> _Payload:
+            if raw is not None:
+                px = np.ascontiguousarray(raw(i), dtype=np.uint8)
+                h, w = px.shape[:2]
+                return _Raw(int(times[i]), self.frame_id, w, h, "rgb8", 3 * w, px.tobytes())
             return _Encoded(int(times[i]), self.frame_id, self.format, self.image(i))
 
         def info(i: int) -> _Payload:
             return _Info(int(times[i]), self.frame_id, intr)
 
         out = [
-            _Stream(self.image_topic, "CompressedImage", times, image),
+            _Stream(self.image_topic, raw_type if raw is not None else "CompressedImage", times,
+                    image),
             _Stream(self.info_topic, "CameraCalibration" if foxglove else "CameraInfo",
                     times, info),
         ]
@@ -352,11 +368,30 @@ class Video:
             def label(i: int) -> _Payload:
                 m = np.ascontiguousarray(mask(i), dtype=np.uint8)
                 h, w = m.shape
+                if self.mask_png:
+                    return _Encoded(int(times[i]), self.frame_id, "png", _png(m))
                 return _Raw(int(times[i]), self.frame_id, w, h, "mono8", w, m.tobytes())
 
-            out.append(_Stream(self.mask_topic, "RawImage" if foxglove else "Image", times,
-                               label))
+            out.append(_Stream(self.mask_topic, "CompressedImage" if self.mask_png
+                               else raw_type, times, label))
         return out
+
+
+def _png(gray: NDArray[np.uint8]) -> bytes:
+    """A ``(H, W)`` uint8 image as PNG (zlib, no filter: readers need no image library)."""
+    import struct
+    import zlib
+
+    h, w = gray.shape
+    rows = np.concatenate([np.zeros((h, 1), np.uint8), gray], axis=1).tobytes()
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    head = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", zlib.compress(rows, 6))
+            + chunk(b"IEND", b""))
 
 
 @dataclass(frozen=True, slots=True)

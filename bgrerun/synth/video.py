@@ -176,16 +176,23 @@ class SceneRenderer:
         """Frame ``i``'s label mask."""
         return self.draw(i)[1]
 
-    def video(self, *, masks: bool = True, topics: Sequence[str] | None = None) -> Video:
+    def rgb(self, i: int) -> U8:
+        """Frame ``i`` as raw RGB."""
+        return self.draw(i)[0]
+
+    def video(self, *, masks: bool = True, topics: Sequence[str] | None = None,
+              raw: bool = False, mask_png: bool = False) -> Video:
         """A :class:`readers.writers.Video` of the whole scene (``topics``: image, camera
-        info and mask topics, default ``/camera/image/compressed``, ``/camera/camera_info``,
-        ``/camera/mask``)."""
-        names = tuple(topics) if topics else ("/camera/image/compressed",
-                                              "/camera/camera_info", "/camera/mask")
+        info and mask topics, default ``/camera/image/compressed`` (``/camera/image_raw``
+        when ``raw``), ``/camera/camera_info``, ``/camera/mask``); ``raw``: raw ``rgb8``
+        frames instead of JPEG; ``mask_png``: PNG masks instead of raw ``mono8``."""
+        first = "/camera/image_raw" if raw else "/camera/image/compressed"
+        names = tuple(topics) if topics else (first, "/camera/camera_info", "/camera/mask")
         return Video(stamps_ns=self.scene.camera.stamps_ns.astype(np.int64),
                      intrinsics=self.intr, image=self.jpeg,
-                     mask=self.mask if masks else None, image_topic=names[0],
-                     info_topic=names[1], mask_topic=names[2], frame_id=self.intr.frame_id)
+                     mask=self.mask if masks else None, raw=self.rgb if raw else None,
+                     mask_png=mask_png, image_topic=names[0], info_topic=names[1],
+                     mask_topic=names[2], frame_id=self.intr.frame_id)
 
 
 def scene_video(scene: Scene, intrinsics: CameraIntrinsics | None = None, *,

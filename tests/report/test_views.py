@@ -266,3 +266,37 @@ def test_projection_applies_radial_tangential_distortion() -> None:
     fisheye = dataclasses.replace(intr, model="equidistant")
     assert not distortion_applied(fisheye)
     assert distortion_applied(dataclasses.replace(fisheye, distortion=(0.0,) * 4))
+
+
+def test_raw_video_and_png_masks(tmp_path: Path) -> None:
+    """A raw ``rgb8`` video with PNG masks: both shown at the drawing's decimation, the
+    pixels as recorded, the masks decoded to the labels."""
+    from bgrerun.synth.generators import make_scene
+    from bgrerun.synth.video import SceneRenderer
+    from readers.writers import write_recording
+
+    scene = make_scene("demo", rng=np.random.default_rng(7), noise="clean", frames=90,
+                       largest_is_background=False)
+    r = SceneRenderer(scene)
+    path = write_recording(tmp_path / "raw.mcap", scene.recording.segments,
+                           video=r.video(raw=True, mask_png=True))
+    a = analyze_path(str(path), evidence=True)
+    topics = {t.topic: t for t in a.recording.images}
+    assert (topics["/camera/image_raw"].encoding, topics["/camera/mask"].encoding) == (
+        "rgb8", "png")
+    out = write_rrd(a, tmp_path / "raw.rrd", max_draw_frames=30)
+    s = rrd_summary(out)
+    cam = Paths().camera(display_target(a) or "")
+    shown = s[f"{cam}/image"].rows["Image:buffer"]
+    masks = s[f"{cam}/mask"].rows["SegmentationImage:buffer"]
+    assert 25 <= shown <= 35
+    assert shown == masks
+    first_img = component_values(out, f"{cam}/image", "Image:buffer")[0][0]
+    assert np.array_equal(np.frombuffer(bytes(first_img), np.uint8).reshape(480, 640, 3),
+                          r.rgb(0))
+    first_mask = component_values(out, f"{cam}/mask", "SegmentationImage:buffer")[0][0]
+    assert np.array_equal(np.frombuffer(bytes(first_mask), np.uint8).reshape(480, 640),
+                          r.mask(0))
+    text = component_values(out, Paths().summary, "TextDocument:text")[-1][0]
+    assert f"{shown} of 90 frames of `/camera/image_raw` shown (raw rgb8, one frame in 3)" \
+        in text
