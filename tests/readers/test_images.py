@@ -4,6 +4,7 @@ registered with the segments' own poses."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import json
 import subprocess
@@ -14,6 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from bgrerun.synth.generators import make_scene
@@ -375,3 +378,84 @@ def test_real_ouster_images_are_listed_and_stream(real: Path) -> None:
         arr = np.frombuffer(f.data, np.uint8).reshape(f.height, f.step)
         assert arr.shape[0] == 64
     assert len({f.stamp_ns for f in frames}) == 2  # two frames per topic, shared stamps
+
+
+# ------------------------------------------------------------------ mangled payloads
+
+
+def _payloads() -> dict[str, tuple[str, str, bytes]]:
+    """One real payload per image-side type and ROS encoding, as the writers make them."""
+    from rosbags.typesys import Stores, get_typestore
+
+    out: dict[str, tuple[str, str, bytes]] = {}
+    for store, enc in ((Stores.ROS2_HUMBLE, "cdr"), (Stores.ROS1_NOETIC, "ros1")):
+        ts = get_typestore(store)
+        t = ts.types
+
+        def header(t: Any = t, ros1: bool = enc == "ros1") -> Any:
+            stamp = t["builtin_interfaces/msg/Time"](sec=3, nanosec=5)
+            if ros1:
+                return t["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id="cam")
+            return t["std_msgs/msg/Header"](stamp=stamp, frame_id="cam")
+
+        def ser(msg: Any, name: str, ts: Any = ts, enc: str = enc) -> bytes:
+            return bytes(ts.serialize_cdr(msg, name) if enc == "cdr" else
+                         ts.serialize_ros1(msg, name))
+
+        name = "sensor_msgs/msg/CompressedImage"
+        out[f"compressed-{enc}"] = (name, enc, ser(t[name](
+            header=header(), format="jpeg",
+            data=np.frombuffer(b"\xff\xd8" + b"x" * 40 + b"\xff\xd9", np.uint8)), name))
+        name = "sensor_msgs/msg/Image"
+        out[f"raw-{enc}"] = (name, enc, ser(t[name](
+            header=header(), height=2, width=3, encoding="rgb8", is_bigendian=0, step=9,
+            data=np.arange(18, dtype=np.uint8)), name))
+    return out
+
+
+@pytest.fixture(scope="module")
+def payloads() -> dict[str, tuple[str, str, bytes]]:
+    return _cached_payloads()
+
+
+def test_payloads_decode(payloads: dict[str, tuple[str, str, bytes]]) -> None:
+    from readers.decode.images import image_decoder
+
+    for key, (name, enc, raw) in payloads.items():
+        msg = image_decoder(name, enc)(raw)
+        assert msg.frame_id == "cam", key
+        assert msg.stamp_ns == 3_000_000_005, key
+        if key.startswith("raw"):
+            assert (msg.width, msg.height, msg.step, msg.format) == (3, 2, 9, "rgb8")
+        else:
+            assert msg.format == "jpeg"
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_mangled_image_payloads_raise_only_decode_errors(data: Any) -> None:
+    """Flipped, cut or extended bytes: the decoder and the frame check raise nothing but
+    :class:`DecodeError`."""
+    from readers.decode.images import image_decoder, image_problem
+    from readers.decode.vector import DecodeError
+
+    cases = _cached_payloads()
+    key = data.draw(st.sampled_from(sorted(cases)))
+    name, enc, raw = cases[key]
+    buf = bytearray(raw)
+    for _ in range(data.draw(st.integers(0, 6))):
+        if buf:
+            buf[data.draw(st.integers(0, len(buf) - 1))] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.integers(0, len(buf)))
+    mangled = bytes(buf[:cut]) + data.draw(st.binary(max_size=16))
+    try:
+        msg = image_decoder(name, enc)(mangled)
+    except DecodeError:
+        return
+    assert image_problem(msg) is None or isinstance(image_problem(msg), str)
+
+
+
+@functools.cache
+def _cached_payloads() -> dict[str, tuple[str, str, bytes]]:
+    return _payloads()
