@@ -42,6 +42,7 @@ from readers.decode.images import (
     ImageMessage,
     InfoDecoder,
     encoded_kind,
+    encoded_size,
     image_decoder,
     image_problem,
     info_decoder,
@@ -130,6 +131,10 @@ class _ImageSummary:
                 self.frames.add(msg.frame_id)
                 if msg.kind == "raw":
                     self.sizes.add((msg.width, msg.height))
+                elif len(self.sizes) < 2:
+                    size = encoded_size(msg.data)
+                    if size is not None:
+                        self.sizes.add(size)
             if problem is not None:
                 self.bad += 1
                 if self.bad <= NAMED_BAD:
@@ -274,6 +279,12 @@ class ImageCollector:
             info_topic = owner[video.topic]
             assert info_topic is not None
             out.intrinsics = cams[info_topic]
+            c = out.intrinsics
+            if video.width and (video.width, video.height) != (c.width, c.height):
+                out.warnings.append(
+                    f"{video.topic}: the images are {video.width}x{video.height} but the "
+                    f"intrinsics ({info_topic}) are for {c.width}x{c.height}: the projected "
+                    "points will not sit on the image")
             masks = [t for t in topics if t.role == "mask"]
             if want_mask is not None:
                 out.mask = want_mask

@@ -243,6 +243,37 @@ def encoded_kind(fmt: str, data: Buffer) -> str:
     return fmt or "unknown"
 
 
+def encoded_size(data: Buffer) -> tuple[int, int] | None:
+    """``(width, height)`` from a JPEG's frame header or a PNG's IHDR, without decoding."""
+    head = bytes(data[:32])
+    if head.startswith(b"\x89PNG\r\n\x1a\n") and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if not head.startswith(b"\xff\xd8"):
+        return None
+    view = bytes(data[: 1 << 16])  # the frame header comes before the scan data
+    pos = 2
+    while pos + 9 < len(view):
+        if view[pos] != 0xFF:
+            return None
+        marker = view[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            pos += 2
+            continue
+        length = int.from_bytes(view[pos + 2 : pos + 4], "big")
+        # SOF0..SOF15 except DHT (C4), JPG (C8), DAC (CC)
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            h = int.from_bytes(view[pos + 5 : pos + 7], "big")
+            w = int.from_bytes(view[pos + 7 : pos + 9], "big")
+            return w, h
+        if marker == 0xDA or length < 2:
+            return None
+        pos += 2 + length
+    return None
+
+
 def image_problem(msg: ImageMessage) -> str | None:
     """Why ``msg`` cannot be shown (checked without decoding it), or ``None``."""
     data = msg.data

@@ -459,3 +459,18 @@ def test_mangled_image_payloads_raise_only_decode_errors(data: Any) -> None:
 @functools.cache
 def _cached_payloads() -> dict[str, tuple[str, str, bytes]]:
     return _payloads()
+
+
+def test_intrinsics_for_another_image_size_are_a_warning(scene: Any, renderer: SceneRenderer,
+                                                         tmp_path: Path) -> None:
+    """JPEG frames are 640x480 (read from their frame header, not decoded); intrinsics for
+    320x240 would put every projected point off the image: said."""
+    small = dataclasses.replace(renderer.intr, width=320, height=240, cx=159.5, cy=119.5)
+    video = dataclasses.replace(renderer.video(), intrinsics=small)
+    path = write_recording(tmp_path / "mismatch.mcap", scene.recording.segments, video=video)
+    rec = open_recording(path)
+    jpeg = next(t for t in rec.images if t.role == "image")
+    assert (jpeg.width, jpeg.height) == (640, 480)
+    assert ("/camera/image/compressed: the images are 640x480 but the intrinsics "
+            "(/camera/camera_info) are for 320x240: the projected points will not sit on the "
+            "image") in rec.warnings
