@@ -3,7 +3,8 @@
     python examples/analyze_from_python.py [RECORDING] [--save OUT.rrd]
 
 With no RECORDING, a synthetic scene (hand-held camera, a car and a person on stairs) is
-written as a ROS 2 MCAP into a temporary folder first. The report goes under the entity
+written as a ROS 2 MCAP into a temporary folder first, with the camera's video (JPEG),
+intrinsics and segment masks, so the report has its camera view. The report goes under the entity
 prefix ``bgrerun/`` of *your* ``RecordingStream``, next to whatever else you log there.
 """
 
@@ -34,10 +35,12 @@ def main() -> int:
         path = args.recording
         if path is None:
             from bgrerun.synth.generators import make_scene
+            from bgrerun.synth.video import scene_video
             from readers.writers import write_recording
 
             scene = make_scene("demo", rng=np.random.default_rng(1), noise="realistic")
-            path = str(write_recording(Path(tmp) / "scene.mcap", scene.recording.segments))
+            path = str(write_recording(Path(tmp) / "scene.mcap", scene.recording.segments,
+                                       video=scene_video(scene)))
             print(f"wrote a synthetic scene to {path} (true background: "
                   f"{scene.truth.background})")
         try:
@@ -56,6 +59,9 @@ def main() -> int:
         rec.save(out, default_blueprint=report_blueprint(analysis, prefix="bgrerun"))
         rec.flush()
         print(f"logged {len(stats.entities)} entities under bgrerun/ into {out}")
+        if stats.camera is not None:
+            print(f"camera view: {stats.camera.frames_shown} of {stats.camera.frames_total} "
+                  f"frames of {stats.camera.video_topic}")
     return 0
 
 
