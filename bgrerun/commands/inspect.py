@@ -28,9 +28,11 @@ def add_parser(sub: Any) -> None:
     """Register ``inspect``."""
     p: argparse.ArgumentParser = sub.add_parser(
         "inspect",
-        help="list topics and detected segments",
+        help="list topics, detected segments and image topics",
         description="List a recording's topics and the segments detected in it, with the "
-        "reason each candidate was or was not taken.",
+        "reason each candidate was or was not taken, and its image, mask and camera-info "
+        "topics (camera, count, encoding, size, which ones the report's camera view shows), "
+        "the intrinsics and the mask labels.",
     )
     p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
     p.add_argument(
