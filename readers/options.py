@@ -12,6 +12,13 @@ A mapping file uses the CLI flags' names (dashes or underscores)::
     pose = "/car/pose"
     points = "/car/points"
 
+    # the video and its segment masks (default: found by convention, readers.images)
+    images = "/cam/image_raw/compressed"
+    masks = "/cam/labels"
+    [mask-labels]                 # label value of each segment in the masks (default:
+    world = 1                     # by first stamp, ties by name, 1-based); with this
+    car = 2                       # table, exactly the segments listed are labelled
+
 Flags given on the command line win over the file; ``--segment`` flags replace the file's
 segments.
 """
@@ -30,7 +37,8 @@ from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
 
 _DIRECTIONS = get_args(PoseDirection)
 _MODES = get_args(PointsMode)
-_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode")
+_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode", "images",
+         "masks", "mask-labels")
 
 
 def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
@@ -149,6 +157,24 @@ def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
         if value not in _MODES:
             raise ReaderError(path, f"points-mode must be one of {list(_MODES)}, got {value!r}")
         opts["points_mode"] = value
+    if "images" in norm:
+        opts["image_topic"] = _str(path, "images", norm["images"])
+    if "masks" in norm:
+        opts["mask_topic"] = _str(path, "masks", norm["masks"])
+    if "mask-labels" in norm:
+        table = norm["mask-labels"]
+        if not isinstance(table, dict):
+            raise ReaderError(path, "mask-labels must be a table of segment = label value")
+        labels: list[tuple[str, int]] = []
+        for name, value in table.items():
+            if not isinstance(value, int) or isinstance(value, bool) or not 0 < value < 65536:
+                raise ReaderError(path, f"mask-labels.{name} must be an integer label value "
+                                  f"from 1 to 65535, got {value!r}")
+            labels.append((str(name), value))
+        values = [v for _, v in labels]
+        if len(set(values)) != len(values):
+            raise ReaderError(path, "mask-labels: two segments share a label value")
+        opts["mask_labels"] = tuple(labels)
     return ReadOptions(**opts)
 
 
@@ -182,4 +208,7 @@ def build_options(
         else max_inflate_ratio,
         max_inflate_bytes=base.max_inflate_bytes if max_inflate_bytes is None
         else max_inflate_bytes,
+        image_topic=base.image_topic,
+        mask_topic=base.mask_topic,
+        mask_labels=base.mask_labels,
     )
