@@ -22,6 +22,7 @@ from readers.assemble import build_track
 from readers.collect import Collector
 from readers.discover import discover
 from readers.errors import ReaderError
+from readers.images import mask_labels
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import FILE_KINDS, detect, open_source
 from readers.sources.inflate import InflateLimits
@@ -51,7 +52,8 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-def _describe(err: BaseException) -> str:
+def describe_error(err: BaseException) -> str:
+    """One line saying what a third-party exception means for the recording."""
     text = " ".join(str(err).split()) or type(err).__name__
     if isinstance(err, FileNotFoundError):
         return f"file not found: {err.filename or text}"
@@ -163,11 +165,21 @@ def _read(
         start_ns=result.start_ns,
         end_ns=result.end_ns,
     )
+    # mask labels count segments by first stamp, ties by name (readers.images)
+    order = [t.name for t in sorted((t for t in tracks if t.frames),
+                                    key=lambda t: (int(t.stamps_ns[0]), t.name))]
+    video = collector.images.finish(order)
+    warnings += video.warnings
     return Recording(
         provenance=provenance,
         segments=tuple(tracks),
         detections=tuple(detections),
         warnings=tuple(warnings),
+        intrinsics=video.intrinsics,
+        images=video.topics,
+        video_topic=video.video,
+        mask_topic=video.mask,
+        mask_labels=mask_labels(order, options.mask_labels) if video.mask else (),
     )
 
 
@@ -210,7 +222,7 @@ def open_recording(
         raise
     except third_party_errors() as err:
         where = getattr(err, "filename", None) or (paths[0] if paths else "-")
-        raise ReaderError(where, _describe(err)) from err
+        raise ReaderError(where, describe_error(err)) from err
 
 
 def inspect_recording(
