@@ -10,7 +10,9 @@ The JSON contract, relied on by other tools::
      "hypotheses": {h: {"objects": {k: {"relative_scale": float, ...per-criterion detail}}}}}
 
 Keys beyond these are additions (``pick``, ``probabilities``, ``reasons``, ``combiner``,
-``warnings``, per-criterion ``reasons``) and may grow; the ones above do not change within
+``warnings``, per-criterion ``reasons``; per object ``relative_scale_interval`` ``[lo, hi]``
+(90 %), ``scale_observable`` and ``scale_unobservable_reason``: ``relative_scale`` is
+``null`` when the data cannot fix it) and may grow; the ones above do not change within
 ``/1``. Non-finite numbers are written as ``null``.
 """
 
@@ -38,10 +40,24 @@ SCHEMA = "bgrerun.analysis/1"
 class ScaleChoice:
     """An object's relative scale under one hypothesis: the factor that brings its
     reconstruction (in the recording's units) into the background's units; ``None`` when
-    unobservable. ``source`` names the criterion (or co-moving fit) it comes from."""
+    unobservable. ``source`` names the criteria (or co-moving fit) it comes from.
+
+    ``interval`` is the 90 % interval ``(lo, hi)`` of ``m`` (recording units); every
+    observable scale has one (for an unobservable one it may bound what the criteria
+    say). ``reason`` says why the scale is unobservable (``no turn``, ``straight
+    co-driving``, ``too few frames``, ``criteria disagree``, ``flat minimum``,
+    ``static camera``, ...).
+    """
 
     m: float | None
     source: str
+    interval: tuple[float, float] | None = None
+    reason: str | None = None
+
+    @property
+    def observable(self) -> bool:
+        """Whether the data fix the scale (``m`` is then set, with its interval)."""
+        return self.m is not None
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,6 +210,7 @@ class Analysis:
                 entry: dict[str, Any] = {
                     "relative_scale": _num(choice.m),
                     "scale_from": choice.source,
+                    **scale_json(choice),
                 }
                 frames = self.pair_frames.get((h, k))
                 if frames is not None:
@@ -263,11 +280,37 @@ class Analysis:
         if target and target in self.scales and self.scales[target]:
             lines.append(f"relative scales under {target}:")
             for k, choice in self.scales[target].items():
-                m = "unobservable" if choice.m is None else f"{choice.m:.6g}"
-                lines.append(f"  {k}: {m}  ({choice.source})")
+                if choice.m is None:
+                    lines.append(f"  {k}: {format_scale(choice)}")
+                else:
+                    lines.append(f"  {k}: {format_scale(choice)}  ({choice.source})")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return lines
+
+
+def format_scale(choice: ScaleChoice) -> str:
+    """``2.35 [2.1, 2.6]`` (the scale and its 90 % interval, three significant digits), or
+    ``unobservable (no turn)``."""
+    if choice.m is None:
+        return f"unobservable ({choice.reason or 'no criterion fixes it'})"
+    if choice.interval is None:
+        return f"{choice.m:.3g}"
+    lo, hi = choice.interval
+    return f"{choice.m:.3g} [{lo:.3g}, {hi:.3g}]"
+
+
+def scale_json(choice: ScaleChoice) -> dict[str, Any]:
+    """The JSON additions of an object's scale: ``relative_scale_interval`` (``[lo, hi]``,
+    90 %, or ``null``), ``scale_observable`` and ``scale_unobservable_reason`` (``null``
+    when observable)."""
+    iv = choice.interval
+    return {
+        "relative_scale_interval": None if iv is None else [_num(iv[0]), _num(iv[1])],
+        "scale_observable": choice.observable,
+        "scale_unobservable_reason": None if choice.observable else (
+            choice.reason or "no criterion fixes it"),
+    }
 
 
 def _num(v: float | None) -> float | None:

@@ -189,6 +189,11 @@ ANALYSIS_JSON_SCHEMA: dict[str, Any] = {
                             "properties": {
                                 "relative_scale": _NUM,
                                 "scale_from": {"type": "string"},
+                                "relative_scale_interval": {
+                                    "type": ["array", "null"], "items": _NUM,
+                                    "minItems": 2, "maxItems": 2},
+                                "scale_observable": {"type": "boolean"},
+                                "scale_unobservable_reason": {"type": ["string", "null"]},
                                 "frames": {"type": "integer", "minimum": 0},
                             },
                         },

@@ -21,7 +21,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from typing import TypeGuard, cast
+from typing import cast
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError
 from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.numerics import one_native_thread
+from bgrerun.scale import choose_scale, scale_evidence
 from bgrerun.verdict import (
     CombinerModel,
     Verdict,
@@ -105,13 +106,17 @@ def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
                   grid_h: np.ndarray, samples: int, quick: bool = False
                   ) -> dict[str, PairScore]:
     rng = _pair_rng(opts.seed, fam.h, fam.k)
-    return {
+    scores = {
         "independence": independence.score_pair(fam, grid, refine=not quick),
         "heading": heading.score_pair(fam, grid_h, rng, samples=samples, quick=quick),
         "planarity": planarity.score_pair(fam, grid, refine=not quick),
         "rotation_independence": rotation.score_pair(fam),
         "rank": rank.score_pair(fam, grid, refine=not quick),
     }
+    if not quick:
+        # every scale criterion's 90 % interval, from the family (dropped afterwards)
+        scale_evidence(fam, scores, rng)
+    return scores
 
 
 #: Frames of a prefix scored for the evidence over time (a uniform subsample; the evidence is
@@ -267,49 +272,20 @@ def _aggregate(
     }
 
 
-def choose_scale(per_criterion: dict[str, PairScore], *, planarity_informative: bool = True
-                 ) -> ScaleChoice:
-    """The relative scale of one object under one hypothesis, from the criteria's picks.
-
-    In order of preference:
-
-    1. heading, when the object complies (residual below 0.02), turns, and the histogram
-       has at least 20 candidates;
-    2. planarity, when the scene's planarity is informative and the object's path is
-       planar (below 0.03) at a deep dip of the curve (rising five-fold on both sides: a
-       ground object under a level camera is planar at every scale);
-    3. heading below 0.02 even without turns or candidates (a body driving straight still
-       fixes ``m`` when the camera does not move parallel to it);
-    4. planarity at a dip rising two-fold, then independence at a real dip of the velocity
-       correlation;
-    5. planarity at any dip, then heading below 0.05;
-    6. the independence minimum on the edge of the range (said so).
-    """
-    hd = per_criterion.get("heading")
-    pl = per_criterion.get("planarity")
-    ind = per_criterion.get("independence")
-
-    def ok(p: PairScore | None) -> TypeGuard[PairScore]:
-        return p is not None and p.m is not None and bool(np.isfinite(p.value))
-
-    if ok(hd) and hd.informative and hd.value < 0.02 and hd.detail.get("samples", 0) >= 20:
-        return ScaleChoice(m=hd.m, source="heading")
-    if (ok(pl) and planarity_informative and pl.informative
-            and pl.value < 0.03 and pl.detail.get("dip_ratio", 1.0) >= 5.0):
-        return ScaleChoice(m=pl.m, source="planarity")
-    if ok(hd) and hd.value < 0.02:
-        return ScaleChoice(m=hd.m, source="heading (few turns)")
-    if ok(pl) and pl.informative and pl.detail.get("dip_ratio", 1.0) >= 2.0:
-        return ScaleChoice(m=pl.m, source="planarity (weak)")
-    if ok(ind) and ind.informative:
-        return ScaleChoice(m=ind.m, source="independence")
-    if ok(pl) and pl.informative:
-        return ScaleChoice(m=pl.m, source="planarity (weak)")
-    if ok(hd) and hd.value < 0.05:
-        return ScaleChoice(m=hd.m, source="heading (weak)")
-    if ok(ind):
-        return ScaleChoice(m=ind.m, source="independence (on the edge of the range)")
-    return ScaleChoice(m=None, source="unobservable")
+def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, factor: float,
+                     rep: str) -> ScaleChoice:
+    """The scale of a segment moving rigidly with ``rep``: ``rep``'s scale (1 when ``rep``
+    is the hypothesis itself) times the similarity between the two (its interval scaled
+    alike; the similarity's own error is far smaller)."""
+    source = f"co-moving with {rep}"
+    if is_hypothesis:
+        return ScaleChoice(m=factor, source=source, interval=(factor, factor))
+    if base is None or base.m is None:
+        return ScaleChoice(m=None, source=source,
+                           reason=base.reason if base is not None else "unobservable")
+    iv = base.interval
+    return ScaleChoice(m=base.m * factor, source=source,
+                       interval=None if iv is None else (iv[0] * factor, iv[1] * factor))
 
 
 def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
@@ -483,12 +459,10 @@ def analyze(
         for k in hypotheses:
             if (h, k) in families:
                 if h in bodies.static:
-                    own[k] = ScaleChoice(m=None, source="unobservable (static camera)")
+                    own[k] = ScaleChoice(m=None, source="unobservable (static camera)",
+                                         reason="static camera")
                 else:
-                    own[k] = choose_scale(
-                        {c: pairs[c][(h, k)] for c in CRITERIA},
-                        planarity_informative=criteria["planarity"].informative,
-                    )
+                    own[k] = choose_scale({c: pairs[c][(h, k)] for c in CRITERIA})
         scales[h] = own
     for h in hypotheses:
         scales.setdefault(h, {})
@@ -497,11 +471,11 @@ def analyze(
             for member in group[1:]:
                 sim = bodies.similarities.get(member)
                 if sim is None:
-                    scales[h][member] = ScaleChoice(m=None, source="co-moving (no overlap)")
+                    scales[h][member] = ScaleChoice(m=None, source="co-moving (no overlap)",
+                                                    reason="co-moving, no overlap")
                     continue
-                base = 1.0 if rep == h else (scales[h].get(rep, ScaleChoice(None, "")).m)
-                m = None if base is None else base * sim.scale_raw
-                scales[h][member] = ScaleChoice(m=m, source=f"co-moving with {rep}")
+                scales[h][member] = _co_moving_scale(scales[h].get(rep), rep == h,
+                                                     sim.scale_raw, rep)
     evidence = None
     if opts.evidence and scored and len(scored_h) >= 2:
         evidence = _evidence(scored, scored_h, ends, stamps, mdl)

@@ -123,7 +123,16 @@ def test_json_contract() -> None:
     objects = doc["hypotheses"][bg]["objects"]
     assert set(objects) == {s.name for s in scene.recording.segments} - {bg}
     for entry in objects.values():
-        assert isinstance(entry["relative_scale"], float)
+        # a scale is a number with its 90 % interval around it, or null and said why
+        if entry["scale_observable"]:
+            lo, hi = entry["relative_scale_interval"]
+            assert isinstance(entry["relative_scale"], float)
+            assert lo <= entry["relative_scale"] <= hi
+            assert entry["scale_unobservable_reason"] is None
+        else:
+            assert entry["relative_scale"] is None
+            assert isinstance(entry["scale_unobservable_reason"], str)
+    assert any(e["scale_observable"] for e in objects.values())
 
 
 def test_scoring_errors() -> None:
