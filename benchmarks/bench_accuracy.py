@@ -18,7 +18,9 @@ leave-one-log-out check is the figure for logs it has not seen.
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
-of every object's relative scale under the true background; the calibration table; and
+of every observable object's relative scale under the true background; per tier, how often
+the scale's 90 % interval covers the truth, the share of objects marked unobservable and
+why; the calibration table; and
 the baselines, which always decide: "most points", "largest extent" (the widest point
 cloud in the units the recording gives, which is what a tool that ignores the unknown
 scales sees) and "widest view" (the widest point cloud relative to its distance from the
@@ -137,14 +139,25 @@ def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
     # relative scales under the true background's representative hypothesis
     truth_m = {scene.truth.background: 1.0, **scene.truth.relative_scale}
     errors = []
+    objects = []
     rep = next((h for h in doc["hypotheses"] if h in truth_group), None)
     if rep is not None:
         for k, entry in doc["hypotheses"][rep]["objects"].items():
-            if k in truth_group or entry.get("relative_scale") is None:
+            if k in truth_group:
                 continue
             want = truth_m[k] / truth_m[rep]
-            errors.append(abs(float(np.log(entry["relative_scale"] / want))))
+            iv = entry.get("relative_scale_interval")
+            obj: dict[str, Any] = {"name": k, "observable": entry.get("relative_scale") is not None,
+                                   "reason": entry.get("scale_unobservable_reason"),
+                                   "from": entry.get("scale_from"), "interval": iv}
+            if obj["observable"]:
+                err = abs(float(np.log(entry["relative_scale"] / want)))
+                errors.append(err)
+                obj["error"] = err
+                obj["covered"] = None if iv is None else bool(iv[0] <= want <= iv[1])
+            objects.append(obj)
     row["scale_errors"] = errors
+    row["scale_objects"] = objects
     points = {s["name"]: s["points"] for s in doc["segments"]}
     row["most_points"] = max(points, key=lambda n: points[n])
     for key, angular in (("largest_extent", False), ("widest_view", True)):
@@ -165,6 +178,40 @@ def _rate(rows: Sequence[dict[str, Any]], pick: Any) -> tuple[float, float, floa
             wrong += 1
     n = max(len(rows), 1)
     return right / n, wrong / n, undecided / n
+
+
+def scale_report(ok: list[dict[str, Any]], tiers: list[str]) -> list[str]:
+    """The relative scales under the true background, per tier: how often the 90 % interval
+    covers the truth, the error over the objects marked observable, the share marked
+    unobservable (and why), and any number given without its interval."""
+    lines = ["", "Relative scales under the true background (every object of every scene; "
+             "error = |log(m_est / m_true)|):", "",
+             "| tier | objects | unobservable | 90 % interval covers | median error "
+             "(observable) | share < 0.05 | median interval width (log) | without interval "
+             "| why unobservable |", "| --- |" + " --- |" * 8]
+    for t in tiers:
+        objs = [o for r in ok if r["tier"] == t for o in r.get("scale_objects", [])]
+        if not objs:
+            continue
+        obs = [o for o in objs if o["observable"]]
+        covered = [o["covered"] for o in obs if o["covered"] is not None]
+        errs = np.array([o["error"] for o in obs])
+        widths = [float(np.log(o["interval"][1] / o["interval"][0])) for o in obs
+                  if o["interval"] is not None and o["interval"][0]]
+        why: dict[str, int] = defaultdict(int)
+        for o in objs:
+            if not o["observable"]:
+                why[str(o["reason"])] += 1
+        lines.append(
+            f"| {t} | {len(objs)} | {1 - len(obs) / len(objs):.2f} | "
+            f"{np.mean(covered) if covered else float('nan'):.2f} | "
+            f"{np.median(errs) if errs.size else float('nan'):.4f} | "
+            f"{np.mean(errs < 0.05) if errs.size else float('nan'):.2f} | "
+            f"{np.median(widths) if widths else float('nan'):.3f} | "
+            f"{sum(o['interval'] is None for o in obs)} | "
+            + ", ".join(f"{k} {v}" for k, v in sorted(why.items(), key=lambda kv: -kv[1]))
+            + " |")
+    return lines
 
 
 def report(rows: list[dict[str, Any]]) -> list[str]:
@@ -188,8 +235,9 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
                      f"{le:.3f} | {wv:.3f} | {med:.4f} | {sec:.2f} |")
     every = [e for r in ok for e in r["scale_errors"]]
     if every:
-        lines += ["", f"Median scale error over all {len(every)} objects of every tier: "
-                  f"{float(np.median(every)):.4f}"]
+        lines += ["", f"Median scale error over all {len(every)} observable objects of every "
+                  f"tier: {float(np.median(every)):.4f}"]
+    lines += scale_report(ok, tiers)
     lines += ["", "Per criterion (right / wrong / not informative):", "",
               "| tier | " + " | ".join(CRITERIA) + " |",
               "| --- |" + " --- |" * len(CRITERIA)]

@@ -17,8 +17,8 @@ import numpy as np
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
-from bgrerun.analysis import Analysis
-from bgrerun.criteria.base import Curve
+from bgrerun.analysis import Analysis, ScaleChoice
+from bgrerun.criteria.base import Curve, PairScore
 from bgrerun.report.geometry import (
     CAMERA,
     F64,
@@ -318,6 +318,35 @@ def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, 
              color=_rgba(color))
 
 
+#: Opacity of the shaded 90 % intervals of the relative scale behind the curves.
+BAND_ALPHA = 60
+
+
+def _band(lg: _Logger, path: str, interval: object, *, height: float,
+          color: RGB) -> None:
+    """One translucent bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10 axis)."""
+    if not (isinstance(interval, list | tuple) and len(interval) == 2):
+        return
+    lo, hi = (float(x) if isinstance(x, int | float) else float("nan") for x in interval)
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+        return
+    x0, x1 = np.log10(lo), np.log10(hi)
+    _bar(lg, path, np.array([0.5 * (x0 + x1)]), np.array([height]),
+         width=max(x1 - x0, 0.01), color=_rgba(color, BAND_ALPHA))
+
+
+def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | None, *,
+                 height: float) -> None:
+    """Shade, behind a criterion's curve, its own 90 % interval of ``m`` (the curve's flat
+    region at the pair's noise: ``m_interval``, white) and the chosen scale's interval
+    (``m_chosen_interval``, red)."""
+    _band(lg, f"{base}/m_interval", p.detail.get("m_interval"), height=height,
+          color=MARK_CRITERION)
+    if chosen is not None and chosen.interval is not None:
+        _band(lg, f"{base}/m_chosen_interval", chosen.interval, height=height,
+              color=MARK_CHOSEN)
+
+
 def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
     for (h, k) in sorted(a.families):
         ch = a.scales.get(h, {}).get(k)
@@ -330,6 +359,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> N
             top = _curve(lg, f"{base}/curve", p.curve, color)
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
             paper = p.detail.get("paper_curve")
             if isinstance(paper, Curve):
                 base = paths.curve_group(h, k, "independence_paper")
@@ -347,6 +377,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> N
                 _curve(lg, f"{base}/linearity", lin, _rgba(SECOND_SERIES, 50))
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
         hd = a.criteria.get("heading")
         p = hd.pairs.get((h, k)) if hd else None
         if p is not None and p.curve is not None:
@@ -354,6 +385,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> N
             top = _curve(lg, f"{base}/curve", p.curve, color)
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else top)
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else top)
         if p is not None and p.histogram is not None and p.histogram.counts.size:
             base = paths.curve_group(h, k, "heading_histogram")
             hist = p.histogram

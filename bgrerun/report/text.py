@@ -9,7 +9,7 @@ from pathlib import PurePath
 
 import numpy as np
 
-from bgrerun.analysis import Analysis
+from bgrerun.analysis import Analysis, format_scale
 from bgrerun.report.geometry import (
     BACKGROUND_GREYS,
     PALETTE,
@@ -133,11 +133,10 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append("")
     if target and a.scales.get(target):
         lines.append(f"## Relative scales under {target}")
-        lines.append("| segment | m (recording units) | from |")
+        lines.append("| segment | m (recording units) [90 % interval] | from |")
         lines.append("| --- | --- | --- |")
         for k, ch in a.scales[target].items():
-            lines.append(f"| {k} | {fmt(ch.m, 4) if ch.m is not None else 'unobservable'} | "
-                         f"{ch.source} |")
+            lines.append(f"| {k} | {format_scale(ch)} | {ch.source} |")
         lines.append("")
     if a.bodies.co_moving or a.bodies.static:
         lines.append("## Bodies")
@@ -263,7 +262,8 @@ def scales_table(a: Analysis) -> str:
     names = list(a.recording.names)
     lines = ["# Relative scales", "",
              "`m` (recording units) of each segment (column) if the row's segment were the "
-             "background, and the criterion it comes from.", "",
+             "background, its 90 % interval in brackets, and the criteria it comes from; "
+             "*unobservable* when the data cannot fix it, and why.", "",
              "| background ↓ / segment → | " + " | ".join(names) + " |",
              "| --- |" + " --- |" * len(names)]
     for h in hyps:
@@ -275,8 +275,8 @@ def scales_table(a: Analysis) -> str:
             elif ch is None:
                 cells.append("–")
             else:
-                cells.append(f"{fmt(ch.m) if ch.m is not None else 'unobservable'} "
-                             f"({ch.source})")
+                cells.append(format_scale(ch) if ch.m is None
+                             else f"{format_scale(ch)} ({ch.source})")
         lines.append(f"| {h} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -327,8 +327,8 @@ def hypothesis_note(a: Analysis, h: str) -> str:
     if own:
         lines.append("Objects at their best scale under this hypothesis:")
         for k, ch in own.items():
-            lines.append(f"- **{k}**: m = {fmt(ch.m, 4) if ch.m is not None else 'unobservable'}"
-                         f" ({ch.source})")
+            lines.append(f"- **{k}**: m = {format_scale(ch)}"
+                         + ("" if ch.m is None else f" ({ch.source})"))
     if h != target and target is not None:
         lines.append("")
         lines.append(f"In the replay, watch **{target}** (grey): here it is treated as a moving "
@@ -341,9 +341,10 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
     ch = a.scales.get(h, {}).get(k)
     lines = [f"## {k} seen from {h}", ""]
     if ch is not None:
-        m = fmt(ch.m, 4) if ch.m is not None else "–"
-        lines.append(f"Chosen relative scale m = **{m}** ({ch.source}): the red bar in the "
-                     "plots; the white bar is each criterion's own optimum.")
+        lines.append(f"Chosen relative scale m = **{format_scale(ch)}** ({ch.source}): the red "
+                     "bar in the plots, its 90 % interval shaded red; the white bar is each "
+                     "criterion's own optimum, its interval (the curve's flat region at this "
+                     "pair's noise) shaded white.")
         lines.append("")
     lines.append("| criterion | value | its m | informative | why not |")
     lines.append("| --- | --- | --- | --- | --- |")

@@ -116,7 +116,19 @@ def test_curves_have_the_grid(demo: Analysis, demo_rrd: Path) -> None:
         for group in CURVE_GROUPS:
             entities = [e for e in s if e.startswith(f"{paths.curve_group(h, k, group)}/")]
             assert f"{paths.curve_group(h, k, group)}/curve" in entities, (h, k, group)
-        assert f"{paths.curve_group(h, k, 'independence_rv')}/m_chosen" in s
+        # the chosen scale (red) and its 90 % interval, shaded, only where it is observable
+        chosen = demo.scales[h][k]
+        base = paths.curve_group(h, k, "independence_rv")
+        assert (f"{base}/m_chosen" in s) == (chosen.m is not None), (h, k)
+        assert (f"{base}/m_chosen_interval" in s) == (chosen.interval is not None), (h, k)
+        # every criterion's own interval (its curve's flat region) behind its curve
+        for crit, group in (("heading", "heading"), ("planarity", "planarity"),
+                            ("independence", "independence_rv")):
+            iv = demo.criteria[crit].pairs[(h, k)].detail.get("m_interval")
+            if iv is not None:
+                band = component_values(demo_rrd, f"{paths.curve_group(h, k, group)}"
+                                        "/m_interval", "BarChart:values")
+                assert len(band) == 1, (h, k, crit)
         assert "TextDocument:text" in s[paths.pair_note(h, k)].components
 
 
