@@ -61,15 +61,15 @@ QUANTILES = (0.05, 0.95)
 #: bootstrap range covered the truth for only 55-65 % of objects. The factors were
 #: measured on development scenes (simulated seeds 300000-300059 of every tier, Argoverse 2
 #: seeds 0-2), never on the seeds ``benchmarks/bench_accuracy.py`` reports.
-INFLATE = {"heading": 3.0, "planarity": 3.0, "independence": 5.0}
+INFLATE = {"heading": 2.0, "planarity": 2.0, "independence": 3.0}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
 #: Apply the heading lever arm's correction to the heading estimate.
 LEVER_SHIFT = True
-#: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.0 = 2.7)
+#: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
-MAX_LOG_WIDTH = 1.0
+MAX_LOG_WIDTH = 1.4
 #: Two criteria disagree when their estimates are further apart than the sum of their
 #: interval half-widths times this.
 DISAGREE = 1.0
@@ -165,13 +165,21 @@ def _argmin_refined(curves: F64, grid: F64) -> tuple[F64, F64]:
 
 def _interval(curves: F64, grid: F64, blocks: int, inflate: float) -> Interval:
     """Row 0 of ``curves`` is the curve on every frame (the estimate), the other rows the
-    bootstrap replicates (its spread)."""
+    bootstrap replicates (its spread). A minimum on the edge of the local grid means the
+    curve falls on beyond it: that side of the interval is unbounded."""
     x, edge = _argmin_refined(curves, grid)
-    est, boot = float(x[0]), x[1:]
-    dev = boot - np.median(boot)
-    q_lo, q_hi = np.quantile(dev, QUANTILES)
-    return Interval(log_m=est, lo=est + inflate * float(q_lo), hi=est + inflate * float(q_hi),
-                    flat=float(edge[1:].mean()), blocks=blocks)
+    est = float(x[0])
+    side = np.where(x <= grid[0], -np.inf, np.where(x >= grid[-1], np.inf, 0.0))
+    boot = np.where(edge[1:] > 0, side[1:], x[1:] - np.median(x[1:][edge[1:] == 0])
+                    if np.any(edge[1:] == 0) else 0.0)
+    # no interpolation between order statistics: some may be infinite
+    q_lo = float(np.quantile(boot, QUANTILES[0], method="lower")) if boot.size else 0.0
+    q_hi = float(np.quantile(boot, QUANTILES[1], method="higher")) if boot.size else 0.0
+    lo = est + inflate * float(q_lo) if np.isfinite(q_lo) else -np.inf
+    hi = est + inflate * float(q_hi) if np.isfinite(q_hi) else np.inf
+    if edge[0]:
+        lo, hi = (-np.inf, hi) if side[0] < 0 else (lo, np.inf)
+    return Interval(log_m=est, lo=lo, hi=hi, flat=float(edge[1:].mean()), blocks=blocks)
 
 
 def _weights(n: int, block: int, replicates: int, rng: np.random.Generator) -> F64:
@@ -346,8 +354,10 @@ def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
     iv = p.detail.get("m_interval")
     if not iv:
         return None
+    lo, hi = (float(np.log(v)) if 0.0 < v < np.inf else (-np.inf if v <= 0 else np.inf)
+              for v in iv)
     return _Estimate(name=name, log_m=float(np.log(p.detail.get("scale_m", p.m))),
-                     lo=float(np.log(iv[0])), hi=float(np.log(iv[1])),
+                     lo=lo, hi=hi,
                      blocks=int(p.detail.get("scale_blocks", 0)))
 
 

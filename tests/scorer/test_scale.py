@@ -1,0 +1,159 @@
+"""Relative scales with their 90 % interval, and "unobservable" when the data cannot fix it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bgrerun.analysis import ScaleChoice, format_scale, scale_json
+from bgrerun.criteria.base import PairScore
+from bgrerun.scale import block_weights, choose_scale, sym3_eigvalsh
+from bgrerun.scorer import analyze
+from bgrerun.synth.generators import background_points, box_points, look_at, random_scene
+from bgrerun.synth.scene import BodyMotion, CameraMotion, Scene, reconstruct
+
+
+def test_block_weights_draw_whole_blocks() -> None:
+    rng = np.random.default_rng(0)
+    w = block_weights(100, 10, 50, rng)
+    assert w.shape == (50, 100)
+    assert np.all(w.sum(axis=1) == 100)
+    # a frame is drawn only together with its block's neighbours: weights change rarely
+    # from one frame to the next (at most at the block boundaries)
+    changes = np.count_nonzero(np.diff(w, axis=1), axis=1)
+    assert changes.max() <= 2 * 10 + 2
+    assert w.min() >= 0
+
+
+def test_closed_form_eigenvalues_match_lapack() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(500, 3, 3))
+    s = a @ a.transpose(0, 2, 1)
+    s[:5] = np.eye(3)
+    s[5:10] = np.diag([1.0, 1.0, 3.0])
+    assert np.allclose(sym3_eigvalsh(s), np.linalg.eigvalsh(s), atol=1e-10)
+
+
+def _pair(m: float, lo: float, hi: float, *, value: float = 0.001, informative: bool = True,
+          blocks: int = 8, **detail: float) -> PairScore:
+    return PairScore(value=value, m=m, informative=informative,
+                     detail={"scale_m": m, "m_interval": [lo, hi], "scale_blocks": blocks,
+                             "turn_deg": 90.0, "camera_turn_deg": 90.0, **detail})
+
+
+def test_agreeing_criteria_are_combined_and_narrow_the_interval() -> None:
+    hd = _pair(2.0, 1.8, 2.2)
+    pl = _pair(2.1, 1.9, 2.3)
+    ch = choose_scale({"heading": hd, "planarity": pl})
+    assert ch.m is not None
+    assert ch.interval is not None
+    assert ch.source in ("heading + planarity", "planarity + heading")
+    assert 2.0 < ch.m < 2.1
+    assert ch.interval[0] <= ch.m <= ch.interval[1]
+    assert np.log(ch.interval[1] / ch.interval[0]) < np.log(2.2 / 1.8)
+
+
+def test_disagreeing_criteria_make_the_scale_unobservable() -> None:
+    ch = choose_scale({"heading": _pair(2.0, 1.9, 2.1), "planarity": _pair(4.0, 3.8, 4.2)})
+    assert ch.m is None
+    assert ch.reason == "criteria disagree"
+    assert ch.interval is not None
+    assert ch.interval[0] <= 2.0
+    assert ch.interval[1] >= 4.0
+
+
+def test_a_flat_minimum_is_unobservable_and_independence_is_only_a_fallback() -> None:
+    wide = _pair(2.0, 0.2, 20.0)
+    ch = choose_scale({"heading": wide})
+    assert ch.m is None
+    assert ch.reason == "flat minimum"
+    ind = _pair(3.0, 2.5, 3.5, value=0.2)
+    assert choose_scale({"heading": _pair(2.0, 1.9, 2.1), "independence": ind}).source == \
+        "heading"
+    assert choose_scale({"heading": wide, "independence": ind}).source == "independence"
+
+
+def test_reasons_when_nothing_fixes_the_scale() -> None:
+    straight = _pair(2.0, 0.2, 20.0, turn_deg=3.0, camera_turn_deg=2.0)
+    assert choose_scale({"heading": straight}).reason == "straight co-driving"
+    no_turn = _pair(2.0, 0.2, 20.0, turn_deg=3.0, camera_turn_deg=40.0)
+    assert choose_scale({"heading": no_turn}).reason == "no turn"
+    few = _pair(2.0, 1.9, 2.1, blocks=1)
+    assert choose_scale({"heading": few}).reason == "too few frames"
+    # a body that does not obey heading says nothing about its scale through heading
+    assert choose_scale({"heading": _pair(2.0, 1.9, 2.1, value=0.3)}).m is None
+
+
+def test_format_and_json() -> None:
+    ok = ScaleChoice(m=2.3456, source="heading", interval=(2.1, 2.61))
+    assert format_scale(ok) == "2.35 [2.1, 2.61]"
+    assert scale_json(ok) == {"relative_scale_interval": [2.1, 2.61], "scale_observable": True,
+                              "scale_unobservable_reason": None}
+    no = ScaleChoice(m=None, source="unobservable (no turn)", reason="no turn")
+    assert format_scale(no) == "unobservable (no turn)"
+    assert scale_json(no)["scale_unobservable_reason"] == "no turn"
+    assert scale_json(no)["scale_observable"] is False
+
+
+def _straight_co_driving(seed: int) -> Scene:
+    """A vehicle's camera driving straight, a car driving straight beside it at another
+    speed: no turn anywhere, so nothing fixes the car's scale (the issue's 500x case)."""
+    rng = np.random.default_rng(seed)
+    n = 120
+    t = np.arange(n) / 10.0
+    cam_pos = np.column_stack([12.0 * t, np.zeros(n), np.full(n, 1.5)])
+    cam_q = look_at(cam_pos, cam_pos + np.array([20.0, 0.0, -1.0]))
+    camera = CameraMotion(stamps_ns=(t * 1e9).astype(np.int64), quat_xyzw=cam_q,
+                          position=cam_pos, kind="vehicle")
+    ident = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    bg = BodyMotion(name="background", kind="background", quat_xyzw=ident,
+                    position=np.zeros((n, 3)), points_body=background_points(rng, 800, 60.0),
+                    visible=np.ones(n, bool))
+    # the car speeds up and slows down (so that its path seen from the camera is not the
+    # camera's own path at another scale: the two are not one body)
+    car_pos = np.column_stack([10.0 + 9.0 * t + 6.0 * np.sin(0.6 * t), np.full(n, 3.5),
+                               np.full(n, 0.75)])
+    car = BodyMotion(name="car", kind="car", quat_xyzw=ident, position=car_pos,
+                     points_body=box_points(rng, (4.5, 1.8, 1.5), 300),
+                     visible=np.ones(n, bool), heading=True, planar=True)
+    return reconstruct(camera, (bg, car), background="background", rng=rng,
+                       noise="realistic", source="straight co-driving")
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_straight_co_driving_is_unobservable(seed: int) -> None:
+    scene = _straight_co_driving(seed)
+    a = analyze(scene.recording)
+    ch = a.scales["background"]["car"]
+    assert ch.m is None, ch
+    assert ch.reason in ("straight co-driving", "no turn")
+    entry = a.to_json()["hypotheses"]["background"]["objects"]["car"]
+    assert entry["relative_scale"] is None
+    assert entry["scale_observable"] is False
+
+
+def test_intervals_cover_the_truth_on_simulated_scenes() -> None:
+    """On scenes none of the constants were set on (seeds 500000+), the 90 % intervals
+    cover the true scale for most objects marked observable, those are accurate, and
+    every number comes with its interval."""
+    covered, errors, total = [], [], 0
+    for seed in range(500000, 500010):
+        scene = random_scene(seed, noise="realistic")
+        a = analyze(scene.recording)
+        bg = scene.truth.background
+        if bg not in a.scales:
+            continue
+        for k, ch in a.scales[bg].items():
+            if k not in scene.truth.relative_scale:
+                continue
+            total += 1
+            if ch.m is None:
+                continue
+            assert ch.interval is not None
+            want = scene.truth.relative_scale[k]
+            covered.append(ch.interval[0] <= want <= ch.interval[1])
+            errors.append(abs(np.log(ch.m / want)))
+    assert total >= 15
+    assert len(covered) >= 0.5 * total
+    assert np.mean(covered) >= 0.75, (np.mean(covered), len(covered))
+    assert np.median(errors) < 0.05, errors
