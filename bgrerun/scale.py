@@ -51,6 +51,10 @@ MAX_FRAMES = 300
 #: Half-width (``log m``) and step of the local grid the replicates are minimised on.
 LOCAL_HALF_WIDTH = 1.5
 LOCAL_STEP = 0.04
+#: Every interval is at least this wide on each side of its estimate (``log m``): half the
+#: local grid's step, what the parabolic refinement resolves, and the floor of the misfit
+#: between a model (heading, a plane) and a real body that noise-free scenes still show.
+MIN_HALF_WIDTH = 0.02
 #: Fewest blocks of independent-ish frames for an interval to mean anything.
 MIN_BLOCKS = 2
 #: Quantiles of the 90 % interval.
@@ -65,8 +69,12 @@ INFLATE = {"heading": 2.0, "planarity": 2.0, "independence": 3.0}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
-#: Apply the heading lever arm's correction to the heading estimate.
-LEVER_SHIFT = True
+#: Apply the heading lever arm's correction (:func:`bgrerun.criteria.heading.lever_arm_fit`)
+#: to the heading estimate. Off: on development scenes the noise-corrected residual's own
+#: minimum was closer to the truth without it at every noise level (median error 0.019
+#: against 0.025 realistic, 0.050 against 0.053 hard, 0.038 against 0.046 on Argoverse 2
+#: motion) and the same on clean scenes (0.010 against 0.009).
+LEVER_SHIFT = False
 #: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
 MAX_LOG_WIDTH = 1.4
@@ -306,8 +314,8 @@ def _attach(p: PairScore, iv: Interval | None, to_raw: float, *,
     if iv is None:
         return
     est = iv.log_m + shift
-    lo = min(iv.lo + shift, iv.lo)
-    hi = max(iv.hi + shift, iv.hi)
+    lo = min(iv.lo + shift, iv.lo, est - MIN_HALF_WIDTH)
+    hi = max(iv.hi + shift, iv.hi, est + MIN_HALF_WIDTH)
     p.detail["scale_m"] = float(np.exp(est) * to_raw)
     p.detail["m_interval"] = [float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)]
     p.detail["scale_flat"] = iv.flat
@@ -420,8 +428,8 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     w = np.array([1.0 / max(0.5 * e.width, 1e-3) ** 2 for e in agree])
     centre = float(np.sum(w * [e.log_m for e in agree]) / w.sum())
     shrink = float(np.sqrt(1.0 / w.sum())) / max(0.5 * best.width, 1e-3)
-    lo = centre - (best.log_m - best.lo) * shrink
-    hi = centre + (best.hi - best.log_m) * shrink
+    lo = min(centre - (best.log_m - best.lo) * shrink, centre - MIN_HALF_WIDTH)
+    hi = max(centre + (best.hi - best.log_m) * shrink, centre + MIN_HALF_WIDTH)
     return ScaleChoice(m=float(np.exp(centre)), source=" + ".join(e.name for e in agree),
                        interval=(float(np.exp(lo)), float(np.exp(hi))))
 
