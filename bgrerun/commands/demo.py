@@ -48,6 +48,7 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
     def work() -> int:
         import numpy as np
 
+        from bgrerun.analysis import format_scale
         from bgrerun.commands.analyze import analyze_path
         from bgrerun.report import emit_report
         from bgrerun.synth.generators import make_scene
@@ -100,8 +101,14 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
             print(f"verdict vs truth: {verdict}")
         for k, m in scene.truth.relative_scale.items():
             got = analysis.scales.get(v.pick or "", {}).get(k)
-            if got is not None and got.m is not None:
-                print(f"  {k}: true relative scale {m:.6g}, recovered {got.m:.6g}")
+            if got is None:
+                continue
+            if got.m is not None and got.interval is not None:
+                inside = "inside" if got.interval[0] <= m <= got.interval[1] else "OUTSIDE"
+                print(f"  {k}: true relative scale {m:.6g}, recovered {format_scale(got)} "
+                      f"(the truth is {inside} the 90 % interval)")
+            else:
+                print(f"  {k}: true relative scale {m:.6g}, recovered {format_scale(got)}")
         print(f"wrote {mcap}, {folder / 'demo.json'}, {rrd}, {folder / 'truth.json'}")
         print(f"open the report with: rerun {rrd}")
         print(f"done in {time.perf_counter() - started:.1f} s")
