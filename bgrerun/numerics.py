@@ -8,6 +8,7 @@ carries its own:
 - :func:`savgol_derivative_kernel`: the Savitzky-Golay first-derivative filter;
 - :func:`convolve_nearest`: convolution along axis 0 with edge padding;
 - :func:`rolling_median`: a centred running median along axis 0;
+- :func:`blas_one_thread`: BLAS on one thread for a while;
 - :func:`minimize_bounded`: a bounded scalar minimiser (golden section with parabolic
   steps, i.e. Brent's method as SciPy's ``minimize_scalar(method="bounded")``).
 
@@ -18,7 +19,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from functools import lru_cache
+from typing import Any, cast
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -140,3 +143,18 @@ def one_native_thread() -> None:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
+
+
+@lru_cache(maxsize=1)
+def _controller() -> Any:
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def blas_one_thread() -> AbstractContextManager[Any]:
+    """A context in which BLAS runs on one thread: for many small matrix products (the
+    scale bootstrap's), which OpenBLAS would otherwise spread over every core, and which
+    then take 20x longer when the cores are busy (its threads spin while they wait). The
+    controller is built once (about a millisecond per use after that)."""
+    return cast(AbstractContextManager[Any], _controller().limit(limits=1, user_api="blas"))

@@ -43,6 +43,7 @@ from bgrerun.analysis import ScaleChoice
 from bgrerun.criteria.base import F64, PairScore, rv_coefficient
 from bgrerun.criteria.heading import MIN_TURN_DEG, velocity_noise
 from bgrerun.family import LOG_M_RANGE, PairFamily, jitter_var
+from bgrerun.numerics import blas_one_thread
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -328,6 +329,12 @@ def scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
     relative scale for :func:`choose_scale` and that estimate's 90 % interval (``detail``:
     ``scale_m`` and ``m_interval`` in recording units, ``scale_flat`` the share of
     replicates that found the curve flat, ``scale_blocks`` how many blocks of frames)."""
+    with blas_one_thread():
+        _scale_evidence(fam, scores, rng)
+
+
+def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
+                    rng: np.random.Generator) -> None:
     hd = scores.get("heading")
     if hd is not None and hd.m is not None and np.isfinite(hd.value):
         base = hd.detail.get("m_no_lever_arm") or hd.m
