@@ -322,13 +322,17 @@ def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, 
 BAND_ALPHA = 60
 
 
-def _band(lg: _Logger, path: str, interval: object, *, height: float,
-          color: RGB) -> None:
-    """One translucent bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10 axis)."""
+def _band(lg: _Logger, path: str, interval: object, *, height: float, color: RGB,
+          limits: tuple[float, float]) -> None:
+    """One translucent bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10 axis); an
+    unbounded side (0, ``None``, infinite) reaches the edge of the curve, ``limits``."""
     if not (isinstance(interval, list | tuple) and len(interval) == 2):
         return
     lo, hi = (float(x) if isinstance(x, int | float) else float("nan") for x in interval)
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+    lo = lo if np.isfinite(lo) and lo > 0 else limits[0]
+    hi = hi if np.isfinite(hi) and hi > 0 else limits[1]
+    lo, hi = max(lo, limits[0]), min(hi, limits[1])
+    if not hi >= lo > 0:
         return
     x0, x1 = np.log10(lo), np.log10(hi)
     _bar(lg, path, np.array([0.5 * (x0 + x1)]), np.array([height]),
@@ -340,11 +344,15 @@ def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | Non
     """Shade, behind a criterion's curve, its own 90 % interval of ``m`` (the curve's flat
     region at the pair's noise: ``m_interval``, white) and the chosen scale's interval
     (``m_chosen_interval``, red)."""
+    if p.curve is None:
+        return
+    grid = p.curve.m_raw
+    limits = (float(grid.min()), float(grid.max()))
     _band(lg, f"{base}/m_interval", p.detail.get("m_interval"), height=height,
-          color=MARK_CRITERION)
+          color=MARK_CRITERION, limits=limits)
     if chosen is not None and chosen.interval is not None:
         _band(lg, f"{base}/m_chosen_interval", chosen.interval, height=height,
-              color=MARK_CHOSEN)
+              color=MARK_CHOSEN, limits=limits)
 
 
 def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
