@@ -335,19 +335,48 @@ def scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
 
 def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
                     rng: np.random.Generator) -> None:
+    # only the criteria that choose_scale may use get an interval (the bootstrap is most of
+    # a pair's cost): heading where the object obeys it, planarity where the path is planar
+    # at a dip, independence only when neither gives a usable estimate
     hd = scores.get("heading")
-    if hd is not None and hd.m is not None and np.isfinite(hd.value):
+    if _heading_counts(hd):
+        assert hd is not None
+        assert hd.m is not None
         base = hd.detail.get("m_no_lever_arm") or hd.m
         lm = float(np.log(base / fam.to_raw))
         # the lever arm moves the estimate (a systematic correction, kept with its start)
         shift = float(np.log(hd.m / base)) if LEVER_SHIFT else 0.0
         _attach(hd, heading_interval(fam, lm, rng), fam.to_raw, shift=shift)
-    for name, func in (("planarity", planarity_interval),
-                       ("independence", independence_interval)):
-        p = scores.get(name)
-        if p is not None and p.m is not None and np.isfinite(p.value):
-            lm = float(np.log(p.m / fam.to_raw))
-            _attach(p, func(fam, lm, rng), fam.to_raw)
+    pl = scores.get("planarity")
+    if _planarity_counts(pl):
+        assert pl is not None
+        assert pl.m is not None
+        _attach(pl, planarity_interval(fam, float(np.log(pl.m / fam.to_raw)), rng),
+                fam.to_raw)
+    strong = [e for e in (_estimate("heading", hd) if _heading_counts(hd) else None,
+                          _estimate("planarity", pl) if _planarity_counts(pl) else None)
+              if e is not None and _usable(e)]
+    ind = scores.get("independence")
+    if not strong and _independence_counts(ind):
+        assert ind is not None
+        assert ind.m is not None
+        _attach(ind, independence_interval(fam, float(np.log(ind.m / fam.to_raw)), rng),
+                fam.to_raw)
+
+
+def _heading_counts(p: PairScore | None) -> bool:
+    return (p is not None and p.m is not None and bool(np.isfinite(p.value))
+            and p.value < HEADING_OBEYS)
+
+
+def _planarity_counts(p: PairScore | None) -> bool:
+    return (p is not None and p.m is not None and p.informative
+            and bool(np.isfinite(p.value)) and p.value < PLANAR_FOR_SCALE)
+
+
+def _independence_counts(p: PairScore | None) -> bool:
+    return (p is not None and p.m is not None and p.informative
+            and bool(np.isfinite(p.value)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -376,6 +405,10 @@ def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
                      blocks=int(p.detail.get("scale_blocks", 0)))
 
 
+def _usable(e: _Estimate) -> bool:
+    return e.width <= MAX_LOG_WIDTH and e.blocks >= MIN_BLOCKS
+
+
 def _unobservable(reason: str, interval: tuple[float, float] | None = None) -> ScaleChoice:
     return ScaleChoice(m=None, source=f"unobservable ({reason})", interval=interval,
                        reason=reason)
@@ -400,25 +433,16 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     strong: list[_Estimate] = []
     weak: list[_Estimate] = []
     seen: list[_Estimate] = []
-    if hd is not None and np.isfinite(hd.value) and hd.value < HEADING_OBEYS:
-        e = _estimate("heading", hd)
+    for name, p, counts, into in (("heading", hd, _heading_counts, strong),
+                                  ("planarity", pl, _planarity_counts, strong),
+                                  ("independence", ind, _independence_counts, weak)):
+        e = _estimate(name, p) if counts(p) else None
         if e is not None:
             seen.append(e)
-            strong.append(e)
-    if (pl is not None and pl.informative and np.isfinite(pl.value)
-            and pl.value < PLANAR_FOR_SCALE):
-        e = _estimate("planarity", pl)
-        if e is not None:
-            seen.append(e)
-            strong.append(e)
-    if ind is not None and ind.informative:
-        e = _estimate("independence", ind)
-        if e is not None:
-            seen.append(e)
-            weak.append(e)
-    usable = [e for e in strong if e.width <= MAX_LOG_WIDTH and e.blocks >= MIN_BLOCKS]
+            into.append(e)
+    usable = [e for e in strong if _usable(e)]
     if not usable:
-        usable = [e for e in weak if e.width <= MAX_LOG_WIDTH and e.blocks >= MIN_BLOCKS]
+        usable = [e for e in weak if _usable(e)]
     if not usable:
         return _unobservable(_why_not(hd, seen))
     usable.sort(key=lambda e: e.width)
