@@ -62,7 +62,7 @@ MIN_BLOCKS = 2
 QUANTILES = (0.05, 0.95)
 #: Per criterion, the bootstrap spread is multiplied by this. The replicates share the
 #: estimate's systematic misfit (a lever arm, a road that is not quite a plane, motion that
-#: is not quite independent), so their spread is narrower than the error: the 5-95 %
+#: is not quite independent), so their spread is narrower than the error: the bare 5-95 %
 #: bootstrap range covered the truth for only 55-65 % of objects. The factors were
 #: measured on development scenes (simulated seeds 300000-300059 of every tier, Argoverse 2
 #: seeds 0-2), never on the seeds ``benchmarks/bench_accuracy.py`` reports.

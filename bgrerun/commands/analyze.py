@@ -24,6 +24,12 @@ motion criteria (independence from the camera, heading, planarity, rotation inde
 rank); a combiner fitted on simulated scenes turns them into one verdict with a calibrated
 confidence, or 'undecided' when the evidence is weak or contradictory.
 
+Each object's relative scale is printed with its 90 % interval, '2.35 [2.1, 2.6]', or as
+'unobservable (reason)' when the motion cannot fix it (no turn, straight co-driving, too
+few frames, criteria disagree, flat minimum, static camera); in the JSON:
+relative_scale (null when unobservable), relative_scale_interval, scale_observable and
+scale_unobservable_reason.
+
 Exit status: 0 whether decided or not; 2 on bad input (one line on stderr, nothing written).
 """
 
