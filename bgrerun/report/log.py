@@ -335,8 +335,9 @@ def _band(lg: _Logger, path: str, interval: object, *, height: float, color: RGB
     if not hi >= lo > 0:
         return
     x0, x1 = np.log10(lo), np.log10(hi)
-    _bar(lg, path, np.array([0.5 * (x0 + x1)]), np.array([height]),
-         width=max(x1 - x0, 0.01), color=_rgba(color, BAND_ALPHA))
+    # the viewer draws a bar from its abscissa rightwards, ``width`` wide
+    _bar(lg, path, np.array([x0]), np.array([height]), width=max(x1 - x0, 0.01),
+         color=_rgba(color, BAND_ALPHA))
 
 
 def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | None, *,
