@@ -341,10 +341,13 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
     ch = a.scales.get(h, {}).get(k)
     lines = [f"## {k} seen from {h}", ""]
     if ch is not None:
-        lines.append(f"Chosen relative scale m = **{format_scale(ch)}** ({ch.source}): the red "
-                     "bar in the plots, its 90 % interval shaded red; the white bar is each "
-                     "criterion's own optimum, its interval (the curve's flat region at this "
-                     "pair's noise) shaded white.")
+        own = ("the white bar is each criterion's own optimum, its 90 % interval (the "
+               "curve's flat region at this pair's noise) shaded white.")
+        if ch.m is None:
+            lines.append(f"The relative scale is **{format_scale(ch)}**: no red bar; {own}")
+        else:
+            lines.append(f"Chosen relative scale m = **{format_scale(ch)}** ({ch.source}): "
+                         f"the red bar in the plots, its 90 % interval shaded red; {own}")
         lines.append("")
     lines.append("| criterion | value | its m | informative | why not |")
     lines.append("| --- | --- | --- | --- | --- |")
