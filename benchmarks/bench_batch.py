@@ -158,7 +158,7 @@ def main() -> None:
                       f"recordings ({idle}; load {loadavg()})")
             ceilings.append(ceiling(paths, args.wait_idle))
             print(f"  the machine's ceiling, run {rep + 1}: two processes analyse "
-                  f"{ceilings[-1]:.2f}x as fast as one (pools of analyze_path, no batch; "
+                  f"{ceilings[-1]:.2f}x as fast as one (pools of bgrerun.analyze, no batch; "
                   "2 x the ratio of summed per-recording times)")
         print(f"load average after: {loadavg()}")
 
@@ -209,12 +209,13 @@ def main() -> None:
 
 
 def _analyse_one(path: Path) -> float:
-    """Seconds of ``analyze_path`` on one recording, as a batch worker runs it (one
+    """Seconds of ``bgrerun.analyze`` on one recording, as a batch worker runs it (one
     process, one BLAS thread)."""
-    from bgrerun.commands.analyze import analyze_path
+    from bgrerun import analyze
+    from bgrerun.scorer import ScoreOptions
 
     t0 = time.perf_counter()
-    analyze_path(str(path), jobs=1)
+    analyze(path, score=ScoreOptions(jobs=1))
     return time.perf_counter() - t0
 
 

@@ -856,7 +856,7 @@ def annotate(
     An MCAP ``source`` is copied whole into ``out`` with the ``/bgrerun/analysis`` and
     ``/bgrerun/evidence`` channels added; for a ROS 1 bag or ROS 2 bag ``out`` is a sidecar
     MCAP with those channels only. The reader and scorer options are those of
-    :func:`bgrerun.commands.analyze.analyze_path` (used with ``evidence=True``); a given
+    :func:`bgrerun.analyze` (with ``evidence=True``); a given
     ``analysis`` should have been computed with evidence, or the evidence channel is empty.
 
     Raises
@@ -872,10 +872,10 @@ def annotate(
     src, dst = Path(source), Path(out)
     check_output(src, dst, force=force)
     if analysis is None:
-        # The reader/scorer glue lives with the analyze command; imported here only.
-        from bgrerun.commands.analyze import analyze_path
+        from bgrerun.api import analyze
 
-        done: Analysis = analyze_path(str(src), options, evidence=True, progress=progress)
+        done: Analysis = analyze(src, read=options.read_options(),
+                                 score=options.score_options(evidence=True), progress=progress)
     else:
         done = analysis
     for topic in done.recording.provenance.topics:

@@ -19,9 +19,9 @@ from typing import Any
 
 from bgrerun import __version__
 from bgrerun.annotate import annotate, content_sha256
+from bgrerun.api import analyze
 from bgrerun.batch_index import CRITERIA, IndexRow, atomic_write
 from bgrerun.batch_jobs import Job, Outcome, describe, reusable, tree_size
-from bgrerun.commands.analyze import analyze_path
 
 # --------------------------------------------------------------------------------------
 # The work.
@@ -79,8 +79,9 @@ def _analyse(job: Job, base: IndexRow, t0: float) -> IndexRow:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             # One process per recording: the batch runs one worker per core already.
-            analysis = analyze_path(job.path, job.options,
-                                    evidence=job.rrd or job.annotate, jobs=1)
+            analysis = analyze(job.path, read=job.options.read_options(),
+                               score=job.options.score_options(
+                                   evidence=job.rrd or job.annotate, jobs=1))
         doc = analysis.to_json()
         fields.update(verdict_fields(doc, [f"{w.category.__name__}: {w.message}"
                                            for w in caught]))

@@ -203,9 +203,10 @@ def _run(
         from readers.errors import ReaderError
 
         try:
-            from bgrerun.commands.analyze import analyze_path
+            from bgrerun.api import analyze
+            from bgrerun.scorer import ScoreOptions
 
-            analysis = analyze_path(path, evidence=True)
+            analysis = analyze(path, score=ScoreOptions(evidence=True))
         except ReaderError as err:
             _say(f"error: {err}")
             return 2

@@ -11,7 +11,11 @@ import argparse
 import hashlib
 import json
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bgrerun.scorer import ScoreOptions
+    from readers.records import ReadOptions
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +70,30 @@ class AnalysisOptions:
             min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
             max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
             max_inflate_bytes=getattr(args, "max_inflate_size", None),
+        )
+
+    def read_options(self) -> ReadOptions:
+        """The readers' options: the mapping file first, the explicit values on top.
+
+        Raises :class:`readers.ReaderError` for a bad mapping file or value.
+        """
+        from readers.options import build_options
+
+        return build_options(segments=self.segments, mapping=self.mapping,
+                             camera_frame=self.camera_frame,
+                             pose_direction=self.pose_direction, points_mode=self.points_mode,
+                             fps=self.fps, max_inflate_ratio=self.max_inflate_ratio,
+                             max_inflate_bytes=self.max_inflate_bytes)
+
+    def score_options(self, *, evidence: bool = False, jobs: int = 0) -> ScoreOptions:
+        """The scorer's options (``evidence``, ``jobs``: as
+        :class:`bgrerun.scorer.ScoreOptions`; a batch worker passes ``jobs=1``)."""
+        from bgrerun.scorer import ScoreOptions
+
+        return ScoreOptions(
+            tolerance_ns=None if self.tolerance_ms is None else round(self.tolerance_ms * 1e6),
+            interpolate=self.interpolate, min_common_frames=self.min_frames, seed=self.seed,
+            evidence=evidence, jobs=jobs,
         )
 
     def as_dict(self) -> dict[str, Any]:

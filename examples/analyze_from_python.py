@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+import bgrerun
+from bgrerun.errors import BgrerunError
 from bgrerun.report import log_report, report_blueprint
-from bgrerun.scorer import ScoreOptions, analyze
-from readers import ReaderError, open_recording
+from readers import ReaderError
 
 
 def main() -> int:
@@ -43,12 +44,11 @@ def main() -> int:
                                        video=scene_video(scene)))
             print(f"wrote a synthetic scene to {path} (true background: "
                   f"{scene.truth.background})")
-        try:
-            recording = open_recording(path)
-        except ReaderError as err:
-            print(f"cannot read: {err}", file=sys.stderr)
+        try:  # evidence: the criteria over time, for the report
+            analysis = bgrerun.analyze(path, score=bgrerun.ScoreOptions(evidence=True))
+        except (ReaderError, BgrerunError) as err:
+            print(f"cannot analyse: {err}", file=sys.stderr)
             return 2
-        analysis = analyze(recording, ScoreOptions(evidence=True))
         print("\n".join(analysis.summary_lines()))
 
         # your own recording: log whatever you like beside the report

@@ -63,63 +63,6 @@ def add_parser(sub: Any) -> None:
     ))
 
 
-def analyze_path(
-    path: str | Sequence[str],
-    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
-    *,
-    evidence: bool = False,
-    progress: Any = None,
-    jobs: int = 0,
-) -> Any:
-    """Read and score one recording (``path``: one input, or several segment files);
-    returns a :class:`bgrerun.analysis.Analysis`.
-
-    ``jobs`` is the scorer's (:attr:`bgrerun.scorer.ScoreOptions.jobs`): processes for the
-    pairs of a long recording, 0 for one per CPU; a batch worker passes 1.
-
-    Raises :class:`readers.ReaderError` or :class:`bgrerun.errors.ScoringError`.
-    """
-    from bgrerun.fdguard import stdout_to_stderr
-    from readers.options import build_options
-
-    o = options
-    opts = build_options(segments=o.segments, mapping=o.mapping, camera_frame=o.camera_frame,
-                         pose_direction=o.pose_direction, points_mode=o.points_mode,
-                         fps=o.fps, max_inflate_ratio=o.max_inflate_ratio,
-                         max_inflate_bytes=o.max_inflate_bytes)
-    with stdout_to_stderr():  # no library text ever reaches descriptor 1 (fdguard)
-        return _analyze(path, opts, o, evidence=evidence, progress=progress, jobs=jobs)
-
-
-def _analyze(path: str | Sequence[str], opts: Any, o: AnalysisOptions, *, evidence: bool,
-             progress: Any, jobs: int) -> Any:
-    from bgrerun.errors import ScoringError
-    from bgrerun.scorer import ScoreOptions, analyze
-    from readers import open_recording
-
-    rec = open_recording(path, opts)
-    if o.min_frames < 3:
-        msg = "--min-frames must be at least 3"
-        raise ScoringError(msg)
-    score = ScoreOptions(
-        tolerance_ns=None if o.tolerance_ms is None else round(o.tolerance_ms * 1e6),
-        interpolate=o.interpolate, min_common_frames=o.min_frames, seed=o.seed,
-        evidence=evidence, jobs=jobs,
-    )
-    if len(rec.segments) < 2:
-        found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
-        why = "; ".join(d.reason for d in rec.detections if not d.taken)
-        detail = "; ".join(x for x in (f"found {found}" if found else "", why) if x)
-        files = all(c in ("trajectory", "colmap") for c in rec.provenance.container.split("+"))
-        hint = ("give one trajectory file or COLMAP model per segment, or the directory "
-                "holding them" if files else "map topics to segments with --segment "
-                "NAME=POSE_TOPIC (see 'bgrerun inspect')")
-        msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
-               f"at least two are needed ({detail or 'no pose topics'}); {hint}")
-        raise ScoringError(msg)
-    return analyze(rec, score, progress=progress)
-
-
 def run(
     *,
     path: str | Sequence[str],
@@ -135,6 +78,7 @@ def run(
     paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
+        from bgrerun.api import analyze
         from bgrerun.outputs import Staging, check_outputs
         from readers import input_files
 
@@ -146,8 +90,10 @@ def run(
             json_tmp = staged.path(json_out) if json_out and json_out != "-" else None
             rrd_tmp = staged.path(rrd) if rrd else None
             try:
-                analysis = analyze_path(paths[0] if len(paths) == 1 else paths, options,
-                                        evidence=want_report, progress=progress)
+                analysis = analyze(paths[0] if len(paths) == 1 else paths,
+                                   read=options.read_options(),
+                                   score=options.score_options(evidence=want_report),
+                                   progress=progress)
             finally:
                 progress.done()
             doc = analysis.to_json()

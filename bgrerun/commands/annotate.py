@@ -89,14 +89,16 @@ def run(
         annotate,
         check_output,
     )
-    from bgrerun.commands.analyze import analyze_path
+    from bgrerun.api import analyze
 
     def work() -> int:
         try:
             check_output(path, out, force=force)
             progress = Progress("annotate")
             try:
-                analysis = analyze_path(path, options, evidence=True, progress=progress)
+                analysis = analyze(path, read=options.read_options(),
+                                   score=options.score_options(evidence=True),
+                                   progress=progress)
                 result = annotate(path, out, analysis=analysis, force=force,
                                   progress=progress)
             finally:

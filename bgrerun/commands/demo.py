@@ -50,8 +50,9 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         import numpy as np
 
         from bgrerun.analysis import format_scale
-        from bgrerun.commands.analyze import analyze_path
+        from bgrerun.api import analyze
         from bgrerun.report import emit_report
+        from bgrerun.scorer import ScoreOptions
         from bgrerun.synth.generators import make_scene
         from bgrerun.synth.video import scene_video
         from readers.writers import write_recording
@@ -85,7 +86,7 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         with atomic_output(folder / "truth.json") as fh:
             json.dump(truth, fh, indent=2)
         progress("analysing", 2, 4)
-        analysis = analyze_path(str(mcap), evidence=True, progress=progress)
+        analysis = analyze(mcap, score=ScoreOptions(evidence=True), progress=progress)
         with atomic_output(folder / "demo.json") as fh:
             json.dump(analysis.to_json(), fh, indent=2, allow_nan=False)
             fh.write("\n")

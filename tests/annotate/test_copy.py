@@ -124,11 +124,11 @@ def test_library_kept_on_request(tmp_path: Path) -> None:
 
 def test_annotated_output_reads_back_the_same(tmp_path: Path, base: Base) -> None:
     """The readers ignore the annotation channels: the copy analyses like the original."""
-    from bgrerun.commands.analyze import analyze_path
+    from bgrerun import analyze
 
     out = tmp_path / "out.mcap"
     annotate(base.mcap, out, analysis=base.analysis)
-    again = analyze_path(str(out))
+    again = analyze(out)
     first = base.analysis.to_json()
     second = again.to_json()
     for key in ("background", "decided", "confidence", "probabilities", "segments"):

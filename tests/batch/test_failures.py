@@ -66,7 +66,7 @@ def test_unexpected_exceptions_are_recorded_with_their_type(
         msg = f"something broke on\n{Path(path).name}"
         raise ZeroDivisionError(msg)
 
-    monkeypatch.setattr(worker, "analyze_path", boom)
+    monkeypatch.setattr(worker, "analyze", boom)
     job = jobs.Job(path=str(mixed["good"]), name="good-x", container="mcap",
                    out_dir=str(tmp_path), options=AnalysisOptions(),
                    options_sha256="0" * 64)

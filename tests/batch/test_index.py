@@ -47,10 +47,10 @@ def test_schema(done: BatchResult) -> None:
 
 
 def test_rows_match_analysing_each_recording_alone(done: BatchResult) -> None:
-    from bgrerun.commands.analyze import analyze_path
+    from bgrerun import analyze
 
     for row in done.rows:
-        doc = analyze_path(row.path).to_json()
+        doc = analyze(row.path).to_json()
         assert row.error is None, row.error
         assert row.background == doc["background"]
         assert row.decided == doc["decided"]

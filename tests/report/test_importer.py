@@ -219,7 +219,7 @@ def test_bag_with_a_video_opens_on_the_camera_view(scene: Any, tmp_path: Path) -
     under the plugin's prefix, and a blueprint whose first view is that camera view."""
     import rerun.blueprint as rrb
 
-    from bgrerun.commands.analyze import analyze_path
+    from bgrerun import analyze
     from bgrerun.report import report_blueprint
     from bgrerun.synth.video import scene_video
 
@@ -234,7 +234,7 @@ def test_bag_with_a_video_opens_on_the_camera_view(scene: Any, tmp_path: Path) -
         "/world/camera/image")]
     assert len(images) == 1
     assert s[images[0]].rows["EncodedImage:blob"] == scene.camera.stamps_ns.shape[0]
-    analysis = analyze_path(str(bag))
+    analysis = analyze(bag)
     node: Any = report_blueprint(analysis, prefix="bgrerun").root_container
     while not isinstance(node, rrb.View):
         node = next(iter(node.contents))

@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 import rerun.blueprint as rrb
 
+from bgrerun import analyze
 from bgrerun.analysis import Analysis
 from bgrerun.commands import demo as demo_command
-from bgrerun.commands.analyze import analyze_path
 from bgrerun.report import write_rrd
 from bgrerun.report.blueprint import camera_view, replay_view
 from bgrerun.report.geometry import display_target, segment_colors
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.paths import Paths
+from bgrerun.scorer import ScoreOptions
 
 from .conftest import RERUN, component_values, headless_render, rrd_summary
 
@@ -38,7 +39,7 @@ def demo_rrd(demo_out: Path) -> Path:
 @pytest.fixture(scope="module")
 def demo(demo_out: Path) -> Analysis:
     """The analysis the demo's report was written from (read back from its recording)."""
-    return analyze_path(str(demo_out / "demo.mcap"), evidence=True)
+    return analyze(demo_out / "demo.mcap", score=ScoreOptions(evidence=True))
 
 
 def _only(view: rrb.View, where: Path) -> Path:
@@ -280,7 +281,7 @@ def test_raw_video_and_png_masks(tmp_path: Path) -> None:
     r = SceneRenderer(scene)
     path = write_recording(tmp_path / "raw.mcap", scene.recording.segments,
                            video=r.video(raw=True, mask_png=True))
-    a = analyze_path(str(path), evidence=True)
+    a = analyze(path, score=ScoreOptions(evidence=True))
     topics = {t.topic: t for t in a.recording.images}
     assert (topics["/camera/image_raw"].encoding, topics["/camera/mask"].encoding) == (
         "rgb8", "png")

@@ -1,0 +1,68 @@
+"""The library's entry point: ``bgrerun.analyze`` / ``bgrerun.analyze_recording``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bgrerun
+from bgrerun.cli import main
+from bgrerun.errors import ScoringError
+from bgrerun.synth.generators import make_scene
+from readers import ReaderError, SegmentSpec, open_recording
+from readers.writers import write_recording
+
+
+def _strip(doc: object) -> object:
+    if isinstance(doc, dict):
+        return {k: _strip(v) for k, v in doc.items() if k != "seconds"}
+    if isinstance(doc, list):
+        return [_strip(v) for v in doc]
+    return doc
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    scene = make_scene("street", rng=np.random.default_rng(11), noise="realistic")
+    path = tmp_path_factory.mktemp("api") / "street.bag"
+    write_recording(path, scene.recording.segments, layout="ros1bag")
+    return path, scene
+
+
+def test_analyze_is_what_the_cli_writes(street, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path, scene = street
+    analysis = bgrerun.analyze(path)
+    assert isinstance(analysis, bgrerun.Analysis)
+    assert analysis.verdict.background == scene.truth.background
+    out = tmp_path / "cli.json"
+    assert main(["analyze", str(path), "--json", str(out), "--quiet"]) == 0
+    assert _strip(json.loads(out.read_text())) == _strip(analysis.to_json())
+    again = bgrerun.analyze_recording(open_recording(str(path)))
+    assert _strip(again.to_json()) == _strip(analysis.to_json())
+
+
+def test_options_reach_the_readers_and_the_scorer(street) -> None:  # type: ignore[no-untyped-def]
+    path, _ = street
+    evidence = bgrerun.analyze(str(path), score=bgrerun.ScoreOptions(evidence=True))
+    assert evidence.evidence is not None
+    assert bgrerun.analyze(path).evidence is None
+    with pytest.raises(ReaderError, match="nothing"):
+        # topics the recording does not have
+        bgrerun.analyze(path, read=bgrerun.ReadOptions(segments=(
+            SegmentSpec(name="a", pose_topic="/nothing"),
+            SegmentSpec(name="b", pose_topic="/nothing2"))))
+    with pytest.raises(ScoringError, match="at least 3"):
+        bgrerun.analyze(path, score=bgrerun.ScoreOptions(min_common_frames=2))
+
+
+def test_import_bgrerun_loads_nothing_heavy() -> None:
+    code = ("import sys, bgrerun; heavy = {'numpy', 'scipy', 'rerun', 'mcap', 'readers'};"
+            "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
