@@ -75,6 +75,7 @@ from bgrerun.errors import ReportError
 from bgrerun.options import AnalysisOptions
 from bgrerun.outputs import OutputError, check_outputs
 from readers.api import third_party_errors
+from readers.containers import MCAP_MAGIC, sniff
 from readers.errors import ReaderError
 
 if TYPE_CHECKING:
@@ -106,7 +107,6 @@ EVIDENCE_SCHEMA_NAME = "bgrerun.evidence/1"
 SOURCE_METADATA = "bgrerun.source"
 LIBRARY = f"bgrerun {__version__}"
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 _DEFAULT_CHUNK = 1024 * 1024
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -321,11 +321,7 @@ class Annotated:
 
 def is_mcap(path: str | Path) -> bool:
     """Whether ``path`` is a file starting with the MCAP magic."""
-    p = Path(path)
-    if not p.is_file():
-        return False
-    with p.open("rb") as f:
-        return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    return sniff(path, segment_files=False) == "mcap"
 
 
 def check_output(source: str | Path, out: str | Path, *, force: bool = False) -> None:
@@ -828,20 +824,6 @@ def _sidecar(
         writer.finish()
 
 
-def _container(path: Path) -> str:
-    if path.is_dir():
-        return "ros2bag"
-    with path.open("rb") as f:
-        head = f.read(16)
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(b"#ROSBAG V2.0"):
-        return "ros1bag"
-    if head.startswith(b"SQLite format 3\x00"):
-        return "ros2bag-sqlite3"
-    return "unknown"
-
-
 def annotate(
     source: str | Path,
     out: str | Path,
@@ -885,7 +867,7 @@ def annotate(
     try:
         digest = content_sha256(src)
         size = _size(src)
-        container = _container(src)
+        container = sniff(src)
     except OSError as err:
         raise ReaderError(src, f"cannot read: {err.strerror or err}") from err
     source_meta = {

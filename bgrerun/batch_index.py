@@ -8,8 +8,8 @@ column                   type           meaning
 ======================== ============== =================================================
 path                     string         the recording, absolute (not resolved) path
 name                     string         stem of its outputs under ``DIR/recordings/``
-container                string         ``mcap``, ``ros1bag``, ``ros2bag`` (directory),
-                                        ``db3`` or ``unknown`` (by its first bytes)
+container                string         ``mcap``, ``ros1bag``, ``ros2bag``, ``trajectory``,
+                                        ``colmap`` or ``unknown`` (:func:`readers.sniff`)
 content_sha256           string?        SHA-256 of the file; for a ROS 2 bag directory of
                                         its manifest (:func:`bgrerun.annotate.content_sha256`)
 size_bytes               int64?         bytes (all files of a bag directory)

@@ -21,6 +21,7 @@ from pathlib import Path
 from bgrerun import __version__
 from bgrerun.batch_index import IndexRow
 from bgrerun.options import AnalysisOptions
+from readers.containers import ContainerKind, sniff
 
 RECORDINGS_DIR = "recordings"
 """Sub-directory of the batch directory holding the per-recording outputs."""
@@ -30,7 +31,6 @@ FINAL_ERRORS = frozenset({"ReaderError", "ScoringError"})
 (same content, same options, same result). Other errors (output, worker death, bugs) are
 retried."""
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,25 +88,10 @@ def output_name(path: str) -> str:
     return f"{safe}-{digest}"
 
 
-def container_of(path: str) -> str:
-    """``mcap``, ``ros1bag``, ``ros2bag`` (a directory), ``db3`` or ``unknown``."""
-    p = Path(path)
-    if p.is_dir():
-        return "ros2bag"
-    if not p.is_file():  # a FIFO, socket or device is never opened (a FIFO would block)
-        return "unknown"
-    try:
-        with p.open("rb") as fh:
-            head = fh.read(16)
-    except OSError:
-        return "unknown"
-    if head.startswith(_MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(b"#ROSBAG V2.0"):
-        return "ros1bag"
-    if head.startswith(b"SQLite format 3\x00"):
-        return "db3"
-    return "unknown"
+def container_of(path: str) -> ContainerKind:
+    """The recording's container, in the readers' one vocabulary (:func:`readers.containers`):
+    ``mcap``, ``ros1bag``, ``ros2bag``, ``trajectory``, ``colmap`` or ``unknown``."""
+    return sniff(path)
 
 
 def stat_key(path: str) -> str | None:

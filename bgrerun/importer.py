@@ -43,8 +43,8 @@ from typing import Any
 
 #: "Not a file this importer handles": ``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``.
 INCOMPATIBLE = 66
-ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
-SQLITE_MAGIC = b"SQLite format 3\x00"
+#: The containers this importer shows (the readers' vocabulary, :data:`readers.ContainerKind`).
+BAG_CONTAINERS = ("ros1bag", "ros2bag")
 #: Timelines the report owns, and Rerun's built-in ones: the viewer's extra time points on
 #: these are ignored (the SDK passes its ``log_time`` as a duration, which would clash).
 SKIP_TIMELINES = ("frame", "time", "log_time", "log_tick")
@@ -53,26 +53,13 @@ CLAIM_MAX_AGE_S = 24 * 3600
 PREFIX = "bgrerun"
 
 
-def sniff(path: str | Path) -> str | None:
-    """What the file is, from its first 16 bytes (or ``metadata.yaml`` in a directory):
-    ``ros1bag``, ``ros2bag``, ``db3``, or ``None`` for anything else."""
-    p = Path(path)
-    try:
-        if p.is_dir():
-            return "ros2bag" if (p / "metadata.yaml").is_file() else None
-        if not p.is_file():
-            return None
-        if p.name == "metadata.yaml":
-            return "ros2bag"
-        with p.open("rb") as f:
-            head = f.read(16)
-    except OSError:
-        return None
-    if head.startswith(ROSBAG1_MAGIC):
-        return "ros1bag"
-    if head.startswith(SQLITE_MAGIC):
-        return "db3"
-    return None
+def ours(path: str | Path) -> bool:
+    """Whether the importer shows ``path``: a ROS 1 bag or a ROS 2 bag (its directory, its
+    ``metadata.yaml`` or a ``.db3`` file), told from at most the first 16 bytes
+    (:func:`readers.containers.sniff` without the segment files); MCAP the viewer reads itself."""
+    from readers.containers import sniff
+
+    return sniff(path, segment_files=False) in BAG_CONTAINERS
 
 
 def _say(message: str) -> None:
@@ -155,7 +142,7 @@ def run(
     extra_times: Sequence[tuple[str, Any, int]] = (),
 ) -> int:
     """Analyse ``path`` and stream the report to stdout; the exit code (module docstring)."""
-    if sniff(path) is None:
+    if not ours(path):
         return INCOMPATIBLE
     root = bag_root(path)
     if root is not None:

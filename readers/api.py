@@ -20,11 +20,12 @@ from ruamel.yaml.error import YAMLError
 from readers import msgtypes as mt
 from readers.assemble import build_track
 from readers.collect import Collector
+from readers.containers import FILE_KINDS, InputKind, detect
 from readers.discover import discover
 from readers.errors import ReaderError
 from readers.images import mask_labels
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
-from readers.sources import FILE_KINDS, detect, open_source
+from readers.sources import open_source
 from readers.sources.inflate import InflateLimits
 from readers.sources.inflate import limits as inflate_limits
 
@@ -120,7 +121,7 @@ def _read_inputs(
 
 def _read(
     path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None,
-    kind: str | None = None,
+    kind: InputKind | None = None,
 ) -> Recording:
     source = open_source(path, kind)
     collector = Collector(path, options)

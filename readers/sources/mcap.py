@@ -24,13 +24,14 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
+from readers.containers import MCAP_MAGIC
 from readers.decode.vector import Buffer, gather
 from readers.errors import ReaderError
 from readers.msgtypes import normalise_type
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, TopicCounter
 from readers.sources.inflate import InflateError, inflate
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP_MAGIC
 _REC = struct.Struct("<BQ")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")

@@ -28,6 +28,7 @@ import numpy as np
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
+from readers.containers import ROSBAG1_MAGIC
 from readers.decode.vector import Buffer
 from readers.errors import ReaderError
 from readers.msgtypes import normalise_type
@@ -58,7 +59,6 @@ def _text(path: Path, info: dict[str, Any], key: str) -> str:
     return str(value)
 
 
-ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<II")
 _OP_MSG = 2

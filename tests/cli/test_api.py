@@ -66,3 +66,15 @@ def test_import_bgrerun_loads_nothing_heavy() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+@pytest.mark.parametrize("module", ["readers.records", "readers.containers", "bgrerun.scorer"])
+def test_the_core_loads_no_container_library(module: str) -> None:
+    containers = ("mcap", "apsw", "rosbags", "zstandard", "lz4", "google.protobuf", "ruamel",
+                  "foxglove_schemas_protobuf", "sqlite3", "readers.sources.mcap",
+                  "readers.sources.rosbag", "rerun")
+    code = (f"import sys, {module}; "
+            f"print(sorted(m for m in sys.modules if m.startswith({containers!r})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

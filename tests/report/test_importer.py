@@ -112,22 +112,41 @@ def test_not_a_bag_is_66_from_the_header(kind: str, bags: dict[str, Path], tmp_p
     assert sum(reads) <= 16
 
 
-def test_66_is_quick_and_imports_nothing_heavy(tmp_path: Path) -> None:
+def test_66_imports_nothing_heavy(tmp_path: Path) -> None:
+    """Exit 66 comes back before any heavy import (what makes it quick; the time itself is
+    a benchmark's business)."""
     target = tmp_path / "notes.txt"
     target.write_text("not a bag")
-    code = ("import sys, time; t = time.perf_counter(); from bgrerun.importer import main; "
+    heavy = ("rerun", "numpy", "scipy", "mcap", "apsw", "rosbags", "zstandard", "lz4",
+             "ruamel", "google", "readers.api", "readers.sources", "bgrerun.api")
+    code = ("import sys; from bgrerun.importer import main; "
             f"rc = main([{str(target)!r}]); "
-            "print(rc, 'rerun' in sys.modules, 'numpy' in sys.modules, time.perf_counter() - t)")
+            f"print(rc, sorted(m for m in sys.modules if m.startswith({heavy!r})))")
     res = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(REPO)},
                          capture_output=True, text=True, timeout=60, check=True)
-    rc, has_rerun, has_numpy, seconds = res.stdout.split()
-    assert (rc, has_rerun, has_numpy) == ("66", "False", "False")
-    assert float(seconds) < 1.0
+    assert res.stdout.strip() == "66 []"
 
 
-def test_sniff() -> None:
-    assert importer.SQLITE_MAGIC.startswith(b"SQLite")
-    assert importer.ROSBAG1_MAGIC == b"#ROSBAG V2.0\n"
+def test_sniff(bags: dict[str, Path], tmp_path: Path) -> None:
+    """The importer takes exactly the bags, as the readers' one sniffer names them."""
+    from readers import sniff
+
+    text = tmp_path / "notes.bag"
+    text.write_text("1 0 0 0 0 0 0 1\n")  # a TUM line: a trajectory, not a bag
+    truncated = tmp_path / "short.bag"
+    truncated.write_bytes(bags["ros1"].read_bytes()[:8])
+    db3 = next(bags["ros2"].glob("*.db3"))
+    (tmp_path / "empty").mkdir()
+    cases = {
+        bags["ros1"]: ("ros1bag", True), bags["ros2"]: ("ros2bag", True),
+        bags["ros2"] / "metadata.yaml": ("ros2bag", True), db3: ("ros2bag", True),
+        bags["mcap"]: ("mcap", False), text: ("trajectory", False),
+        truncated: ("unknown", False), tmp_path / "missing.bag": ("unknown", False),
+        tmp_path / "empty": ("unknown", False), tmp_path: ("trajectory", False),
+    }
+    for path, (container, ours) in cases.items():
+        assert sniff(path) == container, path
+        assert importer.ours(path) is ours, path
 
 
 def test_bag_without_segments_is_66_quietly(bags: dict[str, Path]) -> None:
