@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bgrerun.analysis import Analysis
-from bgrerun.errors import ScoringError
+from bgrerun.errors import ScoreOptionError, TooFewSegments
 from bgrerun.scorer import ScoreOptions
 from readers.records import ReadOptions, Recording
 
@@ -83,23 +83,19 @@ def analyze_recording(
     Raises
     ------
     bgrerun.errors.ScoringError
-        As :func:`analyze`.
+        As :func:`analyze`; :class:`~bgrerun.errors.ScoreOptionError` for a refused option,
+        :class:`~bgrerun.errors.TooFewSegments` for fewer than two segments.
     """
     from bgrerun.scorer import analyze as score_recording
 
     if score.min_common_frames < MIN_COMMON_FRAMES:
-        msg = "--min-frames must be at least 3"
-        raise ScoringError(msg)
+        raise ScoreOptionError("min_common_frames", f"must be at least {MIN_COMMON_FRAMES}")
     rec = recording
     if len(rec.segments) < 2:
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
         why = "; ".join(d.reason for d in rec.detections if not d.taken)
         detail = "; ".join(x for x in (f"found {found}" if found else "", why) if x)
         files = all(c in ("trajectory", "colmap") for c in rec.provenance.container.split("+"))
-        hint = ("give one trajectory file or COLMAP model per segment, or the directory "
-                "holding them" if files else "map topics to segments with --segment "
-                "NAME=POSE_TOPIC (see 'bgrerun inspect')")
-        msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
-               f"at least two are needed ({detail or 'no pose topics'}); {hint}")
-        raise ScoringError(msg)
+        raise TooFewSegments(len(rec.segments), detail=detail or "no pose topics",
+                             segment_files=files)
     return score_recording(rec, score, progress=progress)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from bgrerun import __version__
 from bgrerun.batch_index import IndexRow
+from bgrerun.messages import error_message
 from bgrerun.options import AnalysisOptions
 from readers.containers import ContainerKind, sniff
 
@@ -136,23 +137,19 @@ def tree_size(path: str) -> int:
     return p.stat().st_size
 
 
-def one_line(text: str) -> str:
-    """``text`` on one line (whitespace runs become one space)."""
-    return " ".join(str(text).split())
-
-
 def describe(err: BaseException) -> tuple[str, str]:
-    """``(message, error_type)`` of an exception, for the index."""
-    # Imported here: the readers package imports numpy and mcap.
-    from bgrerun.errors import BgrerunError
+    """``(message, error_type)`` of an exception, for the index: the message is the CLI's
+    (:func:`bgrerun.messages.error_message`), the type ``ReaderError`` or ``ScoringError``
+    for every error of the recording itself (:data:`FINAL_ERRORS`), else the class name."""
+    from bgrerun.errors import ScoringError
     from readers.errors import ReaderError
 
     kind = type(err).__name__
     if isinstance(err, ReaderError):
-        return one_line(str(err)), "ReaderError"
-    if isinstance(err, BgrerunError):
-        return one_line(str(err)), kind
-    return one_line(f"{kind}: {err}") if str(err) else kind, kind
+        kind = "ReaderError"
+    elif isinstance(err, ScoringError):
+        kind = "ScoringError"
+    return error_message(err), kind
 
 
 # --------------------------------------------------------------------------------------

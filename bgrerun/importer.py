@@ -187,6 +187,7 @@ def _run(
     # other C-level text can reach the stream; the RRD bytes go to ``stream_fd`` only.
     with stdout_to_stderr():
         from bgrerun.errors import BgrerunError
+        from bgrerun.messages import error_message
         from readers.errors import ReaderError
 
         try:
@@ -195,10 +196,10 @@ def _run(
 
             analysis = analyze(path, score=ScoreOptions(evidence=True))
         except ReaderError as err:
-            _say(f"error: {err}")
+            _say(f"error: {error_message(err)}")
             return 2
         except BgrerunError as err:
-            _say(f"{path}: nothing to show ({err})")
+            _say(f"{path}: nothing to show ({error_message(err)})")
             return INCOMPATIBLE
         import rerun as rr
 

@@ -7,7 +7,6 @@ carry them without importing numpy.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 from dataclasses import asdict, dataclass
@@ -57,20 +56,6 @@ class AnalysisOptions:
     fps: float | None = None
     max_inflate_ratio: float | None = None
     max_inflate_bytes: int | None = None
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> AnalysisOptions:
-        """From a namespace parsed with the shared reader and scorer arguments
-        (:func:`bgrerun.commands._common.add_reader_arguments` and
-        :func:`~bgrerun.commands._common.add_scorer_arguments`)."""
-        return cls(
-            segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
-            pose_direction=args.pose_direction, points_mode=args.points_mode,
-            tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
-            min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
-            max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
-            max_inflate_bytes=getattr(args, "max_inflate_size", None),
-        )
 
     def read_options(self) -> ReadOptions:
         """The readers' options: the mapping file first, the explicit values on top.

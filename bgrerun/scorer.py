@@ -29,7 +29,7 @@ from bgrerun.analysis import Analysis, Evidence, ScaleChoice, SegmentSummary
 from bgrerun.bodies import Bodies, find_bodies
 from bgrerun.criteria import CRITERIA, heading, independence, planarity, rank, rotation
 from bgrerun.criteria.base import CriterionResult, PairScore
-from bgrerun.errors import ScoringError
+from bgrerun.errors import ScoringError, TooFewCommonFrames, TooFewSegments
 from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.numerics import one_native_thread
 from bgrerun.scale import choose_scale, scale_evidence
@@ -383,9 +383,7 @@ def analyze(
     started = time.perf_counter()
     segs = recording.segments
     if len(segs) < 2:
-        msg = (f"{len(segs)} segment{'s' if len(segs) != 1 else ''} found; at least two are "
-               "needed to tell the background (see 'bgrerun inspect')")
-        raise ScoringError(msg)
+        raise TooFewSegments(len(segs))
     warnings: list[str] = list(recording.warnings)
     tracks: dict[str, Track] = {}
     for seg in segs:
@@ -418,10 +416,7 @@ def analyze(
         warnings.append("pairs with too few common frames left out (" + ", ".join(short) + ")")
     scored_h = sorted({r.key[0] for r in scored}, key=hypotheses.index)
     if len(hypotheses) >= 2 and len(scored_h) < 2:
-        msg = (f"too few common frames between segments (fewer than "
-               f"{opts.min_common_frames}: {', '.join(short)}); try --interpolate or a "
-               "larger --tolerance")
-        raise ScoringError(msg)
+        raise TooFewCommonFrames(opts.min_common_frames, tuple(short))
     pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
     for r in scored:
         for c, p in cast(dict[str, PairScore], r.scores).items():

@@ -30,3 +30,13 @@ class ReaderError(Exception):
         self.topic = topic
         where = f"{self.path}: {topic}: " if topic else f"{self.path}: "
         super().__init__(f"{where}{what}")
+
+
+class OptionError(ReaderError):
+    """A reader option's value is refused. ``option`` names the
+    :class:`~readers.records.ReadOptions` field (``segments``, ``pose_direction``, ...),
+    ``what`` the problem; the front end words it (a CLI names its flag)."""
+
+    def __init__(self, option: str, what: str) -> None:
+        self.option = option
+        super().__init__(option, what)

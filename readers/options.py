@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, cast, get_args
 
 from readers.discover import valid_name
-from readers.errors import ReaderError
+from readers.errors import OptionError, ReaderError
 from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
 
 _DIRECTIONS = get_args(PoseDirection)
@@ -42,25 +42,26 @@ _KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode",
          "masks", "mask-labels", "fps")
 
 
-def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
+def parse_segment_arg(text: str, *, source: str | None = None) -> SegmentSpec:
     """``NAME=POSE_TOPIC[,POINTS_TOPIC]`` as a :class:`SegmentSpec`.
 
     Raises
     ------
     ReaderError
-        Malformed text (the error's "file" is ``source``, e.g. ``--segment``).
+        Malformed text: the error's "file" is ``source`` (a mapping file); without one, an
+        :class:`OptionError` of the option ``segments``.
     """
+
+    def refuse(what: str) -> ReaderError:
+        return OptionError("segments", what) if source is None else ReaderError(source, what)
+
     name, sep, rest = text.partition("=")
     name = name.strip()
     topics = [t.strip() for t in rest.split(",")] if sep else []
     if not sep or not name or not topics or not topics[0] or len(topics) > 2:
-        raise ReaderError(
-            source, f"expected NAME=POSE_TOPIC[,POINTS_TOPIC], got {text!r}"
-        )
+        raise refuse(f"expected NAME=POSE_TOPIC[,POINTS_TOPIC], got {text!r}")
     if not valid_name(name):
-        raise ReaderError(
-            source, f"segment name {name!r} may only hold letters, digits, '_' and '-'"
-        )
+        raise refuse(f"segment name {name!r} may only hold letters, digits, '_' and '-'")
     points = topics[1] if len(topics) == 2 and topics[1] else None
     return SegmentSpec(name=name, pose_topic=topics[0], points_topic=points)
 
@@ -200,23 +201,32 @@ def build_options(
     max_inflate_ratio: float | None = None,
     max_inflate_bytes: int | None = None,
 ) -> ReadOptions:
-    """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
+    """Options from plain values: ``mapping`` first, then the values on top of it.
+
+    Raises :class:`OptionError` (its ``option`` the :class:`ReadOptions` field) for a
+    refused value, :class:`ReaderError` for a bad mapping file.
+    """
     base = load_mapping(mapping) if mapping else ReadOptions()
     specs = tuple(parse_segment_arg(s) for s in segments) if segments else base.segments
     if pose_direction is not None and pose_direction not in _DIRECTIONS:
-        raise ReaderError("--pose-direction", f"must be one of {list(_DIRECTIONS)}")
+        raise OptionError("pose_direction", f"must be one of {list(_DIRECTIONS)}")
     if points_mode is not None and points_mode not in _MODES:
-        raise ReaderError("--points-mode", f"must be one of {list(_MODES)}")
+        raise OptionError("points_mode", f"must be one of {list(_MODES)}")
     if max_inflate_ratio is not None and not max_inflate_ratio >= 1:
-        raise ReaderError("--max-inflate-ratio", "must be a number of at least 1")
+        raise OptionError("max_inflate_ratio", "must be a number of at least 1")
     if max_inflate_bytes is not None and max_inflate_bytes < 1:
-        raise ReaderError("--max-inflate-size", "must be a positive size")
+        raise OptionError("max_inflate_bytes", "must be a positive size")
+    if fps is not None:
+        try:
+            fps = _fps("fps", fps)
+        except ReaderError as err:
+            raise OptionError("fps", err.what) from None
     return ReadOptions(
         segments=specs,
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
-        fps=_fps("--fps", fps) if fps is not None else base.fps,
+        fps=fps if fps is not None else base.fps,
         max_inflate_ratio=base.max_inflate_ratio if max_inflate_ratio is None
         else max_inflate_ratio,
         max_inflate_bytes=base.max_inflate_bytes if max_inflate_bytes is None

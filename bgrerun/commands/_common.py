@@ -9,11 +9,21 @@ from collections.abc import Callable
 from typing import IO
 
 from bgrerun.errors import BgrerunError
-from bgrerun.outputs import OutputError, atomic_output
+from bgrerun.messages import error_message
+from bgrerun.options import AnalysisOptions
+from bgrerun.outputs import atomic_output
 
-__all__ = ["INPUTS_HELP", "PROG", "Progress",
-           "add_reader_arguments", "add_scorer_arguments", "atomic_output",
-           "error_line", "guarded"]
+__all__ = [
+    "INPUTS_HELP",
+    "PROG",
+    "Progress",
+    "add_reader_arguments",
+    "add_scorer_arguments",
+    "analysis_options",
+    "atomic_output",
+    "error_line",
+    "guarded",
+]
 from readers.errors import ReaderError
 
 PROG = "bgrerun"
@@ -29,15 +39,12 @@ def guarded(func: Callable[[], int], *, path: str | None = None) -> int:
     """Run ``func``; reader and bgrerun errors become one stderr line and exit status 2.
 
     ``path`` is prefixed to :class:`BgrerunError` messages (reader errors name their file
-    themselves).
+    themselves); the words are :func:`bgrerun.messages.error_message`'s.
     """
     try:
         return func()
-    except (ReaderError, OutputError) as err:  # both name their file themselves
-        error_line(str(err))
-        return 2
-    except BgrerunError as err:
-        error_line(f"{path}: {err}" if path else str(err))
+    except (ReaderError, BgrerunError) as err:
+        error_line(error_message(err, path=path))
         return 2
     except KeyboardInterrupt:
         error_line("interrupted")
@@ -144,6 +151,19 @@ INPUTS_HELP = (
     "one segment each: TUM / KITTI / EuRoC CSV trajectories (points from <stem>.ply or "
     "<stem>.xyz beside them), COLMAP model directories, or a directory of either"
 )
+
+
+def analysis_options(args: argparse.Namespace) -> AnalysisOptions:
+    """The :class:`AnalysisOptions` of a namespace parsed with :func:`add_reader_arguments`
+    and :func:`add_scorer_arguments`."""
+    return AnalysisOptions(
+        segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
+        pose_direction=args.pose_direction, points_mode=args.points_mode,
+        tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
+        min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
+        max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
+        max_inflate_bytes=getattr(args, "max_inflate_size", None),
+    )
 
 
 def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:

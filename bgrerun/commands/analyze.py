@@ -14,6 +14,7 @@ from bgrerun.commands._common import (
     Progress,
     add_reader_arguments,
     add_scorer_arguments,
+    analysis_options,
     guarded,
 )
 from bgrerun.options import AnalysisOptions
@@ -59,7 +60,7 @@ def add_parser(sub: Any) -> None:
     add_scorer_arguments(p)
     p.set_defaults(handler=lambda a: run(
         path=a.path, json_out=a.json, rrd=a.rrd, spawn=a.spawn, connect=a.connect,
-        quiet=a.quiet, options=AnalysisOptions.from_args(a),
+        quiet=a.quiet, options=analysis_options(a),
     ))
 
 

@@ -10,6 +10,7 @@ from bgrerun.commands._common import (
     Progress,
     add_reader_arguments,
     add_scorer_arguments,
+    analysis_options,
     error_line,
     guarded,
 )
@@ -65,7 +66,7 @@ def add_parser(sub: Any) -> None:
     add_scorer_arguments(p)
     p.set_defaults(handler=lambda a: run(
         path=a.path, out=a.out, force=a.force, quiet=a.quiet,
-        options=AnalysisOptions.from_args(a),
+        options=analysis_options(a),
     ))
 
 

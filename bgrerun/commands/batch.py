@@ -11,6 +11,7 @@ from typing import Any
 from bgrerun.commands._common import (
     add_reader_arguments,
     add_scorer_arguments,
+    analysis_options,
     error_line,
     guarded,
 )
@@ -81,7 +82,7 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(handler=lambda a: run(
         inputs=a.inputs, out=a.out, jobs=a.jobs, engine=a.engine, ray_address=a.ray_address,
         force=a.force, rrd=a.rrd, annotate=a.annotate, quiet=a.quiet,
-        options=AnalysisOptions.from_args(a),
+        options=analysis_options(a),
     ))
 
 

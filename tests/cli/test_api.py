@@ -78,3 +78,42 @@ def test_the_core_loads_no_container_library(module: str) -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_lower_layers_raise_typed_errors_the_cli_words(street, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The library's errors carry fields and no flag names; the CLI's line names the flag."""
+    from bgrerun.errors import ScoreOptionError, TooFewCommonFrames, TooFewSegments
+    from bgrerun.messages import error_message
+    from readers.errors import OptionError
+    from readers.options import build_options
+
+    path, _ = street
+    with pytest.raises(ScoreOptionError) as low:
+        bgrerun.analyze(path, score=bgrerun.ScoreOptions(min_common_frames=2))
+    assert low.value.option == "min_common_frames"
+    assert "--" not in str(low.value)
+    assert main(["analyze", str(path), "--min-frames", "2"]) == 2
+    assert capsys.readouterr().err == (f"bgrerun: error: {path}: --min-frames must be at "
+                                       "least 3\n")
+
+    for kwargs, option, flag in (({"pose_direction": "up"}, "pose_direction",
+                                  "--pose-direction"),
+                                 ({"segments": ["no-equals-sign"]}, "segments", "--segment"),
+                                 ({"fps": -1.0}, "fps", "--fps"),
+                                 ({"max_inflate_bytes": 0}, "max_inflate_bytes",
+                                  "--max-inflate-size")):
+        with pytest.raises(OptionError) as err:
+            build_options(**kwargs)  # type: ignore[arg-type]
+        assert err.value.option == option
+        assert "--" not in str(err.value)
+        assert error_message(err.value).startswith(f"{flag}: ")
+
+    few = TooFewCommonFrames(20, ("a/b: 3",))
+    assert "--" not in str(few)
+    assert error_message(few).endswith("try --interpolate or a larger --tolerance")
+    one = TooFewSegments(1, detail="found a from /a")
+    assert "--" not in str(one)
+    assert "bgrerun inspect" not in str(one)
+    assert error_message(one, path="x.bag") == (
+        "x.bag: 1 segment found, at least two are needed (found a from /a); map topics to "
+        "segments with --segment NAME=POSE_TOPIC (see 'bgrerun inspect')")

@@ -16,6 +16,7 @@ from readers import (
     open_recording,
     parse_segment_arg,
 )
+from readers.errors import OptionError
 from readers.records import SegmentTrack
 from readers.writers import write_recording
 from tests.readers.rawmcap import pose_stamped_cdr, write_pose_mcap
@@ -152,7 +153,13 @@ def test_parse_segment_arg() -> None:
     for bad in ("a", "=/x", "a=", "a=/x,/y,/z", "a b=/x", "a.b=/x"):
         with pytest.raises(ReaderError) as info:
             parse_segment_arg(bad)
-        assert str(info.value).startswith("--segment: ")
+        # the option, not a flag: the CLI words it (bgrerun.messages)
+        assert isinstance(info.value, OptionError)
+        assert info.value.option == "segments"
+        assert str(info.value).startswith("segments: ")
+        with pytest.raises(ReaderError) as info:
+            parse_segment_arg(bad, source="map.toml")
+        assert str(info.value).startswith("map.toml: ")
 
 
 def test_toml_mapping_errors(tmp_path: Path) -> None:
