@@ -22,7 +22,7 @@ from readers.assemble import build_track
 from readers.collect import Collector
 from readers.containers import FILE_KINDS, InputKind, detect
 from readers.discover import discover
-from readers.errors import ReaderError
+from readers.errors import CorruptRecord, ReaderError
 from readers.images import mask_labels
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import open_source
@@ -51,6 +51,35 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
     ]
     errors += [McapError, zstandard.ZstdError, DecodeError, YAMLError]
     return tuple(errors)
+
+
+#: Built-in exception types that are a damaged recording's only when a third-party library
+#: raised them; raised by our own code, they are a bug and propagate unchanged.
+GENERIC_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, KeyError, IndexError, TypeError, OverflowError, RuntimeError, MemoryError,
+)
+
+_OURS = str(Path(__file__).resolve().parent) + os.sep
+
+
+def from_third_party(err: BaseException) -> bool:
+    """Whether ``err`` says the recording is damaged: our decoders'
+    :class:`~readers.errors.CorruptRecord`, a decoder's own error type (``OSError``,
+    ``struct.error``, ``McapError``, ``UnicodeDecodeError``, ...), or a generic built-in one
+    (:data:`GENERIC_ERRORS`) raised inside a third-party library (the innermost frame of its
+    traceback is not in this package). A ``ValueError`` from our own code is a bug."""
+    if not isinstance(err, third_party_errors()):
+        return False
+    specific = isinstance(err, CorruptRecord | UnicodeDecodeError | json.JSONDecodeError | OSError
+                          | EOFError)
+    if specific or not isinstance(err, GENERIC_ERRORS):
+        return True
+    tb = err.__traceback__
+    if tb is None:
+        return True
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    return not os.path.abspath(tb.tb_frame.f_code.co_filename).startswith(_OURS)
 
 
 def describe_error(err: BaseException) -> str:
@@ -222,6 +251,8 @@ def open_recording(
     except ReaderError:
         raise
     except third_party_errors() as err:
+        if not from_third_party(err):
+            raise  # our own ValueError, KeyError, ...: a bug, not a bad file
         where = getattr(err, "filename", None) or (paths[0] if paths else "-")
         raise ReaderError(where, describe_error(err)) from err
 

@@ -40,3 +40,10 @@ class OptionError(ReaderError):
     def __init__(self, option: str, what: str) -> None:
         self.option = option
         super().__init__(option, what)
+
+
+class CorruptRecord(ValueError):
+    """Our own decoders' signal that the bytes of a record are damaged (a length past its
+    end, a missing field). :func:`readers.open_recording` turns it into a
+    :class:`ReaderError`, as it does the third-party decoders' errors; any other
+    ``ValueError`` from this package is a bug and propagates."""

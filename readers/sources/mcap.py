@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from readers.containers import MCAP_MAGIC
 from readers.decode.vector import Buffer, gather
-from readers.errors import ReaderError
+from readers.errors import CorruptRecord, ReaderError
 from readers.msgtypes import normalise_type
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, TopicCounter
 from readers.sources.inflate import InflateError, inflate
@@ -66,11 +66,11 @@ def _bad_record(op: int) -> str:
 
 def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
     if pos + 4 > end:
-        raise ValueError("string length past the record end")
+        raise CorruptRecord("string length past the record end")
     (ln,) = _U32.unpack_from(buf, pos)
     pos += 4
     if pos + ln > end:
-        raise ValueError("string past the record end")
+        raise CorruptRecord("string past the record end")
     return bytes(buf[pos : pos + ln]).decode("utf-8"), pos + ln
 
 
@@ -99,15 +99,15 @@ class _Walker:
         name, p = _string(buf, pos + 2, end)
         encoding, p = _string(buf, p, end)
         if p + 4 > end:
-            raise ValueError("schema data length past the record end")
+            raise CorruptRecord("schema data length past the record end")
         (ln,) = _U32.unpack_from(buf, p)
         if p + 4 + ln > end:
-            raise ValueError("schema data past the record end")
+            raise CorruptRecord("schema data past the record end")
         self.schemas.setdefault(sid, (name, encoding, bytes(buf[p + 4 : p + 4 + ln])))
 
     def channel(self, buf: Buffer, pos: int, end: int) -> None:
         if pos + 4 > end:
-            raise ValueError("channel record too short")
+            raise CorruptRecord("channel record too short")
         cid, sid = struct.unpack_from("<HH", buf, pos)
         topic, p = _string(buf, pos + 4, end)
         encoding, p = _string(buf, p, end)

@@ -30,7 +30,7 @@ from ruamel.yaml.error import YAMLError
 
 from readers.containers import ROSBAG1_MAGIC
 from readers.decode.vector import Buffer
-from readers.errors import ReaderError
+from readers.errors import CorruptRecord, ReaderError
 from readers.msgtypes import normalise_type
 from readers.sources.base import (
     ChannelDesc,
@@ -75,14 +75,14 @@ def _fields(buf: Buffer, start: int, end: int) -> dict[bytes, bytes]:
     pos = start
     while pos < end:
         if pos + 4 > end:
-            raise ValueError("record header field length cut off")
+            raise CorruptRecord("record header field length cut off")
         (n,) = _U32.unpack_from(buf, pos)
         pos += 4
         if pos + n > end:
-            raise ValueError("record header field runs past the header")
+            raise CorruptRecord("record header field runs past the header")
         name, sep, value = bytes(buf[pos : pos + n]).partition(b"=")
         if not sep:
-            raise ValueError("record header field without '='")
+            raise CorruptRecord("record header field without '='")
         out[name] = value
         pos += n
     return out
@@ -91,14 +91,14 @@ def _fields(buf: Buffer, start: int, end: int) -> dict[bytes, bytes]:
 def _op(fields: dict[bytes, bytes]) -> int:
     op = fields.get(b"op")
     if op is None or len(op) != 1:
-        raise ValueError("record without an op field")
+        raise CorruptRecord("record without an op field")
     return op[0]
 
 
 def _u32(fields: dict[bytes, bytes], name: bytes) -> int:
     v = fields.get(name)
     if v is None or len(v) != 4:
-        raise ValueError(f"record field {name.decode()!r} missing or malformed")
+        raise CorruptRecord(f"record field {name.decode()!r} missing or malformed")
     return int(_U32.unpack(v)[0])
 
 
@@ -427,12 +427,17 @@ def scan_db3(
                     break
                 for tids, stamps, blobs in _pieces(report, batch, done, message_compression):
                     n = len(blobs)
-                    lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+                    try:  # sqlite3 is typed per value: a damaged row may hold NULL or text
+                        lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+                        buf = b"".join(blobs)
+                        tid = np.fromiter(tids, dtype=np.int64, count=n)
+                        ts = np.fromiter(stamps, dtype=np.int64, count=n)
+                    except (TypeError, ValueError, OverflowError) as err:
+                        raise ReaderError(report, "malformed row in the messages table "
+                                          f"(a topic id, stamp or data of the wrong type: "
+                                          f"{err})") from None
                     offsets = np.zeros(n, dtype=np.int64)
                     np.cumsum(lengths[:-1], out=offsets[1:])
-                    buf = b"".join(blobs)
-                    tid = np.fromiter(tids, dtype=np.int64, count=n)
-                    ts = np.fromiter(stamps, dtype=np.int64, count=n)
                     ids = np.unique(tid).tolist()
                     for t in ids:
                         if t not in selected:

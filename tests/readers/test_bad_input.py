@@ -313,3 +313,39 @@ def test_mangled_files_only_raise_reader_error(
     else:
         return
     assert message.startswith(str(path))
+
+
+def test_our_own_bugs_are_not_reader_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                            ) -> None:
+    """Only a damaged recording becomes a ReaderError: a ValueError (KeyError, TypeError,
+    ...) raised by our own code propagates, so the property above can fail; the same type
+    raised inside a third-party library, or our decoders' CorruptRecord, is wrapped."""
+    import fractions
+
+    from readers import api
+    from readers.errors import CorruptRecord
+
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"\x89MCAP0\r\n" + bytes(64))
+
+    def ours(*args: object) -> None:  # a record built wrongly inside the readers
+        from readers.records import SegmentTrack
+
+        SegmentTrack(name="a bug of ours", pose_topic="/a", points_topic=None, frame_id="a",
+                     stamps_ns=np.zeros(3, np.int64), quat_xyzw=np.zeros((2, 4)),
+                     position=np.zeros((3, 3)))
+
+    def theirs(*args: object) -> None:
+        fractions.Fraction("not a number")  # ValueError raised in the standard library
+
+    def corrupt(*args: object) -> None:
+        raise CorruptRecord("length past the end")
+
+    monkeypatch.setattr(api, "_read_inputs", ours)
+    with pytest.raises(ValueError, match="a bug of ours") as bug:
+        open_recording(path)
+    assert not isinstance(bug.value, ReaderError)
+    for fake, words in ((theirs, "ValueError"), (corrupt, "length past the end")):
+        monkeypatch.setattr(api, "_read_inputs", fake)
+        with pytest.raises(ReaderError, match=words):
+            open_recording(path)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import bz2
 import resource
-import time
 from functools import cache
 from pathlib import Path
 
@@ -69,16 +68,16 @@ BOMBS = {
 
 @pytest.mark.parametrize("name", sorted(BOMBS))
 @pytest.mark.parametrize("declared", [None, 3 * GiB, 1 << 20])
-def test_bombs_are_refused_fast_and_small(name: str, declared: int | None) -> None:
+def test_bombs_are_refused_small(name: str, declared: int | None) -> None:
+    """Refused before much is inflated: the process grows by far less than the bomb's size
+    (the time it takes is benchmarks/bench_hostile.py's business)."""
     bomb = BOMBS[name]()
     codec = name.split("-", maxsplit=1)[0]
     if codec != "zstd" and declared is None:
         declared = 1 << 22  # ROS 1 and MCAP chunks always declare their size
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    t0 = time.perf_counter()
     with pytest.raises(InflateError, match=r"bomb|declares"):
         inflate(codec, bomb, declared=declared, what="chunk")
-    assert time.perf_counter() - t0 < 1.0
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
     assert grown_mb < 150
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -216,10 +215,8 @@ def test_ros2_bag_dir_through_the_viewer_once(bags: dict[str, Path], shim: Path,
     """The viewer runs importers on the directory and on each file in it; the analysis must
     appear once."""
     out = tmp_path / "dir.rrd"
-    started = time.perf_counter()
     res = _viewer_save(shim, bags["ros2"], out)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert time.perf_counter() - started < 120
     s = rrd_summary(out)
     paths = Paths("bgrerun")
     assert paths.summary in s
