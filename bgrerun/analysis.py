@@ -28,6 +28,7 @@ from bgrerun.criteria.base import F64, CriterionResult, PairScore
 if TYPE_CHECKING:
     from bgrerun.bodies import Bodies
     from bgrerun.family import PairFamily, Track
+    from bgrerun.timeline import Span, Timeline
     from bgrerun.verdict import CombinerModel, Verdict
     from readers.records import Recording
 
@@ -99,6 +100,8 @@ class Analysis:
     model: CombinerModel
     warnings: tuple[str, ...]
     seconds: float
+    spans: tuple[Span, ...] = ()
+    timeline: Timeline | None = None
 
     # ------------------------------------------------------------------ geometry
 
@@ -231,8 +234,25 @@ class Analysis:
                 "threshold": self.model.threshold,
                 "fitted_on": self.model.fitted_on,
             },
+            "background_spans": [
+                {"segment": sp.segment, "start_ns": int(sp.start_ns), "end_ns": int(sp.end_ns),
+                 "confidence": _num(sp.confidence), "pick": sp.pick, "windows": sp.windows}
+                for sp in self.spans
+            ],
+            **({"timeline": self._timeline_json()} if self.timeline is not None else {}),
             "warnings": list(self.warnings),
             "seconds": round(self.seconds, 4),
+        }
+
+    def _timeline_json(self) -> dict[str, Any]:
+        tl = self.timeline
+        assert tl is not None
+        return {
+            "windows": int(tl.starts_ns.shape[0]),
+            "window_s": (round(float(np.median(tl.ends_ns - tl.starts_ns)) / 1e9, 3)
+                         if tl.starts_ns.size else None),
+            "switch_penalty": tl.switch_penalty,
+            "path": list(tl.path),
         }
 
     # ------------------------------------------------------------------ text
@@ -248,6 +268,16 @@ class Analysis:
             lines.append(f"background: undecided  (best guess {v.pick}, confidence "
                          f"{v.confidence:.2f})")
         lines.extend(f"  {r}" for r in v.reasons)
+        if self.timeline is not None:
+            origin = int(self.timeline.starts_ns[0]) if self.timeline.starts_ns.size else 0
+            lines.append("background over time:")
+            for sp in self.spans[:20]:
+                who = sp.segment or f"undecided (best guess {sp.pick})"
+                lines.append(f"  {(sp.start_ns - origin) / 1e9:8.1f} s - "
+                             f"{(sp.end_ns - origin) / 1e9:8.1f} s  {who}  "
+                             f"(confidence {sp.confidence:.2f})")
+            if len(self.spans) > 20:
+                lines.append(f"  ... and {len(self.spans) - 20} more spans (see the JSON)")
         for g in self.bodies.co_moving:
             lines.append(f"one body: {', '.join(g)}")
         if self.criteria:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bgrerun.family import F64, Track, jitter_var, rotation_log
+from bgrerun.timeline import common_frames_bound
 from readers.pairing import pair_tracks
 
 #: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
@@ -42,6 +43,9 @@ NEAR_RESIDUAL = 0.2
 STATIC_MOTION = 0.03
 STATIC_ROTATION_DEG = 2.0
 STATIC_RELATIVE = 0.2
+#: Two co-moving segments whose common stamps cover less than this fraction of the
+#: shorter one's stamps follow each other in time: chained, not merged.
+CHAIN_OVERLAP = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,12 +151,18 @@ class Bodies:
     near:
         Pairs of different bodies whose camera paths agree up to a similarity within the
         looser limits :data:`NEAR_ROTATION_DEG` and :data:`NEAR_RESIDUAL`.
+    chained:
+        Pairs that move rigidly together over a short overlap of lives that mostly follow
+        each other in time (less than :data:`CHAIN_OVERLAP` of the shorter life): one
+        static scene whose map restarted, or one object tracked again. They stay two
+        bodies (each is a candidate while it lives) and are not scored against each other.
     """
 
     groups: tuple[tuple[str, ...], ...]
     similarities: dict[str, Similarity]
     static: tuple[str, ...]
     near: tuple[Similarity, ...] = ()
+    chained: tuple[Similarity, ...] = ()
 
     @property
     def representatives(self) -> tuple[str, ...]:
@@ -177,7 +187,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     """Group segments into bodies (union-find over co-moving pairs).
 
     The representative of a group is the member with the most frames (then most points,
-    then name). Static segments only group with each other.
+    then name). Static segments only group with each other. Segments with fewer than
+    ``min_frames`` common stamps (an interval test on the stamps) are never compared.
     """
     names = list(tracks)
     parent = {n: n for n in names}
@@ -192,10 +203,15 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
         n for n in names if is_static(tracks[n], [tracks[o] for o in names if o != n])
     )
     near: list[Similarity] = []
+    chained: list[Similarity] = []
     jitters = {n: jitter(tracks[n]) for n in names}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             if (a in static) != (b in static):
+                continue
+            # an interval test first: segments never tracked together are not compared
+            common = common_frames_bound(tracks[a].stamps_ns, tracks[b].stamps_ns)
+            if common < min_frames:
                 continue
             if a in static and b in static:
                 parent[find(b)] = find(a)
@@ -206,7 +222,10 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 continue
             if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
                     and sim.residual_abs < co_moving_limit(jitters[a], jitters[b])):
-                parent[find(b)] = find(a)
+                if common < CHAIN_OVERLAP * min(tracks[a].frames, tracks[b].frames):
+                    chained.append(sim)
+                else:
+                    parent[find(b)] = find(a)
             elif (CO_MOVING_ROTATION_DEG <= sim.rotation_dev_deg < NEAR_ROTATION_DEG
                     and sim.residual_abs < NEAR_RESIDUAL):
                 # Paths that turn together but part in translation are two bodies (a car
@@ -233,4 +252,5 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     same = {frozenset(g) for g in groups}
     near_pairs = tuple(n for n in near
                        if not any({n.a, n.b} <= g for g in same))
-    return Bodies(groups=tuple(groups), similarities=sims, static=static, near=near_pairs)
+    return Bodies(groups=tuple(groups), similarities=sims, static=static, near=near_pairs,
+                  chained=tuple(chained))

@@ -9,6 +9,14 @@
 4. aggregate per hypothesis, combine into one verdict with a confidence;
 5. choose every object's relative scale under every hypothesis;
 6. optionally, the evidence over time (the criteria on the frames seen so far).
+
+Only pairs whose segments are tracked at the same time (at least ``min_common_frames``
+common stamps, by an interval test before any family is built) are scored, so the cost
+grows with the pairs that overlap in time. A long recording whose segments come and go
+(:func:`long_form`: longer than :data:`bgrerun.timeline.MIN_WINDOWS` windows, and some
+candidate tracked over less than half of it) is judged as a timeline
+(:mod:`bgrerun.timeline`): per window, the criteria and the combiner on the segments alive
+there, chained over time into background spans; its verdict is the longest span's.
 """
 
 from __future__ import annotations
@@ -32,6 +40,16 @@ from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError
 from bgrerun.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.numerics import one_native_thread
+from bgrerun.timeline import (
+    MIN_WINDOWS,
+    SWITCH_PENALTY,
+    WINDOW_S,
+    Span,
+    Timeline,
+    build_timeline,
+    lifetimes,
+    overlapping_pairs,
+)
 from bgrerun.verdict import (
     CombinerModel,
     Verdict,
@@ -79,6 +97,10 @@ class ScoreOptions:
     jobs:
         Worker processes for the pairs (0: one per CPU); the pool is used only for long
         recordings (see :data:`PARALLEL_WORK`) and where processes can be forked safely.
+    window_s:
+        Window of the background timeline, seconds (:mod:`bgrerun.timeline`).
+    switch_penalty:
+        Log-odds cost of a change of background between two windows of the timeline.
     """
 
     tolerance_ns: int | None = None
@@ -93,6 +115,8 @@ class ScoreOptions:
     drop_outliers: bool = True
     velocity_window_s: float = 2.0
     jobs: int = 0
+    window_s: float = WINDOW_S
+    switch_penalty: float = SWITCH_PENALTY
 
 
 def _pair_rng(seed: int, h: str, k: str) -> np.random.Generator:
@@ -377,6 +401,141 @@ def _static_verdict(bodies: Bodies, hypotheses: list[str]) -> Verdict | None:
     return None
 
 
+def long_form(life: Mapping[str, tuple[int, int]], opts: ScoreOptions) -> bool:
+    """Whether a recording is judged as a timeline: it lasts at least
+    :data:`~bgrerun.timeline.MIN_WINDOWS` windows and some candidate is tracked over less
+    than half of it (then that candidate can be the background only part of the time)."""
+    if len(life) < 2:
+        return False
+    lo = min(a for a, _ in life.values())
+    hi = max(b for _, b in life.values())
+    span = hi - lo
+    if span < MIN_WINDOWS * opts.window_s * 1e9:
+        return False
+    return any((b - a) < 0.5 * span for a, b in life.values())
+
+
+#: Warnings about more items than this are one summary line (counts, the worst few).
+SUMMARY_ITEMS = 3
+
+
+def _segment_warnings(few: list[tuple[str, int]], dropped: list[tuple[str, int]],
+                      pointless: list[str], min_frames: int) -> list[str]:
+    """Warnings about segments: one per segment when there are few, else one summary line
+    per kind with the worst few."""
+    out: list[str] = []
+    n = SUMMARY_ITEMS
+    if len(few) <= n:
+        out += [f"segment {s!r} has only {f} frames and is left out" for s, f in few]
+    else:
+        worst = sorted(few, key=lambda x: x[1])[:n]
+        out.append(f"{len(few)} segments have fewer than {min_frames} frames and are left out ("
+                   + ", ".join(f"{s}: {f}" for s, f in worst) + f" and {len(few) - n} more)")
+    if len(dropped) <= n:
+        out += [f"segment {s!r}: {k} gross outlier poses dropped" for s, k in dropped]
+    else:
+        worst = sorted(dropped, key=lambda x: -x[1])[:n]
+        out.append(f"gross outlier poses dropped in {len(dropped)} segments "
+                   f"({sum(k for _, k in dropped)} in all; most: "
+                   + ", ".join(f"{s}: {k}" for s, k in worst) + ")")
+    if len(pointless) <= n:
+        out += [f"segment {s!r} has no points: its frame origin stands in for its centroid"
+                for s in pointless]
+    else:
+        out.append(f"{len(pointless)} segments have no points: their frame origins stand in "
+                   "for their centroids (" + ", ".join(pointless[:n])
+                   + f" and {len(pointless) - n} more)")
+    return out
+
+
+def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
+                    min_frames: int) -> str:
+    """One summary line for the pairs that were not scored (counts, the worst few)."""
+    total = hypotheses * (hypotheses - 1) // 2
+    parts = []
+    if skipped:
+        parts.append(f"{skipped} of {total} segment pairs are never tracked over "
+                     f"{min_frames} common frames and were not compared")
+    if short:
+        worst = sorted(short, key=lambda r: r.frames)[:3]
+        listed = ", ".join(f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in worst)
+        more = f" and {len(short) - 3} more" if len(short) > 3 else ""
+        parts.append(f"{len(short)} pairs with too few common frames left out ({listed}{more})")
+    return "; ".join(parts)
+
+
+def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str],
+              life: Mapping[str, tuple[int, int]], model: CombinerModel, opts: ScoreOptions,
+              *, start_ns: int, end_ns: int) -> Timeline:
+    """The background over time: per window, the criteria and the combiner on the pairs
+    among the hypotheses alive there."""
+    by_h: dict[str, list[tuple[str, str]]] = {}
+    for key in pairs["independence"]:
+        by_h.setdefault(key[0], []).append(key)
+
+    def judge(alive: frozenset[str]) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        keys = [k for h in hypotheses if h in alive for k in by_h.get(h, []) if k[1] in alive]
+        present = [h for h in hypotheses if h in alive and h in {k[0] for k in keys}]
+        if len(present) < 2:
+            cands = present or sorted(alive, key=hypotheses.index)
+            return {h: 1.0 / len(cands) for h in cands}, {}
+        sub = {c: {k: pairs[c][k] for k in keys if k in pairs[c]} for c in CRITERIA}
+        crit = _aggregate(sub, present)
+        v = combine(crit, present, model)
+        return dict(v.probabilities), {c: dict(r.scores) for c, r in crit.items()}
+
+    return build_timeline(hypotheses, {h: life[h] for h in hypotheses}, judge,
+                          start_ns=start_ns, end_ns=end_ns, window_s=opts.window_s,
+                          switch_penalty=opts.switch_penalty, threshold=model.threshold,
+                          criteria=CRITERIA)
+
+
+def _timeline_verdict(tl: Timeline, whole: Verdict, model: CombinerModel) -> Verdict:
+    """The verdict of a timeline: the longest span's segment (undecided when that span is),
+    the posterior averaged over the windows as the probabilities."""
+    spans = tl.spans
+    main = max(spans, key=lambda s: (s.end_ns - s.start_ns, s.confidence))
+    weights = (tl.ends_ns - tl.starts_ns).astype(np.float64)
+    probs = {h: float(np.sum(p * weights) / max(weights.sum(), 1.0))
+             for h, p in tl.posterior.items()}
+    decided_spans = [s for s in spans if s.segment is not None]
+    reasons = [f"judged as a timeline of {tl.starts_ns.size} windows: "
+               f"{len(spans)} background span{'s' if len(spans) != 1 else ''}, "
+               f"{len(decided_spans)} decided"]
+    if main.segment is None:
+        reasons.append(f"the longest span's confidence {main.confidence:.2f} is below the "
+                       f"decision threshold {model.threshold:.2f}")
+    if whole.pick != main.pick:
+        reasons.append(f"over the whole recording at once the combiner would pick "
+                       f"{whole.pick} ({whole.confidence:.2f}), a segment tracked only part of "
+                       "the time")
+    return Verdict(background=main.segment, decided=main.segment is not None,
+                   confidence=main.confidence, pick=main.pick, probabilities=probs,
+                   method="timeline", reasons=tuple(reasons))
+
+
+def _whole_span(verdict: Verdict, life: Mapping[str, tuple[int, int]], lo: int, hi: int
+                ) -> Span:
+    """The one span of a recording judged as a whole: the pick's life (the recording's
+    extent when the pick is unknown)."""
+    pick = verdict.pick or ""
+    a, b = life.get(pick, (lo, hi))
+    return Span(segment=verdict.background, pick=pick, start_ns=a, end_ns=b,
+                confidence=float(verdict.confidence), windows=1)
+
+
+def _timeline_evidence(tl: Timeline, tracks: dict[str, Track]) -> Evidence:
+    """The timeline's windows as the evidence over time (each window's own criteria and
+    probabilities, not prefixes)."""
+    stamps = np.unique(np.concatenate([t.stamps_ns for t in tracks.values()]))
+    frames = np.searchsorted(stamps, tl.ends_ns, side="right").astype(np.int64)
+    return Evidence(stamps_ns=tl.ends_ns.astype(np.int64), frames=frames,
+                    scores={c: {h: np.asarray(v, np.float64) for h, v in d.items()}
+                            for c, d in tl.scores.items()},
+                    probabilities={h: np.asarray(v, np.float64)
+                                   for h, v in tl.probabilities.items()})
+
+
 def analyze(
     recording: Recording,
     options: ScoreOptions | None = None,
@@ -412,18 +571,20 @@ def analyze(
         raise ScoringError(msg)
     warnings: list[str] = list(recording.warnings)
     tracks: dict[str, Track] = {}
+    few: list[tuple[str, int]] = []
+    dropped: list[tuple[str, int]] = []
+    pointless: list[str] = []
     for seg in segs:
         if seg.frames < opts.min_common_frames:
-            warnings.append(f"segment {seg.name!r} has only {seg.frames} frames and is "
-                            "left out")
+            few.append((seg.name, seg.frames))
             continue
         tr = prepare_track(seg, drop_outliers=opts.drop_outliers)
         if tr.outliers:
-            warnings.append(f"segment {seg.name!r}: {tr.outliers} gross outlier poses dropped")
+            dropped.append((seg.name, tr.outliers))
         if not tr.has_points:
-            warnings.append(f"segment {seg.name!r} has no points: its frame origin stands in "
-                            "for its centroid")
+            pointless.append(seg.name)
         tracks[seg.name] = tr
+    warnings.extend(_segment_warnings(few, dropped, pointless, opts.min_common_frames))
     if len(tracks) < 2:
         msg = (f"fewer than two segments have at least {opts.min_common_frames} frames "
                f"({', '.join(f'{s.name}: {s.frames}' for s in segs)})")
@@ -433,18 +594,31 @@ def analyze(
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
-    keys = [(h, k) for h in hypotheses for k in hypotheses if h != k]
-    ends, stamps = _evidence_ends(tracks, opts)
+    stamps_of = {h: tracks[h].stamps_ns for h in hypotheses}
+    chained = {frozenset((c.a, c.b)) for c in bodies.chained}
+    overlapping, skipped = overlapping_pairs(hypotheses, stamps_of,
+                                             min_frames=opts.min_common_frames)
+    keys = [k for k in overlapping if frozenset(k) not in chained]
+    life = lifetimes(stamps_of)
+    rec_lo = min(lo for lo, _ in life.values())
+    rec_hi = max(hi for _, hi in life.values())
+    as_timeline = long_form(life, opts)
+    ends, stamps = _evidence_ends(tracks, opts) if not as_timeline else (
+        np.zeros(0, np.int64), np.zeros(0, np.int64))
     results = _run_pairs(keys, tracks, opts, ends, progress)
-    short = [f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in results if r.scores is None]
+    short_res = [r for r in results if r.scores is None]
     scored = [r for r in results if r.scores is not None]
-    if short:
-        warnings.append("pairs with too few common frames left out (" + ", ".join(short) + ")")
+    short = [f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in short_res]
+    if skipped or short_res:
+        warnings.append(_pairs_left_out(skipped, len(hypotheses), short_res,
+                                        opts.min_common_frames))
     scored_h = sorted({r.key[0] for r in scored}, key=hypotheses.index)
     if len(hypotheses) >= 2 and len(scored_h) < 2:
+        listed = ", ".join(short[:5]) + (f" and {len(short) - 5} more" if len(short) > 5
+                                         else "")
         msg = (f"too few common frames between segments (fewer than "
-               f"{opts.min_common_frames}: {', '.join(short)}); try --interpolate or a "
-               "larger --tolerance")
+               f"{opts.min_common_frames}{': ' + listed if listed else ''}); try "
+               "--interpolate or a larger --tolerance")
         raise ScoringError(msg)
     pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
     for r in scored:
@@ -461,14 +635,25 @@ def analyze(
                      "by elimination",),
         )
     else:
-        verdict = _static_verdict(bodies, scored_h) or combine(criteria, scored_h, mdl)
+        # in a timeline, a camera static in a short segment (a stop) says nothing about the
+        # rest of the recording: the windows judge it against what lives beside it
+        static_v = None if as_timeline else _static_verdict(bodies, scored_h)
+        verdict = static_v or combine(criteria, scored_h, mdl)
         close = [n for n in bodies.near
                  if not camera_tells_apart(criteria.get("heading"), n.a, n.b)]
-        for n in close:
+        if len(close) <= SUMMARY_ITEMS:
+            for n in close:
+                warnings.append(
+                    f"segments {n.a!r} and {n.b!r} move almost rigidly together (rotation "
+                    f"within {n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of "
+                    "the viewing distance): drifting estimates of one body?")
+        else:
+            worst = sorted(close, key=lambda n: n.residual_abs)[:SUMMARY_ITEMS]
             warnings.append(
-                f"segments {n.a!r} and {n.b!r} move almost rigidly together (rotation within "
-                f"{n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of the viewing "
-                "distance): drifting estimates of one body?")
+                f"{len(close)} pairs of segments move almost rigidly together (rotation within "
+                "25 deg, path within 0.2 of the viewing distance) over the frames they share; "
+                "closest: " + ", ".join(f"{n.a}/{n.b} ({n.residual_abs:.2f})" for n in worst)
+                + f" and {len(close) - SUMMARY_ITEMS} more")
         near = {frozenset((n.a, n.b)) for n in close}
         if (verdict.decided and verdict.method == "combiner" and len(scored_h) >= 2
                 and all(frozenset((x, y)) in near for i, x in enumerate(scored_h)
@@ -477,6 +662,12 @@ def analyze(
                 verdict, background=None, decided=False,
                 reasons=(*verdict.reasons, "every segment moves almost rigidly with every "
                          "other: they may be estimates of one body, not a multi-body scene"))
+    timeline: Timeline | None = None
+    if as_timeline and len(scored_h) >= 2 and verdict.method == "combiner":
+        timeline = _timeline(pairs, scored_h, life, mdl, opts, start_ns=rec_lo, end_ns=rec_hi)
+        verdict = _timeline_verdict(timeline, verdict, mdl)
+    spans = timeline.spans if timeline is not None else (
+        _whole_span(verdict, life, rec_lo, rec_hi),)
     scales: dict[str, dict[str, ScaleChoice]] = {}
     for h in scored_h:
         own: dict[str, ScaleChoice] = {}
@@ -503,7 +694,9 @@ def analyze(
                 m = None if base is None else base * sim.scale_raw
                 scales[h][member] = ScaleChoice(m=m, source=f"co-moving with {rep}")
     evidence = None
-    if opts.evidence and scored and len(scored_h) >= 2:
+    if opts.evidence and timeline is not None:
+        evidence = _timeline_evidence(timeline, tracks)
+    elif opts.evidence and scored and len(scored_h) >= 2:
         evidence = _evidence(scored, scored_h, ends, stamps, mdl)
     summaries = tuple(
         SegmentSummary(
@@ -530,4 +723,6 @@ def analyze(
         model=mdl,
         warnings=tuple(warnings),
         seconds=time.perf_counter() - started,
+        spans=spans,
+        timeline=timeline,
     )

@@ -1,0 +1,344 @@
+"""The background as a timeline: which segment is the static scene at each time.
+
+A long recording shows dozens of segments that live a few seconds to a few minutes, and a
+long SfM / SLAM run may restart its map, so the static scene itself can arrive as several
+segments one after the other. A segment can only be the background while it is tracked;
+the static scene, though, exists during the whole recording. So:
+
+1. **Pairs that can be scored** (:func:`overlapping_pairs`): a pair of segments is scored
+   only when their stamp intervals overlap, and not at all when the overlap holds fewer
+   than ``min_frames`` stamps of either (an interval test on the stamps, before any family
+   is built: the cost grows with the pairs that overlap in time, not with all pairs).
+2. **Windows** (:func:`windows`): the recording is cut into windows of ``window_s``
+   seconds. A segment is *alive* in a window when it is tracked over at least half of it
+   (or over half of its own lifetime, for a segment shorter than a window).
+3. **Evidence per window**: the criteria and the combiner, exactly as for a whole
+   recording, on the hypotheses alive in that window and the pairs among them (each pair
+   scored over the frames both segments are tracked). Each window gives a probability
+   over *its* candidates, so every window weighs the same: a segment alive for 30 s is
+   judged by 3 windows where it competes with what lives beside it, one alive for 10
+   minutes by 60, and neither is favoured for its length.
+4. **Chaining** (:func:`chain`): a hidden Markov model over "which segment is the
+   background now": the emission of a window is its combiner probability (0 for
+   segments not alive there), and every change of state costs ``switch_penalty`` (log
+   odds; the background changes only when the map restarts, and a segment that dies
+   forces a change, so a car tracked for 6 s has to beat the static scene by that much
+   twice). The Viterbi path gives the spans; the forward-backward posterior gives each
+   span's confidence (its mean over the span's windows), and a span whose confidence is
+   below the decision threshold is undecided (its ``segment`` is ``None``, its ``pick``
+   the best guess).
+
+numpy only, no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+Bool = NDArray[np.bool_]
+
+#: Window length of the timeline, seconds.
+WINDOW_S = 10.0
+#: A recording shorter than this many windows is judged as a whole (one window).
+MIN_WINDOWS = 4
+#: Log-odds cost of a change of background between two windows.
+SWITCH_PENALTY = 8.0
+
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """One stretch of the timeline with one background segment.
+
+    Attributes
+    ----------
+    segment:
+        The background segment over the span, ``None`` when undecided.
+    pick:
+        The best guess (``segment`` when decided).
+    start_ns, end_ns:
+        The span, both ends included.
+    confidence:
+        Mean posterior probability of ``pick`` over the span's windows.
+    windows:
+        How many windows the span covers.
+    """
+
+    segment: str | None
+    pick: str
+    start_ns: int
+    end_ns: int
+    confidence: float
+    windows: int = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Timeline:
+    """The background over time.
+
+    Attributes
+    ----------
+    starts_ns, ends_ns:
+        ``(W,)`` the windows.
+    alive:
+        Per hypothesis, ``(W,)`` whether it is a candidate in each window.
+    probabilities:
+        Per hypothesis, ``(W,)`` the window's combiner probability (NaN where not alive).
+    posterior:
+        Per hypothesis, ``(W,)`` the chained (forward-backward) probability.
+    path:
+        The Viterbi background per window (``None`` where no segment is alive).
+    spans:
+        The background spans, in time order.
+    scores:
+        ``scores[criterion][hypothesis]`` ``(W,)``: each window's criterion scores.
+    switch_penalty:
+        The log-odds cost of a change of background.
+    """
+
+    starts_ns: I64
+    ends_ns: I64
+    alive: dict[str, Bool]
+    probabilities: dict[str, F64]
+    posterior: dict[str, F64]
+    path: tuple[str | None, ...]
+    spans: tuple[Span, ...]
+    scores: dict[str, dict[str, F64]]
+    switch_penalty: float = SWITCH_PENALTY
+
+
+def lifetimes(stamps: Mapping[str, np.ndarray]) -> dict[str, tuple[int, int]]:
+    """First and last stamp of every segment."""
+    return {n: (int(s[0]), int(s[-1])) for n, s in stamps.items() if s.shape[0]}
+
+
+def common_frames_bound(a: np.ndarray, b: np.ndarray) -> int:
+    """An upper bound of the common frames of two sorted stamp arrays: the fewer of
+    either's stamps inside the other's interval (exact enough to skip pairs)."""
+    if a.shape[0] == 0 or b.shape[0] == 0 or a[-1] < b[0] or b[-1] < a[0]:
+        return 0
+    lo, hi = max(a[0], b[0]), min(a[-1], b[-1])
+    na = int(np.searchsorted(a, hi, side="right") - np.searchsorted(a, lo, side="left"))
+    nb = int(np.searchsorted(b, hi, side="right") - np.searchsorted(b, lo, side="left"))
+    return min(na, nb)
+
+
+def overlapping_pairs(names: Sequence[str], stamps: Mapping[str, np.ndarray], *,
+                      min_frames: int) -> tuple[list[tuple[str, str]], int]:
+    """The ordered pairs whose stamps overlap by at least ``min_frames`` (interval sweep:
+    only pairs whose intervals meet are looked at), and how many unordered pairs were
+    skipped."""
+    order = sorted(names, key=lambda n: int(stamps[n][0]))
+    keys: set[tuple[str, str]] = set()
+    for i, a in enumerate(order):
+        end_a = int(stamps[a][-1])
+        for b in order[i + 1:]:
+            if int(stamps[b][0]) > end_a:
+                break
+            if common_frames_bound(stamps[a], stamps[b]) >= min_frames:
+                keys.add((a, b))
+                keys.add((b, a))
+    total = len(names) * (len(names) - 1) // 2
+    rank = {n: i for i, n in enumerate(names)}
+    ordered = sorted(keys, key=lambda k: (rank[k[0]], rank[k[1]]))
+    return ordered, total - len(keys) // 2
+
+
+def windows(start_ns: int, end_ns: int, window_s: float = WINDOW_S) -> tuple[I64, I64]:
+    """``(starts, ends)`` of equal windows covering ``[start_ns, end_ns]`` (about
+    ``window_s`` each; the last one ends at ``end_ns``)."""
+    span = max(end_ns - start_ns, 1)
+    count = max(1, round(span / (window_s * 1e9)))
+    edges = np.linspace(float(start_ns), float(end_ns), count + 1).round().astype(np.int64)
+    edges[0], edges[-1] = start_ns, end_ns
+    return edges[:-1].copy(), edges[1:].copy()
+
+
+def alive_in(life: tuple[int, int], starts: I64, ends: I64) -> Bool:
+    """Whether a segment living over ``life`` is a candidate in each window: tracked over
+    at least half of the window, or over half of its own life."""
+    lo, hi = life
+    overlap = np.clip(np.minimum(ends, hi) - np.maximum(starts, lo), 0, None)
+    need = np.minimum((ends - starts) / 2.0, (hi - lo) / 2.0)
+    return np.asarray((overlap > 0) & (overlap >= need), dtype=bool)
+
+
+def _logsumexp(x: F64, axis: int) -> F64:
+    m = np.max(x, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(x - m), axis=axis, keepdims=True)) + m
+    return np.asarray(np.squeeze(out, axis=axis), dtype=np.float64)
+
+
+def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY
+          ) -> tuple[I64, F64]:
+    """Viterbi path and forward-backward posterior of ``(W, S)`` log emissions (``-inf``
+    where a state is impossible) with a switching cost.
+
+    Rows where every state is impossible are gaps: the path there is ``-1`` and the chain
+    starts afresh after them (no cost). Returns ``(path (W,), posterior (W, S))``.
+    """
+    w, s = log_emission.shape
+    path = np.full(w, -1, dtype=np.int64)
+    post = np.zeros((w, s))
+    if w == 0 or s == 0:
+        return path, post
+    ok = np.isfinite(log_emission).any(axis=1)
+    # stay: 0; switch to any other state: -penalty (normalised so rows sum to one)
+    stay = -np.log1p((s - 1) * np.exp(-switch_penalty)) if s > 1 else 0.0
+    move = stay - switch_penalty
+    w_idx = np.flatnonzero(ok)
+    # split into runs of consecutive non-gap windows
+    runs = np.split(w_idx, np.flatnonzero(np.diff(w_idx) > 1) + 1) if w_idx.size else []
+    for run in runs:
+        e = log_emission[run]
+        n = e.shape[0]
+        # Viterbi
+        delta = e[0].copy()
+        back = np.zeros((n, s), dtype=np.int64)
+        for i in range(1, n):
+            best = int(np.argmax(delta))
+            cand_stay = delta + stay
+            cand_move = delta[best] + move
+            take = cand_move > cand_stay
+            back[i] = np.where(take, best, np.arange(s))
+            delta = np.where(take, cand_move, cand_stay) + e[i]
+        states = np.zeros(n, dtype=np.int64)
+        states[-1] = int(np.argmax(delta))
+        for i in range(n - 1, 0, -1):
+            states[i - 1] = back[i, states[i]]
+        path[run] = states
+        # forward-backward (log space; the transition is "stay" or "move to any other")
+        fwd = np.zeros((n, s))
+        fwd[0] = e[0]
+        for i in range(1, n):
+            tot = _logsumexp(fwd[i - 1], 0)
+            fwd[i] = np.logaddexp(fwd[i - 1] + stay, _log_sub(tot, fwd[i - 1]) + move) + e[i]
+            fwd[i] -= _logsumexp(fwd[i], 0)  # rescaled: no underflow over long runs
+        bwd = np.zeros((n, s))
+        for i in range(n - 2, -1, -1):
+            nxt = bwd[i + 1] + e[i + 1]
+            tot = _logsumexp(nxt, 0)
+            bwd[i] = np.logaddexp(nxt + stay, _log_sub(tot, nxt) + move)
+            bwd[i] -= _logsumexp(bwd[i], 0)
+        lp = fwd + bwd
+        lp -= _logsumexp(lp, 1)[:, None]
+        post[run] = np.exp(lp)
+    return path, post
+
+
+def _log_sub(total: float | F64, parts: F64) -> F64:
+    """``log(exp(total) - exp(parts))`` elementwise, ``-inf`` where that is not positive."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        diff = 1.0 - np.exp(parts - total)
+        out = np.where(diff > 1e-12, total + np.log(np.clip(diff, 1e-300, None)), -np.inf)
+    return np.asarray(out, dtype=np.float64)
+
+
+WindowVerdict = Callable[[frozenset[str]], tuple[dict[str, float], dict[str, dict[str, float]]]]
+
+
+def build_timeline(
+    hypotheses: Sequence[str],
+    life: Mapping[str, tuple[int, int]],
+    judge: WindowVerdict,
+    *,
+    start_ns: int,
+    end_ns: int,
+    window_s: float = WINDOW_S,
+    switch_penalty: float = SWITCH_PENALTY,
+    threshold: float = 0.5,
+    criteria: Sequence[str] = (),
+) -> Timeline:
+    """Chain per-window evidence into background spans.
+
+    Parameters
+    ----------
+    hypotheses:
+        The candidate segments (states).
+    life:
+        Each hypothesis' first and last stamp.
+    judge:
+        ``judge(alive)`` returns, for a set of alive hypotheses, the combiner's
+        probability of each and the criteria's scores ``{criterion: {h: score}}`` (it is
+        called once per distinct set).
+    start_ns, end_ns:
+        The recording's extent.
+    window_s, switch_penalty, threshold:
+        Window length, cost of a change of background, and the decision threshold of a
+        span's confidence.
+    criteria:
+        The criteria names (for :attr:`Timeline.scores`).
+    """
+    starts, ends = windows(start_ns, end_ns, window_s)
+    hyps = list(hypotheses)
+    nw, ns = starts.shape[0], len(hyps)
+    alive = {h: alive_in(life[h], starts, ends) for h in hyps}
+    mat = np.stack([alive[h] for h in hyps], axis=1) if ns else np.zeros((nw, 0), bool)
+    probs = np.full((nw, ns), np.nan)
+    scores = {c: {h: np.full(nw, np.nan) for h in hyps} for c in criteria}
+    cache: dict[frozenset[str], tuple[dict[str, float], dict[str, dict[str, float]]]] = {}
+    for w in range(nw):
+        here = frozenset(h for h, j in zip(hyps, mat[w], strict=True) if j)
+        if not here:
+            continue
+        if here not in cache:
+            cache[here] = judge(here)
+        p, sc = cache[here]
+        for j, h in enumerate(hyps):
+            if h in p:
+                probs[w, j] = p[h]
+        for c, d in sc.items():
+            if c in scores:
+                for h, v in d.items():
+                    if h in scores[c]:
+                        scores[c][h][w] = v
+    with np.errstate(divide="ignore"):
+        loge = np.where(np.isfinite(probs), np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)),
+                        -np.inf)
+    path_idx, post = chain(loge, switch_penalty)
+    path = tuple(hyps[i] if i >= 0 else None for i in path_idx)
+    spans = _spans(path_idx, post, hyps, life, starts=starts, threshold=threshold)
+    return Timeline(
+        starts_ns=starts, ends_ns=ends, alive=alive,
+        probabilities={h: probs[:, j] for j, h in enumerate(hyps)},
+        posterior={h: post[:, j] for j, h in enumerate(hyps)},
+        path=path, spans=spans, scores=scores, switch_penalty=switch_penalty,
+    )
+
+
+def _spans(path: I64, post: F64, hyps: list[str], life: Mapping[str, tuple[int, int]], *,
+           starts: I64, threshold: float) -> tuple[Span, ...]:
+    """Runs of the Viterbi path as time-disjoint spans: a span begins and ends with its
+    segment's life, and where two segments are both alive at a change of background, the
+    change is at the window edge where the path changes."""
+    runs: list[tuple[int, int, int]] = []  # (state, first window, last window)
+    for w, s in enumerate(path):
+        if s < 0:
+            continue
+        if runs and runs[-1][0] == s and runs[-1][2] == w - 1:
+            runs[-1] = (s, runs[-1][1], w)
+        else:
+            runs.append((int(s), w, w))
+    bounds = [[life[hyps[s]][0], life[hyps[s]][1]] for s, _, _ in runs]
+    for i in range(1, len(runs)):
+        prev_hi = life[hyps[runs[i - 1][0]]][1]
+        lo = life[hyps[runs[i][0]]][0]
+        if lo > prev_hi:
+            continue  # a gap: each keeps its own end
+        edge = int(np.clip(starts[runs[i][1]], lo, prev_hi))
+        bounds[i - 1][1] = min(bounds[i - 1][1], max(edge - 1, bounds[i - 1][0]))
+        bounds[i][0] = max(bounds[i][0], edge)
+    out: list[Span] = []
+    for (s, a, b), (lo, hi) in zip(runs, bounds, strict=True):
+        h = hyps[s]
+        conf = float(np.mean(post[a:b + 1, s]))
+        out.append(Span(segment=h if conf >= threshold else None, pick=h, start_ns=int(lo),
+                        end_ns=int(hi), confidence=conf, windows=b - a + 1))
+    return tuple(out)
