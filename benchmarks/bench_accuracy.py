@@ -1,7 +1,7 @@
 """Accuracy of the verdict, per noise tier and per criterion, through the CLI.
 
     python benchmarks/bench_accuracy.py [--per-tier 100] [--jobs 2] [--no-av2] [--av2-hard]
-                                        [--out DIR]
+                                        [--long N] [--out DIR]
 
 Every scene is written as a recording (the layouts rotate: ROS 2 / ROS 1 / JSON / protobuf
 MCAP, ROS 1 bag, ROS 2 sqlite3 and MCAP bags) and analysed by ``bgrerun analyze FILE --json
@@ -15,6 +15,15 @@ the noise are simulated; ``--av2-seeds`` draws other object subsets, scales and 
 ``--av2-hard`` adds them at the hard noise tier as ``av2-hard``). The combiner was fitted
 on Argoverse 2 scenes of seeds 0-9 from the same four logs: ``fit_combiner.py``'s
 leave-one-log-out check is the figure for logs it has not seen.
+
+``--long N`` adds the ``long`` tier (:mod:`bgrerun.synth.long`): N scenes of 5-20 minutes
+at 10-30 Hz with 20-200 objects that appear and leave (lifetimes 3-120 s), vehicle and
+hand-held cameras, the map restarting (background in 2-4 segments) in a third of them;
+seeds from ``--long-seed-base`` (600000; seeds below 1000 were used while developing the
+timeline). A long scene is right when every span of ``background_spans`` names a true
+background segment, wrong when any decided span names another segment, undecided
+otherwise; its scale error is each object's under the background segment it overlaps
+most.
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
@@ -153,6 +162,86 @@ def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
     return row
 
 
+def run_long(job: tuple[str, int, int, str]) -> dict[str, Any]:
+    """Write one long scene, analyse it through the CLI, compare every span with the truth."""
+    from bgrerun.synth.long import long_scene
+    from readers.writers import write_recording
+
+    _, seed, index, tmp = job
+    ls = long_scene(seed, noise="realistic")
+    layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
+    path = Path(tmp) / f"long-{seed}{SUFFIX[layout]}"
+    write_recording(path, ls.recording.segments, layout=layout, pose_type=pose_type,
+                    points_type=points_type)
+    out = Path(tmp) / f"long-{seed}.json"
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json", str(out),
+         "--quiet"], capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - t0
+    row: dict[str, Any] = {"tier": "long", "seed": seed, "layout": layout, "seconds": seconds,
+                           "recipe": f"long:{ls.camera_kind}"
+                                     + (" split" if len(ls.spans) > 1 else ""),
+                           "description": ls.truth.description, "rc": proc.returncode}
+    if proc.returncode != 0:
+        row["error"] = proc.stderr.strip()
+        return row
+    doc = json.loads(out.read_text())
+    truth = {s.segment: (s.start_ns, s.end_ns) for s in ls.spans}
+    spans = doc.get("background_spans") or []
+    verdicts = []
+    right_ns = total_ns = 0
+    for sp in spans:
+        name = sp["segment"]
+        verdicts.append(None if name is None else name in truth)
+        total_ns += sp["end_ns"] - sp["start_ns"]
+        if name in truth:
+            lo, hi = truth[name]
+            right_ns += max(0, min(hi, sp["end_ns"]) - max(lo, sp["start_ns"]))
+    if any(v is False for v in verdicts):
+        outcome = "wrong"
+    elif verdicts and all(verdicts) and len(spans) >= 1:
+        outcome = "right"
+    else:
+        outcome = "undecided"
+    row["truth"] = sorted(truth)
+    # the shared tables read "background": the truth when right, a wrong name when wrong
+    row["background"] = ({"right": sorted(truth)[0], "undecided": None}.get(outcome)
+                         if outcome != "wrong" else "<wrong span>")
+    row["spans"] = [(sp["segment"], sp["pick"], sp["confidence"]) for sp in spans]
+    row["truth_spans"] = len(ls.spans)
+    row["time_right"] = right_ns / max(total_ns, 1)
+    row["pick"] = doc.get("pick")
+    row["confidence"] = doc["confidence"]
+    row["decided"] = doc["decided"]
+    row["method"] = doc.get("method")
+    row["criteria"] = {c: (doc["criteria"][c]["background"] if c in doc["criteria"] else None)
+                       for c in CRITERIA}
+    errors = []
+    for k, kind in ls.truth.kinds.items():
+        if kind == "background":
+            continue
+        seg = ls.recording.segment(k)
+        lo, hi = int(seg.stamps_ns[0]), int(seg.stamps_ns[-1])
+        bg = max(truth, key=lambda b: min(hi, truth[b][1]) - max(lo, truth[b][0]))
+        entry = doc["hypotheses"].get(bg, {}).get("objects", {}).get(k)
+        m = (entry or {}).get("relative_scale")
+        if m is not None and m > 0:
+            errors.append(abs(float(np.log(m / ls.relative_scale(bg, k)))))
+    row["scale_errors"] = errors
+    points = {s["name"]: s["points"] for s in doc["segments"]}
+    row["most_points"] = max(points, key=lambda n: points[n])
+    for key, angular in (("largest_extent", False), ("widest_view", True)):
+        ext = {s.name: _extent(ls.scene, s.name, angular=angular)
+               for s in ls.recording.segments}
+        row[key] = max(ext, key=lambda n: ext[n])
+    return row
+
+
+def _run(job: tuple[str, int, int, str]) -> dict[str, Any]:
+    return run_long(job) if job[0] == "long" else run_one(job)
+
+
 def _rate(rows: Sequence[dict[str, Any]], pick: Any) -> tuple[float, float, float]:
     right = wrong = undecided = 0
     for r in rows:
@@ -174,7 +263,7 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["| tier | scenes | right | wrong | undecided | most points right | largest extent "
              "right | widest view right | median scale error | seconds/scene |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    tiers = [t for t in (*TIERS, *AV2_TIERS) if any(r["tier"] == t for r in ok)]
+    tiers = [t for t in (*TIERS, *AV2_TIERS, "long") if any(r["tier"] == t for r in ok)]
     for t in tiers:
         sub = [r for r in ok if r["tier"] == t]
         right, wrong, und = _rate(sub, lambda r: r["background"])
@@ -211,6 +300,9 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
             lines.append(f"| [{lo:.2f}, {min(hi, 1.0):.2f}) | {len(sub)} | {acc:.3f} |")
     by_recipe: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in ok:
+        if r["tier"] == "long":
+            by_recipe[r["recipe"]].append(r)
+            continue
         by_recipe[r["recipe"].split(":")[0] + ":" + r["recipe"].split(":")[-1][:8]
                   + ("" if r["tier"] == "av2" else f" ({r['tier']})")
                   if r["tier"] in AV2_TIERS else r["recipe"]].append(r)
@@ -218,6 +310,15 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
     for k in sorted(by_recipe):
         right, wrong, und = _rate(by_recipe[k], lambda r: r["background"])
         lines.append(f"- {k}: {len(by_recipe[k])} scenes, {right:.2f} / {wrong:.2f} / {und:.2f}")
+    longs = [r for r in ok if r["tier"] == "long"]
+    if longs:
+        lines += ["", "Long scenes (spans: segment / best guess / confidence):", ""]
+        for r in sorted(longs, key=lambda r: r["seed"]):
+            spans = "; ".join(f"{s or 'undecided'}" + (f" ({p})" if s is None else "")
+                              + f" {c:.2f}" for s, p, c in r["spans"][:6])
+            more = f" (+{len(r['spans']) - 6})" if len(r["spans"]) > 6 else ""
+            lines.append(f"- {r['seed']} {r['description']}: {r['truth_spans']} true span(s), "
+                         f"time right {r['time_right']:.2f}, {r['seconds']:.1f} s: {spans}{more}")
     if failed:
         lines += ["", f"{len(failed)} scenes failed:"]
         lines += [f"- {r['tier']} {r['seed']} {r['layout']}: {r.get('error', '')}" for r in failed]
@@ -238,6 +339,10 @@ def main() -> int:
                     "10,11,12, seeds 0-2 were used while developing the scorer)")
     ap.add_argument("--av2-hard", action="store_true",
                     help="also run the Argoverse 2 scenes at the hard noise tier (av2-hard)")
+    ap.add_argument("--long", type=int, default=0, metavar="N",
+                    help="also run N long scenes (the long tier: 5-20 minutes, 20-200 "
+                    "short-lived segments, map restarts)")
+    ap.add_argument("--long-seed-base", type=int, default=600000)
     ap.add_argument("--out", help="also write results.json and results.md into this folder")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -255,9 +360,10 @@ def main() -> int:
                     n = len(all_av2_scenes(seed=av2_seed, noise=AV2_TIERS[tier]))
                     jobs += [(tier, av2_seed * AV2_STRIDE + i, len(jobs) + i, tmp)
                              for i in range(n)]
+        jobs += [("long", args.long_seed_base + i, i, tmp) for i in range(args.long)]
         with Pool(args.jobs) as pool:
             rows = []
-            for i, row in enumerate(pool.imap_unordered(run_one, jobs), 1):
+            for i, row in enumerate(pool.imap_unordered(_run, jobs), 1):
                 rows.append(row)
                 if sys.stderr.isatty():
                     print(f"\r{i}/{len(jobs)} scenes", end="", file=sys.stderr)

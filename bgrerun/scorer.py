@@ -466,7 +466,8 @@ def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
 
 def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str],
               life: Mapping[str, tuple[int, int]], model: CombinerModel, opts: ScoreOptions,
-              *, start_ns: int, end_ns: int) -> Timeline:
+              *, start_ns: int, end_ns: int,
+              camera: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Timeline:
     """The background over time: per window, the criteria and the combiner on the pairs
     among the hypotheses alive there."""
     by_h: dict[str, list[tuple[str, str]]] = {}
@@ -487,7 +488,7 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
     return build_timeline(hypotheses, {h: life[h] for h in hypotheses}, judge,
                           start_ns=start_ns, end_ns=end_ns, window_s=opts.window_s,
                           switch_penalty=opts.switch_penalty, threshold=model.threshold,
-                          criteria=CRITERIA)
+                          criteria=CRITERIA, camera=camera)
 
 
 def _timeline_verdict(tl: Timeline, whole: Verdict, model: CombinerModel) -> Verdict:
@@ -664,7 +665,8 @@ def analyze(
                          "other: they may be estimates of one body, not a multi-body scene"))
     timeline: Timeline | None = None
     if as_timeline and len(scored_h) >= 2 and verdict.method == "combiner":
-        timeline = _timeline(pairs, scored_h, life, mdl, opts, start_ns=rec_lo, end_ns=rec_hi)
+        timeline = _timeline(pairs, scored_h, life, mdl, opts, start_ns=rec_lo, end_ns=rec_hi,
+                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in scored_h})
         verdict = _timeline_verdict(timeline, verdict, mdl)
     spans = timeline.spans if timeline is not None else (
         _whole_span(verdict, life, rec_lo, rec_hi),)

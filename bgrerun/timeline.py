@@ -28,6 +28,16 @@ the static scene, though, exists during the whole recording. So:
    below the decision threshold is undecided (its ``segment`` is ``None``, its ``pick``
    the best guess).
 
+A window where the camera does not translate in some alive segment's frame (a vehicle
+stopped at a light, a person standing; or a car ahead keeping its distance) says nothing:
+the relative scales, and with them every criterion but rotation, are unobservable there,
+and the combiner, fitted on moving cameras, is confidently wrong about them. Such a window
+(:func:`still_windows`: over a quarter of the window or more, the camera's spread about
+its mean is within :data:`STILL_NOISE` times its own frame-to-frame noise) has a flat
+emission: the chain
+carries the background through it. The spread and the noise come from running sums of
+the positions and of their second differences, so each window costs O(1).
+
 numpy only, no I/O.
 """
 
@@ -49,6 +59,11 @@ WINDOW_S = 10.0
 MIN_WINDOWS = 4
 #: Log-odds cost of a change of background between two windows.
 SWITCH_PENALTY = 8.0
+#: The camera stands still in a window when its RMS spread there is within this many times
+#: its frame-to-frame noise (estimated from second differences in the same window).
+STILL_NOISE = 3.0
+#: ... over one of this many parts of a window (a stop of a quarter window flattens it).
+STILL_PARTS = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +114,9 @@ class Timeline:
         ``scores[criterion][hypothesis]`` ``(W,)``: each window's criterion scores.
     switch_penalty:
         The log-odds cost of a change of background.
+    still:
+        ``(W,)`` windows where the camera stands still in some alive segment's frame (their
+        emission is flat).
     """
 
     starts_ns: I64
@@ -110,6 +128,7 @@ class Timeline:
     spans: tuple[Span, ...]
     scores: dict[str, dict[str, F64]]
     switch_penalty: float = SWITCH_PENALTY
+    still: Bool | None = None
 
 
 def lifetimes(stamps: Mapping[str, np.ndarray]) -> dict[str, tuple[int, int]]:
@@ -166,6 +185,36 @@ def alive_in(life: tuple[int, int], starts: I64, ends: I64) -> Bool:
     overlap = np.clip(np.minimum(ends, hi) - np.maximum(starts, lo), 0, None)
     need = np.minimum((ends - starts) / 2.0, (hi - lo) / 2.0)
     return np.asarray((overlap > 0) & (overlap >= need), dtype=bool)
+
+
+def still_windows(stamps: np.ndarray, pos: F64, starts: I64, ends: I64) -> Bool:
+    """``(W,)`` whether the camera stands still in each window (positions ``(N, 3)`` at
+    ``stamps``, in any units): its RMS spread about its mean in the window is within
+    :data:`STILL_NOISE` times its noise, ``sqrt(mean |second difference|^2 / 6)`` (white
+    noise of std ``s`` per axis has spread ``s`` and second differences ``sqrt(6) s``)."""
+    n = pos.shape[0]
+    lo = np.searchsorted(stamps, starts, side="left")
+    hi = np.searchsorted(stamps, ends, side="right")
+    out = np.zeros(starts.shape[0], dtype=bool)
+    if n < 3:
+        return out
+    c1 = np.vstack([np.zeros((1, 3)), np.cumsum(pos, axis=0)])
+    c2 = np.concatenate([[0.0], np.cumsum(np.sum(pos * pos, axis=1))])
+    dd = pos[2:] - 2.0 * pos[1:-1] + pos[:-2]
+    c3 = np.concatenate([[0.0], np.cumsum(np.sum(dd * dd, axis=1))])
+    cnt = hi - lo
+    ok = cnt >= 5
+    k = np.where(ok, cnt, 1).astype(np.float64)
+    mean = (c1[hi] - c1[lo]) / k[:, None]
+    spread2 = np.clip((c2[hi] - c2[lo]) / k - np.sum(mean * mean, axis=1), 0.0, None)
+    # second differences centred on frames lo+1 .. hi-2
+    a = np.clip(lo, 0, n - 2)
+    b = np.clip(hi - 2, a, n - 2)
+    m = np.maximum(b - a, 1).astype(np.float64)
+    noise2 = (c3[b] - c3[a]) / m / 6.0
+    scale2 = np.maximum(np.mean(np.sum((pos - pos.mean(axis=0)) ** 2, axis=1)), 1e-300)
+    out = ok & (spread2 <= STILL_NOISE**2 * noise2 + 1e-12 * scale2)
+    return np.asarray(out, dtype=bool)
 
 
 def _logsumexp(x: F64, axis: int) -> F64:
@@ -255,6 +304,7 @@ def build_timeline(
     switch_penalty: float = SWITCH_PENALTY,
     threshold: float = 0.5,
     criteria: Sequence[str] = (),
+    camera: Mapping[str, tuple[np.ndarray, F64]] | None = None,
 ) -> Timeline:
     """Chain per-window evidence into background spans.
 
@@ -275,12 +325,27 @@ def build_timeline(
         span's confidence.
     criteria:
         The criteria names (for :attr:`Timeline.scores`).
+    camera:
+        Per hypothesis, the camera's ``(stamps, positions)`` in its frame: windows where it
+        stands still in an alive hypothesis' frame get a flat emission.
     """
     starts, ends = windows(start_ns, end_ns, window_s)
     hyps = list(hypotheses)
     nw, ns = starts.shape[0], len(hyps)
     alive = {h: alive_in(life[h], starts, ends) for h in hyps}
     mat = np.stack([alive[h] for h in hyps], axis=1) if ns else np.zeros((nw, 0), bool)
+    # a window is still when the camera stands still over a quarter of it (or more) in
+    # the frame of a segment alive there
+    still = np.zeros(nw, dtype=bool)
+    f_starts, f_ends = windows(start_ns, end_ns, window_s / STILL_PARTS)
+    owner = np.clip(np.searchsorted(ends, (f_starts + f_ends) // 2, side="left"), 0, nw - 1)
+    for h in hyps if camera is not None else []:
+        assert camera is not None
+        if h in camera:
+            fine = still_windows(*camera[h], f_starts, f_ends)
+            hit = np.zeros(nw, dtype=bool)
+            np.logical_or.at(hit, owner[fine], True)
+            still |= alive[h] & hit
     probs = np.full((nw, ns), np.nan)
     scores = {c: {h: np.full(nw, np.nan) for h in hyps} for c in criteria}
     cache: dict[frozenset[str], tuple[dict[str, float], dict[str, dict[str, float]]]] = {}
@@ -293,7 +358,7 @@ def build_timeline(
         p, sc = cache[here]
         for j, h in enumerate(hyps):
             if h in p:
-                probs[w, j] = p[h]
+                probs[w, j] = 1.0 / len(p) if still[w] else p[h]
         for c, d in sc.items():
             if c in scores:
                 for h, v in d.items():
@@ -309,7 +374,7 @@ def build_timeline(
         starts_ns=starts, ends_ns=ends, alive=alive,
         probabilities={h: probs[:, j] for j, h in enumerate(hyps)},
         posterior={h: post[:, j] for j, h in enumerate(hyps)},
-        path=path, spans=spans, scores=scores, switch_penalty=switch_penalty,
+        path=path, spans=spans, scores=scores, switch_penalty=switch_penalty, still=still,
     )
 
 

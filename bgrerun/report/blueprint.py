@@ -29,6 +29,7 @@ from bgrerun.report.geometry import (
 )
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.paths import Paths
+from bgrerun.report.timeline import timeline_tab
 
 EVIDENCE_TITLES = {
     "independence": "Independence (velocity RV) so far, lower is better",
@@ -151,6 +152,9 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
             column_shares=[1.5, 1.0],
             name=tab,
         ))
+    spans_tab = timeline_tab(a, paths, lambda h, name: _replay_view(a, h, paths, name))
+    if spans_tab is not None:
+        tabs.append(spans_tab)
     for h in hyps:
         objects = [k for k in a.recording.names if (h, k) in a.families]
         left = rrb.Vertical(

@@ -46,6 +46,7 @@ from bgrerun.report.text import (
     scales_table,
     summary,
 )
+from bgrerun.report.timeline import log_timeline, replayed
 
 TimeKind = Literal["sequence", "duration", "timestamp"]
 #: Extra time points the viewer asked for (importer ``--time_sequence`` etc.): every row
@@ -388,7 +389,8 @@ def hypotheses_in_order(a: Analysis) -> list[str]:
     target = display_target(a)
     order = list(a.hypotheses)
     probs = a.verdict.probabilities
-    return sorted(order, key=lambda h: (h != target, -probs.get(h, 0.0), order.index(h)))
+    ordered = sorted(order, key=lambda h: (h != target, -probs.get(h, 0.0), order.index(h)))
+    return replayed(a, ordered)
 
 
 def log_report(
@@ -449,6 +451,7 @@ def log_report(
     lg.doc(paths.table("independence"), independence_table(a))
     lg.doc(paths.table("scales"), scales_table(a))
     _evidence(lg, a, paths, frames, colors)
+    log_timeline(a, paths, frames, send=lg.columns, static=lg.static)
     drawn: set[int] = set()
     for h in hyps:
         lg.doc(paths.note(h), hypothesis_note(a, h))

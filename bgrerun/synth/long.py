@@ -340,6 +340,15 @@ def _background_noise(noise: NoiseModel, camera: CameraMotion, sl: slice, pts: F
                    outlier_rel=noise.outlier_rel * k)
 
 
+def _thin(rng: np.random.Generator, seg: SegmentTrack, count: int) -> SegmentTrack:
+    """``seg`` with ``count`` of its points (drawn with replacement when it has fewer)."""
+    pts = seg.points
+    if pts.shape[0] == 0 or count <= 0:
+        return seg
+    pick = rng.choice(pts.shape[0], size=count, replace=count > pts.shape[0])
+    return replace(seg, points=np.ascontiguousarray(pts[pick]))
+
+
 def long_scene(
     seed: int,
     *,
@@ -441,6 +450,14 @@ def long_scene(
         scales[name] = s_k
         kinds[name] = "background"
         spans.append(BackgroundSpan(name, int(cam.stamps_ns[a]), int(cam.stamps_ns[b - 1])))
+    # the static scene has the most points in half of the scenes only (as in the other
+    # tiers: "most points" is no answer)
+    top = max(int(sg.points.shape[0]) for sg, nm_ in zip(segments, scales, strict=True)
+              if kinds[nm_] != "background")
+    target = (top * rng.uniform(1.1, 3.0) if rng.random() < 0.5
+              else max(60.0, top * rng.uniform(0.2, 0.95)))
+    segments = [_thin(rng, sg, int(target / pieces)) if kinds[nm_] == "background" else sg
+                for sg, nm_ in zip(segments, scales, strict=True)]
     order = rng.permutation(len(segments))
     segs = tuple(segments[i] for i in order)
     main = max(spans, key=lambda s: s.end_ns - s.start_ns).segment
