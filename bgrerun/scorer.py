@@ -47,6 +47,7 @@ from bgrerun.timeline import (
     Span,
     Timeline,
     build_timeline,
+    common_frames_bound,
     lifetimes,
     overlapping_pairs,
 )
@@ -467,7 +468,8 @@ def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
 def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str],
               life: Mapping[str, tuple[int, int]], model: CombinerModel, opts: ScoreOptions,
               *, start_ns: int, end_ns: int,
-              camera: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Timeline:
+              camera: Mapping[str, tuple[np.ndarray, np.ndarray]],
+              may_hand_over: Callable[[str, str], bool]) -> Timeline:
     """The background over time: per window, the criteria and the combiner on the pairs
     among the hypotheses alive there."""
     by_h: dict[str, list[tuple[str, str]]] = {}
@@ -488,7 +490,22 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
     return build_timeline(hypotheses, {h: life[h] for h in hypotheses}, judge,
                           start_ns=start_ns, end_ns=end_ns, window_s=opts.window_s,
                           switch_penalty=opts.switch_penalty, threshold=model.threshold,
-                          criteria=CRITERIA, camera=camera)
+                          criteria=CRITERIA, camera=camera, may_hand_over=may_hand_over)
+
+
+def _restart_test(bodies: Bodies, tracks: dict[str, Track], opts: ScoreOptions
+                  ) -> Callable[[str, str], bool]:
+    """Whether ``b`` may take over from ``a`` as a map restart: they moved rigidly together
+    over their overlap (chained), or overlap too little for the test."""
+    chained = {frozenset((c.a, c.b)) for c in bodies.chained}
+
+    def may(a: str, b: str) -> bool:
+        if frozenset((a, b)) in chained:
+            return True
+        common = common_frames_bound(tracks[a].stamps_ns, tracks[b].stamps_ns)
+        return common < opts.min_common_frames
+
+    return may
 
 
 def _timeline_verdict(tl: Timeline, whole: Verdict, model: CombinerModel) -> Verdict:
@@ -666,7 +683,8 @@ def analyze(
     timeline: Timeline | None = None
     if as_timeline and len(scored_h) >= 2 and verdict.method == "combiner":
         timeline = _timeline(pairs, scored_h, life, mdl, opts, start_ns=rec_lo, end_ns=rec_hi,
-                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in scored_h})
+                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in scored_h},
+                             may_hand_over=_restart_test(bodies, tracks, opts))
         verdict = _timeline_verdict(timeline, verdict, mdl)
     spans = timeline.spans if timeline is not None else (
         _whole_span(verdict, life, rec_lo, rec_hi),)

@@ -26,7 +26,11 @@ the static scene, though, exists during the whole recording. So:
    twice). The Viterbi path gives the spans; the forward-backward posterior gives each
    span's confidence (its mean over the span's windows), and a span whose confidence is
    below the decision threshold is undecided (its ``segment`` is ``None``, its ``pick``
-   the best guess).
+   the best guess). A map restart is a *handover*, not a switch: a segment that begins
+   within :data:`HANDOVER_S` of the current one's end (overlapping it, or after it by less
+   than a second) takes over for :data:`HANDOVER_PENALTY` only, when the two move rigidly
+   together over their overlap or overlap too little to tell. Without this a car tracked
+   for two minutes would be cheaper than the two restarts of the map it spans.
 
 A window where the camera does not translate in some alive segment's frame (a vehicle
 stopped at a light, a person standing; or a car ahead keeping its distance) says nothing:
@@ -59,6 +63,10 @@ WINDOW_S = 10.0
 MIN_WINDOWS = 4
 #: Log-odds cost of a change of background between two windows.
 SWITCH_PENALTY = 8.0
+#: Log-odds cost of a handover: a background segment ends and the next one begins within
+#: :data:`HANDOVER_S` (a map restart, with or without an overlap).
+HANDOVER_PENALTY = 1.0
+HANDOVER_S = 5.0
 #: The camera stands still in a window when its RMS spread there is within this many times
 #: its frame-to-frame noise (estimated from second differences in the same window).
 STILL_NOISE = 3.0
@@ -115,8 +123,8 @@ class Timeline:
     switch_penalty:
         The log-odds cost of a change of background.
     still:
-        ``(W,)`` windows where the camera stands still in some alive segment's frame (their
-        emission is flat).
+        ``(W, H)`` where the camera stands still in a hypothesis' frame (in hypothesis
+        order; such a hypothesis gets the window's best probability).
     """
 
     starts_ns: I64
@@ -128,7 +136,7 @@ class Timeline:
     spans: tuple[Span, ...]
     scores: dict[str, dict[str, F64]]
     switch_penalty: float = SWITCH_PENALTY
-    still: Bool | None = None
+    still: np.ndarray | None = None
 
 
 def lifetimes(stamps: Mapping[str, np.ndarray]) -> dict[str, tuple[int, int]]:
@@ -225,14 +233,18 @@ def _logsumexp(x: F64, axis: int) -> F64:
     return np.asarray(np.squeeze(out, axis=axis), dtype=np.float64)
 
 
-def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY
-          ) -> tuple[I64, F64]:
+def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY, *,
+          handovers: Mapping[int, Sequence[tuple[int, int]]] | None = None,
+          handover_penalty: float = HANDOVER_PENALTY) -> tuple[I64, F64]:
     """Viterbi path and forward-backward posterior of ``(W, S)`` log emissions (``-inf``
     where a state is impossible) with a switching cost.
 
-    Rows where every state is impossible are gaps: the path there is ``-1`` and the chain
-    starts afresh after them (no cost). Returns ``(path (W,), posterior (W, S))``.
+    ``handovers[w]`` lists the changes ``(from, to)`` that cost only ``handover_penalty``
+    on entering window ``w`` (a map restart: one background segment ends as the next one
+    begins). Rows where every state is impossible are gaps: the path there is ``-1`` and
+    the chain starts afresh after them (no cost). Returns ``(path (W,), posterior (W, S))``.
     """
+    hand = handovers or {}
     w, s = log_emission.shape
     path = np.full(w, -1, dtype=np.int64)
     post = np.zeros((w, s))
@@ -242,6 +254,7 @@ def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY
     # stay: 0; switch to any other state: -penalty (normalised so rows sum to one)
     stay = -np.log1p((s - 1) * np.exp(-switch_penalty)) if s > 1 else 0.0
     move = stay - switch_penalty
+    cheap = stay - handover_penalty
     w_idx = np.flatnonzero(ok)
     # split into runs of consecutive non-gap windows
     runs = np.split(w_idx, np.flatnonzero(np.diff(w_idx) > 1) + 1) if w_idx.size else []
@@ -257,7 +270,12 @@ def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY
             cand_move = delta[best] + move
             take = cand_move > cand_stay
             back[i] = np.where(take, best, np.arange(s))
-            delta = np.where(take, cand_move, cand_stay) + e[i]
+            new = np.where(take, cand_move, cand_stay)
+            for a, b in hand.get(int(run[i]), ()):
+                if delta[a] + cheap > new[b]:
+                    new[b] = delta[a] + cheap
+                    back[i, b] = a
+            delta = new + e[i]
         states = np.zeros(n, dtype=np.int64)
         states[-1] = int(np.argmax(delta))
         for i in range(n - 1, 0, -1):
@@ -268,13 +286,18 @@ def chain(log_emission: F64, switch_penalty: float = SWITCH_PENALTY
         fwd[0] = e[0]
         for i in range(1, n):
             tot = _logsumexp(fwd[i - 1], 0)
-            fwd[i] = np.logaddexp(fwd[i - 1] + stay, _log_sub(tot, fwd[i - 1]) + move) + e[i]
+            into = np.logaddexp(fwd[i - 1] + stay, _log_sub(tot, fwd[i - 1]) + move)
+            for a, b in hand.get(int(run[i]), ()):
+                into[b] = np.logaddexp(into[b], fwd[i - 1, a] + cheap)
+            fwd[i] = into + e[i]
             fwd[i] -= _logsumexp(fwd[i], 0)  # rescaled: no underflow over long runs
         bwd = np.zeros((n, s))
         for i in range(n - 2, -1, -1):
             nxt = bwd[i + 1] + e[i + 1]
             tot = _logsumexp(nxt, 0)
             bwd[i] = np.logaddexp(nxt + stay, _log_sub(tot, nxt) + move)
+            for a, b in hand.get(int(run[i + 1]), ()):
+                bwd[i, a] = np.logaddexp(bwd[i, a], nxt[b] + cheap)
             bwd[i] -= _logsumexp(bwd[i], 0)
         lp = fwd + bwd
         lp -= _logsumexp(lp, 1)[:, None]
@@ -305,6 +328,7 @@ def build_timeline(
     threshold: float = 0.5,
     criteria: Sequence[str] = (),
     camera: Mapping[str, tuple[np.ndarray, F64]] | None = None,
+    may_hand_over: Callable[[str, str], bool] | None = None,
 ) -> Timeline:
     """Chain per-window evidence into background spans.
 
@@ -328,24 +352,26 @@ def build_timeline(
     camera:
         Per hypothesis, the camera's ``(stamps, positions)`` in its frame: windows where it
         stands still in an alive hypothesis' frame get a flat emission.
+    may_hand_over:
+        ``may_hand_over(a, b)``: whether ``b`` beginning as ``a`` ends may be a map restart
+        (the scorer says no for pairs whose overlap was compared and found not to move
+        together); default: yes.
     """
     starts, ends = windows(start_ns, end_ns, window_s)
     hyps = list(hypotheses)
     nw, ns = starts.shape[0], len(hyps)
     alive = {h: alive_in(life[h], starts, ends) for h in hyps}
     mat = np.stack([alive[h] for h in hyps], axis=1) if ns else np.zeros((nw, 0), bool)
-    # a window is still when the camera stands still over a quarter of it (or more) in
-    # the frame of a segment alive there
-    still = np.zeros(nw, dtype=bool)
+    # the camera stands still in h's frame over a quarter of a window (or more)
+    still = np.zeros((nw, ns), dtype=bool)
     f_starts, f_ends = windows(start_ns, end_ns, window_s / STILL_PARTS)
     owner = np.clip(np.searchsorted(ends, (f_starts + f_ends) // 2, side="left"), 0, nw - 1)
-    for h in hyps if camera is not None else []:
+    for j, h in enumerate(hyps if camera is not None else []):
         assert camera is not None
         if h in camera:
             fine = still_windows(*camera[h], f_starts, f_ends)
-            hit = np.zeros(nw, dtype=bool)
-            np.logical_or.at(hit, owner[fine], True)
-            still |= alive[h] & hit
+            np.logical_or.at(still[:, j], owner[fine], True)
+    still &= mat
     probs = np.full((nw, ns), np.nan)
     scores = {c: {h: np.full(nw, np.nan) for h in hyps} for c in criteria}
     cache: dict[frozenset[str], tuple[dict[str, float], dict[str, dict[str, float]]]] = {}
@@ -356,9 +382,14 @@ def build_timeline(
         if here not in cache:
             cache[here] = judge(here)
         p, sc = cache[here]
+        best = max(p.values())
         for j, h in enumerate(hyps):
             if h in p:
-                probs[w, j] = 1.0 / len(p) if still[w] else p[h]
+                # a hypothesis the window cannot judge loses nothing there
+                probs[w, j] = best if still[w, j] else p[h]
+        row = probs[w]
+        if still[w].any():
+            probs[w] = row / np.nansum(row)
         for c, d in sc.items():
             if c in scores:
                 for h, v in d.items():
@@ -367,7 +398,8 @@ def build_timeline(
     with np.errstate(divide="ignore"):
         loge = np.where(np.isfinite(probs), np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)),
                         -np.inf)
-    path_idx, post = chain(loge, switch_penalty)
+    handovers = _handovers(hyps, life, mat, may_hand_over)
+    path_idx, post = chain(loge, switch_penalty, handovers=handovers)
     path = tuple(hyps[i] if i >= 0 else None for i in path_idx)
     spans = _spans(path_idx, post, hyps, life, starts=starts, threshold=threshold)
     return Timeline(
@@ -376,6 +408,35 @@ def build_timeline(
         posterior={h: post[:, j] for j, h in enumerate(hyps)},
         path=path, spans=spans, scores=scores, switch_penalty=switch_penalty, still=still,
     )
+
+
+def _handovers(hyps: list[str], life: Mapping[str, tuple[int, int]], mat: Bool,
+               may: Callable[[str, str], bool] | None) -> dict[int, list[tuple[int, int]]]:
+    """The cheap changes ``a -> b`` where ``b`` begins within :data:`HANDOVER_S` of ``a``'s
+    end (before it, or after it by less than a second), allowed on entering any window where
+    ``b`` is alive up to the one after ``a``'s last."""
+    out: dict[int, list[tuple[int, int]]] = {}
+    births = np.array([life[h][0] for h in hyps], dtype=np.int64)
+    order = np.argsort(births)
+    sorted_births = births[order]
+    for i, h in enumerate(hyps):
+        lo_i, hi_i = life[h]
+        a = np.searchsorted(sorted_births, hi_i - int(HANDOVER_S * 1e9), side="left")
+        b = np.searchsorted(sorted_births, hi_i + int(1e9), side="right")
+        alive_i = np.flatnonzero(mat[:, i])
+        if alive_i.size == 0:
+            continue
+        last_i = int(alive_i[-1])
+        for jj in order[a:b]:
+            j = int(jj)
+            if j == i or births[j] <= lo_i or (may is not None and not may(h, hyps[j])):
+                continue
+            alive_j = np.flatnonzero(mat[:, j])
+            if alive_j.size == 0:
+                continue
+            for w in alive_j[(alive_j >= 1) & (alive_j <= max(last_i + 1, int(alive_j[0])))]:
+                out.setdefault(int(w), []).append((i, j))
+    return out
 
 
 def _spans(path: I64, post: F64, hyps: list[str], life: Mapping[str, tuple[int, int]], *,
