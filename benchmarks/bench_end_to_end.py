@@ -1,6 +1,7 @@
 """End to end: bgrerun against the viewer's own importer and a plain rosbags pass.
 
     python benchmarks/bench_end_to_end.py [--frames 25000] [--repeat 3] [--grow 100000]
+    python benchmarks/bench_end_to_end.py --long [--repeat 3] [--minutes 20] [--segments 100]
 
 Generates (seeded) a recording of 8 segments x ``--frames`` frames (8 x 25,000 = 200k
 PoseStamped, each segment's PointCloud2 of 2,000 points), written as a ROS 2 MCAP and as a
@@ -15,6 +16,13 @@ ROS 1 bag, then in one run, alternating, ``--repeat`` times each (medians printe
 
 Every command is a fresh process. One line per figure, then the ratios. With ``--grow N``
 also ``analyze --json`` on an N-frame recording, for the growth with frames.
+
+``--long``: instead, a long drive (:func:`bgrerun.synth.long.long_scene`, vehicle camera):
+``--minutes`` (20) at 20 Hz with ``--segments`` (100) segments, most of them objects
+tracked for 3-120 s, as a ROS 2 MCAP; ``analyze --json``, ``analyze --rrd`` and
+``rerun mcap convert`` on it, alternating, with the ratios (targets: ``--json`` under
+10 s, ``--rrd`` under 30 s), and how many segment pairs were scored (they overlap in time)
+out of all pairs.
 """
 
 from __future__ import annotations
@@ -105,6 +113,61 @@ def measure(cmd: list[str]) -> tuple[float, float]:
     return wall, rss
 
 
+def run_long(minutes: float, segments: int, repeat: int) -> int:
+    """The long-recording benchmark."""
+    import json
+
+    from bgrerun.synth.long import long_scene
+    from readers.writers import write_recording
+
+    py = sys.executable
+    rerun = str(Path(py).with_name("rerun"))
+    bgrerun = [py, "-m", "bgrerun.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        ls = long_scene(0, duration_s=60.0 * minutes, rate_hz=20.0, objects=segments - 1,
+                        camera="vehicle", split=False)
+        mcap = write_recording(folder / "long.mcap", ls.recording.segments, layout="mcap-ros2",
+                               overwrite=True)
+        poses = sum(s.frames for s in ls.recording.segments)
+        print(f"recording: {ls.truth.description}; {len(ls.recording.segments)} segments, "
+              f"{poses:,} PoseStamped, MCAP {mcap.stat().st_size / 1e6:.1f} MB "
+              f"(made in {time.perf_counter() - t0:.0f} s)")
+        jobs = {
+            "analyze --json": [*bgrerun, "analyze", str(mcap), "--json",
+                               str(folder / "a.json"), "--quiet"],
+            "analyze --rrd": [*bgrerun, "analyze", str(mcap), "--rrd", str(folder / "a.rrd"),
+                              "--quiet"],
+            "rerun mcap convert": [rerun, "mcap", "convert", str(mcap), "-o",
+                                   str(folder / "x.rrd")],
+        }
+        walls: dict[str, list[float]] = {k: [] for k in jobs}
+        rss: dict[str, float] = {}
+        for _ in range(repeat):
+            for name, cmd in jobs.items():
+                w, m = measure(cmd)
+                walls[name].append(w)
+                rss[name] = max(rss.get(name, 0.0), m)
+        med = {k: statistics.median(v) for k, v in walls.items()}
+        doc = json.loads((folder / "a.json").read_text())
+        n = len(doc["segments"])
+        pairs = sum(len(h["objects"]) for h in doc["hypotheses"].values())
+        print(f"medians of {repeat} alternating runs (load average {os.getloadavg()[0]:.1f}):")
+        for name in jobs:
+            print(f"  {name:22s} {med[name]:7.2f} s   peak RSS {rss[name]:7.0f} MB")
+        conv = med["rerun mcap convert"]
+        print("ratios:")
+        print(f"  analyze --json / rerun mcap convert: {med['analyze --json'] / conv:.2f}x   "
+              f"({med['analyze --json']:.2f} s, target < 10 s)")
+        print(f"  analyze --rrd  / rerun mcap convert: {med['analyze --rrd'] / conv:.2f}x   "
+              f"({med['analyze --rrd']:.2f} s, target < 30 s)")
+        spans = [(s["segment"], round(s["confidence"], 3)) for s in doc["background_spans"]]
+        print(f"  scored {pairs:,} of {n * (n - 1):,} ordered segment pairs (those tracked "
+              f"together); background spans {spans}; truth {ls.truth.background}")
+    return 0
+
+
 def main() -> int:
     """Run and print."""
     ap = argparse.ArgumentParser(
@@ -119,7 +182,13 @@ def main() -> int:
         metavar="N",
         help="also time analyze --json on an N-frame recording",
     )
+    ap.add_argument("--long", action="store_true",
+                    help="the long-recording benchmark instead (see above)")
+    ap.add_argument("--minutes", type=float, default=20.0)
+    ap.add_argument("--segments", type=int, default=100)
     args = ap.parse_args()
+    if args.long:
+        return run_long(args.minutes, args.segments, args.repeat)
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
     bgrerun = [py, "-m", "bgrerun.cli"]

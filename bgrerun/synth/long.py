@@ -158,9 +158,9 @@ def _free_path(rng: np.random.Generator, t: F64, v: F64, *, start: F64, heading0
     minute: positions ``(N, 3)`` (z from ``start``) and yaw ``(N,)``."""
     tt = t - t[0]
     centres = _events(rng, float(tt[-1]) if tt.shape[0] > 1 else 0.0, turns_per_min)
-    widths = rng.uniform(*turn_s, centres.shape[0])
-    angles = (np.deg2rad(rng.uniform(*turn_deg, centres.shape[0]))
-              * rng.choice([-1.0, 1.0], centres.shape[0]))
+    widths = np.asarray(rng.uniform(*turn_s, centres.shape[0]), dtype=np.float64)
+    angles = np.asarray(np.deg2rad(rng.uniform(*turn_deg, centres.shape[0]))
+                        * rng.choice([-1.0, 1.0], centres.shape[0]), dtype=np.float64)
     dt = np.diff(tt, prepend=tt[0] - (tt[1] - tt[0] if tt.shape[0] > 1 else 0.1))
     yaw = heading0 + np.cumsum(_bumps(tt, centres, widths, angles) * dt)
     step = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)]) * (v * dt)[:, None]
@@ -239,8 +239,8 @@ def _handheld_camera(rng: np.random.Generator, t: F64) -> CameraMotion:
 
 
 def _car_points(rng: np.random.Generator) -> F64:
-    return box_points(rng, (4.5, 1.8, 1.5), int(rng.integers(150, 1200))) + np.array(
-        [1.3, 0.0, 0.0])
+    pts = box_points(rng, (4.5, 1.8, 1.5), int(rng.integers(150, 1200)))
+    return np.asarray(pts + np.array([1.3, 0.0, 0.0]), dtype=np.float64)
 
 
 def _person_points(rng: np.random.Generator) -> F64:
