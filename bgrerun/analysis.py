@@ -34,6 +34,9 @@ if TYPE_CHECKING:
 
 SCHEMA = "bgrerun.analysis/1"
 
+#: The CLI summary lists at most this many relative scales (the JSON has them all).
+SUMMARY_SCALES = 30
+
 
 @dataclass(frozen=True, slots=True)
 class ScaleChoice:
@@ -281,7 +284,9 @@ class Analysis:
         for g in self.bodies.co_moving:
             lines.append(f"one body: {', '.join(g)}")
         if self.criteria:
-            lines.append("criteria:")
+            lines.append("criteria:" if self.timeline is None else
+                         "criteria over the whole recording at once (the timeline judges each "
+                         "window on its own):")
             width = max(len(n) for n in self.criteria)
             for name, res in self.criteria.items():
                 pick = res.background or "-"
@@ -292,9 +297,13 @@ class Analysis:
         target = v.background or v.pick
         if target and target in self.scales and self.scales[target]:
             lines.append(f"relative scales under {target}:")
-            for k, choice in self.scales[target].items():
+            items = list(self.scales[target].items())
+            shown = items if len(items) <= SUMMARY_SCALES else items[:SUMMARY_SCALES]
+            for k, choice in shown:
                 m = "unobservable" if choice.m is None else f"{choice.m:.6g}"
                 lines.append(f"  {k}: {m}  ({choice.source})")
+            if len(items) > len(shown):
+                lines.append(f"  ... and {len(items) - len(shown)} more objects (see the JSON)")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return lines
