@@ -319,8 +319,11 @@ def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, 
              color=_rgba(color))
 
 
-def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
+def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
+            shown: set[str]) -> None:
     for (h, k) in sorted(a.families):
+        if h not in shown:
+            continue  # a hypothesis without a tab (a timeline replays only a few)
         ch = a.scales.get(h, {}).get(k)
         chosen = ch.m if ch is not None else None
         color = _rgba(colors.get(k, (255, 255, 255)), 220)
@@ -457,7 +460,7 @@ def log_report(
         lg.doc(paths.note(h), hypothesis_note(a, h))
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
-    _curves(lg, a, paths, colors)
+    _curves(lg, a, paths, colors, set(hyps))
     return ReportStats(
         entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,
         stride=frames.stride, drawn_frames=len(drawn), points_total=drawing.points_total,
