@@ -239,13 +239,26 @@ class Analysis:
             },
             "background_spans": [
                 {"segment": sp.segment, "start_ns": int(sp.start_ns), "end_ns": int(sp.end_ns),
-                 "confidence": _num(sp.confidence), "pick": sp.pick, "windows": sp.windows}
+                 "confidence": _num(sp.confidence), "pick": sp.pick, "windows": sp.windows,
+                 "objects": self._span_objects(sp)}
                 for sp in self.spans
             ],
             **({"timeline": self._timeline_json()} if self.timeline is not None else {}),
             "warnings": list(self.warnings),
             "seconds": round(self.seconds, 4),
         }
+
+    def _span_objects(self, sp: Span) -> dict[str, float | None]:
+        """The relative scale (under the span's segment, or its best guess) of every object
+        tracked during the span."""
+        out: dict[str, float | None] = {}
+        for k, choice in self.scales.get(sp.pick, {}).items():
+            tr = self.tracks.get(k)
+            if tr is None or tr.frames == 0:
+                continue
+            if tr.stamps_ns[0] <= sp.end_ns and tr.stamps_ns[-1] >= sp.start_ns:
+                out[k] = _num(choice.m)
+        return out
 
     def _timeline_json(self) -> dict[str, Any]:
         tl = self.timeline

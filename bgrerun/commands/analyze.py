@@ -24,6 +24,12 @@ motion criteria (independence from the camera, heading, planarity, rotation inde
 rank); a combiner fitted on simulated scenes turns them into one verdict with a calibrated
 confidence, or 'undecided' when the evidence is weak or contradictory.
 
+Long recordings (40 s or more, with segments that come and go) are judged as a timeline:
+per 10 s window on the segments tracked there, chained over time, so the answer is which
+segment is the background when (a map that restarts gives several), each span with its
+own confidence; the summary prints the spans and the JSON lists them as
+'background_spans'. Only segments tracked at the same time are compared.
+
 Exit status: 0 whether decided or not; 2 on bad input (one line on stderr, nothing written).
 """
 

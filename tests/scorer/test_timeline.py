@@ -165,6 +165,15 @@ def test_json_has_spans_and_scales_under_each_span(split_scene: LongScene,
                                      / split_scene.relative_scale(sp.segment, k))))
     assert len(errors) >= 10
     assert float(np.median(errors)) < 0.3
+    # ... and in each span, for the objects tracked during it
+    for sp, entry in zip(split_analysis.spans, spans, strict=True):
+        objs = entry["objects"]
+        assert objs
+        for k, m in objs.items():
+            seg = split_scene.recording.segment(k)
+            assert seg.stamps_ns[0] <= sp.end_ns
+            assert seg.stamps_ns[-1] >= sp.start_ns
+            assert m == doc["hypotheses"][sp.segment]["objects"][k]["relative_scale"]
 
 
 def test_warnings_are_summaries(split_analysis: Analysis) -> None:
