@@ -21,7 +21,8 @@ at 10-30 Hz with 20-200 objects that appear and leave (lifetimes 3-120 s), vehic
 hand-held cameras, the map restarting (background in 2-4 segments) in a third of them;
 seeds from ``--long-seed-base`` (600000; seeds below 1000 were used while developing the
 timeline). A long scene is right when every span of ``background_spans`` names a true
-background segment, wrong when any decided span names another segment, undecided
+background segment (or an object that did not move at all while tracked: a person
+standing throughout is static scene, one body with it), wrong when any decided span names another segment, undecided
 otherwise; its scale error is each object's under the background segment it overlaps
 most.
 
@@ -188,15 +189,18 @@ def run_long(job: tuple[str, int, int, str]) -> dict[str, Any]:
         return row
     doc = json.loads(out.read_text())
     truth = {s.segment: (s.start_ns, s.end_ns) for s in ls.spans}
+    # objects that never moved while tracked are static scene too (rightly one body with it)
+    static = ls.static_names
     spans = doc.get("background_spans") or []
     verdicts = []
     right_ns = total_ns = 0
     for sp in spans:
         name = sp["segment"]
-        verdicts.append(None if name is None else name in truth)
+        verdicts.append(None if name is None else name in static)
         total_ns += sp["end_ns"] - sp["start_ns"]
-        if name in truth:
-            lo, hi = truth[name]
+        if name in static:
+            seg = ls.recording.segment(name)
+            lo, hi = truth.get(name, (int(seg.stamps_ns[0]), int(seg.stamps_ns[-1])))
             right_ns += max(0, min(hi, sp["end_ns"]) - max(lo, sp["start_ns"]))
     if any(v is False for v in verdicts):
         outcome = "wrong"

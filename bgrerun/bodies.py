@@ -12,6 +12,7 @@ numpy only, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,11 +184,13 @@ class Bodies:
 
 
 def find_bodies(tracks: dict[str, Track], *, min_frames: int,
-                tolerance_ns: int | None = None) -> Bodies:
+                tolerance_ns: int | None = None,
+                rank: Callable[[str], tuple[float, ...]] | None = None) -> Bodies:
     """Group segments into bodies (union-find over co-moving pairs).
 
     The representative of a group is the member with the most frames (then most points,
-    then name). Static segments only group with each other. Segments with fewer than
+    then name), or the first by ``rank`` (lowest key first) when given. Static segments
+    only group with each other. Segments with fewer than
     ``min_frames`` common stamps (an interval test on the stamps) are never compared.
     """
     names = list(tracks)
@@ -238,7 +241,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     groups: list[tuple[str, ...]] = []
     sims: dict[str, Similarity] = {}
     for group in members.values():
-        order = sorted(group, key=lambda n: (-tracks[n].frames, not tracks[n].has_points, n))
+        order = sorted(group, key=lambda n: (*(rank(n) if rank else ()), -tracks[n].frames,
+                                             not tracks[n].has_points, n))
         rep = order[0]
         groups.append(tuple(order))
         for other in order[1:]:

@@ -449,6 +449,29 @@ def _segment_warnings(few: list[tuple[str, int]], dropped: list[tuple[str, int]]
     return out
 
 
+def _listed(hypotheses: list[str], scored_h: list[str], spans: tuple[Span, ...],
+            timeline: Timeline | None) -> tuple[str, ...]:
+    """The hypotheses an analysis lists: the scored ones (every one when there is only one
+    body), and in a timeline also every span's segment."""
+    if len(hypotheses) <= 1:
+        return tuple(hypotheses)
+    named = {sp.pick for sp in spans} if timeline is not None else set()
+    return tuple(h for h in hypotheses if h in scored_h or h in named)
+
+
+def _widest(recording: Recording, tracks: dict[str, Track]
+            ) -> Callable[[str], tuple[float, ...]]:
+    """Rank key of a body's members: the widest view first (the RMS spread of a segment's
+    points over its median viewing distance)."""
+    view: dict[str, float] = {}
+    for name, tr in tracks.items():
+        pts = recording.segment(name).points
+        spread = (float(np.sqrt(np.mean(np.sum((pts - tr.centroid) ** 2, axis=1))))
+                  if pts.shape[0] else 0.0)
+        view[name] = spread / max(tr.scale, 1e-12)
+    return lambda n: (-view.get(n, 0.0),)
+
+
 def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
                     min_frames: int) -> str:
     """One summary line for the pairs that were not scored (counts, the worst few)."""
@@ -607,8 +630,12 @@ def analyze(
         msg = (f"fewer than two segments have at least {opts.min_common_frames} frames "
                f"({', '.join(f'{s.name}: {s.frames}' for s in segs)})")
         raise ScoringError(msg)
+    seg_life = lifetimes({n: t.stamps_ns for n, t in tracks.items()})
+    # in a timeline a body's name is its widest part: a person standing still while
+    # tracked moves rigidly with the static scene, and must not give it its name
+    rank = _widest(recording, tracks) if long_form(seg_life, opts) else None
     bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
-                         tolerance_ns=opts.tolerance_ns)
+                         tolerance_ns=opts.tolerance_ns, rank=rank)
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
@@ -682,8 +709,11 @@ def analyze(
                          "other: they may be estimates of one body, not a multi-body scene"))
     timeline: Timeline | None = None
     if as_timeline and len(scored_h) >= 2 and verdict.method == "combiner":
-        timeline = _timeline(pairs, scored_h, life, mdl, opts, start_ns=rec_lo, end_ns=rec_hi,
-                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in scored_h},
+        # every body is a candidate while it lives, also one with nothing beside it to be
+        # compared with (then it is the background by elimination)
+        timeline = _timeline(pairs, hypotheses, life, mdl, opts, start_ns=rec_lo,
+                             end_ns=rec_hi,
+                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in hypotheses},
                              may_hand_over=_restart_test(bodies, tracks, opts))
         verdict = _timeline_verdict(timeline, verdict, mdl)
     spans = timeline.spans if timeline is not None else (
@@ -733,7 +763,7 @@ def analyze(
         segments=summaries,
         tracks=tracks,
         bodies=bodies,
-        hypotheses=tuple(scored_h) if len(hypotheses) > 1 else tuple(hypotheses),
+        hypotheses=_listed(hypotheses, scored_h, spans, timeline),
         families=families,
         pair_frames={r.key: r.frames for r in scored},
         criteria=criteria,

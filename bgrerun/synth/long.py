@@ -57,6 +57,9 @@ from readers.records import Provenance, Recording, SegmentTrack
 
 #: Shortest and longest object lifetime, seconds (log-uniform in between).
 LIFETIME_S = (3.0, 120.0)
+#: An object that travels less than this while tracked (a person standing throughout) is
+#: part of the static scene in the truth (:attr:`LongScene.static_names`).
+STILL_TRAVEL_M = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,10 +81,18 @@ class LongScene:
     duration_s: float
     rate_hz: float
     scales: dict[str, float]
+    still_objects: tuple[str, ...] = ()
 
     def relative_scale(self, background: str, k: str) -> float:
         """The true ``m`` of segment ``k`` under background segment ``background``."""
         return self.scales[background] / self.scales[k]
+
+    @property
+    def static_names(self) -> set[str]:
+        """Segments of the static scene: the background segments, and objects that did not
+        move at all while they were tracked (a person standing, a parked car): those move
+        rigidly with the static scene and are rightly taken for it."""
+        return {s.segment for s in self.spans} | set(self.still_objects)
 
     @property
     def recording(self) -> Recording:
@@ -398,6 +409,7 @@ def long_scene(
     segments: list[SegmentTrack] = []
     scales: dict[str, float] = {}
     kinds: dict[str, str] = {}
+    still: list[str] = []
     lo, hi = np.log(0.05), np.log(20.0)
     # objects: one interval each, log-uniform lifetime
     for i in range(n_obj):
@@ -420,9 +432,18 @@ def long_scene(
         segments.append(_segment(rng, cam, body, sl, noise=nm, scale=s_k))
         scales[name] = s_k
         kinds[name] = body.kind
+        travel = float(np.max(np.linalg.norm(body.position - body.position[0], axis=1)))
+        if travel < STILL_TRAVEL_M:
+            still.append(name)
     # the static scene, whole or restarting 1-3 times
     pieces = int(rng.integers(2, 5)) if do_split else 1
-    cuts = np.sort(rng.uniform(0.15, 0.85, pieces - 1)) * n if pieces > 1 else np.zeros(0)
+    # restarts at least a tenth of the recording apart (each map lives a while)
+    cuts = np.zeros(0)
+    while pieces > 1:
+        cuts = np.sort(rng.uniform(0.15, 0.85, pieces - 1))
+        if np.all(np.diff(cuts) >= 0.1):
+            break
+    cuts = cuts * n
     bounds = [0, *[int(c) for c in cuts], n]
     spans: list[BackgroundSpan] = []
     for j in range(pieces):
@@ -473,4 +494,5 @@ def long_scene(
                       end_ns=int(cam.stamps_ns[-1]))
     scene = Scene(recording=Recording(provenance=prov, segments=segs), truth=truth, camera=cam)
     return LongScene(scene=scene, spans=tuple(spans), camera_kind=cam_kind, duration_s=dur,
-                     rate_hz=hz, scales=scales)
+                     rate_hz=hz, scales=scales,
+                     still_objects=tuple(still))
