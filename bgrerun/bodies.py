@@ -185,12 +185,16 @@ class Bodies:
 
 def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 tolerance_ns: int | None = None,
-                rank: Callable[[str], tuple[float, ...]] | None = None) -> Bodies:
+                rank: Callable[[str], tuple[float, ...]] | None = None,
+                together: bool = False) -> Bodies:
     """Group segments into bodies (union-find over co-moving pairs).
 
     The representative of a group is the member with the most frames (then most points,
-    then name), or the first by ``rank`` (lowest key first) when given. Static segments
-    only group with each other. Segments with fewer than
+    then name), or the first by ``rank`` (lowest key first) when given. With ``together``,
+    only segments tracked together over most of the longer one's life are merged (in a
+    timeline, a person standing through a map restart would otherwise join the maps before
+    and after it into one body that lives only as long as its representative); the other
+    co-moving pairs are chained. Static segments only group with each other. Segments with fewer than
     ``min_frames`` common stamps (an interval test on the stamps) are never compared.
     """
     names = list(tracks)
@@ -225,7 +229,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 continue
             if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
                     and sim.residual_abs < co_moving_limit(jitters[a], jitters[b])):
-                if common < CHAIN_OVERLAP * min(tracks[a].frames, tracks[b].frames):
+                span = (max if together else min)(tracks[a].frames, tracks[b].frames)
+                if common < CHAIN_OVERLAP * span:
                     chained.append(sim)
                 else:
                     parent[find(b)] = find(a)

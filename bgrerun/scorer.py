@@ -633,9 +633,10 @@ def analyze(
     seg_life = lifetimes({n: t.stamps_ns for n, t in tracks.items()})
     # in a timeline a body's name is its widest part: a person standing still while
     # tracked moves rigidly with the static scene, and must not give it its name
-    rank = _widest(recording, tracks) if long_form(seg_life, opts) else None
+    timeline_like = long_form(seg_life, opts)
+    rank = _widest(recording, tracks) if timeline_like else None
     bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
-                         tolerance_ns=opts.tolerance_ns, rank=rank)
+                         tolerance_ns=opts.tolerance_ns, rank=rank, together=timeline_like)
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
