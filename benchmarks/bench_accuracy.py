@@ -22,7 +22,8 @@ hand-held cameras, the map restarting (background in 2-4 segments) in a third of
 seeds from ``--long-seed-base`` (600000; seeds below 1000 were used while developing the
 timeline). A long scene is right when every span of ``background_spans`` names a true
 background segment (or an object that did not move at all while tracked: a person
-standing throughout is static scene, one body with it), wrong when any decided span names another segment, undecided
+standing throughout is static scene, one body with it), wrong when any decided span names
+another segment, undecided
 otherwise; its scale error is each object's under the background segment it overlaps
 most.
 

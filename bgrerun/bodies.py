@@ -194,7 +194,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     only segments tracked together over most of the longer one's life are merged (in a
     timeline, a person standing through a map restart would otherwise join the maps before
     and after it into one body that lives only as long as its representative); the other
-    co-moving pairs are chained. Static segments only group with each other. Segments with fewer than
+    co-moving pairs are chained. Static segments only group with each other. Segments with
+    fewer than
     ``min_frames`` common stamps (an interval test on the stamps) are never compared.
     """
     names = list(tracks)
