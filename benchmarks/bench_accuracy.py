@@ -20,12 +20,12 @@ leave-one-log-out check is the figure for logs it has not seen.
 at 10-30 Hz with 20-200 objects that appear and leave (lifetimes 3-120 s), vehicle and
 hand-held cameras, the map restarting (background in 2-4 segments) in a third of them;
 seeds from ``--long-seed-base`` (600000; seeds below 1000 were used while developing the
-timeline). A long scene is right when every span of ``background_spans`` names a true
-background segment (or an object that did not move at all while tracked: a person
-standing throughout is static scene, one body with it), wrong when any decided span names
-another segment, undecided
-otherwise; its scale error is each object's under the background segment it overlaps
-most.
+timeline, and the failure on 600035 was mended after measuring 600000-600039, so 700000
+and up are the fresh ones). A long scene is right when every span of ``background_spans``
+names a true background segment (or an object that did not move at all while tracked: a
+person standing throughout is static scene, one body with it), wrong when any decided span
+names another segment, undecided otherwise; its scale error is each object's under the
+background segment it overlaps most.
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``

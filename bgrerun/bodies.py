@@ -195,8 +195,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     timeline, a person standing through a map restart would otherwise join the maps before
     and after it into one body that lives only as long as its representative); the other
     co-moving pairs are chained. Static segments only group with each other. Segments with
-    fewer than
-    ``min_frames`` common stamps (an interval test on the stamps) are never compared.
+    fewer than ``min_frames`` common stamps (an interval test on the stamps) are never
+    compared.
     """
     names = list(tracks)
     parent = {n: n for n in names}
