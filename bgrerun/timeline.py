@@ -23,7 +23,10 @@ the static scene, though, exists during the whole recording. So:
    segments not alive there), and every change of state costs ``switch_penalty`` (log
    odds; the background changes only when the map restarts, and a segment that dies
    forces a change, so a car tracked for 6 s has to beat the static scene by that much
-   twice). The Viterbi path gives the spans; the forward-backward posterior gives each
+   twice). Windows share evidence (a pair is scored once, over all the frames both
+   segments are tracked, and counts in every window they share), so a window's log
+   probabilities weigh :data:`EVIDENCE_WEIGHT` in the chain. The Viterbi path gives the
+   spans; the forward-backward posterior gives each
    span's confidence (its mean over the span's windows), and a span whose confidence is
    below the decision threshold is undecided (its ``segment`` is ``None``, its ``pick``
    the best guess). A map restart is a *handover*, not a switch: a segment that begins
@@ -63,6 +66,10 @@ WINDOW_S = 10.0
 MIN_WINDOWS = 4
 #: Log-odds cost of a change of background between two windows.
 SWITCH_PENALTY = 8.0
+#: Weight of a window's log probabilities in the chain: windows share evidence (a pair is
+#: scored once over its whole overlap, and that score counts in every window the two
+#: share), so a window counts as half an independent observation.
+EVIDENCE_WEIGHT = 0.5
 #: Log-odds cost of a handover: a background segment ends and the next one begins within
 #: :data:`HANDOVER_S` (a map restart, with or without an overlap).
 HANDOVER_PENALTY = 1.0
@@ -396,8 +403,8 @@ def build_timeline(
                     if h in scores[c]:
                         scores[c][h][w] = v
     with np.errstate(divide="ignore"):
-        loge = np.where(np.isfinite(probs), np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)),
-                        -np.inf)
+        loge = EVIDENCE_WEIGHT * np.where(
+            np.isfinite(probs), np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)), -np.inf)
     handovers = _handovers(hyps, life, mat, may_hand_over)
     path_idx, post = chain(loge, switch_penalty, handovers=handovers)
     path = tuple(hyps[i] if i >= 0 else None for i in path_idx)
