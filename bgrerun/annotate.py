@@ -49,6 +49,7 @@ the input's ROS 2 bag directory.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -189,6 +190,11 @@ ANALYSIS_JSON_SCHEMA: dict[str, Any] = {
                             "properties": {
                                 "relative_scale": _NUM,
                                 "scale_from": {"type": "string"},
+                                "relative_scale_interval": {
+                                    "type": ["array", "null"], "items": _NUM,
+                                    "minItems": 2, "maxItems": 2},
+                                "scale_observable": {"type": "boolean"},
+                                "scale_unobservable_reason": {"type": ["string", "null"]},
                                 "frames": {"type": "integer", "minimum": 0},
                             },
                         },
@@ -353,6 +359,13 @@ def content_sha256(path: str | Path) -> str:
     """
     p = Path(path)
     if not p.is_dir():
+        if not p.is_file():  # never open a FIFO (it would block), a device, a link loop
+            from readers.sources.files import check_openable
+
+            try:
+                check_openable(p)
+            except ReaderError as err:
+                raise OSError(errno.EINVAL, err.what, str(p)) from None
         with p.open("rb") as f:
             return hashlib.file_digest(f, "sha256").hexdigest()
     lines: list[str] = []
@@ -375,6 +388,12 @@ def _size(path: Path) -> int:
 def _num(v: float) -> float | None:
     f = float(v)
     return f if math.isfinite(f) else None
+
+
+def _text(name: str) -> str:
+    """A file name as UTF-8 text: bytes that are not UTF-8 (held as surrogates by Python)
+    are written as ``\\xNN`` escapes, so that MCAP's UTF-8 strings can hold any name."""
+    return os.fsencode(name).decode("utf-8", "backslashreplace")
 
 
 def _dumps(doc: Mapping[str, Any]) -> bytes:
@@ -870,8 +889,8 @@ def annotate(
     except OSError as err:
         raise ReaderError(src, f"cannot read: {err.strerror or err}") from err
     source_meta = {
-        "path": str(src),
-        "name": src.name,
+        "path": _text(str(src)),
+        "name": _text(src.name),
         "sha256": digest,
         "sha256_of": "directory manifest" if src.is_dir() else "file",
         "size": str(size),

@@ -34,6 +34,11 @@ class AnalysisOptions:
         Fewest common frames for two segments to be compared.
     seed:
         Seed of the heading criterion's sampling.
+    fps:
+        As ``--fps``: frame rate of inputs without stamps (COLMAP models, KITTI files).
+    max_inflate_ratio, max_inflate_bytes:
+        As ``--max-inflate-ratio``, ``--max-inflate-size`` (``None``: the readers' defaults,
+        :class:`readers.ReadOptions`).
     """
 
     segments: tuple[str, ...] = ()
@@ -45,6 +50,9 @@ class AnalysisOptions:
     interpolate: bool = False
     min_frames: int = 20
     seed: int = 0
+    fps: float | None = None
+    max_inflate_ratio: float | None = None
+    max_inflate_bytes: int | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> AnalysisOptions:
@@ -55,13 +63,19 @@ class AnalysisOptions:
             segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
             pose_direction=args.pose_direction, points_mode=args.points_mode,
             tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
-            min_frames=args.min_frames, seed=args.seed,
+            min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
+            max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
+            max_inflate_bytes=getattr(args, "max_inflate_size", None),
         )
 
     def as_dict(self) -> dict[str, Any]:
         """The options as a JSON-ready dict (every field, so that the digest covers any
         option added later)."""
-        return {**asdict(self), "segments": list(self.segments)}
+        doc = {**asdict(self), "segments": list(self.segments)}
+        for key in ("max_inflate_ratio", "max_inflate_bytes"):
+            if doc[key] is None:  # unset: digests of earlier batch indexes stay valid
+                del doc[key]
+        return doc
 
     def digest(self) -> str:
         """SHA-256 of the options as canonical JSON; a mapping file counts by its content.
@@ -69,6 +83,8 @@ class AnalysisOptions:
         Raises ``OSError`` when the mapping file cannot be read.
         """
         doc = self.as_dict()
+        if doc.get("fps") is None:
+            del doc["fps"]  # added later: digests of runs without it stay as they were
         if self.mapping is not None:
             with open(self.mapping, "rb") as fh:
                 doc["mapping"] = {"sha256": hashlib.file_digest(fh, "sha256").hexdigest()}

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import struct
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import cache
 from pathlib import Path
 
@@ -21,8 +22,11 @@ from readers.assemble import build_track
 from readers.collect import Collector
 from readers.discover import discover
 from readers.errors import ReaderError
+from readers.images import mask_labels
 from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
-from readers.sources import open_source
+from readers.sources import FILE_KINDS, detect, open_source
+from readers.sources.inflate import InflateLimits
+from readers.sources.inflate import limits as inflate_limits
 
 
 @cache
@@ -48,7 +52,8 @@ def third_party_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-def _describe(err: BaseException) -> str:
+def describe_error(err: BaseException) -> str:
+    """One line saying what a third-party exception means for the recording."""
     text = " ".join(str(err).split()) or type(err).__name__
     if isinstance(err, FileNotFoundError):
         return f"file not found: {err.filename or text}"
@@ -74,10 +79,50 @@ def _why_none(rec_topics: int, detections: list[SegmentDetection], pose_topics: 
     return f"no segment found: {reasons}{more}"
 
 
-def _read(
-    path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None
+Inputs = str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
+"""One input path, or several (file inputs: one segment per trajectory file or model)."""
+
+
+def input_paths(inputs: Inputs) -> list[Path]:
+    """The input paths, as a list."""
+    if isinstance(inputs, str | os.PathLike):
+        return [Path(inputs)]
+    return [Path(p) for p in inputs]
+
+
+def input_files(inputs: Inputs) -> list[Path]:
+    """Every path a read of ``inputs`` may open: the inputs, and the points and times files
+    beside trajectory files (what outputs must never overwrite)."""
+    from readers.sources.segment_files import companions
+
+    paths = input_paths(inputs)
+    extra = [c for p in paths for c in companions(p)]
+    return paths + extra
+
+
+def _read_inputs(
+    paths: list[Path], options: ReadOptions, progress: Callable[[int, int], None] | None
 ) -> Recording:
-    source = open_source(path)
+    if not paths:
+        raise ReaderError("-", "no input given")
+    kinds = [detect(p) for p in paths]
+    files = [k in FILE_KINDS for k in kinds]
+    if all(files):
+        from readers.sources.segment_files import read_files
+
+        return read_files(paths, kinds, options)
+    if len(paths) > 1:
+        k = next(i for i, f in enumerate(files) if not f)
+        raise ReaderError(paths[k], f"a recording ({kinds[k]}) is read alone; several inputs "
+                          "are for segment files (trajectories, COLMAP models), one segment each")
+    return _read(paths[0], options, progress, kinds[0])
+
+
+def _read(
+    path: Path, options: ReadOptions, progress: Callable[[int, int], None] | None,
+    kind: str | None = None,
+) -> Recording:
+    source = open_source(path, kind)
     collector = Collector(path, options)
     result = source.scan(collector.select, progress)
     poses, points = collector.finish()
@@ -120,16 +165,26 @@ def _read(
         start_ns=result.start_ns,
         end_ns=result.end_ns,
     )
+    # mask labels count segments by first stamp, ties by name (readers.images)
+    order = [t.name for t in sorted((t for t in tracks if t.frames),
+                                    key=lambda t: (int(t.stamps_ns[0]), t.name))]
+    video = collector.images.finish(order)
+    warnings += video.warnings
     return Recording(
         provenance=provenance,
         segments=tuple(tracks),
         detections=tuple(detections),
         warnings=tuple(warnings),
+        intrinsics=video.intrinsics,
+        images=video.topics,
+        video_topic=video.video,
+        mask_topic=video.mask,
+        mask_labels=mask_labels(order, options.mask_labels) if video.mask else (),
     )
 
 
 def open_recording(
-    path: str | Path,
+    path: Inputs,
     options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
     *,
     progress: Callable[[int, int], None] | None = None,
@@ -139,7 +194,9 @@ def open_recording(
     Parameters
     ----------
     path:
-        MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``).
+        MCAP file, ROS 1 bag, ROS 2 bag directory (or its ``.db3``); or one or several
+        segment files (TUM / KITTI / EuRoC trajectories, COLMAP model directories) or
+        directories of them (:mod:`readers.sources.segment_files`).
     options:
         Segment mapping and conventions (:class:`~readers.records.ReadOptions`).
     progress:
@@ -156,17 +213,20 @@ def open_recording(
     ReaderError
         Anything wrong with the input; every third-party exception is wrapped.
     """
-    p = Path(path)
+    paths = input_paths(path)
+    bounds = InflateLimits(ratio=options.max_inflate_ratio, max_bytes=options.max_inflate_bytes)
     try:
-        return _read(p, options, progress)
+        with inflate_limits(bounds):
+            return _read_inputs(paths, options, progress)
     except ReaderError:
         raise
     except third_party_errors() as err:
-        raise ReaderError(p, _describe(err)) from err
+        where = getattr(err, "filename", None) or (paths[0] if paths else "-")
+        raise ReaderError(where, describe_error(err)) from err
 
 
 def inspect_recording(
-    path: str | Path,
+    path: Inputs,
     options: ReadOptions = ReadOptions(),  # noqa: B008 - frozen, immutable default
 ) -> Recording:
     """What :func:`open_recording` makes of a recording; ``detections`` tell why.

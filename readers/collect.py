@@ -35,6 +35,7 @@ from readers.decode.points import Cloud
 from readers.decode.ros import RosPoseDecoder, decode_path, decode_pointcloud2, message_stamp
 from readers.decode.vector import I32, Buffer, DecodeError
 from readers.errors import ReaderError
+from readers.images import ImageCollector
 from readers.records import F64, I64, PointsMode, ReadOptions
 from readers.sources.base import ChannelDesc, Sink
 
@@ -275,14 +276,21 @@ class Collector:
         self.wanted: set[str] = set()
         for spec in options.segments:
             self.wanted.add(spec.pose_topic.strip("/"))
+            head, _sep, base = spec.pose_topic.strip("/").rpartition("/")
+            if base == "tf":
+                # a TF chain may run through static transforms: read the sibling topic too
+                self.wanted.add(f"{head}/tf_static" if head else "tf_static")
             if spec.points_topic:
                 self.wanted.add(spec.points_topic.strip("/"))
         self.sinks: dict[str, tuple[ChannelDesc, Sink]] = {}
         self.unsupported: dict[str, str] = {}
         self.warnings: list[str] = []
+        self.images = ImageCollector(path, options)
 
     def select(self, desc: ChannelDesc) -> Sink | None:
         """The sink for a channel, or ``None`` to only count it."""
+        if mt.image_kind(desc.type) is not None:
+            return self.images.select(desc)
         if self.explicit and desc.topic.strip("/") not in self.wanted:
             return None
         reason = supported(desc)

@@ -7,7 +7,9 @@ Auto-detection:
   its segment name is the topic's parent path (``/sfm/<seg>/camera_pose`` -> ``<seg>``), or,
   for a top-level topic, its frame id (``/odom`` with frame ``odom`` -> ``odom``);
 - TF (TFMessage, FrameTransforms, and transforms on a topic named ``tf``/``tf_static``): each
-  distinct parent frame with a transform to the camera frame is a segment;
+  root frame (nobody's child) with a chain of transforms down to the camera frame is a
+  segment, the chain composed at the camera's stamps (:mod:`readers.tf`); with the default
+  layout that chain is one ``<seg> -> camera`` edge;
 - when several candidates give one segment name, the preferred one is taken (a
   ``camera_pose`` topic first, then by type: PoseStamped/PoseInFrame, covariance pose,
   transform, path, odometry, TF) and the others say why they were not;
@@ -20,7 +22,7 @@ topic is missing or of the wrong type.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,17 @@ from readers import msgtypes as mt
 from readers.collect import PointsTopic, PoseTopic
 from readers.errors import ReaderError
 from readers.records import ReadOptions, SegmentDetection, TopicInfo
+from readers.tf import (
+    Chain,
+    Composed,
+    Edge,
+    chain_from,
+    compose,
+    find_chains,
+    make_edge,
+    qmul,
+    rotate,
+)
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
 _NAME_BAD = re.compile(r"[^A-Za-z0-9_-]+")
@@ -55,6 +68,11 @@ class Take:
     reason: str
     points: PointsTopic | None = None
     points_reason: str = ""
+    composed: Composed | None = None
+    static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(
+        default_factory=dict)
+    """Frames of a TF chain fixed to the segment's frame (static edges from the root): their
+    pose in it, for points given in one of them."""
 
 
 @dataclass
@@ -68,6 +86,9 @@ class _Cand:
     reason: str
     samples: int
     problem: str | None = None
+    composed: Composed | None = None
+    static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(
+        default_factory=dict)
 
 
 @dataclass
@@ -186,6 +207,78 @@ def _tf_pairs(
     return pairs
 
 
+def _is_static_topic(topic: str) -> bool:
+    return basename(topic) == "tf_static"
+
+
+def _tf_edges(pairs: dict[tuple[str, str], list[Part]]) -> dict[tuple[str, str], Edge]:
+    """Every parent -> child pair as a :class:`readers.tf.Edge` (static when it only comes
+    from ``tf_static`` topics)."""
+    edges: dict[tuple[str, str], Edge] = {}
+    for (parent, child), parts in pairs.items():
+        stamps, quats, poss = [], [], []
+        for part in parts:
+            t, rows = part.topic, part.rows
+            stamps.append(np.where(t.stamped[rows], t.stamp[rows], t.log_time[rows]))
+            quats.append(t.quat[rows])
+            poss.append(t.pos[rows])
+        static = all(_is_static_topic(p.topic.topic) for p in parts)
+        edges[(parent, child)] = make_edge(
+            parent, child, np.concatenate(stamps).astype(np.int64), np.concatenate(quats),
+            np.concatenate(poss), topics=sorted({p.topic.topic for p in parts}), static=static)
+    return edges
+
+
+def _chain_cand(
+    path: Path | None, name: str, chain: Chain, pairs: dict[tuple[str, str], list[Part]],
+    how: str,
+) -> _Cand:
+    """A candidate whose poses are a composed TF chain."""
+    from readers.tf import camera_edge
+
+    lead = camera_edge(chain)
+    parts = pairs[(lead.parent, lead.child)]
+    label = _tf_topic_label([p for e in chain.edges for p in pairs[(e.parent, e.child)]])
+    reason = f"{how}: TF chain {chain.describe()}, composed at the stamps of {lead.label}"
+    cand = _Cand(name=name, topic=label, type=parts[0].topic.type, frame_id=chain.root,
+                 parts=parts, rank=(1, mt.PREFERENCE.get(mt.TF_MESSAGE, 9), label),
+                 reason=reason, samples=0, static_frames=static_prefix(chain))
+    try:
+        composed = compose(chain, str(path) if path is not None else "-")
+    except ReaderError as err:
+        cand.problem = err.what
+        return cand
+    cand.composed = composed
+    cand.samples = int(composed.stamps.shape[0])
+    if composed.warnings:
+        cand.reason += "; " + "; ".join(composed.warnings)
+    return cand
+
+
+def static_prefix(chain: Chain) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Frames reached from the chain's root through static edges only, with their pose
+    (quaternion ``x, y, z, w``, position) in the root frame."""
+    q = np.array([[0.0, 0.0, 0.0, 1.0]])
+    t = np.zeros((1, 3))
+    out: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    for e in chain.edges:
+        if not e.static:
+            break
+        t = t + rotate(q, e.pos[-1:])
+        q = qmul(q, e.quat[-1:])
+        out[e.child] = (q[0].copy(), t[0].copy())
+    return out
+
+
+def _moved(points: NDArray[np.float64], q: NDArray[np.float64], t: NDArray[np.float64]
+           ) -> NDArray[np.float64]:
+    """Points from a frame into the root frame: ``R(q) p + t``."""
+    if points.shape[0] == 0:
+        return points
+    qq = np.broadcast_to(q, (points.shape[0], 4))
+    return np.ascontiguousarray(rotate(np.ascontiguousarray(qq), points) + t)
+
+
 def _tf_topic_label(parts: list[Part]) -> str:
     names = sorted({p.topic.topic for p in parts}, key=lambda s: (basename(s) != "tf", s))
     return names[0]
@@ -240,14 +333,41 @@ def _auto(
             cands.append(_pose_candidate(t))
     pairs = _tf_pairs(tf_topics)
     children = sorted({c for (_p, c) in pairs})
+    edges = _tf_edges(pairs)
+    chains, problems = find_chains(edges, camera)
+    on_chain = {(e.parent, e.child) for ch in chains.values() for e in ch.edges}
+    for prob in problems:
+        detections.append(SegmentDetection(name=sanitise(prob.frame) or None,
+                                           pose_topic=_tf_topic_label(
+                                               [p for ps in pairs.values() for p in ps]),
+                                           points_topic=None, taken=False, reason=prob.reason))
+    for root, chain in chains.items():
+        if len(chain.edges) > 1:
+            cands.append(_chain_cand(None, sanitise(root) or "segment", chain, pairs,
+                                     "TF tree"))
     for (parent, child), parts in pairs.items():
         label = _tf_topic_label(parts)
         n = sum(int(p.rows.shape[0]) for p in parts)
         name = sanitise(parent)
+        direct_root = parent in chains and len(chains[parent].edges) == 1
+        if not direct_root and (parent, child) in on_chain:
+            continue  # a link of a chain (described there)
+        if child == camera and not direct_root:
+            above = sorted(p for (p, c) in pairs if c == parent)
+            why = (f"{parent!r} has a parent ({', '.join(repr(a) for a in above)}), so it is "
+                   "a link of a TF chain, not a segment" if above else
+                   "not used (see the TF problems listed)")
+            detections.append(SegmentDetection(
+                name=name or None, pose_topic=label, points_topic=None, taken=False,
+                reason=f"TF {parent!r} -> {child!r}: {why}; map it explicitly "
+                f"(--segment {name or parent}={label}) to use it", frames=n))
+            continue
         if child != camera:
             hint = ""
             if camera not in children:
                 hint = f"; no transform in the recording has child {camera!r} (--camera-frame)"
+            else:
+                hint = f"; not on a TF chain down to {camera!r}"
             detections.append(
                 SegmentDetection(
                     name=name or None,
@@ -294,7 +414,8 @@ def _auto(
         if not usable:
             continue
         win = usable[0]
-        takes.append(Take(win.name, win.topic, win.frame_id, win.parts, win.reason))
+        takes.append(Take(win.name, win.topic, win.frame_id, win.parts, win.reason,
+                          composed=win.composed, static_frames=win.static_frames))
         for lose in usable[1:]:
             detections.append(
                 _detection(
@@ -323,8 +444,13 @@ def _match_points(
     by_frame: dict[str, Take] = {}
     for t in takes:
         by_frame.setdefault(strip_frame(t.frame_id), t)
+    fixed: dict[str, tuple[Take, tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
+    for t in takes:
+        for f, pose in t.static_frames.items():
+            fixed.setdefault(f, (t, pose))
     claims: dict[str, list[tuple[tuple[int, int, str], PointsTopic, str]]] = {}
-    for pt in points.values():
+    for given in points.values():
+        pt = given
         parent = parent_name(pt.topic)
         frame = strip_frame(pt.frame_id)
         target: Take | None = None
@@ -336,6 +462,12 @@ def _match_points(
             target, how, prio = by_frame[frame], f"frame id {frame!r}", 1
         elif frame and sanitise(frame) in by_name:
             target, how, prio = by_name[sanitise(frame)], f"frame id {frame!r}", 1
+        elif frame and frame in fixed:
+            target, (fq, ft) = fixed[frame]
+            how = (f"frame id {frame!r}, fixed to {target.frame_id!r} by static transforms, "
+                   f"moved into it")
+            prio = 2
+            pt = replace(pt, points=_moved(pt.points, fq, ft))
         if target is None:
             want = []
             if parent is not None:
@@ -419,26 +551,39 @@ def _explicit(
             why = unsupported.get(topic, "no decoder")
             raise ReaderError(path, f"segment {spec.name!r}: {topic} cannot be decoded ({why})",
                               topic=topic)
+        composed: Composed | None = None
+        static_frames: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         if _is_tf(t):
             pairs = _tf_pairs([t])
             parts = pairs.get((strip_frame(spec.name), camera))
-            if not parts:
-                have = ", ".join(f"{p}->{c}" for p, c in sorted(pairs)) or "none"
-                raise ReaderError(
-                    path,
-                    f"segment {spec.name!r}: no transform {spec.name!r} -> camera frame "
-                    f"{camera!r} (transforms: {have})",
-                    topic=topic,
-                )
             frame = strip_frame(spec.name)
             reason = f"explicit mapping: TF {frame!r} -> {camera!r}"
+            if not parts:
+                tf_all = [x for x in poses.values() if _is_tf(x)]
+                all_pairs = _tf_pairs(tf_all)
+                found = chain_from(_tf_edges(all_pairs), frame, camera)
+                if isinstance(found, str):
+                    have = ", ".join(f"{p}->{c}" for p, c in sorted(all_pairs)) or "none"
+                    raise ReaderError(
+                        path,
+                        f"segment {spec.name!r}: no transform chain {frame!r} -> camera frame "
+                        f"{camera!r}: {found} (transforms: {have})",
+                        topic=topic,
+                    )
+                cand = _chain_cand(path, spec.name, found, all_pairs, "explicit mapping")
+                if cand.problem is not None:
+                    raise ReaderError(path, f"segment {spec.name!r}: {cand.problem}",
+                                      topic=topic)
+                parts, reason, composed = cand.parts, cand.reason, cand.composed
+                static_frames = cand.static_frames
         else:
             parts = [Part(t, _all(t))]
             frame = _main_frame(t)[0]
             reason = f"explicit mapping: {mt.short_name(t.type)} topic"
             for note in t.notes:
                 reason += f"; {note}"
-        take = Take(spec.name, topic, frame, parts, reason)
+        take = Take(spec.name, topic, frame, parts, reason, composed=composed,
+                    static_frames=static_frames)
         if spec.points_topic:
             ptopic = _resolve(spec.points_topic, types)
             if ptopic is None:

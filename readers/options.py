@@ -12,12 +12,21 @@ A mapping file uses the CLI flags' names (dashes or underscores)::
     pose = "/car/pose"
     points = "/car/points"
 
+    # the video and its segment masks (default: found by convention, readers.images)
+    images = "/cam/image_raw/compressed"
+    masks = "/cam/labels"
+    [mask-labels]                 # label value of each segment in the masks (default:
+    world = 1                     # by first stamp, ties by name, 1-based); with this
+    car = 2                       # table, exactly the segments listed are labelled
+
 Flags given on the command line win over the file; ``--segment`` flags replace the file's
 segments.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,7 +38,8 @@ from readers.records import PointsMode, PoseDirection, ReadOptions, SegmentSpec
 
 _DIRECTIONS = get_args(PoseDirection)
 _MODES = get_args(PointsMode)
-_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode")
+_KEYS = ("segment", "segments", "camera-frame", "pose-direction", "points-mode", "images",
+         "masks", "mask-labels", "fps")
 
 
 def parse_segment_arg(text: str, *, source: str = "--segment") -> SegmentSpec:
@@ -65,6 +75,10 @@ def _str(path: Path, key: str, value: Any) -> str:
     return value
 
 
+MAX_TEXT = 16 << 20
+"""Largest mapping file or ``metadata.yaml`` read (16 MiB; real ones are a few KB)."""
+
+
 def load_mapping(toml_path: str | Path) -> ReadOptions:
     """A :class:`ReadOptions` from a TOML mapping file (see the module docstring).
 
@@ -74,6 +88,13 @@ def load_mapping(toml_path: str | Path) -> ReadOptions:
         Missing or unreadable file, invalid TOML, unknown keys or values.
     """
     path = Path(toml_path)
+    if os.path.lexists(path) and not path.is_file():
+        from readers.sources.files import check_openable
+
+        check_openable(path)  # a FIFO would block, a directory or a link loop: one line
+        raise ReaderError(path, "mapping file is not a regular file")
+    if path.is_file() and path.stat().st_size > MAX_TEXT:
+        raise ReaderError(path, f"mapping file is over {MAX_TEXT >> 20} MiB: not a mapping")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as err:
@@ -137,7 +158,35 @@ def _from_doc(path: Path, doc: dict[str, Any]) -> ReadOptions:
         if value not in _MODES:
             raise ReaderError(path, f"points-mode must be one of {list(_MODES)}, got {value!r}")
         opts["points_mode"] = value
+    if "fps" in norm:
+        opts["fps"] = _fps(path, norm["fps"])
+    if "images" in norm:
+        opts["image_topic"] = _str(path, "images", norm["images"])
+    if "masks" in norm:
+        opts["mask_topic"] = _str(path, "masks", norm["masks"])
+    if "mask-labels" in norm:
+        table = norm["mask-labels"]
+        if not isinstance(table, dict):
+            raise ReaderError(path, "mask-labels must be a table of segment = label value")
+        labels: list[tuple[str, int]] = []
+        for name, value in table.items():
+            if not isinstance(value, int) or isinstance(value, bool) or not 0 < value < 65536:
+                raise ReaderError(path, f"mask-labels.{name} must be an integer label value "
+                                  f"from 1 to 65535, got {value!r}")
+            labels.append((str(name), value))
+        values = [v for _, v in labels]
+        if len(set(values)) != len(values):
+            raise ReaderError(path, "mask-labels: two segments share a label value")
+        opts["mask_labels"] = tuple(labels)
     return ReadOptions(**opts)
+
+
+def _fps(source: str | Path, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or \
+            not math.isfinite(value) or not 0 < value <= 1e6:
+        raise ReaderError(source, f"fps must be a frame rate above 0 (frames per second), "
+                          f"got {value!r}")
+    return float(value)
 
 
 def build_options(
@@ -147,6 +196,9 @@ def build_options(
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    fps: float | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> ReadOptions:
     """Options from CLI-style values: ``mapping`` first, then the flags on top of it."""
     base = load_mapping(mapping) if mapping else ReadOptions()
@@ -155,9 +207,21 @@ def build_options(
         raise ReaderError("--pose-direction", f"must be one of {list(_DIRECTIONS)}")
     if points_mode is not None and points_mode not in _MODES:
         raise ReaderError("--points-mode", f"must be one of {list(_MODES)}")
+    if max_inflate_ratio is not None and not max_inflate_ratio >= 1:
+        raise ReaderError("--max-inflate-ratio", "must be a number of at least 1")
+    if max_inflate_bytes is not None and max_inflate_bytes < 1:
+        raise ReaderError("--max-inflate-size", "must be a positive size")
     return ReadOptions(
         segments=specs,
         camera_frame=camera_frame or base.camera_frame,
         pose_direction=cast(PoseDirection, pose_direction or base.pose_direction),
         points_mode=cast(PointsMode, points_mode or base.points_mode),
+        fps=_fps("--fps", fps) if fps is not None else base.fps,
+        max_inflate_ratio=base.max_inflate_ratio if max_inflate_ratio is None
+        else max_inflate_ratio,
+        max_inflate_bytes=base.max_inflate_bytes if max_inflate_bytes is None
+        else max_inflate_bytes,
+        image_topic=base.image_topic,
+        mask_topic=base.mask_topic,
+        mask_labels=base.mask_labels,
     )

@@ -11,7 +11,8 @@ from typing import IO
 from bgrerun.errors import BgrerunError
 from bgrerun.outputs import OutputError, atomic_output
 
-__all__ = ["PROG", "Progress", "add_reader_arguments", "add_scorer_arguments", "atomic_output",
+__all__ = ["INPUTS_HELP", "PROG", "Progress",
+           "add_reader_arguments", "add_scorer_arguments", "atomic_output",
            "error_line", "guarded"]
 from readers.errors import ReaderError
 
@@ -53,9 +54,10 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
     """The reader options shared by ``inspect``, ``analyze`` and ``annotate``."""
     group = parser.add_argument_group(
         "reading",
-        "How topics become segments. With none of these, segments are auto-detected "
-        "(see docs/input-layout.md: /sfm/<seg>/camera_pose, /sfm/<seg>/odom, "
-        "/sfm/<seg>/points, /tf).",
+        "How inputs become segments. With none of these, a recording's segments are "
+        "auto-detected (see docs/input-layout.md: /sfm/<seg>/camera_pose, /sfm/<seg>/odom, "
+        "/sfm/<seg>/points, /tf, TF chains to the camera frame); a trajectory file or a "
+        "COLMAP model is one segment, named by its file or directory.",
     )
     group.add_argument(
         "--segment",
@@ -67,7 +69,8 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--mapping",
         metavar="TOML",
-        help="read the segment mapping and the options below from a TOML file",
+        help="read the segment mapping and the options below from a TOML file (it may also "
+        "name the video and mask topics: images, masks, [mask-labels])",
     )
     group.add_argument(
         "--camera-frame",
@@ -79,7 +82,18 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         "--pose-direction",
         choices=["camera-in-segment", "segment-in-camera"],
         default=None,
-        help="camera-in-segment (default) or segment-in-camera (world-to-camera, e.g. COLMAP)",
+        help="camera-in-segment (default) or segment-in-camera (world-to-camera poses in a "
+        "recording or a trajectory file; COLMAP models are world-to-camera by definition and "
+        "always inverted)",
+    )
+    group.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        metavar="N",
+        help="frame rate for inputs without stamps: COLMAP models (frame index = the last "
+        "number in the image name) and KITTI trajectories (pose index); default: the "
+        "input's own times (times file, timestamps.txt, image names that are times)",
     )
     group.add_argument(
         "--points-mode",
@@ -87,6 +101,49 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="several clouds on one points topic: use the latest (default) or their union",
     )
+    bombs = parser.add_argument_group(
+        "decompression limits",
+        "Compressed chunks, messages and files are inflated incrementally and refused as "
+        "decompression bombs (exit 2) when they declare or reach more than these; raise "
+        "them only for a recording you trust (e.g. chunks of blank images).",
+    )
+    bombs.add_argument(
+        "--max-inflate-ratio",
+        type=float,
+        default=None,
+        metavar="R",
+        help="largest inflated / compressed size of one chunk or message, and of the "
+        "recording as a whole (default: 1000; 1 MiB is always allowed)",
+    )
+    bombs.add_argument(
+        "--max-inflate-size",
+        type=parse_size,
+        default=None,
+        metavar="SIZE",
+        help="largest inflated size of one chunk or message, e.g. 4G, 512M "
+        "(default: 1G)",
+    )
+
+
+def parse_size(text: str) -> int:
+    """``"512M"``, ``"4G"``, ``"1048576"``: a size in bytes (binary units)."""
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    num, unit = (t[:-1], t[-1]) if t and t[-1] in units else (t, "")
+    try:
+        value = float(num) * units[unit]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a size: {text!r} (e.g. 4G, 512M)") from None
+    if not value >= 1:
+        raise argparse.ArgumentTypeError(f"not a positive size: {text!r}")
+    return int(value)
+
+
+INPUTS_HELP = (
+    "a recording (MCAP file, ROS 1 bag, ROS 2 bag directory or .db3), or segment files, "
+    "one segment each: TUM / KITTI / EuRoC CSV trajectories (points from <stem>.ply or "
+    "<stem>.xyz beside them), COLMAP model directories, or a directory of either"
+)
 
 
 def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,9 +6,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from bgrerun.commands._common import (
+    INPUTS_HELP,
     Progress,
     add_reader_arguments,
     add_scorer_arguments,
@@ -30,6 +32,12 @@ segment is the background when (a map that restarts gives several), each span wi
 own confidence; the summary prints the spans and the JSON lists them as
 'background_spans'. Only segments tracked at the same time are compared.
 
+Each object's relative scale is printed with its 90 % interval, '2.35 [2.1, 2.6]', or as
+'unobservable (reason)' when the motion cannot fix it (no turn, straight co-driving, too
+few frames, criteria disagree, flat minimum, static camera); in the JSON:
+relative_scale (null when unobservable), relative_scale_interval, scale_observable and
+scale_unobservable_reason.
+
 Exit status: 0 whether decided or not; 2 on bad input (one line on stderr, nothing written).
 """
 
@@ -42,10 +50,13 @@ def add_parser(sub: Any) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    p.add_argument("path", nargs="+", metavar="INPUT", help=INPUTS_HELP)
     out = p.add_argument_group("output")
     out.add_argument("--json", metavar="OUT", help="write the analysis JSON to OUT ('-': stdout)")
-    out.add_argument("--rrd", metavar="OUT.rrd", help="write the Rerun report to OUT.rrd")
+    out.add_argument("--rrd", metavar="OUT.rrd",
+                     help="write the Rerun report to OUT.rrd (with a camera view of the "
+                     "recording's video when it has images and CameraInfo; the images are "
+                     "read from the recording again, a frame at a time)")
     out.add_argument("--spawn", action="store_true", help="open the report in a Rerun viewer")
     out.add_argument("--connect", metavar="URL", nargs="?", const="",
                      help="send the report to a running viewer (default URL: Rerun's)")
@@ -59,28 +70,39 @@ def add_parser(sub: Any) -> None:
 
 
 def analyze_path(
-    path: str,
+    path: str | Sequence[str],
     options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
     *,
     evidence: bool = False,
     progress: Any = None,
     jobs: int = 0,
 ) -> Any:
-    """Read and score one recording; returns a :class:`bgrerun.analysis.Analysis`.
+    """Read and score one recording (``path``: one input, or several segment files);
+    returns a :class:`bgrerun.analysis.Analysis`.
 
     ``jobs`` is the scorer's (:attr:`bgrerun.scorer.ScoreOptions.jobs`): processes for the
     pairs of a long recording, 0 for one per CPU; a batch worker passes 1.
 
     Raises :class:`readers.ReaderError` or :class:`bgrerun.errors.ScoringError`.
     """
-    from bgrerun.errors import ScoringError
-    from bgrerun.scorer import ScoreOptions, analyze
-    from readers import open_recording
+    from bgrerun.fdguard import stdout_to_stderr
     from readers.options import build_options
 
     o = options
     opts = build_options(segments=o.segments, mapping=o.mapping, camera_frame=o.camera_frame,
-                         pose_direction=o.pose_direction, points_mode=o.points_mode)
+                         pose_direction=o.pose_direction, points_mode=o.points_mode,
+                         fps=o.fps, max_inflate_ratio=o.max_inflate_ratio,
+                         max_inflate_bytes=o.max_inflate_bytes)
+    with stdout_to_stderr():  # no library text ever reaches descriptor 1 (fdguard)
+        return _analyze(path, opts, o, evidence=evidence, progress=progress, jobs=jobs)
+
+
+def _analyze(path: str | Sequence[str], opts: Any, o: AnalysisOptions, *, evidence: bool,
+             progress: Any, jobs: int) -> Any:
+    from bgrerun.errors import ScoringError
+    from bgrerun.scorer import ScoreOptions, analyze
+    from readers import open_recording
+
     rec = open_recording(path, opts)
     if o.min_frames < 3:
         msg = "--min-frames must be at least 3"
@@ -94,16 +116,19 @@ def analyze_path(
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)
         why = "; ".join(d.reason for d in rec.detections if not d.taken)
         detail = "; ".join(x for x in (f"found {found}" if found else "", why) if x)
+        files = all(c in ("trajectory", "colmap") for c in rec.provenance.container.split("+"))
+        hint = ("give one trajectory file or COLMAP model per segment, or the directory "
+                "holding them" if files else "map topics to segments with --segment "
+                "NAME=POSE_TOPIC (see 'bgrerun inspect')")
         msg = (f"{len(rec.segments)} segment{'s' if len(rec.segments) != 1 else ''} found, "
-               f"at least two are needed ({detail or 'no pose topics'}); map topics to "
-               "segments with --segment NAME=POSE_TOPIC (see 'bgrerun inspect')")
+               f"at least two are needed ({detail or 'no pose topics'}); {hint}")
         raise ScoringError(msg)
     return analyze(rec, score, progress=progress)
 
 
 def run(
     *,
-    path: str,
+    path: str | Sequence[str],
     json_out: str | None = None,
     rrd: str | None = None,
     spawn: bool = False,
@@ -111,12 +136,15 @@ def run(
     quiet: bool = False,
     options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
-    """Analyse ``path``; write the JSON and/or the report; print a summary. Exit code."""
+    """Analyse ``path`` (one input or several segment files); write the JSON and/or the
+    report; print a summary. Exit code."""
+    paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
         from bgrerun.outputs import Staging, check_outputs
+        from readers import input_files
 
-        check_outputs([path], [json_out, rrd])
+        check_outputs(input_files(paths), [json_out, rrd])
         progress = Progress("analyze")
         want_report = bool(rrd or spawn or connect is not None)
         with Staging() as staged:
@@ -124,7 +152,8 @@ def run(
             json_tmp = staged.path(json_out) if json_out and json_out != "-" else None
             rrd_tmp = staged.path(rrd) if rrd else None
             try:
-                analysis = analyze_path(path, options, evidence=want_report, progress=progress)
+                analysis = analyze_path(paths[0] if len(paths) == 1 else paths, options,
+                                        evidence=want_report, progress=progress)
             finally:
                 progress.done()
             doc = analysis.to_json()
@@ -146,4 +175,4 @@ def run(
                     print(f"wrote {target}")
         return 0
 
-    return guarded(work, path=path)
+    return guarded(work, path=", ".join(paths))

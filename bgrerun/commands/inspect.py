@@ -1,4 +1,5 @@
-"""``bgrerun inspect PATH``: what a recording holds and which segments were detected, and why.
+"""``bgrerun inspect INPUT...``: what a recording (or a set of segment files) holds and which
+segments were detected, and why.
 
 Like ``mcap info`` for our purpose: container, time span, every topic with type, encoding and
 message count, the segments (pose topic, points topic, frames, points) and every candidate
@@ -18,7 +19,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any, TextIO
 
-from bgrerun.commands._common import add_reader_arguments, atomic_output, guarded
+from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, atomic_output, guarded
 from readers import Recording, build_options, inspect_recording
 
 SCHEMA = "bgrerun.inspect/1"
@@ -28,11 +29,13 @@ def add_parser(sub: Any) -> None:
     """Register ``inspect``."""
     p: argparse.ArgumentParser = sub.add_parser(
         "inspect",
-        help="list topics and detected segments",
+        help="list topics, detected segments and image topics",
         description="List a recording's topics and the segments detected in it, with the "
-        "reason each candidate was or was not taken.",
+        "reason each candidate was or was not taken, and its image, mask and camera-info "
+        "topics (camera, count, encoding, size, which ones the report's camera view shows), "
+        "the intrinsics and the mask labels.",
     )
-    p.add_argument("path", help="MCAP file, ROS 1 bag, ROS 2 bag directory or .db3")
+    p.add_argument("path", nargs="+", metavar="INPUT", help=INPUTS_HELP)
     p.add_argument(
         "--json",
         dest="json_out",
@@ -50,6 +53,9 @@ def add_parser(sub: Any) -> None:
             camera_frame=a.camera_frame,
             pose_direction=a.pose_direction,
             points_mode=a.points_mode,
+            fps=a.fps,
+            max_inflate_ratio=a.max_inflate_ratio,
+            max_inflate_bytes=a.max_inflate_size,
         )
     )
 
@@ -90,8 +96,36 @@ def to_json(rec: Recording) -> dict[str, Any]:
             }
             for d in rec.detections
         ],
+        "images": [
+            {
+                "topic": t.topic,
+                "type": t.type,
+                "role": t.role,
+                "camera": t.frame_id,
+                "camera_info": t.camera_info,
+                "count": t.count,
+                "encoding": t.encoding,
+                "width": t.width,
+                "height": t.height,
+                "bad": t.bad,
+                "shown": t.topic in (rec.video_topic, rec.mask_topic),
+            }
+            for t in rec.images
+        ],
+        "intrinsics": None if rec.intrinsics is None else {
+            "width": rec.intrinsics.width, "height": rec.intrinsics.height,
+            "fx": rec.intrinsics.fx, "fy": rec.intrinsics.fy, "cx": rec.intrinsics.cx,
+            "cy": rec.intrinsics.cy, "model": rec.intrinsics.model,
+            "distortion": list(rec.intrinsics.distortion), "frame_id": rec.intrinsics.frame_id,
+            "source": rec.intrinsics.source,
+        },
+        "mask_labels": {str(v): name for v, name in rec.mask_labels},
         "warnings": list(rec.warnings),
     }
+
+
+def _is_files(rec: Recording) -> bool:
+    return all(part in ("trajectory", "colmap") for part in rec.provenance.container.split("+"))
 
 
 def _stamp(ns: int | None) -> str:
@@ -122,11 +156,24 @@ def render(rec: Recording, out: TextIO) -> None:
     else:
         print("time span:  - (no messages)", file=out)
     total = sum(t.count for t in prov.topics)
-    print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
+    files = _is_files(rec)
+    if files:
+        # segment files: one "topic" per file read (poses, points)
+        print(f"files:      {len(prov.topics)} ({total} poses and points)", file=out)
+    else:
+        print(f"topics:     {len(prov.topics)} ({total} messages)", file=out)
     if prov.topics:
-        rows: list[tuple[str, ...]] = [("TOPIC", "TYPE", "ENCODING", "COUNT")]
+        head = ("FILE", "CONTENT", "FORMAT", "COUNT") if files else \
+            ("TOPIC", "TYPE", "ENCODING", "COUNT")
+        rows: list[tuple[str, ...]] = [head]
         rows += [(t.topic, t.type, t.encoding, str(t.count)) for t in prov.topics]
         _table(rows, out)
+    if rec.intrinsics is not None and not rec.images:
+        # intrinsics without a video (a COLMAP model's camera); with one, under images below
+        k = rec.intrinsics
+        dist = f", distortion {list(k.distortion)}" if k.distortion else ""
+        print(f"intrinsics: {k.model} {k.width}x{k.height}, fx {k.fx:g} fy {k.fy:g} cx {k.cx:g} "
+              f"cy {k.cy:g}{dist} (from {k.source or '-'})", file=out)
     print(f"segments:   {len(rec.segments)}", file=out)
     if rec.segments:
         rows = [("NAME", "POSE TOPIC", "POINTS TOPIC", "FRAMES", "POINTS")]
@@ -135,6 +182,24 @@ def render(rec: Recording, out: TextIO) -> None:
             for s in rec.segments
         ]
         _table(rows, out)
+    if rec.images:
+        print(f"images:     {len(rec.images)} topics (camera view: "
+              f"{rec.video_topic or 'none'}; masks: {rec.mask_topic or 'none'})", file=out)
+        rows = [("TOPIC", "ROLE", "CAMERA", "COUNT", "ENCODING", "SIZE", "SHOWN")]
+        for t in rec.images:
+            size = f"{t.width}x{t.height}" if t.width else "-"
+            bad = f" ({t.bad} bad)" if t.bad else ""
+            shown = "yes" if t.topic in (rec.video_topic, rec.mask_topic) else "-"
+            rows.append((t.topic, t.role.replace("_", " "), t.frame_id or "-",
+                         f"{t.count}{bad}", t.encoding or "-", size, shown))
+        _table(rows, out)
+        if rec.intrinsics is not None:
+            c = rec.intrinsics
+            print(f"  intrinsics: {c.width}x{c.height}, fx {c.fx:.6g}, fy {c.fy:.6g}, "
+                  f"cx {c.cx:.6g}, cy {c.cy:.6g} ({c.model}, from {c.source})", file=out)
+        if rec.mask_labels:
+            print("  mask labels: " + ", ".join(f"{v} = {n}" for v, n in rec.mask_labels),
+                  file=out)
     if rec.detections:
         print("detections:", file=out)
         rows = [("", "SEGMENT", "TOPIC", "REASON")]
@@ -152,15 +217,20 @@ def render(rec: Recording, out: TextIO) -> None:
 
 def run(
     *,
-    path: str,
+    path: str | Sequence[str],
     json_out: str | None = None,
     segment: Sequence[str] = (),
     mapping: str | None = None,
     camera_frame: str | None = None,
     pose_direction: str | None = None,
     points_mode: str | None = None,
+    fps: float | None = None,
+    max_inflate_ratio: float | None = None,
+    max_inflate_bytes: int | None = None,
 ) -> int:
-    """Inspect ``path``; returns the exit status (0 readable, 2 unreadable)."""
+    """Inspect ``path`` (one input, or several segment files); returns the exit status
+    (0 readable, 2 unreadable)."""
+    paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
         options = build_options(
@@ -169,11 +239,15 @@ def run(
             camera_frame=camera_frame,
             pose_direction=pose_direction,
             points_mode=points_mode,
+            fps=fps,
+            max_inflate_ratio=max_inflate_ratio,
+            max_inflate_bytes=max_inflate_bytes,
         )
         from bgrerun.outputs import check_outputs
+        from readers import input_files
 
-        check_outputs([path], [json_out])
-        rec = inspect_recording(path, options)
+        check_outputs(input_files(paths), [json_out])
+        rec = inspect_recording(paths, options)
         doc = to_json(rec)
         if json_out == "-":
             json.dump(doc, sys.stdout, indent=2)
@@ -186,4 +260,4 @@ def run(
         render(rec, sys.stdout)
         return 0
 
-    return guarded(work, path=path)
+    return guarded(work, path=", ".join(paths))

@@ -7,6 +7,7 @@ over the relative scale, styles) are static. Entity paths: :mod:`bgrerun.report.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,8 +18,9 @@ import numpy as np
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
-from bgrerun.analysis import Analysis
-from bgrerun.criteria.base import Curve
+from bgrerun.analysis import Analysis, ScaleChoice
+from bgrerun.criteria.base import Curve, PairScore
+from bgrerun.report.camera import CameraStats, camera_source, log_camera_view, pinhole
 from bgrerun.report.geometry import (
     CAMERA,
     F64,
@@ -45,6 +47,7 @@ from bgrerun.report.text import (
     planarity_table,
     scales_table,
     summary,
+    video_lines,
 )
 from bgrerun.report.timeline import log_timeline, replayed
 
@@ -83,6 +86,10 @@ class ReportStats:
         Points of every scored segment, and those drawn per replay.
     seconds:
         Time spent logging.
+    camera:
+        What the camera view showed (``None``: no video with intrinsics, or turned off).
+    warnings:
+        Problems met while writing (images that could not be read); the summary lists them.
     """
 
     entities: tuple[str, ...]
@@ -93,6 +100,8 @@ class ReportStats:
     points_total: int
     points_drawn: int
     seconds: float
+    camera: CameraStats | None = None
+    warnings: tuple[str, ...] = ()
 
 
 class _Logger:
@@ -123,6 +132,15 @@ class _Logger:
         if frames.shape[0] == 0:
             return
         self.rec.send_columns(path, indexes=self.indexes(frames, stamps_ns), columns=columns)
+        self.entities.add(path)
+
+    def row(self, path: str, frame: int, stamp_ns: int, item: rr.AsComponents) -> None:
+        """One item at one frame (for what has no column form: a decoded image), sent as a
+        one-row column batch on the report's timelines."""
+        cols = [b.partition([len(b.as_arrow_array())]) for b in item.as_component_batches()]
+        self.rec.send_columns(path, indexes=self.indexes(np.array([frame], dtype=np.int64),
+                                                         np.array([stamp_ns], dtype=np.int64)),
+                              columns=cols)
         self.entities.add(path)
 
     def static(self, path: str, *items: rr.AsComponents) -> None:
@@ -184,10 +202,8 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     quat = Rotation.from_matrix(rot[keep]).as_quat()
     lg.columns(paths.camera(h), fidx[keep], stamps[keep],
                rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
-    size = 0.08 * view.extent
-    lg.static(paths.camera(h), rr.Pinhole(
-        focal_length=500.0, width=640, height=480, camera_xyz=rr.ViewCoordinates.RDF,
-        image_plane_distance=size, color=_rgba(CAMERA), line_width=1.5))
+    lg.static(paths.camera(h), pinhole(a.recording.intrinsics, size=0.08 * view.extent,
+                                       color=_rgba(CAMERA)))
     cam_runs = np.array([[0, fidx.shape[0]]], dtype=np.int64)
     cam_strips = _strips(centre, cam_runs, keep)
     if cam_strips:
@@ -319,6 +335,44 @@ def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, 
              color=_rgba(color))
 
 
+#: Opacity of the shaded 90 % intervals of the relative scale behind the curves.
+BAND_ALPHA = 60
+
+
+def _band(lg: _Logger, path: str, interval: object, *, height: float, color: RGB,
+          limits: tuple[float, float]) -> None:
+    """One translucent bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10 axis); an
+    unbounded side (0, ``None``, infinite) reaches the edge of the curve, ``limits``."""
+    if not (isinstance(interval, list | tuple) and len(interval) == 2):
+        return
+    lo, hi = (float(x) if isinstance(x, int | float) else float("nan") for x in interval)
+    lo = lo if np.isfinite(lo) and lo > 0 else limits[0]
+    hi = hi if np.isfinite(hi) and hi > 0 else limits[1]
+    lo, hi = max(lo, limits[0]), min(hi, limits[1])
+    if not hi >= lo > 0:
+        return
+    x0, x1 = np.log10(lo), np.log10(hi)
+    # the viewer draws a bar from its abscissa rightwards, ``width`` wide
+    _bar(lg, path, np.array([x0]), np.array([height]), width=max(x1 - x0, 0.01),
+         color=_rgba(color, BAND_ALPHA))
+
+
+def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | None, *,
+                 height: float) -> None:
+    """Shade, behind a criterion's curve, its own 90 % interval of ``m`` (the curve's flat
+    region at the pair's noise: ``m_interval``, white) and the chosen scale's interval
+    (``m_chosen_interval``, red)."""
+    if p.curve is None:
+        return
+    grid = p.curve.m_raw
+    limits = (float(grid.min()), float(grid.max()))
+    _band(lg, f"{base}/m_interval", p.detail.get("m_interval"), height=height,
+          color=MARK_CRITERION, limits=limits)
+    if chosen is not None and chosen.interval is not None:
+        _band(lg, f"{base}/m_chosen_interval", chosen.interval, height=height,
+              color=MARK_CHOSEN, limits=limits)
+
+
 def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
             shown: set[str]) -> None:
     for (h, k) in sorted(a.families):
@@ -334,6 +388,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
             top = _curve(lg, f"{base}/curve", p.curve, color)
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
             paper = p.detail.get("paper_curve")
             if isinstance(paper, Curve):
                 base = paths.curve_group(h, k, "independence_paper")
@@ -351,6 +406,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
                 _curve(lg, f"{base}/linearity", lin, _rgba(SECOND_SERIES, 50))
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
         hd = a.criteria.get("heading")
         p = hd.pairs.get((h, k)) if hd else None
         if p is not None and p.curve is not None:
@@ -358,6 +414,7 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
             top = _curve(lg, f"{base}/curve", p.curve, color)
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else top)
+            _scale_bands(lg, base, p, ch, height=1.0 if top is None else top)
         if p is not None and p.histogram is not None and p.histogram.counts.size:
             base = paths.curve_group(h, k, "heading_histogram")
             hist = p.histogram
@@ -405,6 +462,7 @@ def log_report(
     max_points: int = 20000,
     extra_times: ExtraTimes = (),
     recording_name: bool = True,
+    camera_view: bool = True,
 ) -> ReportStats:
     """Log the whole report of ``analysis`` into ``rec``.
 
@@ -426,6 +484,10 @@ def log_report(
         Also name the recording after the verdict (the importer leaves the name of the
         viewer's recording alone). The verdict is always sent as the recording property
         ``bgrerun``.
+    camera_view:
+        Show the recording's video with every segment's points projected into it, when it
+        has images and intrinsics (:mod:`bgrerun.report.camera`; the images are read from
+        the recording's file again, a frame at a time).
     """
     started = time.perf_counter()
     a = analysis
@@ -461,8 +523,21 @@ def log_report(
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
     _curves(lg, a, paths, colors, set(hyps))
+    src = camera_source(a) if camera_view and target is not None else None
+    cam: CameraStats | None = None
+    problems: list[str] = []
+    if src is not None and target is not None:
+        cam = log_camera_view(rec, lg.columns, lg.row, a, paths=paths, h=target,
+                              frames=frames, colors=colors, src=src, segments=scored,
+                              warn=problems.append)
+        lg.entities |= cam.entities
+        # the summary again, now that it can say what the camera view shows
+        drawing = dataclasses.replace(drawing, video=video_lines(cam, frames),
+                                      report_warnings=tuple(problems))
+        lg.doc(paths.summary, summary(a, frames, colors, drawing))
     return ReportStats(
         entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,
         stride=frames.stride, drawn_frames=len(drawn), points_total=drawing.points_total,
         points_drawn=drawing.points_drawn, seconds=time.perf_counter() - started,
+        camera=cam, warnings=tuple(problems),
     )

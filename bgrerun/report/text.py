@@ -6,10 +6,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import PurePath
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bgrerun.analysis import Analysis
+from bgrerun.analysis import Analysis, format_scale
 from bgrerun.report.geometry import (
     BACKGROUND_GREYS,
     PALETTE,
@@ -19,6 +20,9 @@ from bgrerun.report.geometry import (
     settle_index,
 )
 from bgrerun.verdict import CAMERA_DECISIVE, HEADING_CAMERA
+
+if TYPE_CHECKING:
+    from bgrerun.report.camera import CameraStats
 
 CRITERION_TITLES = {
     "independence": "independence (velocity RV)",
@@ -46,6 +50,30 @@ class Drawing:
     points_drawn: int
     max_points: int
     scale_fallbacks: tuple[str, ...] = ()
+    video: tuple[str, ...] = ()
+    report_warnings: tuple[str, ...] = ()
+
+
+def video_lines(cam: CameraStats, frames: Frames) -> tuple[str, ...]:
+    """What the camera view shows, for the summary's drawing section."""
+    shown = f"{cam.frames_shown} of {cam.frames_total} frames of `{cam.video_topic}` shown"
+    how = (f"{cam.encoding.upper()}, passed on as recorded" if cam.passed_encoded
+           else f"raw {cam.encoding}" + (f", one frame in {frames.stride}"
+                                         if frames.stride > 1 else ""))
+    out = [f"camera view: {shown} ({how})"]
+    if cam.frames_bad:
+        out[0] += f"; {cam.frames_bad} could not be shown (see the warnings)"
+    if cam.mask_topic:
+        out.append(f"segment masks: {cam.masks_shown} of {cam.masks_total} frames of "
+                   f"`{cam.mask_topic}`" + (f" (one frame in {frames.stride})"
+                                            if frames.stride > 1 else ""))
+    out.append(f"camera view points: at most {cam.points_per_frame} per frame, each segment's "
+               "through its own camera pose")
+    if cam.distortion_ignored:
+        out.append(f"camera view: the {cam.distortion_ignored} distortion of the intrinsics is "
+                   "not applied (radial-tangential only): points off the image centre may sit "
+                   "off their pixels")
+    return tuple(out)
 
 
 def fmt(x: float | None, digits: int = 3) -> str:
@@ -133,11 +161,10 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append("")
     if target and a.scales.get(target):
         lines.append(f"## Relative scales under {target}")
-        lines.append("| segment | m (recording units) | from |")
+        lines.append("| segment | m (recording units) [90 % interval] | from |")
         lines.append("| --- | --- | --- |")
         for k, ch in a.scales[target].items():
-            lines.append(f"| {k} | {fmt(ch.m, 4) if ch.m is not None else 'unobservable'} | "
-                         f"{ch.source} |")
+            lines.append(f"| {k} | {format_scale(ch)} | {ch.source} |")
         lines.append("")
     if a.bodies.co_moving or a.bodies.static:
         lines.append("## Bodies")
@@ -156,7 +183,7 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append(f"| {f} | {fmt(weights.get(f + '.informative'))} | "
                      f"{fmt(weights.get(f + '.degenerate'))} |")
     lines.append("")
-    warnings = list(a.warnings)
+    warnings = list(a.warnings) + list(drawing.report_warnings)
     if warnings:
         lines.append("## Warnings")
         lines.extend(f"- {w}" for w in warnings)
@@ -172,8 +199,15 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
         lines.append(f"- points: {drawing.points_drawn} of {drawing.points_total} drawn per "
                      f"replay (at most {drawing.max_points})")
     lines.extend(f"- {s}" for s in drawing.scale_fallbacks)
+    lines.extend(f"- {s}" for s in drawing.video)
     lines.append("")
     lines.append("## How to read this report")
+    if drawing.video:
+        lines.append(
+            "- **Camera view** (top left): the recording's video with every segment's points "
+            "projected through that segment's own camera pose: if the verdict is right, the "
+            "grey points sit on the static scene and each object's points on that object; "
+            "the segment masks, when the recording has them, tint each segment's pixels.")
     lines.append(
         "- **Verdict** tab: the scene replayed in the background's frame, every object at its "
         "recovered relative scale. If the verdict is right, objects move like real objects "
@@ -263,7 +297,8 @@ def scales_table(a: Analysis) -> str:
     names = list(a.recording.names)
     lines = ["# Relative scales", "",
              "`m` (recording units) of each segment (column) if the row's segment were the "
-             "background, and the criterion it comes from.", "",
+             "background, its 90 % interval in brackets, and the criteria it comes from; "
+             "*unobservable* when the data cannot fix it, and why.", "",
              "| background ↓ / segment → | " + " | ".join(names) + " |",
              "| --- |" + " --- |" * len(names)]
     for h in hyps:
@@ -275,8 +310,8 @@ def scales_table(a: Analysis) -> str:
             elif ch is None:
                 cells.append("–")
             else:
-                cells.append(f"{fmt(ch.m) if ch.m is not None else 'unobservable'} "
-                             f"({ch.source})")
+                cells.append(format_scale(ch) if ch.m is None
+                             else f"{format_scale(ch)} ({ch.source})")
         lines.append(f"| {h} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -327,8 +362,8 @@ def hypothesis_note(a: Analysis, h: str) -> str:
     if own:
         lines.append("Objects at their best scale under this hypothesis:")
         for k, ch in own.items():
-            lines.append(f"- **{k}**: m = {fmt(ch.m, 4) if ch.m is not None else 'unobservable'}"
-                         f" ({ch.source})")
+            lines.append(f"- **{k}**: m = {format_scale(ch)}"
+                         + ("" if ch.m is None else f" ({ch.source})"))
     if h != target and target is not None:
         lines.append("")
         lines.append(f"In the replay, watch **{target}** (grey): here it is treated as a moving "
@@ -341,9 +376,13 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
     ch = a.scales.get(h, {}).get(k)
     lines = [f"## {k} seen from {h}", ""]
     if ch is not None:
-        m = fmt(ch.m, 4) if ch.m is not None else "–"
-        lines.append(f"Chosen relative scale m = **{m}** ({ch.source}): the red bar in the "
-                     "plots; the white bar is each criterion's own optimum.")
+        own = ("the white bar is each criterion's own optimum, its 90 % interval (the "
+               "curve's flat region at this pair's noise) shaded white.")
+        if ch.m is None:
+            lines.append(f"The relative scale is **{format_scale(ch)}**: no red bar; {own}")
+        else:
+            lines.append(f"Chosen relative scale m = **{format_scale(ch)}** ({ch.source}): "
+                         f"the red bar in the plots, its 90 % interval shaded red; {own}")
         lines.append("")
     lines.append("| criterion | value | its m | informative | why not |")
     lines.append("| --- | --- | --- | --- | --- |")

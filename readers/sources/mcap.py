@@ -1,10 +1,14 @@
 """MCAP files (any profile), read with a lean record walker instead of ``mcap``'s reader.
 
 The file is streamed once, front to back, in blocks. Chunks are decompressed (zstd, lz4 or
-none) and their CRC checked; inside a chunk the Python loop only notes where each message
-record starts, and channel ids, log times and payload offsets are then gathered with numpy
-and handed per channel to the sinks. The data section CRC (DataEnd) and the summary CRC
-(Footer) are checked when the writer stored them, and the file must end with the magic.
+none) through :func:`readers.sources.inflate.inflate`, bounded by the size their header
+declares (itself refused when implausible), and their CRC checked; opcode 0x00 (outside the
+spec's ranges: what a zeroed region reads as) and an empty record of a spec opcode end the
+walk at once; inside a chunk the
+Python loop only notes where each message record starts, and channel ids, log times and
+payload offsets are then gathered with numpy and handed per channel to the sinks. The data
+section CRC (DataEnd) and the summary CRC (Footer) are checked when the writer stored them,
+and the file must end with the magic.
 """
 
 from __future__ import annotations
@@ -12,19 +16,19 @@ from __future__ import annotations
 import os
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-import lz4.frame
 import numpy as np
-import zstandard
 from numpy.typing import NDArray
 
 from readers.decode.vector import Buffer, gather
 from readers.errors import ReaderError
 from readers.msgtypes import normalise_type
 from readers.sources.base import ChannelDesc, Progress, ScanResult, Select, Sink, TopicCounter
+from readers.sources.inflate import InflateError, inflate
 
 MAGIC = b"\x89MCAP0\r\n"
 _REC = struct.Struct("<BQ")
@@ -32,8 +36,8 @@ _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _BLOCK = 1 << 22
-_MAX_CHUNK = 1 << 34
 _RUN = 1 << 14
+_MAX_SUMMARY = 1 << 26  # summaries larger than this are CRC-checked, not compared
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -42,9 +46,21 @@ OP_CHANNEL = 0x04
 OP_MESSAGE = 0x05
 OP_CHUNK = 0x06
 OP_DATA_END = 0x0F
+_NEEDED = frozenset({OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK,
+                     OP_DATA_END})
+"""Top-level records the scan reads; any other record larger than a block is skipped."""
 
 _DT_U16 = np.dtype("<u2")
 _DT_U64 = np.dtype("<u8")
+
+
+def _bad_record(op: int) -> str:
+    """Why a record header cannot be real: opcode 0x00 is outside the spec's ranges, and
+    every record the spec defines (0x01-0x7F) has a non-empty body. Refusing these at once
+    keeps a corrupt region from being walked 9 bytes at a time."""
+    if op == 0:
+        return "invalid record opcode 0x00"
+    return f"empty record of opcode 0x{op:02x}"
 
 
 def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
@@ -55,25 +71,6 @@ def _string(buf: Buffer, pos: int, end: int) -> tuple[str, int]:
     if pos + ln > end:
         raise ValueError("string past the record end")
     return bytes(buf[pos : pos + ln]).decode("utf-8"), pos + ln
-
-
-def _decompress(compression: str, data: Buffer, size: int) -> Buffer:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        raw = bytes(data)
-        known = zstandard.frame_content_size(raw)
-        if known >= 0:
-            if known != size:
-                raise ValueError(f"zstd frame holds {known} bytes, the chunk header says {size}")
-            return zstandard.ZstdDecompressor().decompress(raw)
-        # no size in the frame: stream, so a corrupt header size allocates nothing
-        out_z: bytes = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
-        return out_z
-    if compression == "lz4":
-        out: bytes = lz4.frame.decompress(bytes(data))
-        return out
-    raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
 class _Walker:
@@ -89,6 +86,7 @@ class _Walker:
         self.counter = TopicCounter()
         self.profile = ""
         self.encodings: dict[str, int] = {}
+        self.chunks_seen: list[tuple[int, int, int]] = []  # (start, end log time, size)
 
     def fail(self, what: str) -> ReaderError:
         return ReaderError(self.path, what)
@@ -206,6 +204,9 @@ class _Walker:
                 self.schema(buf, pos + 9, min(end, pos + 9 + ln))
             elif op == OP_CHANNEL:
                 self.channel(buf, pos + 9, min(end, pos + 9 + ln))
+            elif op == 0 or (ln == 0 and op < 0x80):
+                raise self.fail(f"chunk records: {_bad_record(op)} at chunk offset {pos} "
+                                "(a zeroed or corrupt region)")
             pos += 9 + ln
         if pos != end:
             raise self.fail("chunk records do not add up to the chunk size (corrupt chunk)")
@@ -218,7 +219,8 @@ class _Walker:
         end = len(body)
         if end < 32:
             raise self.fail(f"chunk at offset {offset} is too short")
-        _t0, _t1, usize, ucrc = struct.unpack_from("<QQQI", body, 0)
+        t0, t1, usize, ucrc = struct.unpack_from("<QQQI", body, 0)
+        self.chunks_seen.append((t0, t1, usize))
         compression, p = _string(body, 28, end)
         if p + 8 > end:
             raise self.fail(f"chunk at offset {offset} is truncated")
@@ -226,13 +228,14 @@ class _Walker:
         p += 8
         if p + rlen != end:
             raise self.fail(f"chunk at offset {offset}: records length does not match")
-        if usize > _MAX_CHUNK:
-            raise self.fail(f"chunk at offset {offset} claims {usize} uncompressed bytes")
-        data = _decompress(compression, body[p:end], usize)
-        if len(data) != usize:
-            raise self.fail(
-                f"chunk at offset {offset} decompressed to {len(data)} bytes, expected {usize}"
-            )
+        if compression not in ("", "zstd", "lz4"):
+            raise self.fail(f"chunk at offset {offset}: unsupported chunk compression "
+                            f"{compression!r}")
+        try:
+            data = inflate(compression, body[p:end], declared=usize,
+                           what=f"chunk at offset {offset}")
+        except InflateError as err:
+            raise self.fail(str(err)) from None
         if ucrc and zlib.crc32(data) != ucrc:
             raise self.fail(f"chunk at offset {offset}: CRC mismatch (corrupt data)")
         self.walk(data, 0, usize)
@@ -283,6 +286,30 @@ class _Blocks:
         self.crc_from = 0
         return len(self.buf) >= need
 
+    def skip(self, n: int) -> None:
+        """Consume ``n`` bytes from ``pos`` (they exist: the caller checked the file size),
+        CRC included, reading past the buffer in blocks that are not kept."""
+        self.crc = zlib.crc32(memoryview(self.buf)[self.crc_from : self.pos], self.crc)
+        have = len(self.buf) - self.pos
+        if n <= have:
+            self.crc = zlib.crc32(memoryview(self.buf)[self.pos : self.pos + n], self.crc)
+            self.pos += n
+            self.crc_from = self.pos
+            return
+        self.crc = zlib.crc32(memoryview(self.buf)[self.pos :], self.crc)
+        left = n - have
+        self.base += len(self.buf)
+        while left > 0:
+            block = self.f.read(min(left, _BLOCK))
+            if not block:
+                raise ReaderError(self.path, "truncated MCAP file (inside a record)")
+            self.crc = zlib.crc32(block, self.crc)
+            left -= len(block)
+            self.base += len(block)
+        self.buf = b""
+        self.pos = 0
+        self.crc_from = 0
+
     def crc_upto(self, pos: int) -> int:
         return zlib.crc32(memoryview(self.buf)[self.crc_from : pos], self.crc)
 
@@ -323,18 +350,28 @@ def scan_mcap(
             pending.clear()
 
     footer_seen = False
+    summary = b""
     while True:
         if not blocks.ensure(9, flush):
             raise ReaderError(path, f"truncated MCAP file (ends at offset {blocks.offset()} "
                                     "without a footer)")
         start = blocks.offset()
         op, ln = _REC.unpack_from(blocks.buf, blocks.pos)
+        if op == 0 or (ln == 0 and op < 0x80):
+            raise ReaderError(path, f"corrupt MCAP file: {_bad_record(op)} at offset {start} "
+                                    "(a zeroed or corrupt region)")
         if start + 9 + ln > size:
             raise ReaderError(
                 path,
                 f"truncated or corrupt MCAP file: record at offset {start} (opcode 0x{op:02x}) "
                 f"claims {ln} bytes, past the end of the file ({size} bytes)",
             )
+        if ln > _BLOCK and op not in _NEEDED:
+            # an attachment, metadata or index record we do not read: CRC it in blocks
+            # and skip it, never holding it (a video attachment can be gigabytes)
+            flush()
+            blocks.skip(9 + ln)
+            continue
         if not blocks.ensure(9 + ln, flush):
             raise ReaderError(path, f"truncated MCAP file (record at offset {start})")
         p = blocks.pos + 9
@@ -367,8 +404,8 @@ def scan_mcap(
                 summary_start, _summary_offset, summary_crc = struct.unpack_from(
                     "<QQI", buf, p
                 )
-                _check_summary(path, f, summary_start=summary_start,
-                               summary_crc=summary_crc, footer_at=start)
+                summary = _check_summary(path, f, summary_start=summary_start,
+                                         summary_crc=summary_crc, footer_at=start)
                 footer_seen = True
         blocks.pos = end
         if footer_seen:
@@ -378,19 +415,83 @@ def scan_mcap(
         raise ReaderError(path, "MCAP file does not end with the magic after its footer")
     if progress is not None:
         progress(size, size)
-    return walker.result()
+    result = walker.result()
+    result.warnings.extend(_missing(walker, summary))
+    return result
+
+
+_OP_CHUNK_INDEX = 0x08
+_OP_STATISTICS = 0x0B
+
+
+def _missing(walker: _Walker, summary: bytes) -> list[str]:
+    """What the summary section lists that the data section does not hold: chunks its
+    chunk indexes name (by log time span and size) and messages its statistics count."""
+    indexed: list[tuple[int, int, int]] = []
+    stats_count: int | None = None
+    pos = 0
+    try:
+        while pos + 9 <= len(summary):
+            op, ln = _REC.unpack_from(summary, pos)
+            body = pos + 9
+            if body + ln > len(summary):
+                break
+            if op == _OP_CHUNK_INDEX and ln >= 40:
+                t0, t1, _start, _length = struct.unpack_from("<QQQQ", summary, body)
+                (map_len,) = _U32.unpack_from(summary, body + 32)
+                p = body + 36 + map_len + 8
+                (clen,) = _U32.unpack_from(summary, p)
+                p += 4 + clen + 8
+                (usize,) = _U64.unpack_from(summary, p)
+                indexed.append((t0, t1, usize))
+            elif op == _OP_STATISTICS and ln >= 8:
+                (stats_count,) = _U64.unpack_from(summary, body)
+            pos = body + ln
+    except struct.error:
+        return ["summary section unreadable past its chunk indexes (not used)"]
+    out: list[str] = []
+    seen = Counter(walker.chunks_seen)
+    lost = []
+    for c in indexed:
+        if seen[c] > 0:
+            seen[c] -= 1
+        else:
+            lost.append(c)
+    if lost:
+        span = f"log times {min(c[0] for c in lost)}..{max(c[1] for c in lost)} ns"
+        out.append(f"{len(lost)} of the {len(indexed)} chunks the summary indexes are not in "
+                   f"the file ({span}, {sum(c[2] for c in lost)} bytes uncompressed): "
+                   "removed or lost, their messages are missing")
+    held = sum(walker.counts.values())
+    if stats_count is not None and stats_count > held:
+        out.append(f"the summary counts {stats_count} messages, the file holds {held}: "
+                   f"{stats_count - held} missing")
+    return out
 
 
 def _check_summary(
     path: Path, f: BinaryIO, *, summary_start: int, summary_crc: int, footer_at: int
-) -> None:
-    if not summary_crc or not summary_start:
-        return
+) -> bytes:
+    """The summary section (empty when there is none), its CRC checked when stored."""
+    if not summary_start:
+        return b""
     if summary_start > footer_at:
         raise ReaderError(path, "footer points past itself (corrupt footer)")
     here = f.tell()
     f.seek(summary_start)
-    data = f.read(footer_at + 1 + 8 + 8 + 8 - summary_start)
+    left = footer_at + 1 + 8 + 8 + 8 - summary_start
+    crc = 0
+    kept: list[bytes] = []
+    keep = footer_at - summary_start <= _MAX_SUMMARY
+    while left > 0:  # in blocks: a corrupt summary start costs no memory
+        block = f.read(min(left, _BLOCK))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        if keep:
+            kept.append(block)
+        left -= len(block)
     f.seek(here)
-    if zlib.crc32(data) != summary_crc:
+    if summary_crc and crc != summary_crc:
         raise ReaderError(path, "summary section CRC mismatch (corrupt file)")
+    return b"".join(kept)[: footer_at - summary_start]

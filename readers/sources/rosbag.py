@@ -12,21 +12,19 @@ temporary copy.
 
 from __future__ import annotations
 
-import bz2
 import contextlib
 import itertools
 import os
-import shutil
+import sqlite3
 import struct
 import tempfile
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import apsw
-import lz4.frame
 import numpy as np
-import zstandard
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
@@ -41,9 +39,23 @@ from readers.sources.base import (
     Sink,
     TopicCounter,
 )
+from readers.sources.inflate import InflateError, inflate, inflate_file, inflate_zstd_blobs
 from readers.sources.mcap import McapSource
 
 BATCH = 32768
+_MAX_METADATA = 16 << 20
+
+
+def _text(path: Path, info: dict[str, Any], key: str) -> str:
+    """A scalar of ``metadata.yaml`` as text; anything else (a list, a mapping, an alias
+    to a huge nested structure) is refused rather than turned into text."""
+    value = info.get(key)
+    if value is None:
+        return ""
+    if not isinstance(value, str | int | float | bool):
+        raise ReaderError(path, f"metadata.yaml: {key} is not a scalar "
+                          f"({type(value).__name__})")
+    return str(value)
 
 
 ROSBAG1_MAGIC = b"#ROSBAG V2.0\n"
@@ -90,20 +102,6 @@ def _u32(fields: dict[bytes, bytes], name: bytes) -> int:
     return int(_U32.unpack(v)[0])
 
 
-def _bag_decompress(compression: str, data: bytes, size: int | None) -> bytes:
-    if compression == "none":
-        out = data
-    elif compression == "bz2":
-        out = bz2.decompress(data)
-    elif compression == "lz4":
-        out = lz4.frame.decompress(data)
-    else:
-        raise ValueError(f"unsupported chunk compression {compression!r}")
-    if size is not None and len(out) != size:
-        raise ValueError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
-    return out
-
-
 class Ros1BagSource:
     """A ROS 1 bag (version 2.0, chunks none/bz2/lz4), walked front to back.
 
@@ -128,6 +126,8 @@ class Ros1BagSource:
         self.counts: dict[int, int] = {}
         self.select = select
         self.counter = TopicCounter()
+        self.infos: list[tuple[int, int, int]] = []  # the index's chunks
+        self.seen: list[tuple[int, int, int]] = []  # the chunks walked
         with open(self.path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             magic = f.read(len(ROSBAG1_MAGIC))
@@ -150,12 +150,22 @@ class Ros1BagSource:
                     first = False
                 elif op == _OP_CHUNK:
                     compression = fields.get(b"compression", b"").decode("ascii")
+                    if compression not in ("none", "bz2", "lz4"):
+                        raise self.fail(f"chunk at offset {pos}: unsupported chunk "
+                                        f"compression {compression!r}")
                     usize = _u32(fields, b"size")
-                    self._chunk(_bag_decompress(compression, data, usize), pos)
+                    try:
+                        raw = inflate(compression, data, declared=usize,
+                                      what=f"chunk at offset {pos}")
+                    except InflateError as err:
+                        raise self.fail(str(err)) from None
+                    self._chunk(raw, pos)
                     if progress is not None:
                         progress(end, size)
                 elif op == _OP_CONNECTION:
                     self._connection(fields, data)
+                elif op == _OP_CHUNK_INFO:
+                    self._chunk_info(fields, data)
                 elif op == _OP_MSG:
                     self._messages(data_msgs=[(fields, data)])
                 pos = end
@@ -170,7 +180,35 @@ class Ros1BagSource:
             topics=self.counter.topics(),
             start_ns=self.counter.start,
             end_ns=self.counter.end,
+            warnings=self._missing(),
         )
+
+    def _chunk_info(self, fields: dict[bytes, bytes], data: Buffer) -> None:
+        """A chunk info record of the index: the chunk's message time span and count."""
+        t0, t1 = fields.get(b"start_time", b""), fields.get(b"end_time", b"")
+        if len(t0) != 8 or len(t1) != 8:
+            return
+        s0, n0 = _TIME.unpack(t0)
+        s1, n1 = _TIME.unpack(t1)
+        total = sum(_U32.unpack_from(data, p + 4)[0] for p in range(0, len(data) - 7, 8))
+        self.infos.append((s0 * 1_000_000_000 + n0, s1 * 1_000_000_000 + n1, total))
+
+    def _missing(self) -> list[str]:
+        """The chunks the index lists (by time span and message count) that the walk did
+        not meet: cut out of the file, their messages missing."""
+        seen = Counter(self.seen)
+        lost = []
+        for c in self.infos:
+            if seen[c] > 0:
+                seen[c] -= 1
+            else:
+                lost.append(c)
+        if not lost:
+            return []
+        return [f"{len(lost)} of the {len(self.infos)} chunks the bag's index lists are not in "
+                f"the file (stamps {min(c[0] for c in lost)}..{max(c[1] for c in lost)} ns, "
+                f"{sum(c[2] for c in lost)} messages): removed or lost, their messages are "
+                "missing"]
 
     def _record(self, f: BinaryIO, pos: int, size: int) -> tuple[dict[bytes, bytes], bytes, int]:
         f.seek(pos)
@@ -210,7 +248,7 @@ class Ros1BagSource:
         self.counts[cid] = 0
         self.sinks[cid] = self.select(desc)
 
-    def _chunk(self, data: bytes, at: int) -> None:
+    def _chunk(self, data: Buffer, at: int) -> None:
         n = len(data)
         pos = 0
         conns: list[int] = []
@@ -245,6 +283,8 @@ class Ros1BagSource:
             elif op == _OP_CONNECTION:
                 self._connection(fields, memoryview(data)[ds:de])
             pos = de
+        if times:
+            self.seen.append((min(times), max(times), len(times)))
         self._dispatch(data, conns, times, offs, lens)
 
     def _messages(self, data_msgs: list[tuple[dict[bytes, bytes], bytes]]) -> None:
@@ -290,8 +330,36 @@ def _connect(path: Path) -> apsw.Connection:
     return apsw.Connection(uri, flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
 
 
-def _zstd_message_decompressor() -> Any:
-    return zstandard.ZstdDecompressor()
+_PIECE_BYTES = 32 << 20
+"""Inflated bytes handed to the sinks at a time (per-message compression): each blob is
+bounded on its own, and a batch is cut once its blobs add up to this, so that many small
+blobs that each inflate to the 1 MiB floor cannot add up to gigabytes."""
+
+
+def _pieces(
+    report: Path, batch: list[tuple[Any, ...]], first: int, compressed: bool
+) -> Iterator[tuple[tuple[Any, ...], tuple[Any, ...], tuple[Buffer, ...]]]:
+    """``(topic ids, stamps, blobs)`` of a batch of rows, blobs inflated when
+    ``compressed``, in pieces of at most about :data:`_PIECE_BYTES` inflated bytes."""
+    tids, stamps, blobs = zip(*batch, strict=True)
+    if not compressed:
+        yield tids, stamps, blobs
+        return
+    start = 0
+    while start < len(blobs):
+        rest = stamps[start:]
+        at = first + start
+
+        def what(i: int, rest: tuple[Any, ...] = rest, at: int = at) -> str:
+            return f"message {at + i} (stamp {rest[i]})"
+
+        try:
+            out = inflate_zstd_blobs(blobs[start:], what, max_total=_PIECE_BYTES)
+        except InflateError as err:
+            raise ReaderError(report, str(err)) from None
+        stop = start + len(out)
+        yield tids[start:stop], stamps[start:stop], tuple(out)
+        start = stop
 
 
 def scan_db3(
@@ -348,7 +416,6 @@ def scan_db3(
         total = 0
         counts: dict[int, int] = dict.fromkeys(descs, 0)
         done = 0
-        dctx = _zstd_message_decompressor() if message_compression else None
         if selected:
             where = ""
             if len(selected) < len(rows):
@@ -358,30 +425,28 @@ def scan_db3(
                 batch = list(itertools.islice(q, BATCH))
                 if not batch:
                     break
-                tids, stamps, blobs = zip(*batch, strict=True)
-                if dctx is not None:
-                    blobs = tuple(dctx.decompress(b) for b in blobs)
-                n = len(blobs)
-                lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
-                offsets = np.zeros(n, dtype=np.int64)
-                np.cumsum(lengths[:-1], out=offsets[1:])
-                buf = b"".join(blobs)
-                tid = np.fromiter(tids, dtype=np.int64, count=n)
-                ts = np.fromiter(stamps, dtype=np.int64, count=n)
-                ids = np.unique(tid).tolist()
-                for t in ids:
-                    if t not in selected:
-                        raise ReaderError(report, f"message of unknown topic id {t}")
-                    if len(ids) == 1:
-                        counts[t] += n
-                        selected[t].feed(buf, offsets, lengths, ts)
-                    else:
-                        m = tid == t
-                        counts[t] += int(m.sum())
-                        selected[t].feed(buf, offsets[m], lengths[m], ts[m])
-                done += n
-                if progress is not None:
-                    progress(done, max(done, total))
+                for tids, stamps, blobs in _pieces(report, batch, done, message_compression):
+                    n = len(blobs)
+                    lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+                    offsets = np.zeros(n, dtype=np.int64)
+                    np.cumsum(lengths[:-1], out=offsets[1:])
+                    buf = b"".join(blobs)
+                    tid = np.fromiter(tids, dtype=np.int64, count=n)
+                    ts = np.fromiter(stamps, dtype=np.int64, count=n)
+                    ids = np.unique(tid).tolist()
+                    for t in ids:
+                        if t not in selected:
+                            raise ReaderError(report, f"message of unknown topic id {t}")
+                        if len(ids) == 1:
+                            counts[t] += n
+                            selected[t].feed(buf, offsets, lengths, ts)
+                        else:
+                            m = tid == t
+                            counts[t] += int(m.sum())
+                            selected[t].feed(buf, offsets[m], lengths[m], ts[m])
+                    done += n
+                    if progress is not None:
+                        progress(done, max(done, total))
         others = [t for t in descs if t not in selected]
         if others:
             # counts of the other topics: one GROUP BY scan that does not read the blobs
@@ -411,8 +476,9 @@ class Ros2Db3Source:
         compressed = False
         if (self.path.parent / "metadata.yaml").is_file():
             info = _metadata(self.path.parent)
-            mode = str(info.get("compression_mode") or "").lower()
-            compressed = mode == "message" and info.get("compression_format") == "zstd"
+            mode = _text(self.path, info, "compression_mode").lower()
+            compressed = mode == "message" and _text(self.path, info,
+                                                     "compression_format") == "zstd"
         scan_db3(self.path, self.path, select, counter, message_compression=compressed,
                  progress=progress)
         return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
@@ -422,6 +488,9 @@ def _metadata(path: Path) -> dict[str, Any]:
     meta = path / "metadata.yaml"
     if not meta.is_file():
         raise ReaderError(path, "ROS 2 bag directory without metadata.yaml")
+    if meta.stat().st_size > _MAX_METADATA:
+        raise ReaderError(path, f"metadata.yaml is over {_MAX_METADATA >> 20} MiB: not a "
+                          "rosbag2 metadata file")
     try:
         doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
     except (YAMLError, UnicodeDecodeError) as err:
@@ -433,20 +502,40 @@ def _metadata(path: Path) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def _decompressed(files: list[Path], fmt: str) -> Iterator[list[Path]]:
-    """File-compressed bag files, decompressed into a temporary directory."""
+def _decompressed(bag: Path, files: list[Path], fmt: str) -> Iterator[list[Path]]:
+    """File-compressed bag files, inflated (bounded: :func:`inflate_file`) into a temporary
+    directory that is removed afterwards."""
     if fmt != "zstd":
-        raise ValueError(f"unsupported compression format {fmt!r}")
-
+        raise ReaderError(bag, f"unsupported compression format {fmt!r}")
     with tempfile.TemporaryDirectory(prefix="bgrerun-") as tmp:
         out: list[Path] = []
         for f in files:
             target = Path(tmp) / (f.stem if f.suffix == ".zstd" else f.name)
-            with f.open("rb") as src, target.open("wb") as dst:
-                reader = zstandard.ZstdDecompressor().stream_reader(src)
-                shutil.copyfileobj(reader, dst)
+            try:
+                with f.open("rb") as src, target.open("wb") as dst:
+                    inflate_file(fmt, src, dst, compressed=os.fstat(src.fileno()).st_size,
+                                 what=f.name)
+            except InflateError as err:
+                raise ReaderError(bag, str(err)) from None
+            except OSError as err:
+                raise ReaderError(bag, f"{f.name}: cannot inflate ({err.strerror or err})"
+                                  ) from None
             out.append(target)
         yield out
+
+
+def _as_input(bag: Path, inflated: Path, original: Path, err: BaseException) -> ReaderError:
+    """An error met reading the temporary inflated copy of ``original``, said of the input
+    (the temporary file is gone by the time anyone reads the message)."""
+    if isinstance(err, ReaderError):
+        what = err.what
+    elif isinstance(err, apsw.Error | sqlite3.Error):
+        what = f"unreadable sqlite3 database ({' '.join(str(err).split())})"
+    else:
+        what = f"corrupt or unreadable ({type(err).__name__}: {' '.join(str(err).split())})"
+    what = what.replace(str(inflated), original.name)
+    topic = err.topic if isinstance(err, ReaderError) else None
+    return ReaderError(bag, f"{original.name} (inflated from zstd): {what}", topic=topic)
 
 
 class Ros2BagSource:
@@ -457,20 +546,22 @@ class Ros2BagSource:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.info = _metadata(path)
-        storage = self.info.get("storage_identifier")
+        storage = _text(path, self.info, "storage_identifier")
         if storage not in ("sqlite3", "mcap"):
             raise ReaderError(path, f"unsupported rosbag2 storage {storage!r}")
         self.storage = str(storage)
         files = self.info.get("relative_file_paths")
         if not isinstance(files, list) or not files:
             raise ReaderError(path, "metadata.yaml lists no relative_file_paths")
+        if not all(isinstance(f, str) for f in files):
+            raise ReaderError(path, "metadata.yaml: relative_file_paths holds non-strings")
         self.files = [path / Path(str(f)).name for f in files]
         missing = [f.name for f in self.files if not f.is_file()]
         if missing:
             raise ReaderError(path, f"bag files listed in metadata.yaml are missing: {missing}")
-        mode = str(self.info.get("compression_mode") or "").lower()
+        mode = _text(path, self.info, "compression_mode").lower()
         self.compression_mode = "" if mode in ("", "none") else mode
-        self.compression_format = str(self.info.get("compression_format") or "")
+        self.compression_format = _text(path, self.info, "compression_format")
         if self.compression_mode not in ("", "file", "message"):
             raise ReaderError(path, f"unsupported compression mode {mode!r}")
         if self.compression_mode and self.compression_format != "zstd":
@@ -478,37 +569,48 @@ class Ros2BagSource:
 
     def scan(self, select: Select, progress: Progress | None = None) -> ScanResult:
         """Scan every storage file in order."""
-        with contextlib.ExitStack() as stack:
-            files = self.files
-            if self.compression_mode == "file":
-                files = stack.enter_context(_decompressed(files, self.compression_format))
-            if self.storage == "sqlite3":
-                counter = TopicCounter()
-                for f in files:
-                    scan_db3(
-                        f,
-                        self.path,
-                        select,
-                        counter,
-                        message_compression=self.compression_mode == "message",
-                        progress=progress,
-                    )
-                return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
-            if self.compression_mode == "message":
-                raise ReaderError(self.path, "per-message compression of MCAP storage is not "
-                                  "supported")
-            merged = TopicCounter()
-            shared: dict[tuple[str, str, str], Sink | None] = {}
+        if self.compression_mode != "file":
+            return self._scan(self.files, select, progress)
+        from readers.api import third_party_errors  # lazy: readers.api imports this module
 
-            def select_once(desc: ChannelDesc) -> Sink | None:
-                key = (desc.topic, desc.type, desc.encoding)
-                if key not in shared:
-                    shared[key] = select(desc)
-                return shared[key]
+        with _decompressed(self.path, self.files, self.compression_format) as files:
+            caught: tuple[type[BaseException], ...] = (ReaderError, *third_party_errors())
+            try:
+                return self._scan(files, select, progress)
+            except caught as err:
+                inflated = next((f for f in files if str(f) in str(err)), files[0])
+                original = self.files[files.index(inflated)]
+                raise _as_input(self.path, inflated, original, err) from None
 
+    def _scan(self, files: list[Path], select: Select, progress: Progress | None
+              ) -> ScanResult:
+        if self.storage == "sqlite3":
+            counter = TopicCounter()
             for f in files:
-                res = McapSource(f).scan(select_once, progress)
-                for t in res.topics:
-                    merged.add(ChannelDesc(t.topic, t.type, t.encoding), t.count)
-                merged.span_values(res.start_ns, res.end_ns)
-            return ScanResult("mcap", merged.topics(), merged.start, merged.end)
+                scan_db3(
+                    f,
+                    self.path,
+                    select,
+                    counter,
+                    message_compression=self.compression_mode == "message",
+                    progress=progress,
+                )
+            return ScanResult("sqlite3", counter.topics(), counter.start, counter.end)
+        if self.compression_mode == "message":
+            raise ReaderError(self.path, "per-message compression of MCAP storage is not "
+                              "supported")
+        merged = TopicCounter()
+        shared: dict[tuple[str, str, str], Sink | None] = {}
+
+        def select_once(desc: ChannelDesc) -> Sink | None:
+            key = (desc.topic, desc.type, desc.encoding)
+            if key not in shared:
+                shared[key] = select(desc)
+            return shared[key]
+
+        for f in files:
+            res = McapSource(f).scan(select_once, progress)
+            for t in res.topics:
+                merged.add(ChannelDesc(t.topic, t.type, t.encoding), t.count)
+            merged.span_values(res.start_ns, res.end_ns)
+        return ScanResult("mcap", merged.topics(), merged.start, merged.end)
