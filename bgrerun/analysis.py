@@ -30,10 +30,14 @@ from bgrerun.criteria.base import F64, CriterionResult, PairScore
 if TYPE_CHECKING:
     from bgrerun.bodies import Bodies
     from bgrerun.family import PairFamily, Track
+    from bgrerun.timeline import Span, Timeline
     from bgrerun.verdict import CombinerModel, Verdict
     from readers.records import Recording
 
 SCHEMA = "bgrerun.analysis/1"
+
+#: The CLI summary lists at most this many relative scales (the JSON has them all).
+SUMMARY_SCALES = 30
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +119,8 @@ class Analysis:
     model: CombinerModel
     warnings: tuple[str, ...]
     seconds: float
+    spans: tuple[Span, ...] = ()
+    timeline: Timeline | None = None
 
     # ------------------------------------------------------------------ geometry
 
@@ -248,8 +254,38 @@ class Analysis:
                 "threshold": self.model.threshold,
                 "fitted_on": self.model.fitted_on,
             },
+            "background_spans": [
+                {"segment": sp.segment, "start_ns": int(sp.start_ns), "end_ns": int(sp.end_ns),
+                 "confidence": _num(sp.confidence), "pick": sp.pick, "windows": sp.windows,
+                 "objects": self._span_objects(sp)}
+                for sp in self.spans
+            ],
+            **({"timeline": self._timeline_json()} if self.timeline is not None else {}),
             "warnings": list(self.warnings),
             "seconds": round(self.seconds, 4),
+        }
+
+    def _span_objects(self, sp: Span) -> dict[str, float | None]:
+        """The relative scale (under the span's segment, or its best guess) of every object
+        tracked during the span."""
+        out: dict[str, float | None] = {}
+        for k, choice in self.scales.get(sp.pick, {}).items():
+            tr = self.tracks.get(k)
+            if tr is None or tr.frames == 0:
+                continue
+            if tr.stamps_ns[0] <= sp.end_ns and tr.stamps_ns[-1] >= sp.start_ns:
+                out[k] = _num(choice.m)
+        return out
+
+    def _timeline_json(self) -> dict[str, Any]:
+        tl = self.timeline
+        assert tl is not None
+        return {
+            "windows": int(tl.starts_ns.shape[0]),
+            "window_s": (round(float(np.median(tl.ends_ns - tl.starts_ns)) / 1e9, 3)
+                         if tl.starts_ns.size else None),
+            "switch_penalty": tl.switch_penalty,
+            "path": list(tl.path),
         }
 
     # ------------------------------------------------------------------ text
@@ -265,10 +301,22 @@ class Analysis:
             lines.append(f"background: undecided  (best guess {v.pick}, confidence "
                          f"{v.confidence:.2f})")
         lines.extend(f"  {r}" for r in v.reasons)
+        if self.timeline is not None:
+            origin = int(self.timeline.starts_ns[0]) if self.timeline.starts_ns.size else 0
+            lines.append("background over time:")
+            for sp in self.spans[:20]:
+                who = sp.segment or f"undecided (best guess {sp.pick})"
+                lines.append(f"  {(sp.start_ns - origin) / 1e9:8.1f} s - "
+                             f"{(sp.end_ns - origin) / 1e9:8.1f} s  {who}  "
+                             f"(confidence {sp.confidence:.2f})")
+            if len(self.spans) > 20:
+                lines.append(f"  ... and {len(self.spans) - 20} more spans (see the JSON)")
         for g in self.bodies.co_moving:
             lines.append(f"one body: {', '.join(g)}")
         if self.criteria:
-            lines.append("criteria:")
+            lines.append("criteria:" if self.timeline is None else
+                         "criteria over the whole recording at once (the timeline judges each "
+                         "window on its own):")
             width = max(len(n) for n in self.criteria)
             for name, res in self.criteria.items():
                 pick = res.background or "-"
@@ -279,11 +327,15 @@ class Analysis:
         target = v.background or v.pick
         if target and target in self.scales and self.scales[target]:
             lines.append(f"relative scales under {target}:")
-            for k, choice in self.scales[target].items():
+            items = list(self.scales[target].items())
+            shown = items if len(items) <= SUMMARY_SCALES else items[:SUMMARY_SCALES]
+            for k, choice in shown:
                 if choice.m is None:
                     lines.append(f"  {k}: {format_scale(choice)}")
                 else:
                     lines.append(f"  {k}: {format_scale(choice)}  ({choice.source})")
+            if len(items) > len(shown):
+                lines.append(f"  ... and {len(items) - len(shown)} more objects (see the JSON)")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return lines

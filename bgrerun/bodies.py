@@ -12,11 +12,13 @@ numpy only, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from bgrerun.family import F64, Track, jitter_var, rotation_log
+from bgrerun.timeline import common_frames_bound
 from readers.pairing import pair_tracks
 
 #: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
@@ -42,6 +44,9 @@ NEAR_RESIDUAL = 0.2
 STATIC_MOTION = 0.03
 STATIC_ROTATION_DEG = 2.0
 STATIC_RELATIVE = 0.2
+#: Two co-moving segments whose common stamps cover less than this fraction of the
+#: shorter one's stamps follow each other in time: chained, not merged.
+CHAIN_OVERLAP = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,12 +152,18 @@ class Bodies:
     near:
         Pairs of different bodies whose camera paths agree up to a similarity within the
         looser limits :data:`NEAR_ROTATION_DEG` and :data:`NEAR_RESIDUAL`.
+    chained:
+        Pairs that move rigidly together over a short overlap of lives that mostly follow
+        each other in time (less than :data:`CHAIN_OVERLAP` of the shorter life): one
+        static scene whose map restarted, or one object tracked again. They stay two
+        bodies (each is a candidate while it lives) and are not scored against each other.
     """
 
     groups: tuple[tuple[str, ...], ...]
     similarities: dict[str, Similarity]
     static: tuple[str, ...]
     near: tuple[Similarity, ...] = ()
+    chained: tuple[Similarity, ...] = ()
 
     @property
     def representatives(self) -> tuple[str, ...]:
@@ -173,11 +184,19 @@ class Bodies:
 
 
 def find_bodies(tracks: dict[str, Track], *, min_frames: int,
-                tolerance_ns: int | None = None) -> Bodies:
+                tolerance_ns: int | None = None,
+                rank: Callable[[str], tuple[float, ...]] | None = None,
+                together: bool = False) -> Bodies:
     """Group segments into bodies (union-find over co-moving pairs).
 
     The representative of a group is the member with the most frames (then most points,
-    then name). Static segments only group with each other.
+    then name), or the first by ``rank`` (lowest key first) when given. With ``together``,
+    only segments tracked together over most of the longer one's life are merged (in a
+    timeline, a person standing through a map restart would otherwise join the maps before
+    and after it into one body that lives only as long as its representative); the other
+    co-moving pairs are chained. Static segments only group with each other. Segments with
+    fewer than ``min_frames`` common stamps (an interval test on the stamps) are never
+    compared.
     """
     names = list(tracks)
     parent = {n: n for n in names}
@@ -192,10 +211,15 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
         n for n in names if is_static(tracks[n], [tracks[o] for o in names if o != n])
     )
     near: list[Similarity] = []
+    chained: list[Similarity] = []
     jitters = {n: jitter(tracks[n]) for n in names}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             if (a in static) != (b in static):
+                continue
+            # an interval test first: segments never tracked together are not compared
+            common = common_frames_bound(tracks[a].stamps_ns, tracks[b].stamps_ns)
+            if common < min_frames:
                 continue
             if a in static and b in static:
                 parent[find(b)] = find(a)
@@ -206,7 +230,11 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 continue
             if (sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
                     and sim.residual_abs < co_moving_limit(jitters[a], jitters[b])):
-                parent[find(b)] = find(a)
+                span = (max if together else min)(tracks[a].frames, tracks[b].frames)
+                if common < CHAIN_OVERLAP * span:
+                    chained.append(sim)
+                else:
+                    parent[find(b)] = find(a)
             elif (CO_MOVING_ROTATION_DEG <= sim.rotation_dev_deg < NEAR_ROTATION_DEG
                     and sim.residual_abs < NEAR_RESIDUAL):
                 # Paths that turn together but part in translation are two bodies (a car
@@ -219,7 +247,8 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     groups: list[tuple[str, ...]] = []
     sims: dict[str, Similarity] = {}
     for group in members.values():
-        order = sorted(group, key=lambda n: (-tracks[n].frames, not tracks[n].has_points, n))
+        order = sorted(group, key=lambda n: (*(rank(n) if rank else ()), -tracks[n].frames,
+                                             not tracks[n].has_points, n))
         rep = order[0]
         groups.append(tuple(order))
         for other in order[1:]:
@@ -233,4 +262,5 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     same = {frozenset(g) for g in groups}
     near_pairs = tuple(n for n in near
                        if not any({n.a, n.b} <= g for g in same))
-    return Bodies(groups=tuple(groups), similarities=sims, static=static, near=near_pairs)
+    return Bodies(groups=tuple(groups), similarities=sims, static=static, near=near_pairs,
+                  chained=tuple(chained))

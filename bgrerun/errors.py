@@ -63,5 +63,7 @@ class TooFewCommonFrames(ScoringError):
 
     def what(self) -> str:
         """What is wrong, without the remedy."""
+        listed = ", ".join(self.short[:5]) + (f" and {len(self.short) - 5} more"
+                                               if len(self.short) > 5 else "")
         return (f"too few common frames between segments (fewer than "
-                f"{self.min_common_frames}: {', '.join(self.short)})")
+                f"{self.min_common_frames}{': ' + listed if listed else ''})")

@@ -27,6 +27,12 @@ motion criteria (independence from the camera, heading, planarity, rotation inde
 rank); a combiner fitted on simulated scenes turns them into one verdict with a calibrated
 confidence, or 'undecided' when the evidence is weak or contradictory.
 
+Long recordings (40 s or more, with segments that come and go) are judged as a timeline:
+per 10 s window on the segments tracked there, chained over time, so the answer is which
+segment is the background when (a map that restarts gives several), each span with its
+own confidence; the summary prints the spans and the JSON lists them as
+'background_spans'. Only segments tracked at the same time are compared.
+
 Each object's relative scale is printed with its 90 % interval, '2.35 [2.1, 2.6]', or as
 'unobservable (reason)' when the motion cannot fix it (no turn, straight co-driving, too
 few frames, criteria disagree, flat minimum, static camera); in the JSON:

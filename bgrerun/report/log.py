@@ -49,6 +49,7 @@ from bgrerun.report.text import (
     summary,
     video_lines,
 )
+from bgrerun.report.timeline import log_timeline, replayed
 
 TimeKind = Literal["sequence", "duration", "timestamp"]
 #: Extra time points the viewer asked for (importer ``--time_sequence`` etc.): every row
@@ -372,8 +373,11 @@ def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | Non
               color=MARK_CHOSEN, limits=limits)
 
 
-def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB]) -> None:
+def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
+            shown: set[str]) -> None:
     for (h, k) in sorted(a.families):
+        if h not in shown:
+            continue  # a hypothesis without a tab (a timeline replays only a few)
         ch = a.scales.get(h, {}).get(k)
         chosen = ch.m if ch is not None else None
         color = _rgba(colors.get(k, (255, 255, 255)), 220)
@@ -445,7 +449,8 @@ def hypotheses_in_order(a: Analysis) -> list[str]:
     target = display_target(a)
     order = list(a.hypotheses)
     probs = a.verdict.probabilities
-    return sorted(order, key=lambda h: (h != target, -probs.get(h, 0.0), order.index(h)))
+    ordered = sorted(order, key=lambda h: (h != target, -probs.get(h, 0.0), order.index(h)))
+    return replayed(a, ordered)
 
 
 def log_report(
@@ -511,12 +516,13 @@ def log_report(
     lg.doc(paths.table("independence"), independence_table(a))
     lg.doc(paths.table("scales"), scales_table(a))
     _evidence(lg, a, paths, frames, colors)
+    log_timeline(a, paths, frames, send=lg.columns, static=lg.static)
     drawn: set[int] = set()
     for h in hyps:
         lg.doc(paths.note(h), hypothesis_note(a, h))
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
-    _curves(lg, a, paths, colors)
+    _curves(lg, a, paths, colors, set(hyps))
     src = camera_source(a) if camera_view and target is not None else None
     cam: CameraStats | None = None
     problems: list[str] = []
