@@ -17,10 +17,12 @@ import json
 import sys
 from collections.abc import Sequence
 from datetime import UTC, datetime
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, atomic_output, guarded
-from readers import Recording, build_options, inspect_recording
+
+if TYPE_CHECKING:
+    from readers import Recording
 
 SCHEMA = "bgrerun.inspect/1"
 
@@ -233,6 +235,9 @@ def run(
     paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
+        # imported on use: the CLI's --help loads no reader
+        from readers import build_options, inspect_recording
+
         options = build_options(
             segments=segment,
             mapping=mapping,

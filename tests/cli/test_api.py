@@ -117,3 +117,15 @@ def test_lower_layers_raise_typed_errors_the_cli_words(street, tmp_path, capsys)
     assert error_message(one, path="x.bag") == (
         "x.bag: 1 segment found, at least two are needed (found a from /a); map topics to "
         "segments with --segment NAME=POSE_TOPIC (see 'bgrerun inspect')")
+
+
+def test_help_loads_no_reader_and_no_numpy() -> None:
+    code = ("import sys, io, contextlib; from bgrerun.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try: main(['--help'])\n"
+            "    except SystemExit: pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('numpy', 'scipy', 'rerun', "
+            "'mcap', 'apsw', 'readers.api', 'readers.sources'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
