@@ -21,7 +21,7 @@ import numpy as np
 
 from readers.discover import Take
 from readers.errors import ReaderError
-from readers.records import F64, PoseDirection, SegmentTrack
+from readers.records import F64, I64, PoseDirection, SegmentTrack
 
 NEAR_UNIT = 1e-3
 """Quaternions whose norm differs from 1 by more than this are reported."""
@@ -48,9 +48,12 @@ def invert(quat_xyzw: F64, position: F64) -> tuple[F64, F64]:
     return np.ascontiguousarray(q), np.ascontiguousarray(rotated)
 
 
-def _check_range(
-    path: Path, take: Take, pos: F64, pts: F64, where: Callable[[int], tuple[str, str]]
-) -> None:
+Where = Callable[[int], tuple[str | None, str]]
+"""Names sample ``i`` for an error: ``(topic or None, "sample 3 (message 7)")``."""
+
+
+def _check_range(path: Path, *, name: str, points_source: str | None, pos: F64, pts: F64,
+                 where: Where) -> None:
     """Refuse magnitudes the scorer cannot compute with (module docstring)."""
     mag = np.abs(pos).max(axis=1) if pos.shape[0] else np.zeros(0)
     pmag = np.abs(pts[np.isfinite(pts).all(axis=1)]).max(axis=1) if pts.shape[0] else mag[:0]
@@ -58,22 +61,88 @@ def _check_range(
     if mag.shape[0] and float(mag.max()) > MAX_MAGNITUDE:
         i = int(np.argmax(mag))
         topic, at = where(i)
-        raise ReaderError(path, f"segment {take.name!r}: position {pos[i].tolist()} at {at} "
+        raise ReaderError(path, f"segment {name!r}: position {pos[i].tolist()} at {at} "
                           f"is out of range (|x| above {MAX_MAGNITUDE:g} overflows the "
                           f"scorer's arithmetic); {hint}", topic=topic)
-    if pmag.shape[0] and float(pmag.max()) > MAX_MAGNITUDE and take.points is not None:
+    if pmag.shape[0] and float(pmag.max()) > MAX_MAGNITUDE:
         j = int(np.argmax(pmag))
-        raise ReaderError(path, f"segment {take.name!r}: point {j} of the cloud is out of range "
+        raise ReaderError(path, f"segment {name!r}: point {j} of the cloud is out of range "
                           f"(|x| = {float(pmag[j]):.3g}, above {MAX_MAGNITUDE:g}, overflows "
-                          f"the scorer's arithmetic); {hint}", topic=take.points.topic)
+                          f"the scorer's arithmetic); {hint}", topic=points_source)
     largest = max(float(mag.max()) if mag.shape[0] else 0.0,
                   float(pmag.max()) if pmag.shape[0] else 0.0)
     if 0.0 < largest < MIN_MAGNITUDE:
         i = int(np.argmax(mag)) if mag.shape[0] else 0
         topic, at = where(i)
-        raise ReaderError(path, f"segment {take.name!r}: every position and point is within "
+        raise ReaderError(path, f"segment {name!r}: every position and point is within "
                           f"{largest:.3g} of the origin (largest at {at}), below the "
                           f"{MIN_MAGNITUDE:g} the scorer resolves; {hint}", topic=topic)
+
+
+def clean_poses(
+    path: Path,
+    *,
+    name: str,
+    pose_source: str,
+    points_source: str | None,
+    stamps: I64,
+    quat: F64,
+    pos: F64,
+    pts: F64,
+    direction: PoseDirection,
+    warnings: list[str],
+    where: Where,
+) -> tuple[I64, F64, F64]:
+    """The rules of the module docstring on one segment's samples, whatever they were read
+    from (a recording's topics here; a trajectory file or COLMAP model in
+    :mod:`readers.sources.tracks`): problems raise, oddities go to ``warnings``. Returns the
+    stamps, unit quaternions and positions (camera in segment), sorted and unique."""
+    finite = np.isfinite(pos).all(axis=1) & np.isfinite(quat).all(axis=1)
+    if not bool(finite.all()):
+        i = int(np.argmax(~finite))
+        topic, at = where(i)
+        raise ReaderError(
+            path,
+            f"segment {name!r}: non-finite pose at {at}: position {pos[i].tolist()}, "
+            f"quaternion {quat[i].tolist()}",
+            topic=topic,
+        )
+    _check_range(path, name=name, points_source=points_source, pos=pos, pts=pts, where=where)
+    norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
+    zero = norms < ZERO_NORM
+    if bool(zero.any()):
+        i = int(np.argmax(zero))
+        topic, at = where(i)
+        raise ReaderError(path, f"segment {name!r}: zero quaternion at {at}", topic=topic)
+    far = np.abs(norms - 1.0) > NEAR_UNIT
+    if bool(far.any()):
+        worst = float(np.max(np.abs(norms - 1.0)))
+        warnings.append(
+            f"{pose_source}: {int(far.sum())} of {norms.shape[0]} quaternions far from "
+            f"unit norm (up to |norm - 1| = {worst:.3g}); normalised"
+        )
+    quat = quat / norms[:, None]
+    if direction == "segment-in-camera":
+        quat, pos = invert(quat, pos)
+
+    n = stamps.shape[0]
+    if n > 1:
+        unsorted = int((np.diff(stamps) < 0).sum())
+        if unsorted:
+            order = np.argsort(stamps, kind="stable")
+            stamps, quat, pos = stamps[order], quat[order], pos[order]
+            warnings.append(f"{pose_source}: stamps out of order at {unsorted} places; sorted")
+        dup = np.zeros(n, dtype=bool)
+        dup[1:] = stamps[1:] == stamps[:-1]
+        if bool(dup.any()):
+            ndup = int(dup.sum())
+            keep = ~dup
+            stamps, quat, pos = stamps[keep], quat[keep], pos[keep]
+            warnings.append(
+                f"{pose_source}: {ndup} samples with duplicate stamps dropped "
+                f"(segment {name!r}, {int(keep.sum())} kept)"
+            )
+    return stamps, quat, pos
 
 
 def build_track(
@@ -124,52 +193,13 @@ def build_track(
             detail += f", item {int(idx[i])}"
         return part.topic.topic, f"sample {i} ({detail})"
 
-    finite = np.isfinite(pos).all(axis=1) & np.isfinite(quat).all(axis=1)
-    if not bool(finite.all()):
-        i = int(np.argmax(~finite))
-        topic, at = where(i)
-        raise ReaderError(
-            path,
-            f"segment {take.name!r}: non-finite pose at {at}: position {pos[i].tolist()}, "
-            f"quaternion {quat[i].tolist()}",
-            topic=topic,
-        )
     pts = take.points.points if take.points is not None else np.zeros((0, 3))
-    _check_range(path, take, pos, pts, where)
-    norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
-    zero = norms < ZERO_NORM
-    if bool(zero.any()):
-        i = int(np.argmax(zero))
-        topic, at = where(i)
-        raise ReaderError(path, f"segment {take.name!r}: zero quaternion at {at}", topic=topic)
-    far = np.abs(norms - 1.0) > NEAR_UNIT
-    if bool(far.any()):
-        worst = float(np.max(np.abs(norms - 1.0)))
-        warnings.append(
-            f"{take.pose_topic}: {int(far.sum())} of {norms.shape[0]} quaternions far from "
-            f"unit norm (up to |norm - 1| = {worst:.3g}); normalised"
-        )
-    quat = quat / norms[:, None]
-    if direction == "segment-in-camera":
-        quat, pos = invert(quat, pos)
-
-    n = stamps.shape[0]
-    if n > 1:
-        unsorted = int((np.diff(stamps) < 0).sum())
-        if unsorted:
-            order = np.argsort(stamps, kind="stable")
-            stamps, quat, pos = stamps[order], quat[order], pos[order]
-            warnings.append(f"{take.pose_topic}: stamps out of order at {unsorted} places; sorted")
-        dup = np.zeros(n, dtype=bool)
-        dup[1:] = stamps[1:] == stamps[:-1]
-        if bool(dup.any()):
-            ndup = int(dup.sum())
-            keep = ~dup
-            stamps, quat, pos = stamps[keep], quat[keep], pos[keep]
-            warnings.append(
-                f"{take.pose_topic}: {ndup} samples with duplicate stamps dropped "
-                f"(segment {take.name!r}, {int(keep.sum())} kept)"
-            )
+    stamps, quat, pos = clean_poses(
+        path, name=take.name, pose_source=take.pose_topic,
+        points_source=take.points.topic if take.points is not None else None,
+        stamps=stamps, quat=quat, pos=pos, pts=pts, direction=direction, warnings=warnings,
+        where=where,
+    )
     return SegmentTrack(
         name=take.name,
         pose_topic=take.pose_topic,

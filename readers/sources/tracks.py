@@ -1,8 +1,9 @@
 """Pose arrays read from a file (trajectory, COLMAP model) into a validated
 :class:`~readers.records.SegmentTrack`, with the same rules as the recording readers
-(:mod:`readers.assemble`): non-finite values and zero quaternions are errors naming the
-line; quaternions are normalised (with a warning when far from unit); ``segment-in-camera``
-poses are inverted; unsorted stamps are sorted and duplicates dropped, with warnings.
+(:func:`readers.assemble.clean_poses`): non-finite values, magnitudes the scorer cannot
+compute with and zero quaternions are errors naming the line; quaternions are normalised
+(with a warning when far from unit); ``segment-in-camera`` poses are inverted; unsorted
+stamps are sorted and duplicates dropped, with warnings.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from readers.assemble import NEAR_UNIT, ZERO_NORM, invert
-from readers.errors import ReaderError
+from readers.assemble import clean_poses
 from readers.records import F64, I64, PoseDirection, SegmentTrack
 
 
@@ -35,42 +35,12 @@ def finish_track(
     quat = np.asarray(quat_xyzw, dtype=np.float64).reshape(-1, 4)
     pos = np.asarray(position, dtype=np.float64).reshape(-1, 3)
     stamps = np.asarray(stamps, dtype=np.int64)
-    finite = np.isfinite(pos).all(axis=1) & np.isfinite(quat).all(axis=1)
-    if not bool(finite.all()):
-        i = int(np.argmax(~finite))
-        raise ReaderError(path, f"segment {name!r}: non-finite pose at {where(i)}")
-    norms = np.sqrt(np.einsum("ij,ij->i", quat, quat))
-    zero = norms < ZERO_NORM
-    if bool(zero.any()):
-        i = int(np.argmax(zero))
-        raise ReaderError(path, f"segment {name!r}: zero quaternion at {where(i)}")
-    far = np.abs(norms - 1.0) > NEAR_UNIT
-    if bool(far.any()):
-        worst = float(np.max(np.abs(norms - 1.0)))
-        warnings.append(
-            f"{pose_source}: {int(far.sum())} of {norms.shape[0]} quaternions far from unit "
-            f"norm (up to |norm - 1| = {worst:.3g}); normalised"
-        )
-    quat = quat / norms[:, None]
-    if direction == "segment-in-camera":
-        quat, pos = invert(quat, pos)
-    n = stamps.shape[0]
-    if n > 1:
-        unsorted = int((np.diff(stamps) < 0).sum())
-        if unsorted:
-            order = np.argsort(stamps, kind="stable")
-            stamps, quat, pos = stamps[order], quat[order], pos[order]
-            warnings.append(f"{pose_source}: stamps out of order at {unsorted} places; sorted")
-        dup = np.zeros(n, dtype=bool)
-        dup[1:] = stamps[1:] == stamps[:-1]
-        if bool(dup.any()):
-            keep = ~dup
-            stamps, quat, pos = stamps[keep], quat[keep], pos[keep]
-            warnings.append(
-                f"{pose_source}: {int(dup.sum())} samples with duplicate stamps dropped "
-                f"(segment {name!r}, {int(keep.sum())} kept)"
-            )
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    stamps, quat, pos = clean_poses(
+        path, name=name, pose_source=pose_source, points_source=points_source,
+        stamps=stamps, quat=quat, pos=pos, pts=pts, direction=direction, warnings=warnings,
+        where=lambda i: (None, where(i)),
+    )
     return SegmentTrack(
         name=name,
         pose_topic=pose_source,

@@ -126,6 +126,19 @@ def test_zero_quaternion(tmp_path: Path) -> None:
     _raises(p, "zero quaternion", "line 2")
 
 
+@pytest.mark.parametrize(("scale", "words"), [(1e154, "out of range"),
+                                               (1e-200, "within")])
+def test_extreme_magnitudes_are_refused_at_the_edge(scale: float, words: str,
+                                                    tmp_path: Path) -> None:
+    # the same rule as the recording readers: found here, not as a failed SVD in the scorer
+    seg = _seg()
+    moved = SegmentTrack(name=seg.name, pose_topic=seg.pose_topic, points_topic=None,
+                         frame_id=seg.frame_id, stamps_ns=seg.stamps_ns,
+                         quat_xyzw=seg.quat_xyzw, position=seg.position * scale)
+    p = write_trajectory(tmp_path / "car.tum", moved, "tum")
+    _raises(p, words, "segment 'car'")
+
+
 def test_same_stem_twice(tmp_path: Path) -> None:
     (tmp_path / "x").mkdir()
     a = write_trajectory(tmp_path / "car.tum", _seg(), "tum")
