@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Callable
@@ -153,16 +154,25 @@ INPUTS_HELP = (
 )
 
 
-def analysis_options(args: argparse.Namespace) -> AnalysisOptions:
-    """The :class:`AnalysisOptions` of a namespace parsed with :func:`add_reader_arguments`
-    and :func:`add_scorer_arguments`."""
+def reader_options(args: argparse.Namespace) -> AnalysisOptions:
+    """The reader half of :class:`AnalysisOptions` from a namespace parsed with
+    :func:`add_reader_arguments` (``inspect``, ``convert``); the scorer's fields keep their
+    defaults."""
     return AnalysisOptions(
         segments=tuple(args.segment), mapping=args.mapping, camera_frame=args.camera_frame,
         pose_direction=args.pose_direction, points_mode=args.points_mode,
-        tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
-        min_frames=args.min_frames, seed=args.seed, fps=getattr(args, "fps", None),
+        fps=getattr(args, "fps", None),
         max_inflate_ratio=getattr(args, "max_inflate_ratio", None),
         max_inflate_bytes=getattr(args, "max_inflate_size", None),
+    )
+
+
+def analysis_options(args: argparse.Namespace) -> AnalysisOptions:
+    """The :class:`AnalysisOptions` of a namespace parsed with :func:`add_reader_arguments`
+    and :func:`add_scorer_arguments`."""
+    return dataclasses.replace(
+        reader_options(args), tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
+        min_frames=args.min_frames, seed=args.seed,
     )
 
 

@@ -7,8 +7,9 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, guarded
+from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, guarded, reader_options
 from bgrerun.errors import BgrerunError
+from bgrerun.options import AnalysisOptions
 
 DESCRIPTION = """\
 Read the inputs as 'bgrerun analyze' does (the same reading options) and write the segments
@@ -44,10 +45,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     add_reader_arguments(p)
     p.set_defaults(handler=lambda a: run(
-        inputs=a.inputs, out=a.out, quiet=a.quiet, segment=a.segment,
-        mapping=a.mapping, camera_frame=a.camera_frame, pose_direction=a.pose_direction,
-        points_mode=a.points_mode, fps=a.fps, max_inflate_ratio=a.max_inflate_ratio,
-        max_inflate_bytes=a.max_inflate_size,
+        inputs=a.inputs, out=a.out, quiet=a.quiet, options=reader_options(a),
     ))
 
 
@@ -56,21 +54,15 @@ def run(
     inputs: Sequence[str],
     out: str,
     quiet: bool = False,
-    segment: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    fps: float | None = None,
-    max_inflate_ratio: float | None = None,
-    max_inflate_bytes: int | None = None,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
-    """Convert ``inputs`` into the MCAP ``out``. Exit code."""
+    """Convert ``inputs`` into the MCAP ``out``, read with the reader half of ``options``.
+    Exit code."""
     paths = list(inputs)
 
     def work() -> int:
         from bgrerun.outputs import Staging, check_outputs
-        from readers import build_options, input_files, open_recording
+        from readers import input_files, open_recording
         from readers.writers import write_recording
 
         if not paths:
@@ -78,13 +70,10 @@ def run(
             raise BgrerunError(msg)
         from bgrerun.fdguard import stdout_to_stderr
 
-        options = build_options(segments=segment, mapping=mapping, camera_frame=camera_frame,
-                                pose_direction=pose_direction, points_mode=points_mode,
-                                fps=fps, max_inflate_ratio=max_inflate_ratio,
-                                max_inflate_bytes=max_inflate_bytes)
+        read = options.read_options()
         check_outputs(input_files(paths), [out])
         with stdout_to_stderr():  # no library text ever reaches descriptor 1 (fdguard)
-            rec = open_recording(paths[0] if len(paths) == 1 else paths, options)
+            rec = open_recording(paths[0] if len(paths) == 1 else paths, read)
         if not rec.segments:
             why = "; ".join(d.reason for d in rec.detections if not d.taken) or \
                 "; ".join(rec.warnings) or "no pose data"

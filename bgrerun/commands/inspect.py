@@ -19,7 +19,14 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any, TextIO
 
-from bgrerun.commands._common import INPUTS_HELP, add_reader_arguments, atomic_output, guarded
+from bgrerun.commands._common import (
+    INPUTS_HELP,
+    add_reader_arguments,
+    atomic_output,
+    guarded,
+    reader_options,
+)
+from bgrerun.options import AnalysisOptions
 
 if TYPE_CHECKING:
     from readers import Recording
@@ -47,18 +54,7 @@ def add_parser(sub: Any) -> None:
     )
     add_reader_arguments(p)
     p.set_defaults(
-        handler=lambda a: run(
-            path=a.path,
-            json_out=a.json_out,
-            segment=a.segment,
-            mapping=a.mapping,
-            camera_frame=a.camera_frame,
-            pose_direction=a.pose_direction,
-            points_mode=a.points_mode,
-            fps=a.fps,
-            max_inflate_ratio=a.max_inflate_ratio,
-            max_inflate_bytes=a.max_inflate_size,
-        )
+        handler=lambda a: run(path=a.path, json_out=a.json_out, options=reader_options(a))
     )
 
 
@@ -221,38 +217,20 @@ def run(
     *,
     path: str | Sequence[str],
     json_out: str | None = None,
-    segment: Sequence[str] = (),
-    mapping: str | None = None,
-    camera_frame: str | None = None,
-    pose_direction: str | None = None,
-    points_mode: str | None = None,
-    fps: float | None = None,
-    max_inflate_ratio: float | None = None,
-    max_inflate_bytes: int | None = None,
+    options: AnalysisOptions = AnalysisOptions(),  # noqa: B008 - frozen, immutable
 ) -> int:
-    """Inspect ``path`` (one input, or several segment files); returns the exit status
-    (0 readable, 2 unreadable)."""
+    """Inspect ``path`` (one input, or several segment files) with the reader half of
+    ``options``; returns the exit status (0 readable, 2 unreadable)."""
     paths = [path] if isinstance(path, str) else list(path)
 
     def work() -> int:
         # imported on use: the CLI's --help loads no reader
-        from readers import build_options, inspect_recording
-
-        options = build_options(
-            segments=segment,
-            mapping=mapping,
-            camera_frame=camera_frame,
-            pose_direction=pose_direction,
-            points_mode=points_mode,
-            fps=fps,
-            max_inflate_ratio=max_inflate_ratio,
-            max_inflate_bytes=max_inflate_bytes,
-        )
         from bgrerun.outputs import check_outputs
-        from readers import input_files
+        from readers import input_files, inspect_recording
 
+        read = options.read_options()
         check_outputs(input_files(paths), [json_out])
-        rec = inspect_recording(paths, options)
+        rec = inspect_recording(paths, read)
         doc = to_json(rec)
         if json_out == "-":
             json.dump(doc, sys.stdout, indent=2)
