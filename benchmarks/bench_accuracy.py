@@ -105,29 +105,48 @@ def _av2_scenes(seed: int, noise: str = "realistic") -> list[Scene]:
     return all_av2_scenes(seed=seed, noise=noise)
 
 
-def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
-    """Write one scene, analyse it through the CLI, compare with the truth."""
-    kind, seed, index, tmp = job
+def scene_of(kind: str, seed: int) -> Scene:
+    """The scene of a tier (``clean``, ``realistic``, ``hard``, ``av2``, ``av2-hard``) and
+    seed, as this benchmark draws it."""
     if kind in AV2_TIERS:
-        scene = _av2_scenes(seed // AV2_STRIDE, AV2_TIERS[kind])[seed % AV2_STRIDE]
-        tier = kind
-    else:
-        tier = kind
-        scene = random_scene(seed, noise=tier)
+        return _av2_scenes(seed // AV2_STRIDE, AV2_TIERS[kind])[seed % AV2_STRIDE]
+    return random_scene(seed, noise=kind)
+
+
+def write_in_rotation(segments: Any, tmp: str, stem: str, index: int) -> tuple[str, Path]:
+    """Write ``segments`` as ``tmp/<stem><suffix>`` in the ``index``-th layout of the rotation
+    (ROS 2 / ROS 1 / JSON / protobuf MCAP, ROS 1 bag, ROS 2 bags); the layout and the path."""
     from readers.writers import write_recording
 
     layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
-    path = Path(tmp) / f"{tier}-{seed}{SUFFIX[layout]}"
-    write_recording(path, scene.recording.segments, layout=layout, pose_type=pose_type,
+    path = Path(tmp) / f"{stem}{SUFFIX[layout]}"
+    write_recording(path, segments, layout=layout, pose_type=pose_type,
                     points_type=points_type)
-    out = Path(tmp) / f"{tier}-{seed}.json"
+    return layout, path
+
+
+def _write_and_analyze(segments: Any, tmp: str, stem: str, index: int
+                       ) -> tuple[str, subprocess.CompletedProcess[str], Path, float]:
+    """Write ``segments`` in the ``index``-th layout of the rotation and run
+    ``bgrerun analyze FILE --json OUT`` on it, as a user would: the layout, the finished
+    process, the JSON's path and the seconds it took."""
+    layout, path = write_in_rotation(segments, tmp, stem, index)
+    out = Path(tmp) / f"{stem}.json"
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json", str(out),
          "--quiet"],
         capture_output=True, text=True, check=False,
     )
-    seconds = time.perf_counter() - t0
+    return layout, proc, out, time.perf_counter() - t0
+
+
+def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
+    """Write one scene, analyse it through the CLI, compare with the truth."""
+    tier, seed, index, tmp = job
+    scene = scene_of(tier, seed)
+    layout, proc, out, seconds = _write_and_analyze(scene.recording.segments, tmp,
+                                                    f"{tier}-{seed}", index)
     row: dict[str, Any] = {"tier": tier, "seed": seed, "layout": layout, "seconds": seconds,
                            "recipe": scene.recording.provenance.path,
                            "description": scene.truth.description, "rc": proc.returncode}
@@ -180,20 +199,10 @@ def run_one(job: tuple[str, int, int, str]) -> dict[str, Any]:
 def run_long(job: tuple[str, int, int, str]) -> dict[str, Any]:
     """Write one long scene, analyse it through the CLI, compare every span with the truth."""
     from bgrerun.synth.long import long_scene
-    from readers.writers import write_recording
-
     _, seed, index, tmp = job
     ls = long_scene(seed, noise="realistic")
-    layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
-    path = Path(tmp) / f"long-{seed}{SUFFIX[layout]}"
-    write_recording(path, ls.recording.segments, layout=layout, pose_type=pose_type,
-                    points_type=points_type)
-    out = Path(tmp) / f"long-{seed}.json"
-    t0 = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json", str(out),
-         "--quiet"], capture_output=True, text=True, check=False)
-    seconds = time.perf_counter() - t0
+    layout, proc, out, seconds = _write_and_analyze(ls.recording.segments, tmp,
+                                                    f"long-{seed}", index)
     row: dict[str, Any] = {"tier": "long", "seed": seed, "layout": layout, "seconds": seconds,
                            "recipe": f"long:{ls.camera_kind}"
                                      + (" split" if len(ls.spans) > 1 else ""),

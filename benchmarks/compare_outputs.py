@@ -34,7 +34,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_accuracy import AV2_STRIDE, AV2_TIERS, LAYOUTS, SUFFIX, TIERS, _av2_scenes
+from bench_accuracy import AV2_STRIDE, AV2_TIERS, TIERS, scene_of, write_in_rotation
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_REAL = (Path(os.environ["BGRERUN_REAL_DATA"]) if os.environ.get("BGRERUN_REAL_DATA")
@@ -71,18 +71,9 @@ def analyse(job: tuple[str, str, str]) -> tuple[str, dict[str, Any]]:
 
 def write_scene(job: tuple[str, int, int, str]) -> tuple[str, str]:
     """Write one scene of the accuracy benchmark exactly as it does; (name, path)."""
-    from bgrerun.synth.generators import random_scene
-    from readers.writers import write_recording
-
     kind, seed, index, tmp = job
-    if kind in AV2_TIERS:
-        scene = _av2_scenes(seed // AV2_STRIDE, AV2_TIERS[kind])[seed % AV2_STRIDE]
-    else:
-        scene = random_scene(seed, noise=kind)
-    layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
-    path = Path(tmp) / f"{kind}-{seed}{SUFFIX[layout]}"
-    write_recording(path, scene.recording.segments, layout=layout, pose_type=pose_type,
-                    points_type=points_type)
+    _, path = write_in_rotation(scene_of(kind, seed).recording.segments, tmp,
+                                f"{kind}-{seed}", index)
     return f"{kind}-{seed}", str(path)
 
 
