@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from bgrerun.criteria import CRITERIA
+from bgrerun.core.criteria import CRITERIA
 from bgrerun.synth.generators import random_scene
 from bgrerun.synth.scene import Scene
 
@@ -134,7 +134,7 @@ def _write_and_analyze(segments: Any, tmp: str, stem: str, index: int
     out = Path(tmp) / f"{stem}.json"
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json", str(out),
+        [sys.executable, "-m", "bgrerun.cli.main", "analyze", str(path), "--json", str(out),
          "--quiet"],
         capture_output=True, text=True, check=False,
     )

@@ -4,7 +4,7 @@
 Writes (seeded) 40 recordings (``--frames``, 5,000 to 10,000 by default; the eight recipes
 in turn; MCAP ROS 2,
 MCAP ROS 1, ROS 1 bag, ROS 2 bag sqlite3 and MCAP storage in turn), then runs each
-configuration as a user does, ``python -m bgrerun.cli batch DIR --out OUT --quiet ...`` in
+configuration as a user does, ``python -m bgrerun.cli.main batch DIR --out OUT --quiet ...`` in
 a new process, so the wall times include start-up (imports, the pool's fork server, Ray's
 local instance). Prints wall time, recordings per second, the speed-up over ``--jobs 1``,
 Ray's overhead per recording ((ray wall - jobs-2 wall) / 40), the load of the machine
@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bgrerun.batch_index import read_index
-from bgrerun.numerics import one_native_thread
+from bgrerun.batch.index import read_index
+from bgrerun.core.numerics import one_native_thread
 from bgrerun.synth.generators import RECIPES, make_scene
 from readers.writers import write_recording
 
@@ -66,7 +66,7 @@ def run_cli(inputs: Path, out: Path, *args: str) -> tuple[float, float]:
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
     t0 = time.perf_counter()
     done = subprocess.run(
-        [sys.executable, "-m", "bgrerun.cli", "batch", str(inputs), "--out", str(out),
+        [sys.executable, "-m", "bgrerun.cli.main", "batch", str(inputs), "--out", str(out),
          "--quiet", *args],
         env=env, cwd=ROOT, capture_output=True, text=True, check=False,
     )
@@ -212,7 +212,7 @@ def _analyse_one(path: Path) -> float:
     """Seconds of ``bgrerun.analyze`` on one recording, as a batch worker runs it (one
     process, one BLAS thread)."""
     from bgrerun import analyze
-    from bgrerun.scorer import ScoreOptions
+    from bgrerun.core.scorer import ScoreOptions
 
     t0 = time.perf_counter()
     analyze(path, score=ScoreOptions(jobs=1))
@@ -243,7 +243,7 @@ def warm_runs(base: Path, paths: list[Path], *, ray: bool, wait: float) -> dict[
     recordings first, each): ``--jobs 1``, ``--jobs 2`` and, with ``ray``, Ray."""
     import logging
 
-    from bgrerun.batch import run_batch
+    from bgrerun.batch.run import run_batch
 
     configs = [("--jobs 1", "local", 1), ("--jobs 2", "local", 2)]
     if ray:

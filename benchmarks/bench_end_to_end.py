@@ -61,7 +61,8 @@ arrays = {k: np.asarray(v) for k, v in out.items()}
 print(sum(len(a) for a in arrays.values()))
 """
 
-IMPORTS_ONLY = "import bgrerun.commands.analyze, bgrerun.scorer, readers, readers.api, numpy"
+IMPORTS_ONLY = (
+    "import bgrerun.cli.commands.analyze, bgrerun.core.scorer, readers, readers.api, numpy")
 
 
 def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path, float]:
@@ -122,7 +123,7 @@ def run_long(minutes: float, segments: int, repeat: int) -> int:
 
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
@@ -191,7 +192,7 @@ def main() -> int:
         return run_long(args.minutes, args.segments, args.repeat)
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import Recipe, make_scene
 
 

@@ -59,7 +59,7 @@ def analyse(job: tuple[str, str, str]) -> tuple[str, dict[str, Any]]:
     name, path, tmp = job
     out = Path(tmp) / f"{name.replace('/', '__')}.out.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "bgrerun.cli", "analyze", path, "--json", str(out), "--quiet"],
+        [sys.executable, "-m", "bgrerun.cli.main", "analyze", path, "--json", str(out), "--quiet"],
         capture_output=True, text=True, check=False,
     )
     prefixes = (str(Path(path).parent) + os.sep, tmp + os.sep)

@@ -1,4 +1,6 @@
-"""Fit the verdict combiner on simulated and real-motion scenes; write ``bgrerun/combiner.json``.
+"""Fit the verdict combiner on simulated and real-motion scenes.
+
+Writes ``bgrerun/core/combiner.json``.
 
     python benchmarks/fit_combiner.py [--train 700] [--valid 300] [--av2-seeds 0-9]
                                       [--av2-valid-seeds 10-12] [--av2-noise realistic,hard]
@@ -20,7 +22,7 @@ the weights are fitted again without that log's scenes and scored on its scenes 
 has not seen; the shipped model's own figure on those seeds is printed too, but its logs
 were fitted on.
 
-The model is the conditional logit of :mod:`bgrerun.verdict`; weights are constrained to
+The model is the conditional logit of :mod:`bgrerun.core.verdict`; weights are constrained to
 be >= 0 (a criterion can only count for the hypothesis it favours) and lightly
 L2-regularised. The undecided threshold is 0.5: a verdict is given only when its
 hypothesis is more likely than all the others together (``--threshold`` to change it); the
@@ -41,9 +43,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.scorer import ScoreOptions, analyze
+from bgrerun.core.verdict import CombinerModel, feature_matrix, feature_names, probabilities
 from bgrerun.synth.generators import random_scene
-from bgrerun.verdict import CombinerModel, feature_matrix, feature_names, probabilities
 
 TIERS = ("clean", "realistic", "hard")
 
@@ -169,7 +171,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--l2", type=float, default=1e-3)
     ap.add_argument("--threshold", type=float, default=0.5)
-    ap.add_argument("--write", action="store_true", help="write bgrerun/combiner.json")
+    ap.add_argument("--write", action="store_true", help="write bgrerun/core/combiner.json")
     args = ap.parse_args()
     t0 = time.perf_counter()
     train = collect(range(args.train), args.jobs)

@@ -17,17 +17,17 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from bgrerun.analysis import Analysis
     from bgrerun.api import analyze, analyze_recording
-    from bgrerun.scorer import ScoreOptions
+    from bgrerun.core.analysis import Analysis
+    from bgrerun.core.scorer import ScoreOptions
     from readers.records import ReadOptions
 
 #: The lazily re-exported names and the module each comes from.
 _LAZY = {
     "analyze": "bgrerun.api",
     "analyze_recording": "bgrerun.api",
-    "Analysis": "bgrerun.analysis",
-    "ScoreOptions": "bgrerun.scorer",
+    "Analysis": "bgrerun.core.analysis",
+    "ScoreOptions": "bgrerun.core.scorer",
     "ReadOptions": "readers.records",
 }
 

@@ -1,4 +1,4 @@
-"""File in, :class:`~bgrerun.analysis.Analysis` out: the library's entry point.
+"""File in, :class:`~bgrerun.core.analysis.Analysis` out: the library's entry point.
 
     import bgrerun
 
@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions
 from bgrerun.errors import ScoreOptionError, TooFewSegments
-from bgrerun.scorer import ScoreOptions
 from readers.records import ReadOptions, Recording
 
 #: ``progress(stage, done, total)``, called as the scorer goes.
@@ -46,7 +46,7 @@ def analyze(
     read:
         How to turn the recording into segments (:class:`readers.ReadOptions`).
     score:
-        How to score them (:class:`bgrerun.scorer.ScoreOptions`; ``evidence=True`` for a
+        How to score them (:class:`bgrerun.core.scorer.ScoreOptions`; ``evidence=True`` for a
         report's evidence over time, ``jobs`` for the pairs of a long recording).
     progress:
         Called as ``progress(stage, done, total)``.
@@ -86,7 +86,7 @@ def analyze_recording(
         As :func:`analyze`; :class:`~bgrerun.errors.ScoreOptionError` for a refused option,
         :class:`~bgrerun.errors.TooFewSegments` for fewer than two segments.
     """
-    from bgrerun.scorer import analyze as score_recording
+    from bgrerun.core.scorer import analyze as score_recording
 
     if score.min_common_frames < MIN_COMMON_FRAMES:
         raise ScoreOptionError("min_common_frames", f"must be at least {MIN_COMMON_FRAMES}")

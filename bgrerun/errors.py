@@ -23,7 +23,7 @@ class BatchError(BgrerunError):
 
 class ScoreOptionError(ScoringError):
     """A scorer option's value is refused. ``option`` names the
-    :class:`~bgrerun.scorer.ScoreOptions` field, ``what`` the problem."""
+    :class:`~bgrerun.core.scorer.ScoreOptions` field, ``what`` the problem."""
 
     def __init__(self, option: str, what: str) -> None:
         self.option = option

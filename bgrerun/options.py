@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from bgrerun.scorer import ScoreOptions
+    from bgrerun.core.scorer import ScoreOptions
     from readers.records import ReadOptions
 
 
@@ -72,8 +72,8 @@ class AnalysisOptions:
 
     def score_options(self, *, evidence: bool = False, jobs: int = 0) -> ScoreOptions:
         """The scorer's options (``evidence``, ``jobs``: as
-        :class:`bgrerun.scorer.ScoreOptions`; a batch worker passes ``jobs=1``)."""
-        from bgrerun.scorer import ScoreOptions
+        :class:`bgrerun.core.scorer.ScoreOptions`; a batch worker passes ``jobs=1``)."""
+        from bgrerun.core.scorer import ScoreOptions
 
         return ScoreOptions(
             tolerance_ns=None if self.tolerance_ms is None else round(self.tolerance_ms * 1e6),

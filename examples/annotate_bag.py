@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from bgrerun.annotate import ANALYSIS_TOPIC, EVIDENCE_TOPIC, annotate
+from bgrerun.annotate.annotation import ANALYSIS_TOPIC, EVIDENCE_TOPIC, annotate
 from bgrerun.synth.generators import make_scene
 from readers.writers import write_recording
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from bgrerun.batch import BatchResult, run_batch
+from bgrerun.batch.run import BatchResult, run_batch
 from bgrerun.synth.generators import make_scene
 from readers.writers import write_recording
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.scorer import ScoreOptions, analyze
 from readers import ReaderError, ReadOptions, open_recording
 from readers.writers import write_recording
 

@@ -23,7 +23,7 @@ from bgrerun.report.blueprint import report_blueprint
 from bgrerun.report.log import ExtraTimes, ReportStats, log_report
 
 if TYPE_CHECKING:
-    from bgrerun.analysis import Analysis
+    from bgrerun.core.analysis import Analysis
 
 __all__ = ["ExtraTimes", "ReportStats", "emit_report", "log_report", "report_blueprint",
            "write_rrd"]

@@ -22,7 +22,7 @@ import math
 import rerun as rr
 import rerun.blueprint as rrb
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
 from bgrerun.report.camera import camera_source
 from bgrerun.report.geometry import (
     display_target,

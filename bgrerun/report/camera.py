@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import rerun as rr
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
 from bgrerun.report.geometry import F64, I64, RGB, Frames, point_budget, subsample
 from bgrerun.report.paths import Paths, part
 from readers.records import CameraIntrinsics, ImageTopic

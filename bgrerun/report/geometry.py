@@ -1,4 +1,4 @@
-"""What the report draws, computed from an :class:`~bgrerun.analysis.Analysis` (numpy only).
+"""What the report draws, computed from an :class:`~bgrerun.core.analysis.Analysis` (numpy only).
 
 Nothing here imports Rerun: the replay geometry, the drawing decimation, the colours and the
 viewing frame of each hypothesis are plain arrays, so they can be checked without a viewer.
@@ -11,7 +11,7 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
   ``R_k(i)^T (P - t_k(i))`` in ``k``'s units, ``m`` (the relative scale) times that in ``h``'s,
   placed by ``h``'s camera pose. That is one rigid motion with scale per frame,
   ``X = T(i) + m R_o(i) P`` with ``R_o = R_h R_k^T`` and ``T = t_h - m R_o t_k``
-  (:meth:`~bgrerun.analysis.Analysis.object_poses`), so each segment's points are logged once
+  (:meth:`~bgrerun.core.analysis.Analysis.object_poses`), so each segment's points are logged once
   in its own frame and moved by a per-frame transform.
 """
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

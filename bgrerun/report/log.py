@@ -1,4 +1,4 @@
-"""Log an :class:`~bgrerun.analysis.Analysis` into an explicit :class:`rerun.RecordingStream`.
+"""Log an :class:`~bgrerun.core.analysis.Analysis` into an explicit :class:`rerun.RecordingStream`.
 
 Everything per frame goes through ``send_columns`` on the recording's own timelines (``frame``:
 index over every segment's stamps; ``time``: the stamps); one-off items (documents, curves
@@ -18,8 +18,8 @@ import numpy as np
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
-from bgrerun.analysis import Analysis, ScaleChoice
-from bgrerun.criteria.base import Curve, PairScore
+from bgrerun.core.analysis import Analysis, ScaleChoice
+from bgrerun.core.criteria.base import Curve, PairScore
 from bgrerun.report.camera import CameraStats, camera_source, log_camera_view, pinhole
 from bgrerun.report.geometry import (
     CAMERA,

@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bgrerun.analysis import Analysis, format_scale
+from bgrerun.core.analysis import Analysis, format_scale
+from bgrerun.core.verdict import CAMERA_DECISIVE, HEADING_CAMERA
 from bgrerun.report.geometry import (
     BACKGROUND_GREYS,
     PALETTE,
@@ -19,7 +20,6 @@ from bgrerun.report.geometry import (
     display_target,
     settle_index,
 )
-from bgrerun.verdict import CAMERA_DECISIVE, HEADING_CAMERA
 
 if TYPE_CHECKING:
     from bgrerun.report.camera import CameraStats

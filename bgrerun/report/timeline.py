@@ -1,6 +1,6 @@
 """The background over time in the report (recordings judged as a timeline).
 
-What a person sees (``bgrerun.timeline``): on the ``frame`` / ``time`` timelines,
+What a person sees (``bgrerun.core.timeline``): on the ``frame`` / ``time`` timelines,
 
 - ``{prefix}/timeline/current`` a markdown document that changes at every span: which
   segment is the background from when to when, with its confidence (scrub the time
@@ -27,7 +27,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 if TYPE_CHECKING:
-    from bgrerun.analysis import Analysis
+    from bgrerun.core.analysis import Analysis
     from bgrerun.report.geometry import Frames
     from bgrerun.report.paths import Paths
 

@@ -10,7 +10,7 @@ from annotate_helpers import Base
 @pytest.fixture(scope="session")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Base:
     from bgrerun import analyze
-    from bgrerun.scorer import ScoreOptions
+    from bgrerun.core.scorer import ScoreOptions
     from bgrerun.synth.generators import make_scene
     from readers.writers import write_recording
 

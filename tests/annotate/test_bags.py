@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from annotate_helpers import ANNOTATION_TOPICS, Base, dump, leftovers, tree_state
 
-from bgrerun.annotate import SOURCE_METADATA, annotate, content_sha256
+from bgrerun.annotate.annotation import SOURCE_METADATA, annotate, content_sha256
 
 
 def _manifest_sha256(directory: Path) -> str:
@@ -44,7 +44,7 @@ def assert_sidecar(out: Path, src: Path, *, evidence: int) -> None:
 
 def test_ros1_bag_through_the_cli(tmp_path: Path, base: Base,
                                   capsys: pytest.CaptureFixture[str]) -> None:
-    from bgrerun.commands.annotate import run
+    from bgrerun.cli.commands.annotate import run
     from readers.writers import write_recording
 
     bag = write_recording(tmp_path / "in.bag", base.segments, layout="ros1bag")

@@ -12,7 +12,7 @@ import pytest
 from annotate_helpers import Base, check_schema, dump, schema_errors
 from mcap.reader import make_reader
 
-from bgrerun.annotate import (
+from bgrerun.annotate.annotation import (
     ANALYSIS_JSON_SCHEMA,
     ANALYSIS_SCHEMA_NAME,
     ANALYSIS_TOPIC,
@@ -143,7 +143,7 @@ def test_no_evidence_gives_an_empty_channel(tmp_path: Path, base: Base) -> None:
 
 def test_already_annotated_is_refused(annotated: Path, tmp_path: Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:
-    from bgrerun.commands.annotate import run
+    from bgrerun.cli.commands.annotate import run
 
     out = tmp_path / "twice.mcap"
     assert run(path=str(annotated), out=str(out), quiet=True) == 2

@@ -16,7 +16,7 @@ from annotate_helpers import (
 )
 
 from bgrerun import __version__
-from bgrerun.annotate import SOURCE_METADATA, annotate, content_sha256, copy_mcap
+from bgrerun.annotate.annotation import SOURCE_METADATA, annotate, content_sha256, copy_mcap
 
 SUFFIX = f" + bgrerun {__version__}"
 
@@ -137,7 +137,7 @@ def test_annotated_output_reads_back_the_same(tmp_path: Path, base: Base) -> Non
 
 def test_real_nav2_turtlebot(tmp_path: Path) -> None:
     """A real ROS 2 MCAP (Go writer: ids 6, 9, 13, 24), annotated through the CLI."""
-    from bgrerun.commands.annotate import run
+    from bgrerun.cli.commands.annotate import run
 
     src = real_file("evo/nav2_turtlebot.mcap")
     out = tmp_path / "nav2.mcap"
@@ -152,7 +152,7 @@ def test_real_pointcloudset_copy_layer(tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     """A real ROS 1-profile MCAP with channel id 0 and two /rosout channels: it holds no SfM
     segments, so annotate refuses it (exit 2) and the copy layer is tested directly."""
-    from bgrerun.commands.annotate import run
+    from bgrerun.cli.commands.annotate import run
 
     src = real_file("pointcloudset/test.mcap")
     out = tmp_path / "pcs.mcap"

@@ -12,9 +12,9 @@ from annotate_helpers import Base, dump, leftovers, tree_state, write_zoo
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bgrerun.annotate import AnnotateError, annotate, copy_mcap
-from bgrerun.cli import main
-from bgrerun.commands.annotate import run
+from bgrerun.annotate.annotation import AnnotateError, annotate, copy_mcap
+from bgrerun.cli.commands.annotate import run
+from bgrerun.cli.main import main
 from readers.errors import ReaderError
 
 

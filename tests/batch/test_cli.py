@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.batch import BatchProgress, run_batch
-from bgrerun.batch_jobs import Outcome
-from bgrerun.cli import main
+from bgrerun.batch.jobs import Outcome
+from bgrerun.batch.run import BatchProgress, run_batch
+from bgrerun.cli.main import main
 from bgrerun.errors import BatchError
 from tests.batch.helpers import Fleet
 
@@ -99,7 +99,7 @@ class _Tty(io.StringIO):
 
 
 def _outcome(fleet: Fleet, error: str | None = None) -> Outcome:
-    from bgrerun.batch_index import IndexRow
+    from bgrerun.batch.index import IndexRow
 
     return Outcome(IndexRow(path=fleet.paths[0], name="n", container="mcap",
                             options_sha256="0", bgrerun_version="0", error=error))
@@ -124,7 +124,7 @@ def test_progress_live_line_on_a_terminal(fleet: Fleet, monkeypatch: pytest.Monk
     stream = _Tty()
     meter = BatchProgress(2, stream=stream)
     clock = [0.0]
-    monkeypatch.setattr("bgrerun.batch.time.monotonic", lambda: clock[0])
+    monkeypatch.setattr("bgrerun.batch.run.time.monotonic", lambda: clock[0])
     meter = BatchProgress(2, stream=stream)
     clock[0] = 1.0
     meter.result(_outcome(fleet))
@@ -137,8 +137,8 @@ def test_progress_live_line_on_a_terminal(fleet: Fleet, monkeypatch: pytest.Monk
 
 
 def test_summary_lists_undecided_low_confidence_and_failures(tmp_path: Path) -> None:
-    from bgrerun.batch import summary_markdown
-    from bgrerun.batch_index import IndexRow
+    from bgrerun.batch.index import IndexRow
+    from bgrerun.batch.run import summary_markdown
 
     def row(name: str, **kw: object) -> IndexRow:
         return IndexRow(path=os.path.join("/data", name), name=name, container="mcap",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.batch import find_recordings
+from bgrerun.batch.run import find_recordings
 from bgrerun.errors import BatchError
 
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.batch import run_batch
-from bgrerun.batch_engines import LocalEngine
-from bgrerun.batch_index import read_index
+from bgrerun.batch.engines import LocalEngine
+from bgrerun.batch.index import read_index
+from bgrerun.batch.run import run_batch
 from bgrerun.options import AnalysisOptions
 from tests.batch.helpers import Fleet
 
@@ -59,8 +59,7 @@ def test_bad_recordings_do_not_stop_the_batch(mixed: dict[str, Path], tmp_path: 
 
 def test_unexpected_exceptions_are_recorded_with_their_type(
         mixed: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import bgrerun.batch_jobs as jobs
-    import bgrerun.batch_worker as worker
+    from bgrerun.batch import jobs, worker
 
     def boom(path: str, *args: object, **kwargs: object) -> object:
         msg = f"something broke on\n{Path(path).name}"

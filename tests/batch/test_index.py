@@ -12,9 +12,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from bgrerun import __version__
-from bgrerun.batch import BatchResult, run_batch
-from bgrerun.batch_index import INDEX_SCHEMA, INDEX_SCHEMA_NAME, IndexRow, read_index
-from bgrerun.criteria import CRITERIA
+from bgrerun.batch.index import INDEX_SCHEMA, INDEX_SCHEMA_NAME, IndexRow, read_index
+from bgrerun.batch.run import BatchResult, run_batch
+from bgrerun.core.criteria import CRITERIA
 from tests.batch.helpers import Fleet
 
 
@@ -68,7 +68,7 @@ def test_rows_match_analysing_each_recording_alone(done: BatchResult) -> None:
 
 
 def test_content_hash_of_files_and_bag_directories(done: BatchResult) -> None:
-    from bgrerun.annotate import content_sha256
+    from bgrerun.annotate.annotation import content_sha256
 
     by_container = {r.container for r in done.rows}
     assert by_container == {"mcap", "ros1bag", "ros2bag"}
@@ -129,6 +129,7 @@ def test_summary_file_and_text(done: BatchResult) -> None:
 
 
 def test_index_names_the_scorers_criteria() -> None:
-    from bgrerun import batch_index, criteria
+    from bgrerun.batch import index as batch_index
+    from bgrerun.core import criteria
 
     assert batch_index.CRITERIA == criteria.CRITERIA

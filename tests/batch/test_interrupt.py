@@ -15,8 +15,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from bgrerun.batch import run_batch
-from bgrerun.batch_index import read_index
+from bgrerun.batch.index import read_index
+from bgrerun.batch.run import run_batch
 from tests.batch.helpers import ROOT, Fleet, alive, descendants, temporaries
 
 COPIES = 16
@@ -38,7 +38,7 @@ def many(fleet: Fleet, tmp_path: Path) -> Path:
 def _start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
-        [sys.executable, "-m", "bgrerun.cli", "batch", str(inputs), "--out", str(out),
+        [sys.executable, "-m", "bgrerun.cli.main", "batch", str(inputs), "--out", str(out),
          "--jobs", "1", *extra],
         env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,  # its own process group, as a shell job has

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from bgrerun.batch import run_batch
+from bgrerun.batch.run import run_batch
 from tests.batch.helpers import Fleet, temporaries
 
 

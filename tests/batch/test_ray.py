@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.batch import run_batch
-from bgrerun.batch_index import IndexRow, read_index
+from bgrerun.batch.index import IndexRow, read_index
+from bgrerun.batch.run import run_batch
 from tests.batch.helpers import Fleet
 
 pytest.importorskip("ray")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.batch import run_batch
-from bgrerun.batch_index import read_index
+from bgrerun.batch.index import read_index
+from bgrerun.batch.run import run_batch
 from bgrerun.options import AnalysisOptions
 from tests.batch.helpers import Fleet, copy_fleet
 
@@ -120,8 +120,8 @@ def test_what_a_row_answers(tmp_path: Path) -> None:
     from dataclasses import replace
 
     from bgrerun import __version__
-    from bgrerun.batch_index import IndexRow
-    from bgrerun.batch_jobs import Job, reusable
+    from bgrerun.batch.index import IndexRow
+    from bgrerun.batch.jobs import Job, reusable
     from bgrerun.options import AnalysisOptions
 
     (tmp_path / "recordings").mkdir()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
 
-from bgrerun.batch_engines import LocalEngine
-from bgrerun.numerics import one_native_thread
+from bgrerun.batch.engines import LocalEngine
+from bgrerun.core.numerics import one_native_thread
 from tests.batch.helpers import blas_threads
 
 

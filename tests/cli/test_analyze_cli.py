@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from bgrerun.synth.generators import make_scene
 from readers.writers import write_recording
 
@@ -39,7 +39,7 @@ def test_analyze_writes_json_and_summary(recording, tmp_path, capsys) -> None:  
 
 def test_json_to_stdout_is_only_json(recording) -> None:  # type: ignore[no-untyped-def]
     path, _ = recording
-    proc = subprocess.run([sys.executable, "-m", "bgrerun.cli", "analyze", str(path), "--json",
+    proc = subprocess.run([sys.executable, "-m", "bgrerun.cli.main", "analyze", str(path), "--json",
                            "-"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["schema"] == "bgrerun.analysis/1"
@@ -111,7 +111,7 @@ def test_demo_writes_everything(tmp_path, capsys) -> None:  # type: ignore[no-un
 
 def test_a_closed_pipe_is_not_a_traceback(recording) -> None:  # type: ignore[no-untyped-def]
     path, _ = recording
-    proc = subprocess.Popen([sys.executable, "-m", "bgrerun.cli", "analyze", str(path),
+    proc = subprocess.Popen([sys.executable, "-m", "bgrerun.cli.main", "analyze", str(path),
                              "--json", "-"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     assert proc.stdout is not None
     proc.stdout.read(10)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import bgrerun
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from bgrerun.errors import ScoringError
 from bgrerun.synth.generators import make_scene
 from readers import ReaderError, SegmentSpec, open_recording
@@ -68,7 +68,7 @@ def test_import_bgrerun_loads_nothing_heavy() -> None:
     assert out == "[]"
 
 
-@pytest.mark.parametrize("module", ["readers.records", "readers.containers", "bgrerun.scorer"])
+@pytest.mark.parametrize("module", ["readers.records", "readers.containers", "bgrerun.core.scorer"])
 def test_the_core_loads_no_container_library(module: str) -> None:
     containers = ("mcap", "apsw", "rosbags", "zstandard", "lz4", "google.protobuf", "ruamel",
                   "foxglove_schemas_protobuf", "sqlite3", "readers.sources.mcap",
@@ -120,7 +120,7 @@ def test_lower_layers_raise_typed_errors_the_cli_words(street, tmp_path, capsys)
 
 
 def test_help_loads_no_reader_and_no_numpy() -> None:
-    code = ("import sys, io, contextlib; from bgrerun.cli import main\n"
+    code = ("import sys, io, contextlib; from bgrerun.cli.main import main\n"
             "with contextlib.redirect_stdout(io.StringIO()):\n"
             "    try: main(['--help'])\n"
             "    except SystemExit: pass\n"

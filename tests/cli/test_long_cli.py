@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from bgrerun.synth.long import long_scene
 from readers.writers import write_recording
 

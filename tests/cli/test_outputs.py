@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from bgrerun.outputs import OutputError, Staging, check_outputs
 from bgrerun.synth.generators import make_scene
 from readers.writers import write_recording
@@ -140,7 +140,7 @@ def test_check_outputs_skips_stdout_and_none(mcap) -> None:
 
 
 def test_a_good_run_writes_both_outputs(mcap, tmp_path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "bgrerun.cli", "analyze", str(mcap), "--json",
+    proc = subprocess.run([sys.executable, "-m", "bgrerun.cli.main", "analyze", str(mcap), "--json",
                            str(tmp_path / "a.json"), "--rrd", str(tmp_path / "a.rrd"), "--quiet"],
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr

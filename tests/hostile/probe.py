@@ -42,8 +42,8 @@ def argv(command: str, path: Path, out: Path) -> list[str]:
     """The command line of ``command`` on ``path``, writing under ``out`` (a directory)."""
     py = sys.executable
     if command == "importer":
-        return [py, "-m", "bgrerun.importer", os.fsdecode(path)]
-    base = [py, "-m", "bgrerun.cli", command, os.fsdecode(path)]
+        return [py, "-m", "bgrerun.cli.importer", os.fsdecode(path)]
+    base = [py, "-m", "bgrerun.cli.main", command, os.fsdecode(path)]
     if command == "inspect":
         return [*base, "--json", os.fsdecode(out / "inspect.json")]
     if command == "analyze":

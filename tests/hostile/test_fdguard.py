@@ -15,7 +15,7 @@ from tests.hostile import corpus
 # the scorer, patched to write to descriptor 1 directly (as LAPACK does) mid-analysis
 _PATCH = """
 import os, sys
-import bgrerun.scorer as scorer
+import bgrerun.core.scorer as scorer
 real = scorer.analyze
 def noisy(*a, **k):
     os.write(1, b"** On entry to DLASCL parameter number 4 had an illegal value\\n")
@@ -33,7 +33,7 @@ def _run(code: str, *args: str) -> subprocess.CompletedProcess[bytes]:
 
 def test_analyze_json_to_stdout_stays_json(tmp_path: Path) -> None:
     rec = corpus.valid(tmp_path, "mcap-ros2")
-    res = _run("from bgrerun.cli import main; sys.exit(main(sys.argv[1:]))",
+    res = _run("from bgrerun.cli.main import main; sys.exit(main(sys.argv[1:]))",
                "analyze", str(rec), "--json", "-")
     assert res.returncode == 0, res.stderr.decode()[-2000:]
     doc = json.loads(res.stdout)
@@ -44,7 +44,7 @@ def test_analyze_json_to_stdout_stays_json(tmp_path: Path) -> None:
 
 def test_importer_stream_holds_only_rrd(tmp_path: Path) -> None:
     rec = corpus.valid(tmp_path, "ros1bag")
-    res = _run("from bgrerun.importer import main; sys.exit(main(sys.argv[1:]))", str(rec))
+    res = _run("from bgrerun.cli.importer import main; sys.exit(main(sys.argv[1:]))", str(rec))
     assert res.returncode == 0, res.stderr.decode()[-2000:]
     assert b"DLASCL" not in res.stdout
     assert b"a stray print" not in res.stdout

@@ -99,7 +99,7 @@ def test_output_paths_never_touch_the_input(tmp_path: Path) -> None:
     fifo = corpus.fifo(tmp_path, ".json")
     db3 = next(bag.glob("*.db3"))
     import sys
-    py = [sys.executable, "-m", "bgrerun.cli"]
+    py = [sys.executable, "-m", "bgrerun.cli.main"]
     cases = [
         [*py, "analyze", str(src), "--json", str(src)],
         [*py, "analyze", str(src), "--rrd", str(src)],
@@ -248,7 +248,7 @@ def test_batch_takes_odd_names_and_special_files(tmp_path: Path) -> None:
     analysed (and skipped when run again), the others failed rows saying why."""
     import sys
 
-    from bgrerun.batch_index import read_index
+    from bgrerun.batch.index import read_index
 
     src = tmp_path / "in"
     src.mkdir()
@@ -256,7 +256,7 @@ def test_batch_takes_odd_names_and_special_files(tmp_path: Path) -> None:
     fifo = corpus.fifo(src, ".mcap")
     loop = corpus.self_link(src)
     before = {p: digest(p) for p in (odd, fifo, loop)}
-    cmd = [sys.executable, "-m", "bgrerun.cli", "batch", os.fsdecode(odd), os.fsdecode(fifo),
+    cmd = [sys.executable, "-m", "bgrerun.cli.main", "batch", os.fsdecode(odd), os.fsdecode(fifo),
            os.fsdecode(loop), "--out", str(tmp_path / "out"), "--jobs", "1"]
     first = run(cmd, timeout=60.0)
     assert first.code in (0, 1), first.stderr[-5:]
@@ -287,7 +287,7 @@ def test_big_attachment_is_skipped_not_held(tmp_path: Path) -> None:
         w.add_attachment(create_time=0, log_time=0, name="video.mp4",
                          media_type="video/mp4", data=blob)
         w.finish()
-    cmd = [sys.executable, "-m", "bgrerun.cli", "inspect", str(path)]
+    cmd = [sys.executable, "-m", "bgrerun.cli.main", "inspect", str(path)]
     ok = run(cmd, timeout=60.0)
     assert ok.code == 0, ok.stderr
     assert ok.peak_mb < 150, ok.peak_mb  # the interpreter is about 40 MB; the blob 96 MB

@@ -324,7 +324,7 @@ def test_mapping_names_the_video_masks_and_labels(written: dict[str, Path],
 
 def test_inspect_lists_image_camera_info_and_mask_topics(tmp_path: Path) -> None:
     """``bgrerun inspect`` on the demo's recording."""
-    from bgrerun.commands import demo
+    from bgrerun.cli.commands import demo
 
     assert demo.run(out=str(tmp_path / "demo")) == 0
     mcap = tmp_path / "demo" / "demo.mcap"

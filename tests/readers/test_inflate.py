@@ -16,7 +16,7 @@ import zstandard
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from readers import ReaderError, ReadOptions, open_recording
 from readers.sources.inflate import InflateError, InflateLimits, inflate, limits
 from readers.writers import write_recording

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from readers.records import SegmentTrack
 from readers.writers import write_recording
 from tests.readers.conftest import PROJECT_ROOT
@@ -105,7 +105,7 @@ def test_subprocess_no_traceback(tmp_path: Path) -> None:
     bad = tmp_path / "x.db3"
     bad.write_bytes(b"SQLite format 3\x00" + b"\x01" * 3000)
     proc = subprocess.run(
-        [sys.executable, "-m", "bgrerun.cli", "inspect", str(bad)],
+        [sys.executable, "-m", "bgrerun.cli.main", "inspect", str(bad)],
         capture_output=True, text=True, cwd=PROJECT_ROOT, check=False,
         env={"PYTHONPATH": str(PROJECT_ROOT), "PATH": "/usr/bin:/bin"},
     )

@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from readers import ReadOptions, SegmentSpec, open_recording
 from readers.file_writers import write_trajectory
 from readers.records import SegmentTrack

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from bgrerun.synth.generators import make_scene
 from readers import open_recording
 from readers.file_writers import seconds_text, write_colmap_model, write_points, write_trajectory

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bgrerun.cli import main
+from bgrerun.cli.main import main
 from readers import ReaderError, ReadOptions, open_recording
 from readers.file_writers import write_colmap_model, write_points, write_trajectory
 from readers.records import SegmentTrack

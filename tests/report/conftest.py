@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bgrerun.analysis import Analysis
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import make_scene
 
 REPO = Path(__file__).resolve().parents[2]

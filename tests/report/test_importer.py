@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bgrerun import importer
+from bgrerun.cli import importer
 from bgrerun.report.paths import Paths
 from bgrerun.synth.generators import make_scene
 from readers.writers import write_recording
@@ -47,7 +47,7 @@ def shim(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("shim")
     exe = d / "rerun-importer-bgrerun"
     exe.write_text(f'#!/bin/sh\nPYTHONPATH="{REPO}" exec "{sys.executable}" '
-                   '-m bgrerun.importer "$@"\n')
+                   '-m bgrerun.cli.importer "$@"\n')
     exe.chmod(0o755)
     return d
 
@@ -62,7 +62,7 @@ def _viewer_save(shim: Path, target: Path, out: Path) -> subprocess.CompletedPro
 
 def _run_importer(*args: str) -> subprocess.CompletedProcess[bytes]:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "bgrerun.importer", *args], env=env,
+    return subprocess.run([sys.executable, "-m", "bgrerun.cli.importer", *args], env=env,
                           capture_output=True, timeout=180, check=False)
 
 
@@ -118,7 +118,7 @@ def test_66_imports_nothing_heavy(tmp_path: Path) -> None:
     target.write_text("not a bag")
     heavy = ("rerun", "numpy", "scipy", "mcap", "apsw", "rosbags", "zstandard", "lz4",
              "ruamel", "google", "readers.api", "readers.sources", "bgrerun.api")
-    code = ("import sys; from bgrerun.importer import main; "
+    code = ("import sys; from bgrerun.cli.importer import main; "
             f"rc = main([{str(target)!r}]); "
             f"print(rc, sorted(m for m in sys.modules if m.startswith({heavy!r})))")
     res = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(REPO)},

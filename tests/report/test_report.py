@@ -15,12 +15,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.report import log_report, report_blueprint, write_rrd
 from bgrerun.report.geometry import placement, recording_frames, segment_colors
 from bgrerun.report.paths import CURVE_GROUPS, Paths
 from bgrerun.report.text import fmt
-from bgrerun.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import make_scene
 
 from .conftest import RERUN, component_values, rrd_summary

@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 import rerun.blueprint as rrb
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.report import report_blueprint, write_rrd
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.timeline import OTHER_REPLAYS, span_segments
-from bgrerun.scorer import ScoreOptions, analyze
 from bgrerun.synth.long import long_scene
 
 from .conftest import rrd_summary

@@ -11,14 +11,14 @@ import pytest
 import rerun.blueprint as rrb
 
 from bgrerun import analyze
-from bgrerun.analysis import Analysis
-from bgrerun.commands import demo as demo_command
+from bgrerun.cli.commands import demo as demo_command
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions
 from bgrerun.report import write_rrd
 from bgrerun.report.blueprint import camera_view, replay_view
 from bgrerun.report.geometry import display_target, segment_colors
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.paths import Paths
-from bgrerun.scorer import ScoreOptions
 
 from .conftest import RERUN, component_values, headless_render, rrd_summary
 

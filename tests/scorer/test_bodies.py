@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bgrerun.bodies import find_bodies, fit_similarity, jitter
-from bgrerun.family import prepare_track
+from bgrerun.core.bodies import find_bodies, fit_similarity, jitter
+from bgrerun.core.family import prepare_track
 from readers.records import SegmentTrack
 
 RATE_HZ = 10.0

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bgrerun.criteria import heading, independence, planarity, rank, rotation
-from bgrerun.criteria.base import dips
-from bgrerun.family import log_grid, pair_family, prepare_track
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.criteria import heading, independence, planarity, rank, rotation
+from bgrerun.core.criteria.base import dips
+from bgrerun.core.family import log_grid, pair_family, prepare_track
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import Recipe, make_scene
 
 GRID = log_grid(161)
@@ -163,8 +163,8 @@ def test_score_options_are_deterministic() -> None:
 def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
     # A camera driving straight: its heading residual is pose noise only, and grows as it
     # slows down (direction noise ~ velocity noise / speed). The prediction must follow.
-    from bgrerun.criteria.heading import noise_residual, residual
-    from bgrerun.family import derivative, derivative_noise_gain, jitter_var
+    from bgrerun.core.criteria.heading import noise_residual, residual
+    from bgrerun.core.family import derivative, derivative_noise_gain, jitter_var
 
     rng = np.random.default_rng(5)
     stamps = (np.arange(400) * 1e8).astype(np.int64)  # 10 Hz
@@ -199,7 +199,7 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
 
 
 def test_a_residual_that_noise_explains_shows_no_compliance() -> None:
-    from bgrerun.criteria.heading import NOISE_RESOLUTION, beyond_noise
+    from bgrerun.core.criteria.heading import NOISE_RESOLUTION, beyond_noise
 
     # what is left beyond the noise counts as it is...
     assert beyond_noise(0.0062, 0.0040) == pytest.approx(0.0022)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bgrerun.family import (
+from bgrerun.core.family import (
     angular_velocity,
     derivative,
     pair_family,

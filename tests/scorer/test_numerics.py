@@ -8,7 +8,7 @@ from scipy.ndimage import convolve1d, median_filter
 from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_coeffs
 
-from bgrerun.numerics import (
+from bgrerun.core.numerics import (
     convolve_nearest,
     minimize_bounded,
     rolling_median,

@@ -8,7 +8,7 @@ import itertools
 
 import pytest
 
-from bgrerun.scorer import analyze
+from bgrerun.core.scorer import analyze
 from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 from bgrerun.synth.scene import Scene
 
@@ -56,7 +56,7 @@ def test_a_noisy_distant_frame_does_not_make_the_camera_obey_heading() -> None:
     # is so noisy that noise explains the camera's whole heading residual in its frame. That
     # used to read as "obeys heading exactly" (0.0), against 0.004 in the true frame, and
     # the pedestrian was picked at confidence 1.00.
-    from bgrerun.verdict import CAMERA_DECISIVE
+    from bgrerun.core.verdict import CAMERA_DECISIVE
 
     scene = tuple(all_av2_scenes(seed=11, noise="hard"))[10]
     a = analyze(scene.recording)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bgrerun.analysis import ScaleChoice, format_scale, scale_json
-from bgrerun.criteria.base import PairScore
-from bgrerun.scale import block_weights, choose_scale, sym3_eigvalsh
-from bgrerun.scorer import analyze
+from bgrerun.core.analysis import ScaleChoice, format_scale, scale_json
+from bgrerun.core.criteria.base import PairScore
+from bgrerun.core.scale import block_weights, choose_scale, sym3_eigvalsh
+from bgrerun.core.scorer import analyze
 from bgrerun.synth.generators import background_points, box_points, look_at, random_scene
 from bgrerun.synth.scene import BodyMotion, CameraMotion, Scene, reconstruct
 

@@ -9,11 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from bgrerun.analysis import Analysis
-from bgrerun.scorer import ScoreOptions, analyze, long_form
-from bgrerun.synth.generators import random_scene
-from bgrerun.synth.long import LongScene, long_scene
-from bgrerun.timeline import (
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions, analyze, long_form
+from bgrerun.core.timeline import (
     SWITCH_PENALTY,
     alive_in,
     chain,
@@ -22,6 +20,8 @@ from bgrerun.timeline import (
     still_windows,
     windows,
 )
+from bgrerun.synth.generators import random_scene
+from bgrerun.synth.long import LongScene, long_scene
 
 # ------------------------------------------------------------------ pieces
 

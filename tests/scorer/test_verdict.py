@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from bgrerun.analysis import SCHEMA
-from bgrerun.criteria import CRITERIA
-from bgrerun.criteria.base import CriterionResult
+from bgrerun.core.analysis import SCHEMA
+from bgrerun.core.criteria import CRITERIA
+from bgrerun.core.criteria.base import CriterionResult
+from bgrerun.core.scorer import ScoreOptions, analyze
+from bgrerun.core.verdict import combine, default_model, feature_matrix, feature_names
 from bgrerun.errors import ScoringError
-from bgrerun.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import make_scene, random_scene
-from bgrerun.verdict import combine, default_model, feature_matrix, feature_names
 from readers.records import Recording, SegmentTrack
 
 #: Seeds no combiner fit or validation uses (fit: 0-699, validation: 100000-100299).
@@ -167,7 +167,7 @@ def test_evidence_ends_on_the_verdict() -> None:
 
 
 def test_scene_context_tells_vehicles_orbits_and_hand_held_cameras_apart() -> None:
-    from bgrerun.verdict import CONTEXTS, scene_context
+    from bgrerun.core.verdict import CONTEXTS, scene_context
 
     want = {"road": "vehicle camera", "driving": "vehicle camera",
             "playground": "sideways heading camera", "street": "free camera"}
@@ -196,7 +196,7 @@ def _camera_criteria(hyps: list[str], **extra: dict[str, float]) -> dict[str, Cr
 
 
 def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
-    from bgrerun.verdict import CAMERA_DECISIVE, CONTEXTS, camera_decisive
+    from bgrerun.core.verdict import CAMERA_DECISIVE, CONTEXTS, camera_decisive
 
     hyps = ["bg", "car", "person"]
     names = feature_names()
@@ -225,7 +225,7 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
 
 
 def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
-    from bgrerun.verdict import camera_tells_apart
+    from bgrerun.core.verdict import camera_tells_apart
 
     def heading(camera: dict[str, float]) -> CriterionResult:
         return CriterionResult(name="heading", scores=dict.fromkeys(camera, 0.1),
@@ -245,7 +245,7 @@ def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
 
 
 def test_the_camera_turning_while_it_obeys_heading_supports_a_frame() -> None:
-    from bgrerun.verdict import CAMERA_DECISIVE
+    from bgrerun.core.verdict import CAMERA_DECISIVE
 
     hyps = ["bg", "car", "person"]
     names = feature_names()

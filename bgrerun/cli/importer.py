@@ -1,0 +1,272 @@
+"""``rerun-importer-bgrerun``: the analysis inside the Rerun viewer.
+
+The viewer runs every executable called ``rerun-importer-*`` on ``PATH`` for a file it does
+not read natively (ROS 1 ``.bag``, a ROS 2 bag directory, ``.db3``; never ``.mcap``, which
+goes to its built-in importer). This one analyses the recording and streams the report
+(:mod:`bgrerun.report`) as RRD to stdout, under the entity prefix ``bgrerun`` (joined to the
+viewer's ``--entity-path-prefix``), with its blueprint.
+
+Exit status:
+
+- 66 (``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``) at once, having read no more than
+  the first 16 bytes (or looked for ``metadata.yaml`` in a directory), for anything that is
+  not a ROS 1 bag, a ROS 2 bag directory or a ``.db3``; and, quietly (one stderr line), for a
+  bag that holds no analysable multi-body SfM recording (fewer than two segments, too few
+  common frames, degenerate poses): other importers may well show that bag, ours has
+  nothing to add;
+- 2 for a file that looked like a bag but cannot be read (damaged, truncated, a
+  decompression bomb, poses out of range): one ``bgrerun: error: ...`` line on stderr, as
+  the CLI says it, so the viewer reports the failure; it is read under the same bounds as
+  by the CLI (:mod:`readers.sources.inflate`);
+- 0 after the report was written.
+
+Nothing but the RRD stream is written to stdout; logs go to stderr, and for the whole run
+descriptor 1 itself points at stderr (:mod:`bgrerun.fdguard`), so that not even C or
+Fortran code (LAPACK) can write into the stream: the report is encoded in memory and
+written to the saved descriptor at the end. Only regular files and
+directories are looked at: a FIFO, socket or device is 66 at once, never opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import os
+import sys
+import tempfile
+import time
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+#: "Not a file this importer handles": ``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``.
+INCOMPATIBLE = 66
+#: The containers this importer shows (the readers' vocabulary, :data:`readers.ContainerKind`).
+BAG_CONTAINERS = ("ros1bag", "ros2bag")
+#: Timelines the report owns, and Rerun's built-in ones: the viewer's extra time points on
+#: these are ignored (the SDK passes its ``log_time`` as a duration, which would clash).
+SKIP_TIMELINES = ("frame", "time", "log_time", "log_tick")
+#: Claims on a ROS 2 bag directory older than this are removed (seconds).
+CLAIM_MAX_AGE_S = 24 * 3600
+PREFIX = "bgrerun"
+
+
+def ours(path: str | Path) -> bool:
+    """Whether the importer shows ``path``: a ROS 1 bag or a ROS 2 bag (its directory, its
+    ``metadata.yaml`` or a ``.db3`` file), told from at most the first 16 bytes
+    (:func:`readers.containers.sniff` without the segment files); MCAP the viewer reads itself."""
+    from readers.containers import sniff
+
+    return sniff(path, segment_files=False) in BAG_CONTAINERS
+
+
+def _say(message: str) -> None:
+    print(f"bgrerun: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def _times(args: argparse.Namespace) -> list[tuple[str, Any, int]]:
+    """The viewer's extra time points as ``(timeline, kind, value)``; the current flags win
+    over the legacy ``--sequence``/``--time`` for the same timeline."""
+    out: list[tuple[str, Any, int]] = []
+    seen: set[str] = set()
+    specs = (
+        ("sequence", args.time_sequence or []),
+        ("duration", args.time_duration_nanos or []),
+        ("timestamp", args.time_timestamp_nanos or []),
+        ("sequence", args.sequence or []),
+        ("timestamp", args.time or []),
+    )
+    for kind, values in specs:
+        for spec in values:
+            name, sep, value = str(spec).partition("=")
+            if not sep or not name or name in seen or name in SKIP_TIMELINES:
+                continue
+            try:
+                v = int(value)
+            except ValueError:
+                continue
+            seen.add(name)
+            out.append((name, kind, v))
+    return out
+
+
+def bag_root(path: str | Path) -> Path | None:
+    """The ROS 2 bag directory ``path`` is, or is a file of (``metadata.yaml``, a ``.db3``
+    beside one); ``None`` otherwise."""
+    p = Path(path)
+    if p.is_dir():
+        return p
+    if p.name == "metadata.yaml" or (p.parent / "metadata.yaml").is_file():
+        return p.parent
+    return None
+
+
+def claim(root: Path, recording_id: str | None) -> bool:
+    """Whether this process is the one to analyse ``root`` for ``recording_id``.
+
+    Opening a ROS 2 bag directory, the viewer runs the importers on the directory and again
+    on every file in it (``metadata.yaml``, the ``.db3``), in parallel and with the same
+    recording id: the first to create the claim file analyses, the others exit 66.
+    Without a recording id every call analyses.
+    """
+    if not recording_id:
+        return True
+    base = Path(tempfile.gettempdir()) / "bgrerun-importer"
+    try:
+        base.mkdir(exist_ok=True)
+        now = time.time()
+        for old in base.iterdir():
+            with contextlib.suppress(OSError):
+                if now - old.stat().st_mtime > CLAIM_MAX_AGE_S:
+                    old.unlink()
+        key = hashlib.sha256(f"{recording_id}\0{root.resolve()}".encode()).hexdigest()[:32]
+        fd = os.open(base / key, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except FileExistsError:
+        return False
+    except OSError:
+        return True  # no writable temp dir: better twice than never
+    os.close(fd)
+    return True
+
+
+def run(
+    *,
+    path: str,
+    application_id: str | None = None,
+    recording_id: str | None = None,
+    opened_application_id: str | None = None,
+    opened_recording_id: str | None = None,
+    entity_path_prefix: str | None = None,
+    extra_times: Sequence[tuple[str, Any, int]] = (),
+) -> int:
+    """Analyse ``path`` and stream the report to stdout; the exit code (module docstring)."""
+    if not ours(path):
+        return INCOMPATIBLE
+    root = bag_root(path)
+    if root is not None:
+        if not claim(root, recording_id or opened_recording_id):
+            return INCOMPATIBLE  # another call of this importer shows this bag
+        path = str(root)
+    # the heavy imports only once the file is ours: 66 comes back at once for the rest
+    try:
+        stream_fd = os.dup(1)  # the RRD stream; descriptor 1 itself points at stderr below
+    except OSError:
+        return INCOMPATIBLE
+    try:
+        return _run(path, stream_fd, application_id=application_id, recording_id=recording_id,
+                    opened_application_id=opened_application_id,
+                    opened_recording_id=opened_recording_id,
+                    entity_path_prefix=entity_path_prefix, extra_times=extra_times)
+    finally:
+        os.close(stream_fd)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _run(
+    path: str,
+    stream_fd: int,
+    *,
+    application_id: str | None,
+    recording_id: str | None,
+    opened_application_id: str | None,
+    opened_recording_id: str | None,
+    entity_path_prefix: str | None,
+    extra_times: Sequence[tuple[str, Any, int]],
+) -> int:
+    from bgrerun.fdguard import stdout_to_stderr
+
+    # Everything below runs with descriptor 1 pointing at stderr: no print, no LAPACK or
+    # other C-level text can reach the stream; the RRD bytes go to ``stream_fd`` only.
+    with stdout_to_stderr():
+        from bgrerun.errors import BgrerunError
+        from bgrerun.messages import error_message
+        from readers.errors import ReaderError
+
+        try:
+            from bgrerun.api import analyze
+            from bgrerun.core.scorer import ScoreOptions
+
+            analysis = analyze(path, score=ScoreOptions(evidence=True))
+        except ReaderError as err:
+            _say(f"error: {error_message(err)}")
+            return 2
+        except BgrerunError as err:
+            _say(f"{path}: nothing to show ({error_message(err)})")
+            return INCOMPATIBLE
+        import rerun as rr
+
+        from bgrerun.report import log_report, report_blueprint
+
+        base = (entity_path_prefix or "").strip("/")
+        prefix = f"{base}/{PREFIX}" if base else PREFIX
+        app = application_id or opened_application_id or PREFIX
+        rid = recording_id or opened_recording_id or str(uuid.uuid4())
+        rec = rr.RecordingStream(app, recording_id=rid)
+        # encoded in memory and written to the real stdout in one piece at the end (the
+        # SDK's partial reads of a binary stream do not concatenate into one valid RRD);
+        # the report is drawn from at most 5,000 frames, so it stays small
+        stream = rec.binary_stream()  # type: ignore[misc]
+        rec.send_blueprint(report_blueprint(analysis, prefix=prefix), make_active=False,
+                           make_default=True)
+        log_report(analysis, rec, prefix=prefix, extra_times=extra_times,
+                   recording_name=False)
+        rec.flush()
+        data = stream.read(flush=True) or b""
+        rec.disconnect()
+        try:
+            _write_all(stream_fd, data)
+        except OSError as err:
+            _say(f"{path}: the viewer closed the stream ({err.strerror or err})")
+            return 1
+        _say(f"{path}: {analysis.summary_lines()[0]}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The viewer's importer arguments (unknown ones are ignored)."""
+    p = argparse.ArgumentParser(
+        prog="rerun-importer-bgrerun", allow_abbrev=False,
+        description="Rerun viewer importer: the bgrerun analysis of a ROS 1 bag, a ROS 2 bag "
+                    "directory or a .db3, streamed to stdout as RRD.",
+    )
+    p.add_argument("path")
+    p.add_argument("--application-id")
+    p.add_argument("--opened-application-id")
+    p.add_argument("--recording-id")
+    p.add_argument("--opened-recording-id")
+    p.add_argument("--entity-path-prefix")
+    p.add_argument("--time_sequence", action="append")
+    p.add_argument("--time_duration_nanos", action="append")
+    p.add_argument("--time_timestamp_nanos", action="append")
+    # legacy flags
+    p.add_argument("--sequence", action="append")
+    p.add_argument("--time", action="append")
+    p.add_argument("--static", action="store_true", help="ignored: the replay is per frame")
+    p.add_argument("--timeless", action="store_true", help="ignored (legacy --static)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script entry point."""
+    args, _unknown = build_parser().parse_known_args(argv)
+    return run(
+        path=args.path,
+        application_id=args.application_id,
+        recording_id=args.recording_id,
+        opened_application_id=args.opened_application_id,
+        opened_recording_id=args.opened_recording_id,
+        entity_path_prefix=args.entity_path_prefix,
+        extra_times=_times(args),
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,450 @@
+"""Criterion 2: the heading constraint (paper 3.2, non-accidentalness), asymmetric.
+
+Cars, people and bikes move along their own frontal axis: the velocity in the body frame
+keeps one direction, ``R_o(q) R_o(p)^T v(p) ∥ v(q)`` (paper Eq. 7). With
+``v(m) = a - m b`` (``a``, ``b`` the smoothed derivatives of ``t`` and ``u``) and the body
+frame velocity ``w(m) = R_o^T v(m) = A - m B``, two frames ``p, q`` give ``l w(p) = w(q)``:
+linear in ``(l, l m, m)``, a 3x3 system. A sample is kept when ``m > 0``, ``l > 0``, the
+system is well conditioned, the implied ``l m`` agrees with ``l`` times ``m``, and the body
+turned by at least a few degrees between ``p`` and ``q``.
+
+RANSAC-style random sampling over hundreds of frame pairs fills a histogram in ``log m``;
+peak mass and spread describe it (paper Figs. 4, 5). The score is the heading residual
+``1 - lambda_max`` of the speed-weighted scatter of unit body-frame velocities, refined
+from the histogram peak (or the grid minimum when no pair turned enough).
+
+The asymmetry is the point: an object obeying heading seen from the background complies;
+the background seen from the object does not, once the object turns (paper Fig. 3).
+
+Beside it, ``camera``: the heading residual of the camera itself in ``h``'s frame (no scale
+needed; with a lever arm, as a vehicle's camera is not on its rear axle). A camera on a
+vehicle obeys heading in the true background's frame only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from bgrerun.core.criteria.base import (
+    F64,
+    CriterionResult,
+    Curve,
+    Histogram,
+    PairScore,
+    margin_of,
+)
+from bgrerun.core.family import (
+    LOG_M_RANGE,
+    PairFamily,
+    derivative_noise_gain,
+    jitter_var,
+    rotation_log,
+)
+from bgrerun.core.numerics import minimize_bounded
+
+NAME = "heading"
+FLOOR = 0.005
+#: Minimum rotation of the body between the two frames of a sample, degrees.
+MIN_PAIR_ANGLE_DEG = 7.0
+#: The body must turn at least this much over the common frames for heading to tell.
+MIN_TURN_DEG = 15.0
+#: A segment obeys heading when its residual is below this (simulated: at most 0.03 for cars
+#: and people under the true background with 1.2 % pose noise; balls and drones rarely go
+#: below it under any hypothesis).
+COMPLIES = 0.03
+#: Bodies rotating faster than this (RMS, degrees per second) have no heading.
+MAX_SPIN_DEG_S = 90.0
+#: Frames used for the residual curve over the grid (the refinement uses all).
+CURVE_FRAMES = 500
+#: Frames used at all (uniform subsample of longer pairs).
+MAX_FRAMES = 1200
+#: Frames used for the lever arm and the camera's own heading.
+AUX_FRAMES = 600
+BIN_WIDTH = 0.05
+PEAK_HALF_WIDTH = 0.1
+#: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
+LEVER_ARM = True
+
+
+def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
+    """``1 - lambda_max`` of the speed-weighted scatter of unit ``A - m B``, per ``log m``.
+
+    With ``w = A - m B`` the scatter is ``sum_n w w^T / |w| / sum_n |w|``.
+    """
+    m = np.exp(log_m)[:, None, None]
+    w = a_body[None] - m * b_body[None]  # (G, n, 3)
+    speed = np.sqrt((w * w).sum(axis=2))
+    scaled = w / np.sqrt(np.maximum(speed, 1e-300))[:, :, None]
+    s = np.matmul(scaled.transpose(0, 2, 1), scaled)
+    s /= np.maximum(speed.sum(axis=1), 1e-300)[:, None, None]
+    lam = np.linalg.eigvalsh(s)[:, -1]
+    return np.asarray(1.0 - lam, dtype=np.float64)
+
+
+def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
+    """Body-frame angular velocities ``(n, 3)`` (rad/s): central differences over ``lag``."""
+    n = rot.shape[0]
+    out = np.zeros((n, 3))
+    if n <= 2 * lag:
+        return out
+    rel = rot[:-2 * lag].transpose(0, 2, 1) @ rot[2 * lag:]
+    dt = (stamps_ns[2 * lag:] - stamps_ns[:-2 * lag]) * 1e-9
+    out[lag:-lag] = rotation_log(rel) / np.maximum(dt, 1e-12)[:, None]
+    out[:lag] = out[lag]
+    out[-lag:] = out[-lag - 1]
+    return out
+
+
+def _principal(w: F64) -> tuple[F64, F64]:
+    """The main direction ``(3,)`` of velocities ``w`` ``(n, 3)`` (the top eigenvector of
+    their speed-weighted scatter, as in :func:`residual`), and their speeds ``(n,)``."""
+    speed = np.linalg.norm(w, axis=1)
+    s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
+    return np.linalg.eigh(s)[1][:, -1], speed
+
+
+def _skew(w: F64) -> F64:
+    z = np.zeros(w.shape[0])
+    return np.stack([np.stack([z, -w[:, 2], w[:, 1]], 1),
+                     np.stack([w[:, 2], z, -w[:, 0]], 1),
+                     np.stack([-w[:, 1], w[:, 0], z], 1)], 1)
+
+
+def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
+                  *, iterations: int = 4) -> tuple[float, F64]:
+    """Heading with a lever arm: the point that obeys heading (a car's rear axle) is not the
+    centroid but ``r`` away from it in the body frame, so the centroid's body-frame
+    velocity is ``s(i) f + omega_b(i) x r``. Alternates the heading direction ``f`` (the
+    principal direction) and the linear least squares for ``(m, r)`` perpendicular to it.
+
+    Returns ``(log m, r (3,))``; ``r`` is in the hypothesis' normalised units.
+    """
+    m = float(np.exp(log_m0))
+    r = np.zeros(3)
+    om = _skew(omega)  # (n, 3, 3): om @ r = omega x r
+    for _ in range(iterations):
+        f, speed = _principal(a_body - m * b_body - om @ r)
+        p = np.eye(3) - np.outer(f, f)
+        # p (A - m B - om r) = 0  ->  [p B, p om] [m, r] = p A
+        pa = a_body @ p.T
+        pb = b_body @ p.T
+        pom = p @ om
+        design = np.concatenate([pb[:, :, None], pom], axis=2).reshape(-1, 4)
+        rhs = pa.reshape(-1)
+        weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
+        sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
+        if not np.all(np.isfinite(sol)) or sol[0] <= 0:
+            break
+        m, r = float(sol[0]), np.asarray(sol[1:], dtype=np.float64)
+    return float(np.log(m)), r
+
+
+def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[float, F64]:
+    """The camera's own heading residual, with a lever arm.
+
+    A camera on a vehicle sits ahead of (or beside) the point that obeys heading, the rear
+    axle, so in its own frame it moves as ``s(i) f + omega(i) x r``. Alternates the
+    direction ``f`` and the least squares for ``r`` perpendicular to it (no scale is
+    involved); returns the residual of ``cam_body - omega x r`` and ``r``.
+    """
+    om = _skew(omega)
+    r = np.zeros(3)
+    zeros = np.zeros_like(cam_body)
+    best = float(residual(cam_body, zeros, np.zeros(1))[0])
+    best_r = r
+    for _ in range(iterations):
+        f, speed = _principal(cam_body - om @ r)
+        p = np.eye(3) - np.outer(f, f)
+        design = (p @ om).reshape(-1, 3)
+        rhs = (cam_body @ p.T).reshape(-1)
+        weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
+        sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
+        if not np.all(np.isfinite(sol)):
+            break
+        r = np.asarray(sol, dtype=np.float64)
+        val = float(residual(cam_body - om @ r, zeros, np.zeros(1))[0])
+        if val < best:
+            best, best_r = val, r
+    return best, best_r
+
+
+def noise_residual(w: F64, velocity_var: float) -> float:
+    """The heading residual that noise alone gives to velocities ``w`` ``(n, 3)`` whose
+    per-axis noise variance is ``velocity_var``: ``2 velocity_var sum(1/|w|) / sum(|w|)``
+    (the direction of a slow velocity is the noisier)."""
+    speed = np.linalg.norm(w, axis=1)
+    speed = speed[speed > 0]
+    if speed.size == 0:
+        return 0.0
+    return float(2.0 * velocity_var * np.sum(1.0 / speed) / np.sum(speed))
+
+
+#: How well :func:`noise_residual` predicts what noise alone gives (the prediction is off
+#: by up to about a quarter: ``tests/scorer/test_criteria.py``), so what is left after
+#: subtracting it is never taken as smaller than this fraction of it. A residual that pose
+#: noise explains entirely shows no violation but no compliance either: a pedestrian 50 m
+#: away, whose reconstruction is noisy, would otherwise see the camera obey heading exactly.
+NOISE_RESOLUTION = 0.25
+
+
+def beyond_noise(raw: float, noise: float) -> float:
+    """A heading residual less what noise alone gives, but at least
+    :data:`NOISE_RESOLUTION` times that noise."""
+    return max(raw - noise, NOISE_RESOLUTION * noise, 0.0)
+
+
+def velocity_noise(fam: PairFamily) -> tuple[float, float]:
+    """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
+    jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.jitter_var`) passed through the
+    derivative (:func:`bgrerun.core.family.derivative_noise_gain`). The velocity ``a - m b``
+    has ``var_a + m^2 var_b``."""
+    if fam.t.shape[0] < 5:
+        return 0.0, 0.0
+    gain = derivative_noise_gain(fam.stamps_ns, window_s=fam.window_s)
+    return (gain * float(np.mean(jitter_var(fam.t))),
+            gain * float(np.mean(jitter_var(fam.u))))
+
+
+#: Rotations :func:`turn_span` compares (evenly spaced): all pairs of them.
+TURN_SPAN_FRAMES = 150
+
+
+def turn_span(rot: F64) -> float:
+    """How far a rotation track ``(n, 3, 3)`` turns: the largest angle (degrees) between any
+    two of its rotations (robust to frame-to-frame noise, unlike the summed increments),
+    over at most :data:`TURN_SPAN_FRAMES` evenly spaced ones."""
+    if rot.shape[0] < 2:
+        return 0.0
+    n = rot.shape[0]
+    rot = rot[np.unique(np.linspace(0, n - 1, min(n, TURN_SPAN_FRAMES)).round().astype(int))]
+    flat = rot.reshape(rot.shape[0], 9)
+    cos = np.clip((flat @ flat.T - 1.0) / 2.0, -1.0, 1.0)  # tr(R_i^T R_j) = 1 + 2 cos
+    return float(np.rad2deg(np.arccos(cos.min())))
+
+
+def _forward(cam_body: F64) -> float:
+    """``|cos|`` of the angle between the camera's main direction of travel (in its own
+    frame) and its optical axis ``z``: 1 for a camera looking where it goes (a vehicle's
+    front or rear camera), 0 for one moving sideways (an orbit, a dolly)."""
+    f, speed = _principal(cam_body)
+    return float(abs(f[2])) if np.any(speed > 0) else 0.0
+
+
+def candidates(
+    a_body: F64, b_body: F64, rot: F64, rng: np.random.Generator, *, samples: int
+) -> tuple[F64, int]:
+    """Two-frame relative-scale candidates ``log m`` (normalised) and how many were tried."""
+    n = a_body.shape[0]
+    if n < 4:
+        return np.zeros(0), 0
+    tries = samples * 4
+    p = rng.integers(0, n, size=tries)
+    q = rng.integers(0, n, size=tries)
+    rel = rot[p].transpose(0, 2, 1) @ rot[q]
+    ang = np.rad2deg(np.linalg.norm(rotation_log(rel), axis=1))
+    keep = ang >= MIN_PAIR_ANGLE_DEG
+    p, q = p[keep][:samples], q[keep][:samples]
+    if p.size == 0:
+        return np.zeros(0), 0
+    mat = np.stack([a_body[p], -b_body[p], b_body[q]], axis=2)  # (S, 3, 3)
+    rhs = a_body[q]
+    det = np.linalg.det(mat)
+    scale = np.prod(np.linalg.norm(mat, axis=1), axis=1)
+    good = np.abs(det) > 1e-6 * np.maximum(scale, 1e-300)
+    sol = np.full((mat.shape[0], 3), np.nan)
+    if np.any(good):
+        sol[good] = np.linalg.solve(mat[good], rhs[good][:, :, None])[:, :, 0]
+    l_, lm_, m_ = sol[:, 0], sol[:, 1], sol[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        consistent = np.abs(lm_ - l_ * m_) <= 0.25 * np.abs(l_ * m_)
+        ok = good & (m_ > 0) & (l_ > 0) & consistent & np.isfinite(m_)
+        out = np.log(m_[ok])
+    inside = (out > LOG_M_RANGE[0]) & (out < LOG_M_RANGE[1])
+    return np.asarray(out[inside], dtype=np.float64), int(p.size)
+
+
+def _peak(samples: F64) -> tuple[float, float, float]:
+    """Mode, peak mass (fraction within +-PEAK_HALF_WIDTH) and robust spread near the mode."""
+    if samples.size == 0:
+        return float("nan"), 0.0, float("nan")
+    edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH)
+    counts, _ = np.histogram(samples, bins=edges)
+    kernel = np.array([1.0, 2.0, 3.0, 2.0, 1.0])
+    smooth = np.convolve(counts, kernel / kernel.sum(), mode="same")
+    i = int(np.argmax(smooth))
+    mode = 0.5 * (edges[i] + edges[i + 1])
+    near = samples[np.abs(samples - mode) <= PEAK_HALF_WIDTH]
+    if near.size:
+        mode = float(np.median(near))
+    mass = float(np.mean(np.abs(samples - mode) <= PEAK_HALF_WIDTH))
+    wide = samples[np.abs(samples - mode) <= 0.5]
+    spread = float(1.4826 * np.median(np.abs(wide - mode))) if wide.size else float("nan")
+    return mode, mass, spread
+
+
+def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
+               *, samples: int = 400, quick: bool = False) -> PairScore:
+    """Heading compliance of ``fam.k`` under hypothesis ``fam.h``.
+
+    ``quick`` (for the evidence over time) skips the two-frame candidates, the refinement
+    and the lever arm: the value is the residual curve's minimum on the grid.
+    """
+    idx = np.flatnonzero(fam.vel_ok)
+    if idx.size > MAX_FRAMES:
+        # velocities are smoothed over seconds: a uniform subsample loses nothing
+        idx = idx[:: int(np.ceil(idx.size / MAX_FRAMES))]
+    if idx.size < 10:
+        return PairScore(value=float("nan"), informative=False,
+                         reasons=("too few frames with velocities",))
+    rot = fam.r_o[idx]
+    a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
+    b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
+    ref = rot[idx.size // 2]
+    turn = float(np.rad2deg(np.linalg.norm(
+        rotation_log(ref.T @ rot), axis=1).max()))
+    # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
+    cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
+    cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
+    cam_omega = body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64))
+    camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
+    # What pose noise alone gives: a slow camera's direction is noisier, which would
+    # favour frames in which it moves fast (another car's) over the true one.
+    var_a, var_b = velocity_noise(fam)
+    camera_residual = beyond_noise(camera_raw, noise_residual(
+        cam_body - _skew(cam_omega) @ cam_arm, var_a))
+    camera_forward = _forward(cam_body)
+    # how far the camera turns in h's frame over these frames: obeying heading while
+    # turning is what tells a vehicle's frame (driving straight, anything complies)
+    camera_turn = turn_span(fam.r_h[cidx])
+    stride = max(1, idx.size // CURVE_FRAMES)
+    curve = residual(a_body[::stride], b_body[::stride], grid)
+    # RMS rate of the object's rotation in h's frame, degrees per second
+    ok_w = fam.omega_o[fam.omega_ok]
+    spin = float(np.rad2deg(np.sqrt(np.mean(np.sum(ok_w * ok_w, axis=1))))) if ok_w.size else 0.0
+    if quick:
+        i = int(np.argmin(curve))
+        m_q = float(np.exp(grid[i]))
+        quick_val = beyond_noise(float(curve[i]), noise_residual(
+            a_body - m_q * b_body, var_a + m_q * m_q * var_b))
+        return PairScore(value=quick_val, m=m_q * fam.to_raw,
+                         informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
+                         detail={"camera_residual": camera_residual,
+                                 "camera_turn_deg": camera_turn,
+                                 "camera_forward": camera_forward,
+                                 "spinning": spin > MAX_SPIN_DEG_S})
+    cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
+    mode, mass, spread = _peak(cand)
+
+    def f(lm: float) -> float:
+        return float(residual(a_body, b_body, np.array([lm]))[0])
+
+    if np.isfinite(mode):
+        lo, hi = mode - 0.3, mode + 0.3
+    else:
+        i = int(np.argmin(curve))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    lm, val = minimize_bounded(f, float(lo), float(hi), xatol=3e-3)
+    i = int(np.argmin(curve))
+    if curve[i] < val - 0.02:
+        # the histogram peak is not where the residual is smallest: trust the residual
+        lm2, val2 = float(grid[i]), float(curve[i])
+        x2, f2 = minimize_bounded(f, float(grid[max(i - 1, 0)]),
+                                  float(grid[min(i + 1, grid.size - 1)]), xatol=1e-4)
+        lm, val = (x2, f2) if f2 < val2 else (lm2, val2)
+    # the score stays the plain residual (a lever arm would let wrong hypotheses fit
+    # too); the lever arm only sharpens the relative scale
+    lever = np.zeros(3)
+    lm_scale = lm
+    if LEVER_ARM and turn >= MIN_TURN_DEG:
+        sub = slice(None, None, max(1, idx.size // AUX_FRAMES))
+        omega = body_rates(rot[sub], fam.stamps_ns[idx][sub].astype(np.float64))
+        lm2, arm = lever_arm_fit(a_body[sub], b_body[sub], omega, lm)
+        if LOG_M_RANGE[0] < lm2 < LOG_M_RANGE[1] and abs(lm2 - lm) < 1.0:
+            a_fix = a_body[sub] - _skew(omega) @ arm
+            if (float(residual(a_fix, b_body[sub], np.array([lm2]))[0])
+                    < float(residual(a_body[sub], b_body[sub], np.array([lm]))[0])):
+                lm_scale, lever = lm2, arm
+    reasons: list[str] = []
+    informative = True
+    if turn < MIN_TURN_DEG:
+        reasons.append(f"the object turns by only {turn:.0f} degrees")
+        informative = False
+    if spin > MAX_SPIN_DEG_S:
+        # a spinning body has no frontal axis; seen from it, anything moves along
+        # omega x r, which looks like a steady heading
+        reasons.append(f"the object spins at {spin:.0f} deg/s: no heading")
+        informative = False
+    if cand.size < 20:
+        reasons.append("fewer than 20 two-frame candidates")
+    edges = np.arange(LOG_M_RANGE[0], LOG_M_RANGE[1] + BIN_WIDTH, BIN_WIDTH) + np.log(fam.to_raw)
+    counts, _ = np.histogram(cand + np.log(fam.to_raw), bins=edges)
+    # what pose noise alone gives at that scale (slow relative motion is noisier)
+    m_n = float(np.exp(lm))
+    val = beyond_noise(val, noise_residual(a_body - m_n * b_body, var_a + m_n * m_n * var_b))
+    return PairScore(
+        value=val,
+        m=float(np.exp(lm_scale) * fam.to_raw),
+        informative=informative,
+        reasons=tuple(reasons),
+        curve=Curve(log_m=grid, value=curve, to_raw=fam.to_raw),
+        histogram=Histogram(edges_log_m=edges, counts=counts.astype(np.float64),
+                            samples=int(cand.size), attempts=attempts),
+        detail={"residual": val, "peak_mass": mass, "spread": spread,
+                "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
+                "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
+                "spinning": spin > MAX_SPIN_DEG_S,
+                "camera_residual": camera_residual,
+                "camera_turn_deg": camera_turn,
+                "camera_forward": camera_forward,
+                "lever_arm": float(np.linalg.norm(lever)),
+                "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
+    )
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the mean heading residual over its segments (spinning ones left out).
+
+    ``extra``: ``min`` (the best segment's residual), ``camera`` (the camera's own heading
+    residual, mean over the pairs), ``camera_forward`` (mean), ``camera_turn`` (degrees the
+    camera turns in the hypothesis' frame, :func:`turn_span`, the most over its pairs'
+    common frames).
+    """
+    scores: dict[str, float] = {}
+    best_obj: dict[str, float] = {}
+    camera: dict[str, float] = {}
+    forward: dict[str, float] = {}
+    camera_turn: dict[str, float] = {}
+
+    def detail(h: str, key: str, how: Callable[[list[float]], float]) -> float:
+        vals = [p.detail[key] for (hh, _), p in pairs.items() if hh == h and key in p.detail]
+        return float(how(vals)) if vals else float("nan")
+
+    for h in hypotheses:
+        camera[h] = detail(h, "camera_residual", np.mean)
+        camera_turn[h] = detail(h, "camera_turn_deg", max)
+        forward[h] = detail(h, "camera_forward", np.mean)
+        # a spinning segment has no heading: its pair says nothing (and a hypothesis under
+        # which everything spins gets no heading support at all)
+        own = [p.value for (hh, _), p in pairs.items()
+               if hh == h and np.isfinite(p.value) and not p.detail.get("spinning", False)]
+        scores[h] = float(np.mean(own)) if own else float("nan")
+        best_obj[h] = float(np.min(own)) if own else float("nan")
+    best, margin = margin_of(scores, floor=FLOOR)
+    reasons: list[str] = []
+    turning = [p for p in pairs.values() if p.informative]
+    if not turning:
+        reasons.append("no object turns enough for heading to tell")
+    finite = [v for v in best_obj.values() if np.isfinite(v)]
+    complies = bool(finite) and min(finite) < COMPLIES
+    if turning and not complies:
+        reasons.append("no segment obeys heading under any hypothesis (best residual "
+                       f"{min(finite) if finite else float('nan'):.3f})")
+    informative = best is not None and bool(turning) and complies
+    return CriterionResult(
+        name=NAME, scores=scores, background=best if informative else None,
+        informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
+        extra={"min": best_obj, "camera": camera, "camera_forward": forward,
+               "camera_turn": camera_turn},
+    )

@@ -1,0 +1,127 @@
+"""Criterion 1: independence of the object's motion from the camera's (paper 3.1).
+
+Under the true background and the true relative scale, the object's path and the camera's
+path are statistically independent; a wrong ``m`` or a wrong ``h`` couples them through the
+shared term ``-R_o^T t_o`` (paper Eqs. 5-6).
+
+Two measures, both minimised over ``m`` on the log grid and refined with bounded Brent:
+
+- ``paper``: the paper's "classical correlation between the translation components",
+  ``sum_a |pearson(x_a(m), t_a)|`` on positions, in ``[0, 3]`` (comparable with its
+  Table 1);
+- ``rv`` (the score): the rotation-invariant RV coefficient between the object's and the
+  camera's *velocities*, in ``[0, 1]``. Smooth paths have few effective degrees of freedom,
+  so position correlations are large by chance; velocities separate far better.
+
+Both are quadratic forms in ``m`` of 3x3 covariances, so the whole grid costs nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.core.criteria.base import (
+    F64,
+    CriterionResult,
+    Curve,
+    PairScore,
+    bounded_refine,
+    centred_cov,
+    margin_of,
+    rv_coefficient,
+)
+from bgrerun.core.family import PairFamily
+
+NAME = "independence"
+#: Added to the scores before taking log ratios in the margin.
+FLOOR = 0.02
+CENTRED = True
+PAPER_FLOOR = 0.05
+
+
+def _rv_curve(saa: F64, sab: F64, sbb: F64, log_m: F64) -> F64:
+    m = np.exp(log_m)[:, None, None]
+    sxy = saa[None] - m * sab.T[None]
+    sxx = saa[None] - m * (sab + sab.T)[None] + m * m * sbb[None]
+    return rv_coefficient(sxy, sxx, saa[None])
+
+
+def _paper_curve(ctt: F64, ctu: F64, cuu: F64, log_m: F64) -> F64:
+    m = np.exp(log_m)[:, None]
+    cov = ctt[None] - m * ctu[None]
+    var = ctt[None] - 2.0 * m * ctu[None] + m * m * cuu[None]
+    r = np.abs(cov) / np.sqrt(np.maximum(var * ctt[None], 1e-300))
+    return np.asarray(r.sum(axis=1), dtype=np.float64)
+
+
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
+    """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``."""
+    ok = fam.vel_ok
+    reasons: list[str] = []
+    if int(ok.sum()) < 10:
+        return PairScore(value=float("nan"), informative=False,
+                         reasons=("too few frames with velocities",))
+    a, b = fam.a[ok], fam.b[ok]
+    if CENTRED:
+        saa, sab, sbb = centred_cov(a, a), centred_cov(a, b), centred_cov(b, b)
+    else:
+        n = a.shape[0]
+        saa, sab, sbb = a.T @ a / n, a.T @ b / n, b.T @ b / n
+    rv = _rv_curve(saa, sab, sbb, grid)
+
+    def f_rv(lm: float) -> float:
+        return float(_rv_curve(saa, sab, sbb, np.array([lm]))[0])
+
+    lm, val, on_bound, ratio = bounded_refine(f_rv, grid, rv, floor=FLOOR, refine=refine)
+    # the paper's measure on positions
+    tc = fam.t - fam.t.mean(axis=0)
+    uc = fam.u - fam.u.mean(axis=0)
+    n = max(fam.frames, 1)
+    ctt = (tc * tc).sum(axis=0) / n
+    ctu = (tc * uc).sum(axis=0) / n
+    cuu = (uc * uc).sum(axis=0) / n
+    paper = _paper_curve(ctt, ctu, cuu, grid)
+
+    def f_paper(lmp: float) -> float:
+        return float(_paper_curve(ctt, ctu, cuu, np.array([lmp]))[0])
+
+    lmp, valp, bound_p, _ = bounded_refine(f_paper, grid, paper, floor=PAPER_FLOOR, refine=refine)
+    if on_bound:
+        reasons.append("velocity correlation is lowest on the edge of the scale range")
+    return PairScore(
+        value=val,
+        m=float(np.exp(lm) * fam.to_raw),
+        informative=not on_bound,
+        reasons=tuple(reasons),
+        curve=Curve(log_m=grid, value=rv, to_raw=fam.to_raw),
+        detail={
+            "rv": val,
+            "dip_ratio": ratio,
+            "paper": valp,
+            "m_paper": float(np.exp(lmp) * fam.to_raw),
+            "paper_on_bound": bound_p,
+            "paper_curve": Curve(log_m=grid, value=paper, to_raw=fam.to_raw),
+            "frames": int(ok.sum()),
+        },
+    )
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the mean over its segments of the minimum velocity RV."""
+    scores: dict[str, float] = {}
+    paper: dict[str, float] = {}
+    for h in hypotheses:
+        own = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        scores[h] = float(np.mean([p.value for p in own])) if own else float("nan")
+        paper[h] = float(np.mean([p.detail["paper"] for p in own])) if own else float("nan")
+    best, margin = margin_of(scores, floor=FLOOR)
+    reasons: list[str] = []
+    interior = [p for p in pairs.values() if p.informative]
+    if not interior:
+        reasons.append("every minimum lies on the edge of the scale range")
+    informative = best is not None and bool(interior)
+    return CriterionResult(
+        name=NAME, scores=scores, background=best if informative else None,
+        informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
+        extra={"paper": paper},
+    )

@@ -1,0 +1,78 @@
+"""Criterion 5: rank (the paper's future work).
+
+Under a wrong background, linear paths look planar and planar ones 3-D, and rotations
+about one axis gain the other two: the background gives the lowest overall rank of the
+other motions. The rank of a motion is measured as the effective rank
+``exp(entropy(lambda / sum lambda))`` (between 1 and 3) of
+
+- the path's scatter matrix, minimised over ``m`` (the same quadratic ``S(m)`` as planarity);
+- the second moment of the segment's angular velocities (no scale needed).
+
+The pair's score is the sum of the two (a rotation slower than 2 deg/s has rank 0); per
+hypothesis the mean over segments.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.core.criteria.base import F64, CriterionResult, PairScore, bounded_refine, margin_of
+from bgrerun.core.criteria.planarity import covariances, scatter
+from bgrerun.core.family import PairFamily
+
+NAME = "rank"
+FLOOR = 0.05
+#: Rotations slower than this (RMS, degrees per second) have rank 0.
+MIN_RATE_DEG_S = 2.0
+
+
+def effective_rank(s: F64) -> F64:
+    """Effective rank of (a stack of) symmetric PSD 3x3 matrices, in ``[1, 3]``."""
+    ev = np.maximum(np.linalg.eigvalsh(s), 0.0)
+    p = ev / np.maximum(ev.sum(axis=-1, keepdims=True), 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ent = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1)
+    return np.asarray(np.exp(ent), dtype=np.float64)
+
+
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
+    """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
+    if fam.frames < 8:
+        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+    ctt, ctu, cuu = covariances(fam)
+    er = effective_rank(scatter(ctt, ctu, cuu, grid))
+
+    def f(lm: float) -> float:
+        return float(effective_rank(scatter(ctt, ctu, cuu, np.array([lm])))[0])
+
+    lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05,
+                                               refine=refine)
+    wo = fam.omega_o[fam.omega_ok]
+    rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
+    if wo.shape[0] < 5:
+        rot_rank = 2.0
+    elif rate < MIN_RATE_DEG_S:
+        # no rotation at all: rank 0 (the effective rank of pure noise would be 3)
+        rot_rank = 0.0
+    else:
+        rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])
+    reasons: tuple[str, ...] = ()
+    if on_bound:
+        reasons = ("the path's rank is lowest on the edge of the scale range",)
+    return PairScore(value=pos_rank + rot_rank, m=float(np.exp(lm) * fam.to_raw),
+                     informative=not on_bound, reasons=reasons,
+                     detail={"path_rank": pos_rank, "rotation_rank": rot_rank})
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the mean (path rank + rotation rank) over its segments, minus 1 (so
+    0 is a segment that moves along a line without rotating)."""
+    scores: dict[str, float] = {}
+    for h in hypotheses:
+        own = [p.value for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        scores[h] = float(np.mean(own)) - 1.0 if own else float("nan")
+    best, margin = margin_of(scores, floor=FLOOR)
+    return CriterionResult(
+        name=NAME, scores=scores, background=best, informative=best is not None,
+        margin=margin, reasons=(), pairs=pairs,
+    )

@@ -1,0 +1,90 @@
+"""Criterion 4: rotation independence (the paper's future work), needs no scale.
+
+Under the true background, the camera's and an object's angular velocities are
+independent. Under a wrong hypothesis ``h`` (an object ``o`` taken as the world) every
+rotation is seen relative to ``o``: the camera's angular velocity becomes about
+``omega_c - omega_o`` and every other segment's carries ``-omega_o`` too, so they are
+coupled. The measure is the RV coefficient between the camera's and the segment's
+angular velocities (over a lag of a few frames, in ``h``'s frame), pooled over segments
+by how much each rotates.
+Beside it, ``energy``: the mean angular speed of the camera and the segments seen from ``h``
+(the background is the frame in which everything turns least: under a wrong ``h`` every
+other motion gains ``-omega_o``).
+
+It fails when objects barely rotate (nothing to couple) and is weak when the camera and
+the objects turn together (driving).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bgrerun.core.criteria.base import (
+    CriterionResult,
+    PairScore,
+    centred_cov,
+    margin_of,
+    rv_coefficient,
+)
+from bgrerun.core.family import PairFamily
+
+NAME = "rotation_independence"
+FLOOR = 0.02
+#: Objects rotating slower than this (RMS, degrees per second) tell nothing.
+MIN_RATE_DEG_S = 2.0
+
+
+def score_pair(fam: PairFamily) -> PairScore:
+    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
+    wc, okc, wo = fam.omega_h, fam.omega_ok, fam.omega_o
+    if int(okc.sum()) < 10:
+        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+    wc, wo = wc[okc], wo[okc]
+    s_co, s_cc, s_oo = centred_cov(wc, wo), centred_cov(wc, wc), centred_cov(wo, wo)
+    rv = float(rv_coefficient(s_co, s_cc, s_oo))
+    # the pieces of the RV, so that segments can be pooled by how much they rotate
+    num = float(np.sum(s_co * s_co))
+    den = float(np.sqrt(np.sum(s_cc * s_cc) * np.sum(s_oo * s_oo)))
+    rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
+    rate_c = float(np.rad2deg(np.sqrt(np.mean(np.sum(wc * wc, axis=1)))))
+    reasons: list[str] = []
+    informative = True
+    if rate_o < MIN_RATE_DEG_S:
+        reasons.append(f"the segment rotates at only {rate_o:.1f} deg/s")
+        informative = False
+    if rate_c < MIN_RATE_DEG_S:
+        reasons.append(f"the camera rotates at only {rate_c:.1f} deg/s")
+        informative = False
+    return PairScore(value=rv, informative=informative, reasons=tuple(reasons),
+                     detail={"rv": rv, "rate_deg_s": rate_o, "camera_rate_deg_s": rate_c,
+                             "rv_num": num, "rv_den": den})
+
+
+def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
+    """Per hypothesis: the angular-velocity RV pooled over its segments.
+
+    ``sum_k ||S_ck||^2 / sum_k ||S_cc|| ||S_kk||``: each segment counts by how much it
+    rotates, so a segment that does not rotate (whose RV alone would be the correlation of
+    noise) adds nothing. The per-pair RVs are in the pairs' details.
+    """
+    scores: dict[str, float] = {}
+    energy: dict[str, float] = {}
+    for h in hypotheses:
+        mine = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
+        den = sum(p.detail["rv_den"] for p in mine)
+        scores[h] = (float(sum(p.detail["rv_num"] for p in mine) / den)
+                     if mine and den > 0 else float("nan"))
+        energy[h] = (float(np.mean([p.detail["rate_deg_s"] for p in mine])
+                           + np.mean([p.detail["camera_rate_deg_s"] for p in mine]))
+                     if mine else float("nan"))
+    best, margin = margin_of(scores, floor=FLOOR)
+    reasons: list[str] = []
+    moving = [p for p in pairs.values() if p.informative]
+    if not moving:
+        reasons.append("nothing rotates enough for rotation independence to tell")
+    informative = best is not None and bool(moving)
+    return CriterionResult(
+        name=NAME, scores=scores, background=best if informative else None,
+        informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
+        extra={"energy": energy},
+    )

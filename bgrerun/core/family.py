@@ -1,0 +1,409 @@
+"""The one-parameter family of object paths for every (hypothesis, segment) pair.
+
+Notation (``docs/method.md``): under hypothesis ``h`` (segment ``h`` is the static
+background, its frame is the world, its scale 1), for another segment ``k`` over their
+common frames,
+
+- ``R_o(i) = R_h(i) R_k(i)^T``: the object's rotation in the world (exact);
+- ``u(i) = R_o(i) (t_k(i) - c_k)`` with ``c_k`` the centroid of ``k``'s points;
+- ``x(m, i) = t_h(i) - m u(i)``: the centroid's world path at relative scale ``m``.
+
+Each track is first normalised (centroid at the origin, median camera-to-centroid
+distance 1), so ``m`` is searched on the same wide log range for every pair; results are
+converted back to the recording's units with :attr:`PairFamily.to_raw`.
+
+This module is numpy only and does no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
+from bgrerun.errors import ScoringError
+from readers.pairing import pair_tracks
+from readers.records import SegmentTrack
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+Bool = NDArray[np.bool_]
+
+#: ``log m`` search range (normalised units), as the method recommends.
+LOG_M_RANGE = (np.log(1e-3), np.log(1e3))
+
+
+def quat_to_matrix(q: F64) -> F64:
+    """Rotation matrices ``(N, 3, 3)`` from unit quaternions ``(N, 4)`` ``x, y, z, w``."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    out = np.empty((q.shape[0], 3, 3))
+    out[:, 0, 0] = 1 - 2 * (yy + zz)
+    out[:, 0, 1] = 2 * (xy - wz)
+    out[:, 0, 2] = 2 * (xz + wy)
+    out[:, 1, 0] = 2 * (xy + wz)
+    out[:, 1, 1] = 1 - 2 * (xx + zz)
+    out[:, 1, 2] = 2 * (yz - wx)
+    out[:, 2, 0] = 2 * (xz - wy)
+    out[:, 2, 1] = 2 * (yz + wx)
+    out[:, 2, 2] = 1 - 2 * (xx + yy)
+    return out
+
+
+def rotation_log(r: F64) -> F64:
+    """Rotation vectors ``(N, 3)`` of rotation matrices ``(N, 3, 3)`` (angle in radians)."""
+    tr = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    ang = np.arccos(tr)
+    axis = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]],
+                    axis=1)
+    s = np.sin(ang)
+    small = s < 1e-7
+    factor = np.where(small, 0.5, ang / (2.0 * np.where(small, 1.0, s)))
+    out = axis * factor[:, None]
+    # near pi the antisymmetric part vanishes: fall back to the diagonal
+    near_pi = ang > np.pi - 1e-4
+    if np.any(near_pi):
+        rp = r[near_pi]
+        diag = np.clip((np.diagonal(rp, axis1=1, axis2=2) + 1.0) / 2.0, 0.0, None)
+        ax = np.sqrt(diag)
+        ax[:, 1] *= np.where(rp[:, 0, 1] + rp[:, 1, 0] >= 0, 1.0, -1.0)
+        ax[:, 2] *= np.where(rp[:, 0, 2] + rp[:, 2, 0] >= 0, 1.0, -1.0)
+        out[near_pi] = ax * ang[near_pi, None]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """A segment prepared for scoring.
+
+    Attributes
+    ----------
+    name:
+        Segment name.
+    stamps_ns:
+        ``(N,)`` stamps of the kept samples.
+    rot:
+        ``(N, 3, 3)`` camera -> segment rotations.
+    pos:
+        ``(N, 3)`` normalised camera centres ``(t - centroid) / scale``.
+    centroid:
+        ``(3,)`` centroid of the segment's points (raw units); the segment origin without points.
+    scale:
+        Median camera-to-centroid distance (raw units): the normalisation.
+    outliers:
+        Number of samples dropped as gross outliers.
+    has_points:
+        Whether the centroid comes from points.
+    motion:
+        Normalised camera motion in the segment: RMS distance of the (median-smoothed)
+        camera centre from its mean (0 for a static camera).
+    rotation_deg:
+        90th percentile of the camera's rotation from its mean orientation, degrees.
+    quat_xyzw:
+        ``(N, 4)`` the kept orientations as unit quaternions (the same as ``rot``).
+    """
+
+    name: str
+    stamps_ns: I64
+    rot: F64
+    pos: F64
+    centroid: F64
+    scale: float
+    outliers: int
+    has_points: bool
+    motion: float
+    rotation_deg: float
+    quat_xyzw: F64
+
+    @property
+    def frames(self) -> int:
+        """Number of kept samples."""
+        return int(self.stamps_ns.shape[0])
+
+    def as_segment(self) -> SegmentTrack:
+        """The kept samples as a :class:`SegmentTrack` (for pairing); positions normalised."""
+        return SegmentTrack(
+            name=self.name, pose_topic="", points_topic=None, frame_id=self.name,
+            stamps_ns=self.stamps_ns, quat_xyzw=self.quat_xyzw, position=self.pos,
+        )
+
+
+def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02) -> Bool:
+    """Samples whose position departs from a running median by more than ``k`` robust
+    sigmas and by more than ``floor`` (normalised units: a fraction of the median
+    camera-to-centroid distance), so that a smooth, noise-free path loses nothing."""
+    n = pos.shape[0]
+    if n < 2 * window + 1:
+        return np.zeros(n, dtype=bool)
+    med = rolling_median(pos, window)
+    r = np.linalg.norm(pos - med, axis=1)
+    mad = float(np.median(r))
+    return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
+
+
+def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
+    """RMS spread of the median-smoothed camera centres, and the 90th percentile of the
+    camera's rotation from its mean orientation (degrees): robust to pose noise."""
+    if pos.shape[0] == 0:
+        return 0.0, 0.0
+    size = min(7, pos.shape[0] - (1 - pos.shape[0] % 2))
+    smooth = rolling_median(pos, max(size, 1))
+    motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
+    u, _, vt = np.linalg.svd(rot.sum(axis=0))
+    mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+    ang = np.linalg.norm(rotation_log(mean.T @ rot), axis=1)
+    return motion, float(np.rad2deg(np.percentile(ang, 90)))
+
+
+def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
+    """Normalise a segment and drop gross outlier poses.
+
+    Raises
+    ------
+    ScoringError
+        Non-finite values or zero quaternions.
+    """
+    if not (np.all(np.isfinite(seg.position)) and np.all(np.isfinite(seg.quat_xyzw))):
+        msg = f"segment {seg.name!r} holds non-finite poses"
+        raise ScoringError(msg)
+    norms = np.linalg.norm(seg.quat_xyzw, axis=1)
+    if np.any(norms < 1e-6):
+        msg = f"segment {seg.name!r} holds zero quaternions"
+        raise ScoringError(msg)
+    q = seg.quat_xyzw / norms[:, None]
+    has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
+    centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
+    rel = seg.position - centroid
+    scale = float(np.median(np.linalg.norm(rel, axis=1))) if seg.frames else 1.0
+    if not np.isfinite(scale) or scale <= 1e-12:
+        # a camera sitting on the centroid (or no usable samples): fall back to the spread
+        spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
+        scale = spread if spread > 1e-12 else 1.0
+    pos = rel / scale
+    keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
+    rot = quat_to_matrix(q[keep])
+    pos = pos[keep]
+    motion, rotation_deg = _robust_motion(pos, rot)
+    return Track(
+        name=seg.name,
+        stamps_ns=seg.stamps_ns[keep],
+        rot=rot,
+        pos=pos,
+        centroid=centroid,
+        scale=scale,
+        outliers=int((~keep).sum()),
+        has_points=has_points,
+        motion=motion,
+        rotation_deg=rotation_deg,
+        quat_xyzw=q[keep],
+    )
+
+
+#: Lag (frames) of the angular velocities.
+OMEGA_LAG = 3
+
+
+def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
+    """Spatial angular velocities ``(M - lag, 3)`` (rad/s) of rotations ``(M, 3, 3)`` over
+    ``lag`` frames, and where they are valid (the lag spans no gap)."""
+    if rot.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    d = rot[lag:] @ rot[:-lag].transpose(0, 2, 1)
+    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
+    period = float(np.median(dt)) if dt.size else 1.0
+    ok = (dt > 0) & (dt <= 2.0 * period)
+    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
+#: Polynomial order of the Savitzky-Golay velocity filter.
+SG_ORDER = 2
+
+
+def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
+    """Savitzky-Golay first-derivative kernel for convolution (cached by
+    :func:`bgrerun.core.numerics.savgol_derivative_kernel`)."""
+    return savgol_derivative_kernel(window, order, period_ns * 1e-9)
+
+
+def _period_ns(dt_all: I64) -> int:
+    """The median frame period of stamp differences (at least 1 ns)."""
+    return max(int(np.median(dt_all)) if dt_all.size else 1, 1)
+
+
+def _window_frames(period_ns: int, window_s: float) -> int:
+    """Frames of :func:`derivative`'s window: about ``window_s`` seconds, odd, at least 5."""
+    return max(5, round(window_s / (period_ns * 1e-9)) | 1)
+
+
+def derivative_noise_gain(stamps_ns: I64, *, window_s: float = 2.0) -> float:
+    """How :func:`derivative` passes white position noise on: per axis, noise of variance
+    ``s^2`` becomes velocity noise of variance ``s^2`` times this (1/s^2, the squared norm
+    of its Savitzky-Golay kernel for these stamps)."""
+    period = _period_ns(np.diff(stamps_ns))
+    window = _window_frames(period, window_s)
+    kernel = _sg_kernel(window, period, min(SG_ORDER, window - 2))
+    return float(np.sum(kernel * kernel))
+
+
+def jitter_var(x: F64) -> F64:
+    """Per-axis variance ``(D,)`` of the frame-to-frame noise of a path ``x`` ``(M, D)``:
+    the robust spread (MAD) of its second differences, divided by sqrt(6) (what white
+    noise of that standard deviation gives). Smooth motion adds little; zeros for fewer
+    than 5 frames."""
+    if x.shape[0] < 5:
+        return np.zeros(x.shape[1])
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    return np.asarray(mad * mad, dtype=np.float64)
+
+
+def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
+    """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
+
+    The window spans about ``window_s`` seconds (an odd number of frames, at least 5).
+    Frames are split into runs at gaps longer than five median periods (a few dropped
+    frames inside a run are ignored); runs shorter than five frames get no derivative, and
+    half a window at each end of a run is marked invalid. Returns the derivative
+    ``(M, D)`` and a validity mask ``(M,)``.
+    """
+    m = x.shape[0]
+    out = np.zeros_like(x)
+    valid = np.zeros(m, dtype=bool)
+    if m < 5:
+        return out, valid
+    dt_all = np.diff(stamps_ns)
+    period = _period_ns(dt_all)
+    window = _window_frames(period, window_s)
+    breaks = np.flatnonzero(dt_all > 5 * period) + 1
+    starts = np.concatenate([[0], breaks])
+    ends = np.concatenate([breaks, [m]])
+    for s, e in zip(starts, ends, strict=True):
+        n = int(e - s)
+        w = min(window, n if n % 2 == 1 else n - 1)
+        if w < 5:
+            continue
+        order = min(SG_ORDER, w - 2)
+        out[s:e] = convolve_nearest(x[s:e], _sg_kernel(w, period, order))
+        valid[s:e] = True
+        # within half a window of a run's end the padding biases the fit
+        valid[s : s + w // 2] = False
+        valid[e - w // 2 : e] = False
+    return out, valid
+
+
+@dataclass(frozen=True, eq=False)
+class PairFamily:
+    """Hypothesis ``h`` and segment ``k`` over their common frames (normalised units).
+
+    Attributes
+    ----------
+    h, k:
+        Segment names.
+    stamps_ns:
+        ``(M,)`` common stamps.
+    t:
+        ``(M, 3)`` camera centre in ``h``'s frame.
+    u:
+        ``(M, 3)`` ``R_o (t_k - c_k)`` (normalised by ``k``'s scale).
+    r_o:
+        ``(M, 3, 3)`` object rotation in ``h``'s frame.
+    r_h:
+        ``(M, 3, 3)`` camera rotation in ``h``'s frame.
+    a, b:
+        ``(M, 3)`` time derivatives of ``t`` and ``u`` (per second).
+    vel_ok:
+        ``(M,)`` where ``a`` and ``b`` are valid.
+    omega_h, omega_o:
+        ``(M - lag, 3)`` spatial angular velocities (rad/s) of the camera and of the object
+        in ``h``'s frame, over :data:`OMEGA_LAG` frames.
+    omega_ok:
+        ``(M - lag,)`` where those are valid (no gap).
+    to_raw:
+        ``m_raw = m * to_raw``: converts a normalised relative scale into the recording's units
+        (``scale_h / scale_k``).
+    window_s:
+        The smoothing window (seconds) ``a`` and ``b`` were derived with.
+    """
+
+    h: str
+    k: str
+    stamps_ns: I64
+    t: F64
+    u: F64
+    r_o: F64
+    r_h: F64
+    a: F64
+    b: F64
+    vel_ok: Bool
+    to_raw: float
+    omega_h: F64
+    omega_o: F64
+    omega_ok: Bool
+    window_s: float = 2.0
+
+    @property
+    def frames(self) -> int:
+        """Common frames ``M``."""
+        return int(self.stamps_ns.shape[0])
+
+    def x(self, m: float) -> F64:
+        """The centroid path ``t - m u`` ``(M, 3)`` at normalised relative scale ``m``."""
+        return np.asarray(self.t - m * self.u, dtype=np.float64)
+
+
+def pair_family(
+    th: Track,
+    tk: Track,
+    *,
+    tolerance_ns: int | None = None,
+    interpolate: bool = False,
+    window_s: float = 2.0,
+    geometry_only: bool = False,
+) -> PairFamily:
+    """Build the family for hypothesis ``th`` and segment ``tk`` over their common frames.
+
+    ``geometry_only`` skips the velocities and angular velocities (left empty), for callers
+    that only place things (the report).
+    """
+    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tolerance_ns,
+                         interpolate=interpolate)
+    ia = paired.index_a
+    r_h = th.rot[ia]
+    t = th.pos[ia]
+    if interpolate:
+        r_k = quat_to_matrix(paired.quat_b)
+        t_k = paired.pos_b
+    else:
+        r_k = tk.rot[paired.index_b]
+        t_k = tk.pos[paired.index_b]
+    r_o = r_h @ r_k.transpose(0, 2, 1)
+    u = (r_o @ t_k[:, :, None])[:, :, 0]
+    stamps = paired.stamps_ns
+    if geometry_only:
+        zeros = np.zeros((stamps.shape[0], 6))
+        none = np.zeros((0, 3))
+        return PairFamily(
+            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+            a=zeros[:, :3], b=zeros[:, 3:], vel_ok=np.zeros(stamps.shape[0], dtype=bool),
+            to_raw=th.scale / tk.scale, omega_h=none, omega_o=none,
+            omega_ok=np.zeros(0, dtype=bool),
+        )
+    both = np.concatenate([t, u], axis=1)
+    d, ok = derivative(both, stamps, window_s=window_s)
+    omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)
+    omega_o, _ = angular_velocity(r_o, stamps, OMEGA_LAG)
+    return PairFamily(
+        h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+        a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,
+        omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
+    )
+
+
+def log_grid(points: int = 241) -> F64:
+    """The ``log m`` grid over :data:`LOG_M_RANGE`."""
+    return np.linspace(LOG_M_RANGE[0], LOG_M_RANGE[1], points)

@@ -1,0 +1,746 @@
+"""Scoring a whole recording: every background hypothesis against every segment.
+
+``analyze(recording)`` is the scorer's entry point (numpy only, no I/O):
+
+1. prepare every segment (normalise, drop gross outlier poses);
+2. group segments into bodies (co-moving segments) and find static cameras;
+3. for every ordered pair of bodies (hypothesis ``h``, segment ``k``) build the family
+   ``x(m) = t_h - m u`` over their common frames and score it under each criterion;
+4. aggregate per hypothesis, combine into one verdict with a confidence;
+5. choose every object's relative scale under every hypothesis;
+6. optionally, the evidence over time (the criteria on the frames seen so far).
+
+Only pairs whose segments are tracked at the same time (at least ``min_common_frames``
+common stamps, by an interval test before any family is built) are scored, so the cost
+grows with the pairs that overlap in time. A long recording whose segments come and go
+(:func:`long_form`: longer than :data:`bgrerun.core.timeline.MIN_WINDOWS` windows, and some
+candidate tracked over less than half of it) is judged as a timeline
+(:mod:`bgrerun.core.timeline`): per window, the criteria and the combiner on the segments alive
+there, chained over time into background spans; its verdict is the longest span's.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from typing import cast
+
+import numpy as np
+
+from bgrerun.core.analysis import Analysis, Evidence, ScaleChoice, SegmentSummary
+from bgrerun.core.bodies import Bodies, find_bodies
+from bgrerun.core.criteria import CRITERIA, heading, independence, planarity, rank, rotation
+from bgrerun.core.criteria.base import CriterionResult, PairScore
+from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
+from bgrerun.core.numerics import one_native_thread
+from bgrerun.core.scale import choose_scale, scale_evidence
+from bgrerun.core.timeline import (
+    MIN_WINDOWS,
+    SWITCH_PENALTY,
+    WINDOW_S,
+    Span,
+    Timeline,
+    build_timeline,
+    common_frames_bound,
+    lifetimes,
+    overlapping_pairs,
+)
+from bgrerun.core.verdict import (
+    CombinerModel,
+    Verdict,
+    camera_tells_apart,
+    combine,
+    default_model,
+)
+from bgrerun.errors import ScoringError, TooFewCommonFrames, TooFewSegments
+from readers.records import Recording
+
+Progress = Callable[[str, int, int], None]
+
+#: Pairs x common frames above which the pairs are scored in parallel processes.
+PARALLEL_WORK = 300_000
+
+
+@dataclass(frozen=True, slots=True)
+class ScoreOptions:
+    """Options of the scorer (defaults suit recordings from 10 to 100 Hz).
+
+    Attributes
+    ----------
+    tolerance_ns:
+        Stamp matching tolerance between segments (``None``: a quarter of the shorter
+        median period).
+    interpolate:
+        Resample segments at the hypothesis' stamps (linear + SLERP) instead of matching.
+    min_common_frames:
+        Fewest common frames for a pair to be scored.
+    grid_points:
+        Points of the ``log m`` grid over ``[1e-3, 1e3]`` (normalised units).
+    heading_grid_points:
+        Points of the coarser grid of the heading residual curve.
+    heading_samples:
+        Two-frame heading candidates per pair.
+    seed:
+        Seed of the heading sampling (results are deterministic for a seed).
+    evidence:
+        Also compute the criteria on the frames seen so far (for the report).
+    evidence_steps:
+        How many prefixes the evidence is computed on.
+    drop_outliers:
+        Drop gross outlier poses before scoring.
+    velocity_window_s:
+        Span of the Savitzky-Golay window of the velocities, seconds.
+    jobs:
+        Worker processes for the pairs (0: one per CPU); the pool is used only for long
+        recordings (see :data:`PARALLEL_WORK`) and where processes can be forked safely.
+    window_s:
+        Window of the background timeline, seconds (:mod:`bgrerun.core.timeline`).
+    switch_penalty:
+        Log-odds cost of a change of background between two windows of the timeline.
+    """
+
+    tolerance_ns: int | None = None
+    interpolate: bool = False
+    min_common_frames: int = 20
+    grid_points: int = 161
+    heading_grid_points: int = 61
+    heading_samples: int = 400
+    seed: int = 0
+    evidence: bool = False
+    evidence_steps: int = 12
+    drop_outliers: bool = True
+    velocity_window_s: float = 2.0
+    jobs: int = 0
+    window_s: float = WINDOW_S
+    switch_penalty: float = SWITCH_PENALTY
+
+
+def _pair_rng(seed: int, h: str, k: str) -> np.random.Generator:
+    # one generator per pair, so a pair's samples do not depend on the others (or on which
+    # process scores it)
+    return np.random.default_rng([seed, *[ord(ch) for ch in f"{h}\x00{k}"]])
+
+
+def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
+                  grid_h: np.ndarray, samples: int, quick: bool = False
+                  ) -> dict[str, PairScore]:
+    rng = _pair_rng(opts.seed, fam.h, fam.k)
+    scores = {
+        "independence": independence.score_pair(fam, grid, refine=not quick),
+        "heading": heading.score_pair(fam, grid_h, rng, samples=samples, quick=quick),
+        "planarity": planarity.score_pair(fam, grid, refine=not quick),
+        "rotation_independence": rotation.score_pair(fam),
+        "rank": rank.score_pair(fam, grid, refine=not quick),
+    }
+    if not quick:
+        # every scale criterion's 90 % interval, from the family (dropped afterwards)
+        scale_evidence(fam, scores, rng)
+    return scores
+
+
+#: Frames of a prefix scored for the evidence over time (a uniform subsample; the evidence is
+#: what the report draws, the verdict always uses every frame).
+EVIDENCE_FRAMES = 300
+
+
+def _select(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarray
+            ) -> PairFamily:
+    """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
+    return replace(
+        fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],
+        r_o=fam.r_o[frames], r_h=fam.r_h[frames], a=fam.a[frames], b=fam.b[frames],
+        vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
+        omega_ok=fam.omega_ok[omega],
+    )
+
+
+def _subsample(fam: PairFamily, max_frames: int) -> PairFamily:
+    n = fam.frames
+    if n <= max_frames:
+        return fam
+    idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
+    # angular velocities are over OMEGA_LAG frames: keep them as computed on all frames
+    return _select(fam, idx, idx[idx < fam.omega_h.shape[0]])
+
+
+@dataclass(frozen=True, eq=False)
+class _PairResult:
+    key: tuple[str, str]
+    frames: int
+    scores: dict[str, PairScore] | None
+    evidence: list[dict[str, PairScore] | None]
+
+
+def _family(tracks: dict[str, Track], h: str, k: str, opts: ScoreOptions, *,
+            geometry_only: bool = False) -> PairFamily:
+    return pair_family(tracks[h], tracks[k], tolerance_ns=opts.tolerance_ns,
+                       interpolate=opts.interpolate, window_s=opts.velocity_window_s,
+                       geometry_only=geometry_only)
+
+
+def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
+               ends: np.ndarray) -> _PairResult:
+    """Everything about one (hypothesis, segment) pair; the family is dropped afterwards."""
+    fam = _family(tracks, h, k, opts)
+    if fam.frames < opts.min_common_frames:
+        return _PairResult((h, k), fam.frames, None, [])
+    scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
+                           grid_h=log_grid(opts.heading_grid_points),
+                           samples=opts.heading_samples)
+    evidence: list[dict[str, PairScore] | None] = []
+    if ends.size:
+        grid, grid_h = log_grid(81), log_grid(31)
+        for end in ends:
+            part = _truncate(fam, int(end))
+            if part.frames < opts.min_common_frames:
+                evidence.append(None)
+                continue
+            evidence.append(_score_family(_subsample(part, EVIDENCE_FRAMES), opts, grid=grid,
+                                          grid_h=grid_h, samples=0, quick=True))
+    return _PairResult((h, k), fam.frames, scores, evidence)
+
+
+_FORKED: dict[str, object] = {}
+
+
+def _forked_pair(key: tuple[str, str]) -> _PairResult:
+    tracks = cast(dict[str, Track], _FORKED["tracks"])
+    opts = cast(ScoreOptions, _FORKED["opts"])
+    ends = cast(np.ndarray, _FORKED["ends"])
+    return _work_pair(key[0], key[1], tracks, opts, ends)
+
+
+def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: ScoreOptions,
+               ends: np.ndarray, progress: Progress | None) -> list[_PairResult]:
+    """Score every pair, in forked worker processes when that pays."""
+    work = sum(min(tracks[h].frames, tracks[k].frames) for h, k in keys)
+    jobs = opts.jobs if opts.jobs > 0 else (os.cpu_count() or 1)
+    use_pool = (jobs > 1 and len(keys) > 2 and work * (1 + ends.size // 4) > PARALLEL_WORK
+                and "fork" in mp.get_all_start_methods() and threading.active_count() == 1)
+    results: list[_PairResult] = []
+    if use_pool:
+        _FORKED.update(tracks=tracks, opts=opts, ends=ends)
+        try:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(keys)),
+                                     mp_context=mp.get_context("fork"),
+                                     initializer=one_native_thread) as pool:
+                for i, res in enumerate(pool.map(_forked_pair, keys, chunksize=1), 1):
+                    results.append(res)
+                    if progress:
+                        progress("criteria", i, len(keys))
+        finally:
+            _FORKED.clear()
+        return results
+    for i, (h, k) in enumerate(keys, 1):
+        results.append(_work_pair(h, k, tracks, opts, ends))
+        if progress:
+            progress("criteria", i, len(keys))
+    return results
+
+
+class Families(Mapping[tuple[str, str], PairFamily]):
+    """The scored pairs' families, rebuilt on demand (the last few kept).
+
+    Holding every family of a long recording would take far more memory than the poses
+    (each is about 40 floats per common frame, for every ordered pair of segments), so the
+    scorer drops them and the report asks for the ones it draws. The rebuilt families hold
+    the geometry only (no velocities), which is what placing things needs.
+    """
+
+    def __init__(self, keys: list[tuple[str, str]], tracks: dict[str, Track],
+                 opts: ScoreOptions, *, keep: int = 4) -> None:
+        self._keys = list(keys)
+        self._set = set(keys)
+        self._tracks = tracks
+        self._opts = opts
+        self._cache: OrderedDict[tuple[str, str], PairFamily] = OrderedDict()
+        self._keep = keep
+
+    def __getitem__(self, key: tuple[str, str]) -> PairFamily:
+        if key not in self._set:
+            raise KeyError(key)
+        fam = self._cache.get(key)
+        if fam is None:
+            fam = _family(self._tracks, *key, self._opts, geometry_only=True)
+            self._cache[key] = fam
+            while len(self._cache) > self._keep:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return fam
+
+    def __iter__(self) -> Iterator[tuple[str, str]]:
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._set
+
+
+def _aggregate(
+    pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str]
+) -> dict[str, CriterionResult]:
+    return {
+        "independence": independence.aggregate(pairs["independence"], hypotheses),
+        "heading": heading.aggregate(pairs["heading"], hypotheses),
+        "planarity": planarity.aggregate(pairs["planarity"], hypotheses),
+        "rotation_independence": rotation.aggregate(pairs["rotation_independence"], hypotheses),
+        "rank": rank.aggregate(pairs["rank"], hypotheses),
+    }
+
+
+def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, factor: float,
+                     rep: str) -> ScaleChoice:
+    """The scale of a segment moving rigidly with ``rep``: ``rep``'s scale (1 when ``rep``
+    is the hypothesis itself) times the similarity between the two (its interval scaled
+    alike; the similarity's own error is far smaller)."""
+    source = f"co-moving with {rep}"
+    if is_hypothesis:
+        return ScaleChoice(m=factor, source=source, interval=(factor, factor))
+    if base is None or base.m is None:
+        return ScaleChoice(m=None, source=source,
+                           reason=base.reason if base is not None else "unobservable")
+    iv = base.interval
+    return ScaleChoice(m=base.m * factor, source=source,
+                       interval=None if iv is None else (iv[0] * factor, iv[1] * factor))
+
+
+def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
+    n = int(np.searchsorted(fam.stamps_ns, end_ns, side="right"))
+    return _select(fam, slice(None, n), slice(None, max(n - OMEGA_LAG, 0)))
+
+
+def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarray,
+              stamps: np.ndarray, model: CombinerModel) -> Evidence:
+    """The criteria (and the combined probabilities) on the frames seen so far."""
+    scores: dict[str, dict[str, list[float]]] = {c: {h: [] for h in hypotheses} for c in CRITERIA}
+    probs: dict[str, list[float]] = {h: [] for h in hypotheses}
+    for j in range(ends.size):
+        pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+        for res in results:
+            if res.evidence and res.evidence[j] is not None:
+                for c, p in cast(dict[str, PairScore], res.evidence[j]).items():
+                    pairs[c][res.key] = p
+        present = sorted({h for h, _ in pairs["independence"]} & set(hypotheses),
+                         key=hypotheses.index)
+        if len(present) >= 2:
+            crit = _aggregate(pairs, present)
+            v: Verdict | None = combine(crit, present, model)
+        else:
+            crit, v = {}, None
+        for c in CRITERIA:
+            for h in hypotheses:
+                val = crit[c].scores.get(h, np.nan) if c in crit else np.nan
+                scores[c][h].append(float(val))
+        for h in hypotheses:
+            probs[h].append(float(v.probabilities.get(h, np.nan)) if v else float("nan"))
+    frames = np.searchsorted(stamps, ends, side="right").astype(np.int64)
+    return Evidence(
+        stamps_ns=ends.astype(np.int64), frames=frames,
+        scores={c: {h: np.asarray(v, dtype=np.float64) for h, v in d.items()}
+                for c, d in scores.items()},
+        probabilities={h: np.asarray(v, dtype=np.float64) for h, v in probs.items()},
+    )
+
+
+def _evidence_ends(tracks: dict[str, Track], opts: ScoreOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The end stamps of the evidence prefixes, and every distinct stamp."""
+    stamps = np.unique(np.concatenate([t.stamps_ns for t in tracks.values()]))
+    if not opts.evidence or stamps.size < 2:
+        return np.zeros(0, np.int64), stamps
+    lo = stamps[min(len(stamps) - 1, max(opts.min_common_frames, len(stamps) // 8))]
+    ends = np.unique(np.linspace(float(lo), float(stamps[-1]), opts.evidence_steps)
+                     .astype(np.int64))
+    ends[-1] = stamps[-1]
+    return ends, stamps
+
+
+def _static_verdict(bodies: Bodies, hypotheses: list[str]) -> Verdict | None:
+    static_reps = [h for h in hypotheses if h in bodies.static]
+    if len(static_reps) == 1:
+        h = static_reps[0]
+        return Verdict(
+            background=h, decided=True, confidence=0.99, pick=h,
+            probabilities={x: (0.99 if x == h else 0.01 / max(len(hypotheses) - 1, 1))
+                           for x in hypotheses},
+            method="static-camera",
+            reasons=(f"the camera does not move in {h!r}: the camera is static and "
+                     f"{h!r} is the background (relative scales are unobservable)",),
+        )
+    return None
+
+
+def long_form(life: Mapping[str, tuple[int, int]], opts: ScoreOptions) -> bool:
+    """Whether a recording is judged as a timeline: it lasts at least
+    :data:`~bgrerun.core.timeline.MIN_WINDOWS` windows and some candidate is tracked over less
+    than half of it (then that candidate can be the background only part of the time)."""
+    if len(life) < 2:
+        return False
+    lo = min(a for a, _ in life.values())
+    hi = max(b for _, b in life.values())
+    span = hi - lo
+    if span < MIN_WINDOWS * opts.window_s * 1e9:
+        return False
+    return any((b - a) < 0.5 * span for a, b in life.values())
+
+
+#: Warnings about more items than this are one summary line (counts, the worst few).
+SUMMARY_ITEMS = 3
+
+
+def _segment_warnings(few: list[tuple[str, int]], dropped: list[tuple[str, int]],
+                      pointless: list[str], min_frames: int) -> list[str]:
+    """Warnings about segments: one per segment when there are few, else one summary line
+    per kind with the worst few."""
+    out: list[str] = []
+    n = SUMMARY_ITEMS
+    if len(few) <= n:
+        out += [f"segment {s!r} has only {f} frames and is left out" for s, f in few]
+    else:
+        worst = sorted(few, key=lambda x: x[1])[:n]
+        out.append(f"{len(few)} segments have fewer than {min_frames} frames and are left out ("
+                   + ", ".join(f"{s}: {f}" for s, f in worst) + f" and {len(few) - n} more)")
+    if len(dropped) <= n:
+        out += [f"segment {s!r}: {k} gross outlier poses dropped" for s, k in dropped]
+    else:
+        worst = sorted(dropped, key=lambda x: -x[1])[:n]
+        out.append(f"gross outlier poses dropped in {len(dropped)} segments "
+                   f"({sum(k for _, k in dropped)} in all; most: "
+                   + ", ".join(f"{s}: {k}" for s, k in worst) + ")")
+    if len(pointless) <= n:
+        out += [f"segment {s!r} has no points: its frame origin stands in for its centroid"
+                for s in pointless]
+    else:
+        out.append(f"{len(pointless)} segments have no points: their frame origins stand in "
+                   "for their centroids (" + ", ".join(pointless[:n])
+                   + f" and {len(pointless) - n} more)")
+    return out
+
+
+def _listed(hypotheses: list[str], scored_h: list[str], spans: tuple[Span, ...],
+            timeline: Timeline | None) -> tuple[str, ...]:
+    """The hypotheses an analysis lists: the scored ones (every one when there is only one
+    body), and in a timeline also every span's segment."""
+    if len(hypotheses) <= 1:
+        return tuple(hypotheses)
+    named = {sp.pick for sp in spans} if timeline is not None else set()
+    return tuple(h for h in hypotheses if h in scored_h or h in named)
+
+
+def _widest(recording: Recording, tracks: dict[str, Track]
+            ) -> Callable[[str], tuple[float, ...]]:
+    """Rank key of a body's members: the widest view first (the RMS spread of a segment's
+    points over its median viewing distance)."""
+    view: dict[str, float] = {}
+    for name, tr in tracks.items():
+        pts = recording.segment(name).points
+        spread = (float(np.sqrt(np.mean(np.sum((pts - tr.centroid) ** 2, axis=1))))
+                  if pts.shape[0] else 0.0)
+        view[name] = spread / max(tr.scale, 1e-12)
+    return lambda n: (-view.get(n, 0.0),)
+
+
+def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
+                    min_frames: int) -> str:
+    """One summary line for the pairs that were not scored (counts, the worst few)."""
+    total = hypotheses * (hypotheses - 1) // 2
+    parts = []
+    if skipped:
+        parts.append(f"{skipped} of {total} segment pairs are never tracked over "
+                     f"{min_frames} common frames and were not compared")
+    if short:
+        worst = sorted(short, key=lambda r: r.frames)[:3]
+        listed = ", ".join(f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in worst)
+        more = f" and {len(short) - 3} more" if len(short) > 3 else ""
+        parts.append(f"{len(short)} pairs with too few common frames left out ({listed}{more})")
+    return "; ".join(parts)
+
+
+def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str],
+              life: Mapping[str, tuple[int, int]], model: CombinerModel, opts: ScoreOptions,
+              *, start_ns: int, end_ns: int,
+              camera: Mapping[str, tuple[np.ndarray, np.ndarray]],
+              may_hand_over: Callable[[str, str], bool]) -> Timeline:
+    """The background over time: per window, the criteria and the combiner on the pairs
+    among the hypotheses alive there."""
+    by_h: dict[str, list[tuple[str, str]]] = {}
+    for key in pairs["independence"]:
+        by_h.setdefault(key[0], []).append(key)
+
+    def judge(alive: frozenset[str]) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        keys = [k for h in hypotheses if h in alive for k in by_h.get(h, []) if k[1] in alive]
+        present = [h for h in hypotheses if h in alive and h in {k[0] for k in keys}]
+        if len(present) < 2:
+            cands = present or sorted(alive, key=hypotheses.index)
+            return {h: 1.0 / len(cands) for h in cands}, {}
+        sub = {c: {k: pairs[c][k] for k in keys if k in pairs[c]} for c in CRITERIA}
+        crit = _aggregate(sub, present)
+        v = combine(crit, present, model)
+        return dict(v.probabilities), {c: dict(r.scores) for c, r in crit.items()}
+
+    return build_timeline(hypotheses, {h: life[h] for h in hypotheses}, judge,
+                          start_ns=start_ns, end_ns=end_ns, window_s=opts.window_s,
+                          switch_penalty=opts.switch_penalty, threshold=model.threshold,
+                          criteria=CRITERIA, camera=camera, may_hand_over=may_hand_over)
+
+
+def _restart_test(bodies: Bodies, tracks: dict[str, Track], opts: ScoreOptions
+                  ) -> Callable[[str, str], bool]:
+    """Whether ``b`` may take over from ``a`` as a map restart: they moved rigidly together
+    over their overlap (chained), or overlap too little for the test."""
+    chained = {frozenset((c.a, c.b)) for c in bodies.chained}
+
+    def may(a: str, b: str) -> bool:
+        if frozenset((a, b)) in chained:
+            return True
+        common = common_frames_bound(tracks[a].stamps_ns, tracks[b].stamps_ns)
+        return common < opts.min_common_frames
+
+    return may
+
+
+def _timeline_verdict(tl: Timeline, whole: Verdict, model: CombinerModel) -> Verdict:
+    """The verdict of a timeline: the longest span's segment (undecided when that span is),
+    the posterior averaged over the windows as the probabilities."""
+    spans = tl.spans
+    main = max(spans, key=lambda s: (s.end_ns - s.start_ns, s.confidence))
+    weights = (tl.ends_ns - tl.starts_ns).astype(np.float64)
+    probs = {h: float(np.sum(p * weights) / max(weights.sum(), 1.0))
+             for h, p in tl.posterior.items()}
+    decided_spans = [s for s in spans if s.segment is not None]
+    reasons = [f"judged as a timeline of {tl.starts_ns.size} windows: "
+               f"{len(spans)} background span{'s' if len(spans) != 1 else ''}, "
+               f"{len(decided_spans)} decided"]
+    if main.segment is None:
+        reasons.append(f"the longest span's confidence {main.confidence:.2f} is below the "
+                       f"decision threshold {model.threshold:.2f}")
+    if whole.pick != main.pick:
+        reasons.append(f"over the whole recording at once the combiner would pick "
+                       f"{whole.pick} ({whole.confidence:.2f}), a segment tracked only part of "
+                       "the time")
+    return Verdict(background=main.segment, decided=main.segment is not None,
+                   confidence=main.confidence, pick=main.pick, probabilities=probs,
+                   method="timeline", reasons=tuple(reasons))
+
+
+def _whole_span(verdict: Verdict, life: Mapping[str, tuple[int, int]], lo: int, hi: int
+                ) -> Span:
+    """The one span of a recording judged as a whole: the pick's life (the recording's
+    extent when the pick is unknown)."""
+    pick = verdict.pick or ""
+    a, b = life.get(pick, (lo, hi))
+    return Span(segment=verdict.background, pick=pick, start_ns=a, end_ns=b,
+                confidence=float(verdict.confidence), windows=1)
+
+
+def _timeline_evidence(tl: Timeline, tracks: dict[str, Track]) -> Evidence:
+    """The timeline's windows as the evidence over time (each window's own criteria and
+    probabilities, not prefixes)."""
+    stamps = np.unique(np.concatenate([t.stamps_ns for t in tracks.values()]))
+    frames = np.searchsorted(stamps, tl.ends_ns, side="right").astype(np.int64)
+    return Evidence(stamps_ns=tl.ends_ns.astype(np.int64), frames=frames,
+                    scores={c: {h: np.asarray(v, np.float64) for h, v in d.items()}
+                            for c, d in tl.scores.items()},
+                    probabilities={h: np.asarray(v, np.float64)
+                                   for h, v in tl.probabilities.items()})
+
+
+def analyze(
+    recording: Recording,
+    options: ScoreOptions | None = None,
+    *,
+    model: CombinerModel | None = None,
+    progress: Progress | None = None,
+) -> Analysis:
+    """Score every background hypothesis of a recording and decide.
+
+    Parameters
+    ----------
+    recording:
+        The record from :func:`readers.open_recording` (or a synthetic scene).
+    options:
+        Scorer options.
+    model:
+        Combiner weights (default: the shipped, fitted ones).
+    progress:
+        Called as ``progress(stage, done, total)``.
+
+    Raises
+    ------
+    ScoringError
+        Fewer than two segments, too few common frames, non-finite or zero poses.
+    """
+    opts = options or ScoreOptions()
+    mdl = model or default_model()
+    started = time.perf_counter()
+    segs = recording.segments
+    if len(segs) < 2:
+        raise TooFewSegments(len(segs))
+    warnings: list[str] = list(recording.warnings)
+    tracks: dict[str, Track] = {}
+    few: list[tuple[str, int]] = []
+    dropped: list[tuple[str, int]] = []
+    pointless: list[str] = []
+    for seg in segs:
+        if seg.frames < opts.min_common_frames:
+            few.append((seg.name, seg.frames))
+            continue
+        tr = prepare_track(seg, drop_outliers=opts.drop_outliers)
+        if tr.outliers:
+            dropped.append((seg.name, tr.outliers))
+        if not tr.has_points:
+            pointless.append(seg.name)
+        tracks[seg.name] = tr
+    warnings.extend(_segment_warnings(few, dropped, pointless, opts.min_common_frames))
+    if len(tracks) < 2:
+        msg = (f"fewer than two segments have at least {opts.min_common_frames} frames "
+               f"({', '.join(f'{s.name}: {s.frames}' for s in segs)})")
+        raise ScoringError(msg)
+    seg_life = lifetimes({n: t.stamps_ns for n, t in tracks.items()})
+    # in a timeline a body's name is its widest part: a person standing still while
+    # tracked moves rigidly with the static scene, and must not give it its name
+    timeline_like = long_form(seg_life, opts)
+    rank = _widest(recording, tracks) if timeline_like else None
+    bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
+                         tolerance_ns=opts.tolerance_ns, rank=rank, together=timeline_like)
+    hypotheses = list(bodies.representatives)
+    if progress:
+        progress("bodies", 1, 1)
+    stamps_of = {h: tracks[h].stamps_ns for h in hypotheses}
+    chained = {frozenset((c.a, c.b)) for c in bodies.chained}
+    overlapping, skipped = overlapping_pairs(hypotheses, stamps_of,
+                                             min_frames=opts.min_common_frames)
+    keys = [k for k in overlapping if frozenset(k) not in chained]
+    life = lifetimes(stamps_of)
+    rec_lo = min(lo for lo, _ in life.values())
+    rec_hi = max(hi for _, hi in life.values())
+    as_timeline = long_form(life, opts)
+    ends, stamps = _evidence_ends(tracks, opts) if not as_timeline else (
+        np.zeros(0, np.int64), np.zeros(0, np.int64))
+    results = _run_pairs(keys, tracks, opts, ends, progress)
+    short_res = [r for r in results if r.scores is None]
+    scored = [r for r in results if r.scores is not None]
+    short = [f"{r.key[0]}/{r.key[1]}: {r.frames}" for r in short_res]
+    if skipped or short_res:
+        warnings.append(_pairs_left_out(skipped, len(hypotheses), short_res,
+                                        opts.min_common_frames))
+    scored_h = sorted({r.key[0] for r in scored}, key=hypotheses.index)
+    if len(hypotheses) >= 2 and len(scored_h) < 2:
+        raise TooFewCommonFrames(opts.min_common_frames, tuple(short))
+    pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+    for r in scored:
+        for c, p in cast(dict[str, PairScore], r.scores).items():
+            pairs[c][r.key] = p
+    families = Families([r.key for r in scored], tracks, opts, keep=len(hypotheses) + 1)
+    criteria = _aggregate(pairs, scored_h) if families else {}
+    if len(hypotheses) == 1:
+        only = hypotheses[0]
+        verdict = Verdict(
+            background=only, decided=True, confidence=1.0, pick=only,
+            probabilities={only: 1.0}, method="single-body",
+            reasons=("every segment moves rigidly with every other: one body, the background "
+                     "by elimination",),
+        )
+    else:
+        # in a timeline, a camera static in a short segment (a stop) says nothing about the
+        # rest of the recording: the windows judge it against what lives beside it
+        static_v = None if as_timeline else _static_verdict(bodies, scored_h)
+        verdict = static_v or combine(criteria, scored_h, mdl)
+        close = [n for n in bodies.near
+                 if not camera_tells_apart(criteria.get("heading"), n.a, n.b)]
+        if len(close) <= SUMMARY_ITEMS:
+            for n in close:
+                warnings.append(
+                    f"segments {n.a!r} and {n.b!r} move almost rigidly together (rotation "
+                    f"within {n.rotation_dev_deg:.0f} deg, path within {n.residual_abs:.2f} of "
+                    "the viewing distance): drifting estimates of one body?")
+        else:
+            worst = sorted(close, key=lambda n: n.residual_abs)[:SUMMARY_ITEMS]
+            warnings.append(
+                f"{len(close)} pairs of segments move almost rigidly together (rotation within "
+                "25 deg, path within 0.2 of the viewing distance) over the frames they share; "
+                "closest: " + ", ".join(f"{n.a}/{n.b} ({n.residual_abs:.2f})" for n in worst)
+                + f" and {len(close) - SUMMARY_ITEMS} more")
+        near = {frozenset((n.a, n.b)) for n in close}
+        if (verdict.decided and verdict.method == "combiner" and len(scored_h) >= 2
+                and all(frozenset((x, y)) in near for i, x in enumerate(scored_h)
+                        for y in scored_h[i + 1:])):
+            verdict = replace(
+                verdict, background=None, decided=False,
+                reasons=(*verdict.reasons, "every segment moves almost rigidly with every "
+                         "other: they may be estimates of one body, not a multi-body scene"))
+    timeline: Timeline | None = None
+    if as_timeline and len(scored_h) >= 2 and verdict.method == "combiner":
+        # every body is a candidate while it lives, also one with nothing beside it to be
+        # compared with (then it is the background by elimination)
+        timeline = _timeline(pairs, hypotheses, life, mdl, opts, start_ns=rec_lo,
+                             end_ns=rec_hi,
+                             camera={h: (tracks[h].stamps_ns, tracks[h].pos) for h in hypotheses},
+                             may_hand_over=_restart_test(bodies, tracks, opts))
+        verdict = _timeline_verdict(timeline, verdict, mdl)
+    spans = timeline.spans if timeline is not None else (
+        _whole_span(verdict, life, rec_lo, rec_hi),)
+    scales: dict[str, dict[str, ScaleChoice]] = {}
+    for h in scored_h:
+        own: dict[str, ScaleChoice] = {}
+        for k in hypotheses:
+            if (h, k) in families:
+                if h in bodies.static:
+                    own[k] = ScaleChoice(m=None, source="unobservable (static camera)",
+                                         reason="static camera")
+                else:
+                    own[k] = choose_scale({c: pairs[c][(h, k)] for c in CRITERIA})
+        scales[h] = own
+    for h in hypotheses:
+        scales.setdefault(h, {})
+        for group in bodies.groups:
+            rep = group[0]
+            for member in group[1:]:
+                sim = bodies.similarities.get(member)
+                if sim is None:
+                    scales[h][member] = ScaleChoice(m=None, source="co-moving (no overlap)",
+                                                    reason="co-moving, no overlap")
+                    continue
+                scales[h][member] = _co_moving_scale(scales[h].get(rep), rep == h,
+                                                     sim.scale_raw, rep)
+    evidence = None
+    if opts.evidence and timeline is not None:
+        evidence = _timeline_evidence(timeline, tracks)
+    elif opts.evidence and scored and len(scored_h) >= 2:
+        evidence = _evidence(scored, scored_h, ends, stamps, mdl)
+    summaries = tuple(
+        SegmentSummary(
+            name=s.name, pose_topic=s.pose_topic, points_topic=s.points_topic,
+            frames=s.frames, points=int(s.points.shape[0]),
+            outliers=tracks[s.name].outliers if s.name in tracks else 0,
+            static=s.name in bodies.static, scored=s.name in tracks,
+        )
+        for s in segs
+    )
+    return Analysis(
+        input=recording.provenance.path,
+        recording=recording,
+        segments=summaries,
+        tracks=tracks,
+        bodies=bodies,
+        hypotheses=_listed(hypotheses, scored_h, spans, timeline),
+        families=families,
+        pair_frames={r.key: r.frames for r in scored},
+        criteria=criteria,
+        verdict=verdict,
+        scales=scales,
+        evidence=evidence,
+        model=mdl,
+        warnings=tuple(warnings),
+        seconds=time.perf_counter() - started,
+        spans=spans,
+        timeline=timeline,
+    )
