@@ -9,7 +9,7 @@ MCAP input
 
     ``/bgrerun/analysis``
         one ``json`` message, schema ``bgrerun.analysis/1`` (encoding ``jsonschema``, the
-        JSON Schema :data:`ANALYSIS_JSON_SCHEMA`): the document of
+        JSON Schema :func:`analysis_json_schema`): the document of
         :meth:`bgrerun.core.analysis.Analysis.to_json`. Its log and publish time are the
         recording's *start* (the earliest log time of the input), so a player, which shows a
         topic's latest message at or before its cursor, shows the verdict over the whole
@@ -71,6 +71,7 @@ from mcap.writer import Writer as McapWriter
 
 from bgrerun import __version__
 from bgrerun.core.analysis import SCHEMA as ANALYSIS_SCHEMA_NAME
+from bgrerun.core.criteria import names
 from bgrerun.errors import ReportError
 from bgrerun.options import AnalysisOptions
 from bgrerun.outputs import OutputError, check_outputs
@@ -82,7 +83,6 @@ if TYPE_CHECKING:
     from bgrerun.core.analysis import Analysis
 
 __all__ = [
-    "ANALYSIS_JSON_SCHEMA",
     "ANALYSIS_SCHEMA_NAME",
     "ANALYSIS_TOPIC",
     "EVIDENCE_JSON_SCHEMA",
@@ -93,6 +93,7 @@ __all__ = [
     "Annotated",
     "CopyStats",
     "JsonChannels",
+    "analysis_json_schema",
     "annotate",
     "check_output",
     "content_sha256",
@@ -119,109 +120,114 @@ _COMPRESSION = {
 
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
 _NUM = {"type": ["number", "null"], "description": "null where not finite or not computable"}
-_CRITERIA = ("independence", "heading", "planarity", "rotation_independence", "rank")
 
-ANALYSIS_JSON_SCHEMA: dict[str, Any] = {
-    "$schema": _DRAFT,
-    "$id": "urn:bgrerun:schema:analysis:1",
-    "title": ANALYSIS_SCHEMA_NAME,
-    "description": (
-        "Which motion segment of a multi-body SfM recording is the static background "
-        "(bgrerun). The listed keys are the contract of /1; other keys are additions."
-    ),
-    "type": "object",
-    "required": [
-        "schema", "input", "segments", "background", "decided", "confidence", "co_moving",
-        "criteria", "hypotheses",
-    ],
-    "properties": {
-        "schema": {"const": ANALYSIS_SCHEMA_NAME},
-        "input": {"type": "string", "description": "the analysed recording, as given"},
-        "segments": {
-            "type": "array",
-            "items": {
-                "type": "object",
-                "required": ["name", "pose_topic"],
-                "properties": {
-                    "name": {"type": "string"},
-                    "pose_topic": {"type": "string"},
-                    "points_topic": {"type": ["string", "null"]},
-                    "frames": {"type": "integer", "minimum": 0},
-                    "points": {"type": "integer", "minimum": 0},
-                    "outliers_dropped": {"type": "integer", "minimum": 0},
-                    "static_camera": {"type": "boolean"},
-                    "scored": {"type": "boolean"},
+
+def analysis_json_schema() -> dict[str, Any]:
+    """The JSON Schema of ``/bgrerun/analysis`` messages (the ``bgrerun.analysis/1``
+    document): one ``criteria`` property per criterion of
+    :func:`bgrerun.core.criteria.registry`."""
+    return {
+        "$schema": _DRAFT,
+        "$id": "urn:bgrerun:schema:analysis:1",
+        "title": ANALYSIS_SCHEMA_NAME,
+        "description": (
+            "Which motion segment of a multi-body SfM recording is the static background "
+            "(bgrerun). The listed keys are the contract of /1; other keys are additions."
+        ),
+        "type": "object",
+        "required": [
+            "schema", "input", "segments", "background", "decided", "confidence", "co_moving",
+            "criteria", "hypotheses",
+        ],
+        "properties": {
+            "schema": {"const": ANALYSIS_SCHEMA_NAME},
+            "input": {"type": "string", "description": "the analysed recording, as given"},
+            "segments": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "required": ["name", "pose_topic"],
+                    "properties": {
+                        "name": {"type": "string"},
+                        "pose_topic": {"type": "string"},
+                        "points_topic": {"type": ["string", "null"]},
+                        "frames": {"type": "integer", "minimum": 0},
+                        "points": {"type": "integer", "minimum": 0},
+                        "outliers_dropped": {"type": "integer", "minimum": 0},
+                        "static_camera": {"type": "boolean"},
+                        "scored": {"type": "boolean"},
+                    },
                 },
             },
-        },
-        "background": {
-            "type": ["string", "null"],
-            "description": "the background segment; null when undecided",
-        },
-        "decided": {"type": "boolean"},
-        "confidence": {**_NUM, "minimum": 0, "maximum": 1},
-        "pick": {"type": ["string", "null"], "description": "best guess, also when undecided"},
-        "method": {"type": "string"},
-        "reasons": {"type": "array", "items": {"type": "string"}},
-        "co_moving": {
-            "type": "array",
-            "description": "groups of segments found to be one rigid body",
-            "items": {"type": "array", "items": {"type": "string"}},
-        },
-        "probabilities": {"$ref": "#/$defs/per_hypothesis"},
-        "criteria": {
-            "type": "object",
-            "properties": {name: {"$ref": "#/$defs/criterion"} for name in _CRITERIA},
-            "additionalProperties": {"$ref": "#/$defs/criterion"},
-        },
-        "hypotheses": {
-            "type": "object",
-            "description": "per background hypothesis, every other segment's relative scale",
-            "additionalProperties": {
+            "background": {
+                "type": ["string", "null"],
+                "description": "the background segment; null when undecided",
+            },
+            "decided": {"type": "boolean"},
+            "confidence": {**_NUM, "minimum": 0, "maximum": 1},
+            "pick": {"type": ["string", "null"], "description": "best guess, also when undecided"},
+            "method": {"type": "string"},
+            "reasons": {"type": "array", "items": {"type": "string"}},
+            "co_moving": {
+                "type": "array",
+                "description": "groups of segments found to be one rigid body",
+                "items": {"type": "array", "items": {"type": "string"}},
+            },
+            "probabilities": {"$ref": "#/$defs/per_hypothesis"},
+            "criteria": {
                 "type": "object",
-                "required": ["objects"],
-                "properties": {
-                    "probability": _NUM,
-                    "objects": {
-                        "type": "object",
-                        "additionalProperties": {
+                "properties": {name: {"$ref": "#/$defs/criterion"} for name in names()},
+                "additionalProperties": {"$ref": "#/$defs/criterion"},
+            },
+            "hypotheses": {
+                "type": "object",
+                "description": "per background hypothesis, every other segment's relative scale",
+                "additionalProperties": {
+                    "type": "object",
+                    "required": ["objects"],
+                    "properties": {
+                        "probability": _NUM,
+                        "objects": {
                             "type": "object",
-                            "required": ["relative_scale"],
-                            "properties": {
-                                "relative_scale": _NUM,
-                                "scale_from": {"type": "string"},
-                                "relative_scale_interval": {
-                                    "type": ["array", "null"], "items": _NUM,
-                                    "minItems": 2, "maxItems": 2},
-                                "scale_observable": {"type": "boolean"},
-                                "scale_unobservable_reason": {"type": ["string", "null"]},
-                                "frames": {"type": "integer", "minimum": 0},
+                            "additionalProperties": {
+                                "type": "object",
+                                "required": ["relative_scale"],
+                                "properties": {
+                                    "relative_scale": _NUM,
+                                    "scale_from": {"type": "string"},
+                                    "relative_scale_interval": {
+                                        "type": ["array", "null"], "items": _NUM,
+                                        "minItems": 2, "maxItems": 2},
+                                    "scale_observable": {"type": "boolean"},
+                                    "scale_unobservable_reason": {"type": ["string", "null"]},
+                                    "frames": {"type": "integer", "minimum": 0},
+                                },
                             },
                         },
                     },
                 },
             },
+            "combiner": {"type": "object"},
+            "warnings": {"type": "array", "items": {"type": "string"}},
+            "seconds": {"type": "number", "minimum": 0},
         },
-        "combiner": {"type": "object"},
-        "warnings": {"type": "array", "items": {"type": "string"}},
-        "seconds": {"type": "number", "minimum": 0},
-    },
-    "$defs": {
-        "per_hypothesis": {"type": "object", "additionalProperties": _NUM},
-        "criterion": {
-            "type": "object",
-            "required": ["background", "informative", "margin", "scores"],
-            "properties": {
-                "background": {"type": ["string", "null"]},
-                "informative": {"type": "boolean"},
-                "margin": _NUM,
-                "scores": {"$ref": "#/$defs/per_hypothesis"},
-                "reasons": {"type": "array", "items": {"type": "string"}},
+        "$defs": {
+            "per_hypothesis": {"type": "object", "additionalProperties": _NUM},
+            "criterion": {
+                "type": "object",
+                "required": ["background", "informative", "margin", "scores"],
+                "properties": {
+                    "background": {"type": ["string", "null"]},
+                    "informative": {"type": "boolean"},
+                    "margin": _NUM,
+                    "scores": {"$ref": "#/$defs/per_hypothesis"},
+                    "reasons": {"type": "array", "items": {"type": "string"}},
+                },
             },
         },
-    },
-}
-"""The JSON Schema of ``/bgrerun/analysis`` messages (the ``bgrerun.analysis/1`` document)."""
+    }
+
+
 
 EVIDENCE_JSON_SCHEMA: dict[str, Any] = {
     "$schema": _DRAFT,
@@ -528,7 +534,7 @@ class JsonChannels:
 
 def _write_annotation(sink: JsonChannels, analysis: Analysis, *, start_ns: int) -> int:
     """The two annotation channels; returns the number of evidence messages."""
-    a = sink.channel(ANALYSIS_TOPIC, ANALYSIS_JSON_SCHEMA)
+    a = sink.channel(ANALYSIS_TOPIC, analysis_json_schema())
     e = sink.channel(EVIDENCE_TOPIC, EVIDENCE_JSON_SCHEMA)
     sink.message(a, start_ns, analysis.to_json())
     docs = evidence_documents(analysis)

@@ -23,8 +23,9 @@ background               string?        the background segment; null when undeci
 decided                  bool?          whether the verdict is decided
 pick                     string?        the best guess (also when undecided)
 confidence               float64?       calibrated confidence of ``pick``
-criterion_<name>         string?        each criterion's pick (``independence``,
-                                        ``heading``, ``planarity``,
+criterion_<name>         string?        each criterion's pick, one column per criterion
+                                        of :func:`bgrerun.core.criteria.registry`
+                                        (``independence``, ``heading``, ``planarity``,
                                         ``rotation_independence``, ``rank``)
 warnings                 list<string>   the analysis' warnings
 runtime_s                float64        seconds spent on the recording (hash, analysis,
@@ -64,13 +65,20 @@ from bgrerun.errors import BatchError
 INDEX_SCHEMA_NAME = "bgrerun.batch-index/1"
 INDEX_FILE = "index.parquet"
 
-CRITERIA: tuple[str, ...] = (
-    "independence", "heading", "planarity", "rotation_independence", "rank",
-)
-"""The criteria of :data:`bgrerun.core.criteria.CRITERIA` (named here, without importing the
-scorer, so that the batch process starts fast; a test keeps the two equal)."""
+CRITERION_PREFIX = "criterion_"
 
-CRITERION_COLUMNS: tuple[str, ...] = tuple(f"criterion_{c}" for c in CRITERIA)
+
+def criteria() -> tuple[str, ...]:
+    """The criteria whose picks the index holds (:func:`bgrerun.core.criteria.names`, imported
+    on use: this module alone loads no scorer)."""
+    from bgrerun.core.criteria import names
+
+    return names()
+
+
+def criterion_columns() -> tuple[str, ...]:
+    """``criterion_<name>`` for every criterion, in order."""
+    return tuple(CRITERION_PREFIX + c for c in criteria())
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,11 +102,7 @@ class IndexRow:
     decided: bool | None = None
     pick: str | None = None
     confidence: float | None = None
-    criterion_independence: str | None = None
-    criterion_heading: str | None = None
-    criterion_planarity: str | None = None
-    criterion_rotation_independence: str | None = None
-    criterion_rank: str | None = None
+    picks: tuple[tuple[str, str | None], ...] = ()
     warnings: tuple[str, ...] = ()
     error: str | None = None
     error_type: str | None = None
@@ -112,8 +116,10 @@ class IndexRow:
         return self.error is None
 
     def criteria(self) -> dict[str, str | None]:
-        """Each criterion's pick, by criterion name."""
-        return {c: getattr(self, f"criterion_{c}") for c in CRITERIA}
+        """Each criterion's pick, by criterion name (``picks``: the ``criterion_<name>``
+        columns, ``None`` for a criterion the row does not name)."""
+        own = dict(self.picks)
+        return {c: own.get(c) for c in criteria()}
 
     def outputs(self) -> dict[str, str | None]:
         """The output paths (relative to the batch directory), by kind."""
@@ -121,13 +127,15 @@ class IndexRow:
                 "annotated": self.annotated}
 
 
-_COLUMN_ORDER: tuple[str, ...] = (
-    "path", "name", "container", "content_sha256", "size_bytes", "stat_key",
-    "segment_count", "segments", "segment_frames", "frames",
-    "background", "decided", "pick", "confidence", *CRITERION_COLUMNS, "warnings",
-    "runtime_s", "error", "error_type", "options_sha256", "bgrerun_version",
-    "analysis_json", "rrd", "annotated",
-)
+def _column_order() -> tuple[str, ...]:
+    return (
+        "path", "name", "container", "content_sha256", "size_bytes", "stat_key",
+        "segment_count", "segments", "segment_frames", "frames",
+        "background", "decided", "pick", "confidence", *criterion_columns(), "warnings",
+        "runtime_s", "error", "error_type", "options_sha256", "bgrerun_version",
+        "analysis_json", "rrd", "annotated",
+    )
+
 
 def _list(item: pa.DataType) -> pa.DataType:
     # Parquet names a list's item "element"; naming it so here makes the schema round-trip.
@@ -140,7 +148,7 @@ _TYPES: dict[str, pa.DataType] = {
     "segment_count": pa.int32(), "segments": _list(pa.string()),
     "segment_frames": _list(pa.int64()), "frames": pa.int64(),
     "background": pa.string(), "decided": pa.bool_(), "pick": pa.string(),
-    "confidence": pa.float64(), **dict.fromkeys(CRITERION_COLUMNS, pa.string()),
+    "confidence": pa.float64(),
     "warnings": _list(pa.string()), "runtime_s": pa.float64(), "error": pa.string(),
     "error_type": pa.string(), "options_sha256": pa.string(),
     "bgrerun_version": pa.string(), "analysis_json": pa.string(), "rrd": pa.string(),
@@ -150,19 +158,24 @@ _TYPES: dict[str, pa.DataType] = {
 _REQUIRED = frozenset({"path", "name", "container", "warnings", "runtime_s",
                        "options_sha256", "bgrerun_version"})
 
-INDEX_SCHEMA: pa.Schema = pa.schema(
-    [pa.field(c, _TYPES[c], nullable=c not in _REQUIRED) for c in _COLUMN_ORDER],
-    metadata={b"bgrerun.schema": INDEX_SCHEMA_NAME.encode()},
-)
-"""The Arrow schema of ``index.parquet``."""
+def index_schema() -> pa.Schema:
+    """The Arrow schema of ``index.parquet`` (one ``criterion_<name>`` column per
+    registered criterion)."""
+    return pa.schema(
+        [pa.field(c, _TYPES.get(c, pa.string()), nullable=c not in _REQUIRED)
+         for c in _column_order()],
+        metadata={b"bgrerun.schema": INDEX_SCHEMA_NAME.encode()},
+    )
+
 
 _FIELDS = frozenset(f.name for f in dataclasses.fields(IndexRow))
 
 
 def rows_to_table(rows: Iterable[IndexRow]) -> pa.Table:
-    """The rows as an Arrow table of :data:`INDEX_SCHEMA`, sorted by path."""
+    """The rows as an Arrow table of :func:`index_schema`, sorted by path."""
     ordered = sorted(rows, key=lambda r: r.path)
-    return pa.Table.from_pylist([_to_dict(r) for r in ordered], schema=INDEX_SCHEMA)
+    order = _column_order()
+    return pa.Table.from_pylist([_to_dict(r, order) for r in ordered], schema=index_schema())
 
 
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
@@ -249,13 +262,19 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def _to_dict(row: IndexRow) -> dict[str, Any]:
-    return {f: _clean(getattr(row, f)) for f in _COLUMN_ORDER}
+def _to_dict(row: IndexRow, order: tuple[str, ...]) -> dict[str, Any]:
+    picks = {CRITERION_PREFIX + c: p for c, p in row.picks}
+    return {f: _clean(picks.get(f) if f.startswith(CRITERION_PREFIX) else getattr(row, f))
+            for f in order}
 
 
 def _from_dict(record: Mapping[str, Any]) -> IndexRow:
     kwargs: dict[str, Any] = {}
+    picks: list[tuple[str, str | None]] = []
     for key, value in record.items():
+        if key.startswith(CRITERION_PREFIX):
+            picks.append((key[len(CRITERION_PREFIX):], value))
+            continue
         if key not in _FIELDS:
             continue  # a column added by a later version
         if isinstance(value, list):
@@ -266,4 +285,4 @@ def _from_dict(record: Mapping[str, Any]) -> IndexRow:
             kwargs[key] = value
     if kwargs.get("warnings") is None:
         kwargs["warnings"] = ()
-    return IndexRow(**kwargs)
+    return IndexRow(**kwargs, picks=tuple(picks))

@@ -20,7 +20,7 @@ from typing import Any
 from bgrerun import __version__
 from bgrerun.annotate.annotation import annotate, content_sha256
 from bgrerun.api import analyze
-from bgrerun.batch.index import CRITERIA, IndexRow, atomic_write
+from bgrerun.batch.index import IndexRow, atomic_write, criteria
 from bgrerun.batch.jobs import Job, Outcome, describe, reusable, tree_size
 
 # --------------------------------------------------------------------------------------
@@ -125,7 +125,9 @@ def verdict_fields(doc: dict[str, Any], extra_warnings: Sequence[str] = ()) -> d
         "warnings": tuple(dict.fromkeys([*map(str, doc.get("warnings", [])),
                                          *extra_warnings])),
     }
-    for c in CRITERIA:
+    picks: list[tuple[str, str | None]] = []
+    for c in criteria():
         entry = crit.get(c)
-        out[f"criterion_{c}"] = entry.get("background") if isinstance(entry, dict) else None
+        picks.append((c, entry.get("background") if isinstance(entry, dict) else None))
+    out["picks"] = tuple(picks)
     return out

@@ -207,7 +207,8 @@ class Analysis:
                 "scores": {h: _num(v) for h, v in res.scores.items()},
                 "reasons": list(res.reasons),
                 **({"extra": {k: {h: _num(v) for h, v in d.items()}
-                              for k, d in res.extra.items()}} if res.extra else {}),
+                              for k, d in res.extra.to_json().items()}}
+                   if res.extra is not None else {}),
             }
         hyps: dict[str, Any] = {}
         for h in self.hypotheses:
@@ -380,13 +381,15 @@ def _pair_json(p: PairScore) -> dict[str, Any]:
     }
     if p.reasons:
         out["reasons"] = list(p.reasons)
-    for key, val in p.detail.items():
+    details = {**(p.detail.to_json() if p.detail is not None else {}),
+               **(p.scale.to_json() if p.scale is not None else {})}
+    for key, val in details.items():
         if isinstance(val, bool | int | str) or val is None:
             out[key] = val
         elif isinstance(val, float):
             out[key] = _num(val)
-        elif isinstance(val, list):
-            out[key] = [_num(x) if isinstance(x, float) else x for x in val]
+        else:
+            out[key] = [_num(x) for x in val]
     if p.histogram is not None:
         out["histogram_samples"] = p.histogram.samples
     return out

@@ -24,7 +24,7 @@ Replicates whose minimum falls on the edge of the local grid say the curve is fl
 - ``independence``: the RV coefficient of the velocity covariances.
 
 :func:`scale_evidence` attaches the interval to each criterion's :class:`PairScore`
-(``detail["log_m_interval"]``, normalised; ``detail["m_interval"]`` in recording units);
+(:attr:`PairScore.scale`, a :class:`ScaleEvidence`, in recording units);
 :func:`choose_scale` combines them: the criteria that can fix ``m`` in this pair (heading
 where the object obeys heading and the replicates agree, planarity where the path is
 planar at a real dip, independence at a real dip as a last resort) are averaged in
@@ -40,8 +40,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from bgrerun.core.analysis import ScaleChoice
-from bgrerun.core.criteria.base import F64, PairScore, rv_coefficient
-from bgrerun.core.criteria.heading import MIN_TURN_DEG, velocity_noise
+from bgrerun.core.criteria.base import F64, PairScore, ScaleEvidence, rv_coefficient
+from bgrerun.core.criteria.heading import (
+    MIN_TURN_DEG,
+    HeadingCamera,
+    HeadingDetail,
+    velocity_noise,
+)
 from bgrerun.core.family import LOG_M_RANGE, PairFamily, jitter_var
 from bgrerun.core.numerics import blas_one_thread
 
@@ -311,24 +316,22 @@ def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generato
 def _attach(p: PairScore, iv: Interval | None, to_raw: float, *,
             shift: float = 0.0) -> None:
     """Put ``iv`` (plus a systematic ``shift`` of the estimate, whose start is kept in the
-    interval) into ``p.detail``."""
+    interval) into ``p.scale``."""
     if iv is None:
         return
     est = iv.log_m + shift
     lo = min(iv.lo + shift, iv.lo, est - MIN_HALF_WIDTH)
     hi = max(iv.hi + shift, iv.hi, est + MIN_HALF_WIDTH)
-    p.detail["scale_m"] = float(np.exp(est) * to_raw)
-    p.detail["m_interval"] = [float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)]
-    p.detail["scale_flat"] = iv.flat
-    p.detail["scale_blocks"] = iv.blocks
+    p.scale = ScaleEvidence(scale_m=float(np.exp(est) * to_raw),
+                            m_interval=(float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)),
+                            flat=iv.flat, blocks=iv.blocks)
 
 
 def scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
                    rng: np.random.Generator) -> None:
     """Attach to each scale criterion's :class:`PairScore` of ``fam`` its estimate of the
-    relative scale for :func:`choose_scale` and that estimate's 90 % interval (``detail``:
-    ``scale_m`` and ``m_interval`` in recording units, ``scale_flat`` the share of
-    replicates that found the curve flat, ``scale_blocks`` how many blocks of frames)."""
+    relative scale for :func:`choose_scale` and that estimate's 90 % interval
+    (:attr:`PairScore.scale`)."""
     with blas_one_thread():
         _scale_evidence(fam, scores, rng)
 
@@ -342,7 +345,8 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
     if _heading_counts(hd):
         assert hd is not None
         assert hd.m is not None
-        base = hd.detail.get("m_no_lever_arm") or hd.m
+        base = (hd.detail.m_no_lever_arm if isinstance(hd.detail, HeadingDetail)
+                else None) or hd.m
         lm = float(np.log(base / fam.to_raw))
         # the lever arm moves the estimate (a systematic correction, kept with its start)
         shift = float(np.log(hd.m / base)) if LEVER_SHIFT else 0.0
@@ -395,14 +399,13 @@ class _Estimate:
 def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
     if p is None or p.m is None or not np.isfinite(p.value):
         return None
-    iv = p.detail.get("m_interval")
-    if not iv:
+    ev = p.scale
+    if ev is None:
         return None
     lo, hi = (float(np.log(v)) if 0.0 < v < np.inf else (-np.inf if v <= 0 else np.inf)
-              for v in iv)
-    return _Estimate(name=name, log_m=float(np.log(p.detail.get("scale_m", p.m))),
-                     lo=lo, hi=hi,
-                     blocks=int(p.detail.get("scale_blocks", 0)))
+              for v in ev.m_interval)
+    return _Estimate(name=name, log_m=float(np.log(ev.scale_m)), lo=lo, hi=hi,
+                     blocks=int(ev.blocks))
 
 
 def _usable(e: _Estimate) -> bool:
@@ -470,9 +473,10 @@ def _why_not(hd: PairScore | None, seen: list[_Estimate]) -> str:
         return "too few frames"
     if hd is None or not np.isfinite(hd.value):
         return "too few frames"
-    turn = float(hd.detail.get("turn_deg", 0.0))
+    d = hd.detail
+    turn = float(d.turn_deg) if isinstance(d, HeadingDetail) else 0.0
     if turn < MIN_TURN_DEG:
-        if float(hd.detail.get("camera_turn_deg", 0.0)) < MIN_TURN_DEG:
+        if (float(d.camera_turn_deg) if isinstance(d, HeadingCamera) else 0.0) < MIN_TURN_DEG:
             return "straight co-driving"
         return "no turn"
     return "flat minimum"

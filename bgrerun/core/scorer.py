@@ -35,8 +35,8 @@ import numpy as np
 
 from bgrerun.core.analysis import Analysis, Evidence, ScaleChoice, SegmentSummary
 from bgrerun.core.bodies import Bodies, find_bodies
-from bgrerun.core.criteria import CRITERIA, heading, independence, planarity, rank, rotation
-from bgrerun.core.criteria.base import CriterionResult, PairScore
+from bgrerun.core.criteria import heading, names, registry
+from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore
 from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.core.scale import choose_scale, scale_evidence
@@ -131,13 +131,10 @@ def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
                   grid_h: np.ndarray, samples: int, quick: bool = False
                   ) -> dict[str, PairScore]:
     rng = _pair_rng(opts.seed, fam.h, fam.k)
-    scores = {
-        "independence": independence.score_pair(fam, grid, refine=not quick),
-        "heading": heading.score_pair(fam, grid_h, rng, samples=samples, quick=quick),
-        "planarity": planarity.score_pair(fam, grid, refine=not quick),
-        "rotation_independence": rotation.score_pair(fam),
-        "rank": rank.score_pair(fam, grid, refine=not quick),
-    }
+    ctx = PairContext(grid=grid, heading_grid=grid_h, rng=rng, heading_samples=samples,
+                      quick=quick)
+    # in the registry's order: the criteria that draw from the pair's generator do so in it
+    scores = {c.name: c.score(fam, ctx) for c in registry()}
     if not quick:
         # every scale criterion's 90 % interval, from the family (dropped afterwards)
         scale_evidence(fam, scores, rng)
@@ -288,13 +285,7 @@ class Families(Mapping[tuple[str, str], PairFamily]):
 def _aggregate(
     pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: list[str]
 ) -> dict[str, CriterionResult]:
-    return {
-        "independence": independence.aggregate(pairs["independence"], hypotheses),
-        "heading": heading.aggregate(pairs["heading"], hypotheses),
-        "planarity": planarity.aggregate(pairs["planarity"], hypotheses),
-        "rotation_independence": rotation.aggregate(pairs["rotation_independence"], hypotheses),
-        "rank": rank.aggregate(pairs["rank"], hypotheses),
-    }
+    return {c.name: c.aggregate(pairs.get(c.name, {}), hypotheses) for c in registry()}
 
 
 def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, factor: float,
@@ -321,22 +312,24 @@ def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
 def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarray,
               stamps: np.ndarray, model: CombinerModel) -> Evidence:
     """The criteria (and the combined probabilities) on the frames seen so far."""
-    scores: dict[str, dict[str, list[float]]] = {c: {h: [] for h in hypotheses} for c in CRITERIA}
+    crit_names = names()
+    scores: dict[str, dict[str, list[float]]] = {c: {h: [] for h in hypotheses}
+                                                 for c in crit_names}
     probs: dict[str, list[float]] = {h: [] for h in hypotheses}
     for j in range(ends.size):
-        pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+        pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in crit_names}
         for res in results:
             if res.evidence and res.evidence[j] is not None:
                 for c, p in cast(dict[str, PairScore], res.evidence[j]).items():
                     pairs[c][res.key] = p
-        present = sorted({h for h, _ in pairs["independence"]} & set(hypotheses),
+        present = sorted({h for d in pairs.values() for h, _ in d} & set(hypotheses),
                          key=hypotheses.index)
         if len(present) >= 2:
             crit = _aggregate(pairs, present)
             v: Verdict | None = combine(crit, present, model)
         else:
             crit, v = {}, None
-        for c in CRITERIA:
+        for c in crit_names:
             for h in hypotheses:
                 val = crit[c].scores.get(h, np.nan) if c in crit else np.nan
                 scores[c][h].append(float(val))
@@ -472,7 +465,9 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
     """The background over time: per window, the criteria and the combiner on the pairs
     among the hypotheses alive there."""
     by_h: dict[str, list[tuple[str, str]]] = {}
-    for key in pairs["independence"]:
+    crit_names = names()
+    # every criterion scores every pair: the first one's keys are the scored pairs
+    for key in pairs[crit_names[0]]:
         by_h.setdefault(key[0], []).append(key)
 
     def judge(alive: frozenset[str]) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
@@ -481,7 +476,7 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
         if len(present) < 2:
             cands = present or sorted(alive, key=hypotheses.index)
             return {h: 1.0 / len(cands) for h in cands}, {}
-        sub = {c: {k: pairs[c][k] for k in keys if k in pairs[c]} for c in CRITERIA}
+        sub = {c: {k: pairs[c][k] for k in keys if k in pairs[c]} for c in crit_names}
         crit = _aggregate(sub, present)
         v = combine(crit, present, model)
         return dict(v.probabilities), {c: dict(r.scores) for c, r in crit.items()}
@@ -489,7 +484,7 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
     return build_timeline(hypotheses, {h: life[h] for h in hypotheses}, judge,
                           start_ns=start_ns, end_ns=end_ns, window_s=opts.window_s,
                           switch_penalty=opts.switch_penalty, threshold=model.threshold,
-                          criteria=CRITERIA, camera=camera, may_hand_over=may_hand_over)
+                          criteria=crit_names, camera=camera, may_hand_over=may_hand_over)
 
 
 def _restart_test(bodies: Bodies, tracks: dict[str, Track], opts: ScoreOptions
@@ -635,7 +630,7 @@ def analyze(
     scored_h = sorted({r.key[0] for r in scored}, key=hypotheses.index)
     if len(hypotheses) >= 2 and len(scored_h) < 2:
         raise TooFewCommonFrames(opts.min_common_frames, tuple(short))
-    pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in CRITERIA}
+    pairs: dict[str, dict[tuple[str, str], PairScore]] = {c: {} for c in names()}
     for r in scored:
         for c, p in cast(dict[str, PairScore], r.scores).items():
             pairs[c][r.key] = p
@@ -655,7 +650,7 @@ def analyze(
         static_v = None if as_timeline else _static_verdict(bodies, scored_h)
         verdict = static_v or combine(criteria, scored_h, mdl)
         close = [n for n in bodies.near
-                 if not camera_tells_apart(criteria.get("heading"), n.a, n.b)]
+                 if not camera_tells_apart(criteria.get(heading.NAME), n.a, n.b)]
         if len(close) <= SUMMARY_ITEMS:
             for n in close:
                 warnings.append(
@@ -697,7 +692,8 @@ def analyze(
                     own[k] = ScaleChoice(m=None, source="unobservable (static camera)",
                                          reason="static camera")
                 else:
-                    own[k] = choose_scale({c: pairs[c][(h, k)] for c in CRITERIA})
+                    own[k] = choose_scale({c.name: pairs[c.name][(h, k)]
+                                           for c in registry() if c.scale})
         scales[h] = own
     for h in hypotheses:
         scales.setdefault(h, {})

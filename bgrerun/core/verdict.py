@@ -27,31 +27,44 @@ from typing import Any
 
 import numpy as np
 
-from bgrerun.core.criteria.base import F64, CriterionResult
-
-#: Each feature: (criterion, where the per-hypothesis values come from, floor).
-#: ``scores`` is the criterion's own score; anything else names an entry of ``extra``.
-#: Lower is better, except for :data:`SUPPORT` sources.
-FEATURES: tuple[tuple[str, str, float], ...] = (
-    ("independence", "scores", 0.02),
-    ("independence", "paper", 0.05),
-    ("heading", "scores", 0.005),
-    ("heading", "min", 0.002),
-    ("heading", "camera", 0.002),
-    ("heading", "camera_turn", 10.0),
-    ("planarity", "scores", 1e-3),
-    ("planarity", "mean_log", 0.0),
-    ("rotation_independence", "scores", 0.02),
-    ("rotation_independence", "energy", 0.5),
-    ("rank", "scores", 0.05),
+from bgrerun.core.criteria import heading, registry
+from bgrerun.core.criteria.base import F64, CriterionResult, Feature
+from bgrerun.core.criteria.heading import (
+    CAMERA_DECISIVE,
+    HEADING_CAMERA,
+    camera_decisive,
+    camera_residuals,
+    supported_turn,
 )
 
-#: Sources where more is better: the degrees the camera turns in a hypothesis' frame while
-#: it obeys heading clearly there (below :data:`CAMERA_DECISIVE`; 0 where it does not).
-#: Driving straight, a camera obeys heading in the frame of anything else that drives
-#: straight (a car seen only before the turn); obeying it through a turn is what singles
-#: out the background. ``z = log(best + floor) - log(v + floor)``.
-SUPPORT: frozenset[str] = frozenset({"camera_turn"})
+__all__ = [
+    "APART_RATIO",
+    "CAMERA_DECISIVE",
+    "CONTEXTS",
+    "FORWARD",
+    "HEADING_CAMERA",
+    "TURN_SUPPORT_DEG",
+    "CombinerModel",
+    "Verdict",
+    "camera_decisive",
+    "camera_tells_apart",
+    "combine",
+    "default_model",
+    "feature_matrix",
+    "feature_names",
+    "features",
+    "probabilities",
+    "scene_context",
+]
+
+
+def features() -> tuple[tuple[str, Feature], ...]:
+    """Each input of the combiner: ``(criterion, feature)``, in the order of the weights
+    (every registered criterion's :attr:`~bgrerun.core.criteria.base.Criterion.features`).
+    Lower is better, except for support features (:attr:`Feature.support`: the degrees the
+    camera turns in a hypothesis' frame while it obeys heading clearly there)."""
+    return tuple((c.name, f) for c in registry() for f in c.features)
+
 
 #: The scene context the weights depend on, from the camera's own motion: a *free* camera
 #: (hand-held, following), a camera that obeys heading in some hypothesis' frame while
@@ -60,61 +73,31 @@ SUPPORT: frozenset[str] = frozenset({"camera_turn"})
 #: and turn together with the camera, so independence, rotation and rank mislead there: each
 #: context has weights of its own.
 CONTEXTS: tuple[str, ...] = ("free camera", "sideways heading camera", "vehicle camera")
-#: A camera obeys heading when its residual in the best hypothesis' frame is below this.
-HEADING_CAMERA = 0.006
+#: A camera obeys heading when its residual in the best hypothesis' frame is below
+#: :data:`HEADING_CAMERA` (defined with the heading criterion, as is
+#: :data:`CAMERA_DECISIVE`: the camera's own heading decides between hypotheses when it
+#: obeys heading that clearly in some hypothesis' frame and not in another's) ...
 #: ... and looks where it goes when its travel is within about 45 degrees of its axis.
 FORWARD = 0.7
-#: The camera's own heading decides between hypotheses (its feature counts as informative)
-#: when it obeys heading clearly (below this) in some hypothesis' frame and not in another's.
-#: Below it lie the true background's residuals on Argoverse 2 (0.0003-0.0013, the straight
-#: drives 0.004) and the frames of cars driving parallel with the camera; above it, the
-#: frames of objects moving across or turning apart (0.004-0.03).
-CAMERA_DECISIVE = 0.003
-
-
-def _camera_residuals(res: CriterionResult | None) -> dict[str, float]:
-    """The camera's own heading residual per hypothesis (finite ones) from the heading
-    criterion's result."""
-    if res is None:
-        return {}
-    return {h: float(v) for h, v in res.extra.get("camera", {}).items() if np.isfinite(v)}
 
 
 def scene_context(criteria: dict[str, CriterionResult]) -> int:
     """Index into :data:`CONTEXTS` for a scene."""
-    res = criteria.get("heading")
-    cams = _camera_residuals(res)
-    if res is None or not cams:
+    res = criteria.get(heading.NAME)
+    cams = camera_residuals(res)
+    ex = heading.extra_of(res)
+    if ex is None or not cams:
         return 0
     best = min(cams, key=cams.__getitem__)
     if cams[best] >= HEADING_CAMERA:
         return 0
-    forward = res.extra.get("camera_forward", {}).get(best, 0.0)
+    forward = ex.camera_forward.get(best, 0.0)
     return 2 if np.isfinite(forward) and forward > FORWARD else 1
-
-
-def _supported(res: CriterionResult, src: str, hypotheses: list[str]) -> dict[str, float]:
-    """A :data:`SUPPORT` source per hypothesis where the camera obeys heading clearly there
-    (0 elsewhere, and where missing or not finite)."""
-    cams = _camera_residuals(res)
-    vals = _values(res, src)
-    out = {}
-    for h in hypotheses:
-        v = float(vals.get(h, 0.0))
-        out[h] = max(v, 0.0) if np.isfinite(v) and cams.get(h, np.inf) < CAMERA_DECISIVE else 0.0
-    return out
 
 
 #: The camera's turn backs a pick (in the verdict's reasons) when it turns this many
 #: degrees more in the pick's frame, obeying heading clearly, than in any other.
 TURN_SUPPORT_DEG = 10.0
-
-
-def camera_decisive(res: CriterionResult) -> bool:
-    """Whether the camera obeys heading in some hypothesis' frame and breaks it in another's
-    (see :data:`CAMERA_DECISIVE`)."""
-    cams = _camera_residuals(res).values()
-    return bool(cams) and min(cams) < CAMERA_DECISIVE <= max(cams)
 
 
 #: Two hypotheses' frames are told apart by the camera's heading when it obeys heading
@@ -129,7 +112,7 @@ def camera_tells_apart(res: CriterionResult | None, a: str, b: str) -> bool:
     however close their paths. (Drifting estimates of one vehicle's path differ a little:
     ``evo/ROS_example.bag`` gives 0.0018 against 0.0054; an Argoverse 2 background against
     slow cars, 0.0001 against 0.011.)"""
-    cams = _camera_residuals(res)
+    cams = camera_residuals(res)
     if a not in cams or b not in cams:
         return False
     lo, hi = sorted((cams[a], cams[b]))
@@ -141,31 +124,29 @@ def feature_names() -> list[str]:
     scene context."""
     out: list[str] = []
     for ctx in CONTEXTS:
-        for crit, src, _ in FEATURES:
-            out.append(f"{crit}.{src}.informative [{ctx}]")
-            out.append(f"{crit}.{src}.degenerate [{ctx}]")
+        for crit, feat in features():
+            out.append(f"{crit}.{feat.source}.informative [{ctx}]")
+            out.append(f"{crit}.{feat.source}.degenerate [{ctx}]")
     return out
-
-
-def _values(res: CriterionResult, src: str) -> dict[str, float]:
-    return res.scores if src == "scores" else res.extra.get(src, {})
 
 
 def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) -> F64:
     """``(H, F)`` features: per hypothesis, how much worse than the best on each feature,
     in the columns of the scene's context (the other context's columns are 0)."""
     cols: list[F64] = []
-    for crit, src, floor in FEATURES:
+    for crit, feat in features():
         res = criteria.get(crit)
+        floor = feat.floor
         z = np.zeros(len(hypotheses))
-        if res is not None and src in SUPPORT:
-            raw = np.array(list(_supported(res, src, hypotheses).values()))
+        if res is not None and feat.support:
+            vals = feat.values(res, hypotheses)
+            raw = np.array([vals.get(h, 0.0) for h in hypotheses], dtype=float)
             logv = np.log(raw + floor)
             z = logv.max() - logv
         elif res is not None:
-            vals = _values(res, src)
+            vals = feat.values(res, hypotheses)
             raw = np.array([vals.get(h, np.nan) for h in hypotheses], dtype=float)
-            if src == "mean_log":
+            if not feat.log:
                 logv = raw
             else:
                 logv = np.log(np.maximum(raw, 0.0) + floor) if floor > 0 else np.log(raw)
@@ -173,12 +154,14 @@ def feature_matrix(criteria: dict[str, CriterionResult], hypotheses: list[str]) 
                 worst = np.nanmax(np.where(np.isfinite(logv), logv, np.nan))
                 logv = np.where(np.isfinite(logv), logv, worst)
                 z = logv - logv.min()
-        if crit == "heading" and src == "camera":
-            informative = 1.0 if (res is not None and camera_decisive(res)) else 0.0
-        elif src in SUPPORT:
-            informative = 1.0 if res is not None and z.any() else 0.0
+        if res is None:
+            informative = 0.0
+        elif feat.informative is not None:
+            informative = 1.0 if feat.informative(res) else 0.0
+        elif feat.support:
+            informative = 1.0 if z.any() else 0.0
         else:
-            informative = 1.0 if (res is not None and res.informative) else 0.0
+            informative = 1.0 if res.informative else 0.0
         cols.append(z * informative)
         cols.append(z * (1.0 - informative))
     base = np.stack(cols, axis=1)
@@ -300,12 +283,12 @@ def combine(
     ctx = scene_context(criteria)
     if ctx > 0:
         # a camera that obeys heading does so in the true background's frame only
-        cams = _camera_residuals(criteria["heading"])
+        cams = camera_residuals(criteria[heading.NAME])
         if cams and min(cams, key=cams.__getitem__) == pick:
             agree.append("the camera's own heading")
             informative.append("camera heading")
         # ... and where it turns while obeying it, no other frame explains it as well
-        turns = _supported(criteria["heading"], "camera_turn", hypotheses)
+        turns = supported_turn(criteria[heading.NAME], hypotheses)
         others = max((t for h, t in turns.items() if h != pick), default=0.0)
         if turns.get(pick, 0.0) >= others + TURN_SUPPORT_DEG:
             agree.append(f"the camera turning {turns[pick]:.0f} degrees while it obeys "

@@ -19,6 +19,7 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 
 from bgrerun.core.analysis import Analysis, ScaleChoice
+from bgrerun.core.criteria import heading, independence, planarity
 from bgrerun.core.criteria.base import Curve, PairScore
 from bgrerun.report.camera import CameraStats, camera_source, log_camera_view, pinhole
 from bgrerun.report.geometry import (
@@ -366,7 +367,8 @@ def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | Non
         return
     grid = p.curve.m_raw
     limits = (float(grid.min()), float(grid.max()))
-    _band(lg, f"{base}/m_interval", p.detail.get("m_interval"), height=height,
+    _band(lg, f"{base}/m_interval", p.scale.m_interval if p.scale is not None else None,
+          height=height,
           color=MARK_CRITERION, limits=limits)
     if chosen is not None and chosen.interval is not None:
         _band(lg, f"{base}/m_chosen_interval", chosen.interval, height=height,
@@ -389,21 +391,20 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
             _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
-            paper = p.detail.get("paper_curve")
-            if isinstance(paper, Curve):
+            di = independence.detail_of(p)
+            if di is not None:
                 base = paths.curve_group(h, k, "independence_paper")
-                top = _curve(lg, f"{base}/curve", paper, color)
-                m_paper = p.detail.get("m_paper")
-                _marks(lg, base, m_paper if isinstance(m_paper, float) else None, chosen,
+                top = _curve(lg, f"{base}/curve", di.paper_curve, color)
+                _marks(lg, base, di.m_paper, chosen,
                        height=3.0 if top is None else max(top, 1.0))
         pl = a.criteria.get("planarity")
         p = pl.pairs.get((h, k)) if pl else None
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "planarity")
             top = _curve(lg, f"{base}/curve", p.curve, color)
-            lin = p.detail.get("linearity_curve")
-            if isinstance(lin, Curve):
-                _curve(lg, f"{base}/linearity", lin, _rgba(SECOND_SERIES, 50))
+            dp = planarity.detail_of(p)
+            if dp is not None:
+                _curve(lg, f"{base}/linearity", dp.linearity_curve, _rgba(SECOND_SERIES, 50))
             _marks(lg, base, p.m, chosen,
                    height=1.0 if top is None else max(top, 1.0))
             _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
@@ -422,8 +423,9 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
             width = float(np.median(np.diff(hist.edges_log_m))) * LOG10E
             counts = np.asarray(hist.counts, dtype=np.float64)
             if _bar(lg, f"{base}/curve", centres, counts, width=width, color=color):
-                peak = p.detail.get("peak_m")
-                _marks(lg, base, peak if isinstance(peak, float) else None, chosen,
+                dh = p.detail
+                _marks(lg, base, dh.peak_m if isinstance(dh, heading.HeadingDetail) else None,
+                       chosen,
                        height=max(float(counts.max()), 1.0))
         lg.doc(paths.pair_note(h, k), pair_note(a, h, k))
 

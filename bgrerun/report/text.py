@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bgrerun.core.analysis import Analysis, format_scale
-from bgrerun.core.verdict import CAMERA_DECISIVE, HEADING_CAMERA
+from bgrerun.core.criteria import heading, independence, planarity
+from bgrerun.core.criteria.heading import CAMERA_DECISIVE
 from bgrerun.report.geometry import (
     BACKGROUND_GREYS,
     PALETTE,
@@ -24,13 +25,6 @@ from bgrerun.report.geometry import (
 if TYPE_CHECKING:
     from bgrerun.report.camera import CameraStats
 
-CRITERION_TITLES = {
-    "independence": "independence (velocity RV)",
-    "heading": "heading residual",
-    "planarity": "non-planarity (max)",
-    "rotation_independence": "rotation independence",
-    "rank": "rank",
-}
 COLOUR_NAMES: dict[RGB, str] = dict(zip(
     (*PALETTE, *BACKGROUND_GREYS),
     ("orange", "sky blue", "green", "yellow", "purple", "vermillion", "blue", "light green",
@@ -232,7 +226,7 @@ def _body(a: Analysis, name: str) -> tuple[str, ...]:
 def planarity_table(a: Analysis) -> str:
     """The paper's Table 2: non-planarity of each segment (column) seen from each background
     hypothesis (row) at its best scale; the hypothesis with the smallest row maximum wins."""
-    res = a.criteria.get("planarity")
+    res = a.criteria.get(planarity.NAME)
     lines = ["# Planarity (paper Table 2)", ""]
     if res is None:
         return "\n".join([*lines, "Not computed (fewer than two scored hypotheses)."]) + "\n"
@@ -265,7 +259,7 @@ def planarity_table(a: Analysis) -> str:
 def independence_table(a: Analysis) -> str:
     """Table 1 analogue: the minimum correlation of each pair, ours (velocity RV) and the
     paper's (sum of |Pearson| of positions, in [0, 3])."""
-    res = a.criteria.get("independence")
+    res = a.criteria.get(independence.NAME)
     lines = ["# Independence (paper Table 1 analogue)", ""]
     if res is None:
         return "\n".join([*lines, "Not computed."]) + "\n"
@@ -276,7 +270,7 @@ def independence_table(a: Analysis) -> str:
     lines.append("")
     lines.append("| background ↓ / segment → | " + " | ".join(hyps) + " | mean RV | mean paper |")
     lines.append("| --- |" + " --- |" * (len(hyps) + 2))
-    paper = res.extra.get("paper", {})
+    paper = res.extra.paper if isinstance(res.extra, independence.IndependenceExtra) else {}
     for h in hyps:
         cells = []
         for k in hyps:
@@ -284,7 +278,8 @@ def independence_table(a: Analysis) -> str:
             if h == k or p is None:
                 cells.append("–")
             else:
-                cells.append(f"{fmt(p.value)} / {fmt(p.detail.get('paper'))}")
+                d = independence.detail_of(p)
+                cells.append(f"{fmt(p.value)} / {fmt(d.paper if d is not None else None)}")
         name = f"**{h}**" if h == res.background else h
         lines.append(f"| {name} | " + " | ".join(cells)
                      + f" | {fmt(res.scores.get(h))} | {fmt(paper.get(h))} |")
@@ -346,14 +341,14 @@ def hypothesis_note(a: Analysis, h: str) -> str:
                          f"{f'{r} of {n}' if r else '–'} | {res.background or '–'}"
                          f"{'' if res.informative else ' (not informative)'} |")
         lines.append("")
-    hd = a.criteria.get("heading")
-    cam = hd.extra.get("camera", {}).get(h) if hd is not None else None
-    if hd is not None and cam is not None and np.isfinite(cam):
-        turn = hd.extra.get("camera_turn", {}).get(h, float("nan"))
-        obeys = ("obeys heading clearly" if cam < CAMERA_DECISIVE else
-                 "obeys heading" if cam < HEADING_CAMERA else "does not obey heading")
-        degrees = f"{turn:.0f}" if np.isfinite(turn) else "–"
-        lines.append(f"The camera itself, in this frame: heading residual {fmt(cam, 4)} beyond "
+    hd = heading.extra_of(a.criteria.get(heading.NAME))
+    cam = hd.camera_in(h) if hd is not None else None
+    if cam is not None:
+        obeys = {"clearly": "obeys heading clearly", "obeys": "obeys heading",
+                 "no": "does not obey heading"}[cam.obeys]
+        degrees = f"{cam.turn_deg:.0f}" if np.isfinite(cam.turn_deg) else "–"
+        lines.append(f"The camera itself, in this frame: heading residual "
+                     f"{fmt(cam.residual, 4)} beyond "
                      f"pose noise ({obeys}; clearly below {CAMERA_DECISIVE}), turning "
                      f"{degrees} degrees. A vehicle's camera obeys heading in the true "
                      "background's frame, and only there while it turns.")
@@ -392,17 +387,17 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
             continue
         lines.append(f"| {cname} | {fmt(p.value)} | {fmt(p.m)} | "
                      f"{'yes' if p.informative else 'no'} | {'; '.join(p.reasons)} |")
-    ind = a.criteria.get("independence")
+    ind = a.criteria.get(independence.NAME)
     pi = ind.pairs.get((h, k)) if ind else None
-    if pi is not None and "paper" in pi.detail:
+    di = independence.detail_of(pi) if pi is not None else None
+    if di is not None:
         lines.append("")
-        lines.append(f"The paper's measure: {fmt(pi.detail.get('paper'))} at m = "
-                     f"{fmt(pi.detail.get('m_paper'))}.")
-    hd = a.criteria.get("heading")
+        lines.append(f"The paper's measure: {fmt(di.paper)} at m = {fmt(di.m_paper)}.")
+    hd = a.criteria.get(heading.NAME)
     ph = hd.pairs.get((h, k)) if hd else None
-    if ph is not None and ph.detail:
-        d = ph.detail
-        lines.append(f"Heading: {d.get('samples', 0)} two-frame candidates, peak mass "
-                     f"{fmt(d.get('peak_mass'))} at m = {fmt(d.get('peak_m'))}; the object "
-                     f"turns by {fmt(d.get('turn_deg'))} degrees.")
+    d = ph.detail if ph is not None else None
+    if isinstance(d, heading.HeadingDetail):
+        lines.append(f"Heading: {d.samples} two-frame candidates, peak mass "
+                     f"{fmt(d.peak_mass)} at m = {fmt(d.peak_m)}; the object "
+                     f"turns by {fmt(d.turn_deg)} degrees.")
     return "\n".join(lines) + "\n"

@@ -13,12 +13,12 @@ from annotate_helpers import Base, check_schema, dump, schema_errors
 from mcap.reader import make_reader
 
 from bgrerun.annotate.annotation import (
-    ANALYSIS_JSON_SCHEMA,
     ANALYSIS_SCHEMA_NAME,
     ANALYSIS_TOPIC,
     EVIDENCE_JSON_SCHEMA,
     EVIDENCE_SCHEMA_NAME,
     EVIDENCE_TOPIC,
+    analysis_json_schema,
     annotate,
     evidence_documents,
 )
@@ -41,7 +41,7 @@ def annotated(base: Base, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_schemas_are_valid_json_schemas() -> None:
-    check_schema(ANALYSIS_JSON_SCHEMA)
+    check_schema(analysis_json_schema())
     check_schema(EVIDENCE_JSON_SCHEMA)
 
 
@@ -52,7 +52,7 @@ def test_analysis_message(annotated: Path, base: Base) -> None:
     assert schema.encoding == "jsonschema"
     assert schema.name == ANALYSIS_SCHEMA_NAME
     stored = json.loads(schema.data)
-    assert stored == ANALYSIS_JSON_SCHEMA
+    assert stored == analysis_json_schema()
     doc = json.loads(messages[0].data)
     assert schema_errors(doc, stored) == []
     assert doc == base.analysis.to_json()
@@ -65,10 +65,10 @@ def test_analysis_message(annotated: Path, base: Base) -> None:
 def test_analysis_schema_rejects_broken_documents(base: Base) -> None:
     good = base.analysis.to_json()
     def valid(doc: Any) -> bool:
-        return not schema_errors(doc, ANALYSIS_JSON_SCHEMA)
+        return not schema_errors(doc, analysis_json_schema())
 
     assert valid(good)
-    for key in ANALYSIS_JSON_SCHEMA["required"]:
+    for key in analysis_json_schema()["required"]:
         bad = copy.deepcopy(good)
         del bad[key]
         assert not valid(bad), key

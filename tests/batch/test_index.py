@@ -12,7 +12,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from bgrerun import __version__
-from bgrerun.batch.index import INDEX_SCHEMA, INDEX_SCHEMA_NAME, IndexRow, read_index
+from bgrerun.batch.index import (
+    INDEX_SCHEMA_NAME,
+    IndexRow,
+    criterion_columns,
+    index_schema,
+    read_index,
+)
 from bgrerun.batch.run import BatchResult, run_batch
 from bgrerun.core.criteria import CRITERIA
 from tests.batch.helpers import Fleet
@@ -38,11 +44,11 @@ def test_every_recording_has_one_row(done: BatchResult, fleet: Fleet) -> None:
 
 def test_schema(done: BatchResult) -> None:
     table = pq.read_table(done.index)
-    assert table.schema.equals(INDEX_SCHEMA, check_metadata=True)
+    assert table.schema.equals(index_schema(), check_metadata=True)
     assert table.schema.metadata[b"bgrerun.schema"] == INDEX_SCHEMA_NAME.encode()
-    assert [f.name for f in dataclasses.fields(IndexRow)] == sorted(
-        table.column_names, key=[f.name for f in dataclasses.fields(IndexRow)].index)
-    assert set(table.column_names) == {f.name for f in dataclasses.fields(IndexRow)}
+    # the row's fields, its picks as one criterion_<name> column per criterion
+    fields = [f.name for f in dataclasses.fields(IndexRow) if f.name != "picks"]
+    assert sorted(table.column_names) == sorted([*fields, *criterion_columns()])
     assert table.column("path").to_pylist() == sorted(table.column("path").to_pylist())
 
 
@@ -132,4 +138,5 @@ def test_index_names_the_scorers_criteria() -> None:
     from bgrerun.batch import index as batch_index
     from bgrerun.core import criteria
 
-    assert batch_index.CRITERIA == criteria.CRITERIA
+    assert batch_index.criteria() == criteria.CRITERIA
+    assert batch_index.criterion_columns() == tuple(f"criterion_{c}" for c in criteria.CRITERIA)

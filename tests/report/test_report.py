@@ -16,6 +16,7 @@ import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
 from bgrerun.core.analysis import Analysis
+from bgrerun.core.criteria import heading
 from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.report import log_report, report_blueprint, write_rrd
 from bgrerun.report.geometry import placement, recording_frames, segment_colors
@@ -124,8 +125,7 @@ def test_curves_have_the_grid(demo: Analysis, demo_rrd: Path) -> None:
         # every criterion's own interval (its curve's flat region) behind its curve
         for crit, group in (("heading", "heading"), ("planarity", "planarity"),
                             ("independence", "independence_rv")):
-            iv = demo.criteria[crit].pairs[(h, k)].detail.get("m_interval")
-            if iv is not None:
+            if demo.criteria[crit].pairs[(h, k)].scale is not None:
                 band = component_values(demo_rrd, f"{paths.curve_group(h, k, group)}"
                                         "/m_interval", "BarChart:values")
                 assert len(band) == 1, (h, k, crit)
@@ -384,8 +384,9 @@ def test_unwritable_target_is_a_report_error(demo: Analysis, tmp_path: Path) -> 
 
 def test_each_hypothesis_note_says_how_the_camera_moves_in_its_frame(
         demo: Analysis, demo_rrd: Path) -> None:
-    cams = demo.criteria["heading"].extra["camera"]
-    turns = demo.criteria["heading"].extra["camera_turn"]
+    extra = heading.extra_of(demo.criteria["heading"])
+    assert extra is not None
+    cams, turns = extra.camera, extra.camera_turn
     for h in demo.hypotheses:
         text = component_values(demo_rrd, f"/hypotheses/{h}/note", "TextDocument:text")[0][0]
         assert "The camera itself, in this frame" in text

@@ -115,7 +115,9 @@ def test_independence_curves_and_paper_measure() -> None:
         assert p.curve is not None
         assert p.curve.value.shape == GRID.shape
         assert 0.0 <= p.value <= 1.0
-        assert 0.0 <= p.detail["paper"] <= 3.0
+        d = independence.detail_of(p)
+        assert d is not None
+        assert 0.0 <= d.paper <= 3.0
         # m -> 0 gives the camera path itself: full correlation with the camera
         assert p.curve.value[0] > 0.95
 
@@ -128,7 +130,9 @@ def test_rotation_needs_no_scale_and_prefers_the_background() -> None:
         pairs = {key: rotation.score_pair(f) for key, f in fams.items()}
         res = rotation.aggregate(pairs, sorted({h for h, _ in fams}))
         assert all(p.m is None for p in pairs.values())
-        wins += min(res.extra["energy"], key=res.extra["energy"].get) == scene.truth.background
+        assert isinstance(res.extra, rotation.RotationExtra)
+        energy = res.extra.energy
+        wins += min(energy, key=energy.__getitem__) == scene.truth.background
     assert wins >= 5
 
 
@@ -137,8 +141,9 @@ def test_rank_is_between_one_and_three() -> None:
     for f in _families(scene).values():
         p = rank.score_pair(f, GRID)
         assert 1.0 <= p.value <= 6.0
-        assert 1.0 <= p.detail["path_rank"] <= 3.0
-        assert p.detail["rotation_rank"] == 0.0 or 1.0 <= p.detail["rotation_rank"] <= 3.0
+        assert isinstance(p.detail, rank.RankDetail)
+        assert 1.0 <= p.detail.path_rank <= 3.0
+        assert p.detail.rotation_rank == 0.0 or 1.0 <= p.detail.rotation_rank <= 3.0
 
 
 def test_dips_ignore_asymptotes() -> None:
@@ -185,7 +190,9 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
 
     scene = make_scene("road", rng=np.random.default_rng(3), noise="clean")
     res = analyze(scene.recording).criteria["heading"]
-    turn = res.extra["camera_turn"]
+    extra = heading.extra_of(res)
+    assert extra is not None
+    turn = extra.camera_turn
     bg = scene.truth.background
     seg = next(s for s in scene.recording.segments if s.name == bg)
     rot = Rotation.from_quat(seg.quat_xyzw)

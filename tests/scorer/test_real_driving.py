@@ -8,6 +8,7 @@ import itertools
 
 import pytest
 
+from bgrerun.core.criteria import heading
 from bgrerun.core.scorer import analyze
 from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 from bgrerun.synth.scene import Scene
@@ -60,7 +61,9 @@ def test_a_noisy_distant_frame_does_not_make_the_camera_obey_heading() -> None:
 
     scene = tuple(all_av2_scenes(seed=11, noise="hard"))[10]
     a = analyze(scene.recording)
-    cams = a.criteria["heading"].extra["camera"]
+    extra = heading.extra_of(a.criteria["heading"])
+    assert extra is not None
+    cams = extra.camera
     person = "seg-35390e11"
     assert f"pedestrian {person}" in scene.truth.description
     assert cams[person] >= CAMERA_DECISIVE

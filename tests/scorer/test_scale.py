@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bgrerun.core.analysis import ScaleChoice, format_scale, scale_json
-from bgrerun.core.criteria.base import PairScore
+from bgrerun.core.criteria.base import PairScore, ScaleEvidence
+from bgrerun.core.criteria.heading import HeadingDetail
 from bgrerun.core.scale import block_weights, choose_scale, sym3_eigvalsh
 from bgrerun.core.scorer import analyze
 from bgrerun.synth.generators import background_points, box_points, look_at, random_scene
@@ -35,10 +36,14 @@ def test_closed_form_eigenvalues_match_lapack() -> None:
 
 
 def _pair(m: float, lo: float, hi: float, *, value: float = 0.001, informative: bool = True,
-          blocks: int = 8, **detail: float) -> PairScore:
-    return PairScore(value=value, m=m, informative=informative,
-                     detail={"scale_m": m, "m_interval": [lo, hi], "scale_blocks": blocks,
-                             "turn_deg": 90.0, "camera_turn_deg": 90.0, **detail})
+          blocks: int = 8, turn_deg: float = 90.0, camera_turn_deg: float = 90.0) -> PairScore:
+    detail = HeadingDetail(
+        residual=value, peak_mass=1.0, spread=0.01, peak_m=m, samples=400, turn_deg=turn_deg,
+        spin_deg_s=0.0, spinning=False, camera_residual=0.001,
+        camera_turn_deg=camera_turn_deg, camera_forward=1.0, lever_arm=0.0, m_no_lever_arm=m)
+    return PairScore(value=value, m=m, informative=informative, detail=detail,
+                     scale=ScaleEvidence(scale_m=m, m_interval=(lo, hi), flat=0.0,
+                                         blocks=blocks))
 
 
 def test_agreeing_criteria_are_combined_and_narrow_the_interval() -> None:

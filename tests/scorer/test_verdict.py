@@ -10,11 +10,18 @@ import pytest
 from bgrerun.core.analysis import SCHEMA
 from bgrerun.core.criteria import CRITERIA
 from bgrerun.core.criteria.base import CriterionResult
+from bgrerun.core.criteria.heading import HeadingExtra
 from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.core.verdict import combine, default_model, feature_matrix, feature_names
 from bgrerun.errors import ScoringError
 from bgrerun.synth.generators import make_scene, random_scene
 from readers.records import Recording, SegmentTrack
+
+
+def heading_extra(res: CriterionResult) -> HeadingExtra:
+    assert isinstance(res.extra, HeadingExtra)
+    return res.extra
+
 
 #: Seeds no combiner fit or validation uses (fit: 0-699, validation: 100000-100299).
 SEEDS = range(300000, 300030)
@@ -176,7 +183,7 @@ def test_scene_context_tells_vehicles_orbits_and_hand_held_cameras_apart() -> No
             scene = make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic")
             crit = analyze(scene.recording).criteria
             assert CONTEXTS[scene_context(crit)] == context, (recipe, seed)
-            cams = crit["heading"].extra["camera"]
+            cams = heading_extra(crit["heading"]).camera
             if context != "free camera":
                 # the camera obeys heading in the true background's frame only
                 assert min(cams, key=cams.__getitem__) == scene.truth.background
@@ -191,7 +198,9 @@ def _camera_criteria(hyps: list[str], **extra: dict[str, float]) -> dict[str, Cr
     out["heading"] = CriterionResult(
         name="heading", scores=dict.fromkeys(hyps, 0.1), background=None,
         informative=False, margin=0.0, reasons=(), pairs={},
-        extra={"camera_forward": dict.fromkeys(hyps, 0.99), **extra})
+        extra=HeadingExtra(min={}, camera=extra.get("camera", {}),
+                           camera_forward=dict.fromkeys(hyps, 0.99),
+                           camera_turn=extra.get("camera_turn", {})))
     return out
 
 
@@ -221,7 +230,7 @@ def test_camera_heading_counts_as_informative_only_when_it_decides() -> None:
     f = feature_matrix(tie, hyps)
     assert not f[:, col].any()
     assert f[:, deg].any()
-    assert all(v < CAMERA_DECISIVE for v in tie["heading"].extra["camera"].values())
+    assert all(v < CAMERA_DECISIVE for v in heading_extra(tie["heading"]).camera.values())
 
 
 def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
@@ -230,7 +239,8 @@ def test_the_camera_heading_tells_apart_only_clear_differences() -> None:
     def heading(camera: dict[str, float]) -> CriterionResult:
         return CriterionResult(name="heading", scores=dict.fromkeys(camera, 0.1),
                                background=None, informative=False, margin=0.0, reasons=(),
-                               pairs={}, extra={"camera": camera})
+                               pairs={}, extra=HeadingExtra(min={}, camera=camera,
+                                                            camera_forward={}, camera_turn={}))
 
     # Argoverse 2: the background against slow cars that turn with it
     res = heading({"bg": 0.0001, "car": 0.011, "van": 0.0021})

@@ -7,16 +7,23 @@ Every criterion scores each (hypothesis ``h``, segment ``k``) pair into a
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bgrerun.core.numerics import minimize_bounded
 
+if TYPE_CHECKING:
+    from bgrerun.core.family import PairFamily
+
 F64 = NDArray[np.float64]
+
+#: What a detail's :meth:`PairDetail.to_json` gives: plain numbers (non-finite floats are
+#: written as ``null`` by the analysis JSON), strings, flags and lists of numbers.
+JsonValue = float | int | bool | str | None | list[float | None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,7 +60,51 @@ class Histogram:
     attempts: int
 
 
-@dataclass(frozen=True, eq=False)
+class PairDetail(Protocol):
+    """A criterion's extra numbers about one pair (one dataclass per criterion)."""
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The detail's keys in the pair's analysis JSON entry (``bgrerun.analysis/1``)."""
+        ...
+
+
+class Extras(Protocol):
+    """A criterion's additional per-hypothesis numbers (one dataclass per criterion)."""
+
+    def to_json(self) -> dict[str, dict[str, float]]:
+        """``{name: {hypothesis: value}}``, the criterion's ``extra`` in the analysis JSON."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class ScaleEvidence:
+    """A scale criterion's estimate of one pair's relative scale with its 90 % interval,
+    from :func:`bgrerun.core.scale.scale_evidence` (recording units).
+
+    Attributes
+    ----------
+    scale_m:
+        The estimate.
+    m_interval:
+        ``(lo, hi)``, the 90 % interval (``0`` or ``inf`` on an unbounded side).
+    flat:
+        Share of the bootstrap replicates that found the curve flat.
+    blocks:
+        Blocks of frames the bootstrap drew.
+    """
+
+    scale_m: float
+    m_interval: tuple[float, float]
+    flat: float
+    blocks: int
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The keys the pair's JSON entry carries after the criterion's detail."""
+        return {"scale_m": self.scale_m, "m_interval": list(self.m_interval),
+                "scale_flat": self.flat, "scale_blocks": self.blocks}
+
+
+@dataclass(eq=False)
 class PairScore:
     """One criterion's verdict on one (hypothesis, segment) pair.
 
@@ -73,7 +124,13 @@ class PairScore:
     histogram:
         Heading candidates, for the heading criterion.
     detail:
-        Extra numbers for the JSON (per criterion).
+        The criterion's own numbers about the pair (its typed dataclass, e.g.
+        :class:`bgrerun.core.criteria.heading.HeadingDetail`), or ``None`` when the pair could
+        not be scored.
+    scale:
+        The relative scale's interval, set by :func:`bgrerun.core.scale.scale_evidence` for
+        the criteria :func:`bgrerun.core.scale.choose_scale` may use (the only field set
+        after construction).
     """
 
     value: float
@@ -82,7 +139,8 @@ class PairScore:
     reasons: tuple[str, ...] = ()
     curve: Curve | None = None
     histogram: Histogram | None = None
-    detail: dict[str, Any] = field(default_factory=dict)
+    detail: PairDetail | None = None
+    scale: ScaleEvidence | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +150,7 @@ class CriterionResult:
     Attributes
     ----------
     name:
-        ``independence``, ``heading``, ``planarity``, ``rotation_independence`` or ``rank``.
+        The criterion's name (:attr:`Criterion.name`).
     scores:
         Per hypothesis, the aggregated score (lower is better).
     background:
@@ -106,7 +164,8 @@ class CriterionResult:
     pairs:
         Every (hypothesis, segment) pair's score.
     extra:
-        Additional per-hypothesis numbers (e.g. the paper's measure next to ours).
+        Additional per-hypothesis numbers (e.g. the paper's measure next to ours), the
+        criterion's typed dataclass, or ``None``.
     """
 
     name: str
@@ -116,7 +175,120 @@ class CriterionResult:
     margin: float
     reasons: tuple[str, ...]
     pairs: dict[tuple[str, str], PairScore]
-    extra: dict[str, dict[str, float]] = field(default_factory=dict)
+    extra: Extras | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PairContext:
+    """What the scorer hands every criterion with a pair's family.
+
+    Attributes
+    ----------
+    grid:
+        The ``log m`` search grid (normalised units).
+    heading_grid:
+        The coarser grid of the heading residual curve.
+    rng:
+        The pair's own generator (its samples do not depend on the other pairs).
+    heading_samples:
+        Two-frame heading candidates to draw.
+    quick:
+        For the evidence over time: no refinement, no sampling.
+    """
+
+    grid: F64
+    heading_grid: F64
+    rng: np.random.Generator
+    heading_samples: int = 400
+    quick: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Feature:
+    """One input of the combiner (:mod:`bgrerun.core.verdict`) a criterion offers.
+
+    Attributes
+    ----------
+    source:
+        ``scores`` (the criterion's own score) or the name of one of its extras: the
+        feature is named ``<criterion>.<source>`` in the combiner's weights.
+    floor:
+        Added before taking logs (``log(v + floor)``).
+    values:
+        The per-hypothesis values from the criterion's result (and the hypotheses).
+    log:
+        Take ``log(v + floor)``; ``False`` when the values are logs already.
+    support:
+        More is better (else lower is better).
+    informative:
+        Whether the feature counts as informative in a scene (default: the criterion's
+        :attr:`CriterionResult.informative`; a support feature: whenever it tells the
+        hypotheses apart).
+    """
+
+    source: str
+    floor: float
+    values: Callable[[CriterionResult, Sequence[str]], Mapping[str, float]]
+    log: bool = True
+    support: bool = False
+    informative: Callable[[CriterionResult], bool] | None = None
+
+
+def own_scores(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
+    """The criterion's own per-hypothesis scores (the ``scores`` feature's values)."""
+    return res.scores
+
+
+class Criterion(Protocol):
+    """What every criterion declares; :data:`bgrerun.core.criteria.REGISTRY` holds them.
+
+    The scorer scores every pair with :meth:`score` and aggregates with :meth:`aggregate`,
+    the combiner takes :attr:`features`, the scale chooser the criteria with
+    :attr:`scale`; the batch index, the annotation schema and the report list the
+    registry's names.
+    """
+
+    @property
+    def name(self) -> str:
+        """Key of the criterion in every output (JSON, index column ``criterion_<name>``)."""
+        ...
+
+    @property
+    def section(self) -> str:
+        """Where the criterion comes from (``paper 3.1``, ``paper's future work``, ...)."""
+        ...
+
+    @property
+    def description(self) -> str:
+        """What it measures, in a few words."""
+        ...
+
+    @property
+    def needs_scale(self) -> bool:
+        """Whether its score is minimised over the relative scale ``m``."""
+        ...
+
+    @property
+    def scale(self) -> bool:
+        """Whether :func:`bgrerun.core.scale.choose_scale` reads its pairs (with the interval
+        :func:`bgrerun.core.scale.scale_evidence` attaches)."""
+        ...
+
+    @property
+    def features(self) -> tuple[Feature, ...]:
+        """Its inputs to the combiner, in the order of the combiner's weights."""
+        ...
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """Score one (hypothesis, segment) pair (lower: ``fam.k`` moves more simply seen
+        from ``fam.h``)."""
+        ...
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """Every hypothesis' score from its pairs, the pick, whether it is informative and
+        its margin."""
+        ...
 
 
 def dips(values: F64, *, floor: float, min_ratio: float = 1.5) -> list[tuple[int, float]]:

@@ -23,7 +23,9 @@ vehicle obeys heading in the true background's frame only.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -31,9 +33,13 @@ from bgrerun.core.criteria.base import (
     F64,
     CriterionResult,
     Curve,
+    Feature,
     Histogram,
+    JsonValue,
+    PairContext,
     PairScore,
     margin_of,
+    own_scores,
 )
 from bgrerun.core.family import (
     LOG_M_RANGE,
@@ -66,6 +72,151 @@ BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
 #: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
 LEVER_ARM = True
+#: The camera obeys heading in a hypothesis' frame when its own residual there is below
+#: this (the combiner's scene context, :mod:`bgrerun.core.verdict`).
+HEADING_CAMERA = 0.006
+#: The camera's own heading decides between hypotheses (its feature counts as informative)
+#: when it obeys heading clearly (below this) in some hypothesis' frame and not in another's.
+#: Below it lie the true background's residuals on Argoverse 2 (0.0003-0.0013, the straight
+#: drives 0.004) and the frames of cars driving parallel with the camera; above it, the
+#: frames of objects moving across or turning apart (0.004-0.03).
+CAMERA_DECISIVE = 0.003
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingCamera:
+    """The camera's own heading in the hypothesis' frame over one pair's frames (all the
+    quick evidence-over-time scoring computes).
+
+    Attributes
+    ----------
+    camera_residual:
+        The camera's heading residual beyond pose noise, with a lever arm.
+    camera_turn_deg:
+        How far the camera turns in the hypothesis' frame (:func:`turn_span`).
+    camera_forward:
+        ``|cos|`` between its travel and its optical axis (:func:`_forward`).
+    spinning:
+        Whether the object spins too fast to have a heading (:data:`MAX_SPIN_DEG_S`).
+    """
+
+    camera_residual: float
+    camera_turn_deg: float
+    camera_forward: float
+    spinning: bool
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"camera_residual": self.camera_residual,
+                "camera_turn_deg": self.camera_turn_deg,
+                "camera_forward": self.camera_forward, "spinning": self.spinning}
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingDetail(HeadingCamera):
+    """One fully scored pair's numbers beside its score.
+
+    Attributes
+    ----------
+    residual:
+        The heading residual beyond noise (the score).
+    peak_mass, spread:
+        The two-frame candidates' peak: the share within :data:`PEAK_HALF_WIDTH` of the
+        mode, and the robust spread near it (``log m``).
+    peak_m:
+        The mode (recording units), ``None`` without candidates.
+    samples:
+        Candidates kept.
+    turn_deg:
+        How far the object turns over the frames.
+    spin_deg_s:
+        RMS rate of the object's rotation in the hypothesis' frame.
+    lever_arm:
+        Length of the fitted lever arm (normalised units; 0 when not used).
+    m_no_lever_arm:
+        The residual's own minimiser (recording units), before the lever arm.
+    """
+
+    residual: float
+    peak_mass: float
+    spread: float
+    peak_m: float | None
+    samples: int
+    turn_deg: float
+    spin_deg_s: float
+    lever_arm: float
+    m_no_lever_arm: float
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"residual": self.residual, "peak_mass": self.peak_mass,
+                "spread": self.spread, "peak_m": self.peak_m, "samples": self.samples,
+                "turn_deg": self.turn_deg, "spin_deg_s": self.spin_deg_s,
+                "spinning": self.spinning, "camera_residual": self.camera_residual,
+                "camera_turn_deg": self.camera_turn_deg,
+                "camera_forward": self.camera_forward, "lever_arm": self.lever_arm,
+                "m_no_lever_arm": self.m_no_lever_arm}
+
+
+#: How the camera obeys heading in a frame: below :data:`CAMERA_DECISIVE` (``clearly``),
+#: below :data:`HEADING_CAMERA` (``obeys``), or not (``no``).
+Obeys = Literal["clearly", "obeys", "no"]
+
+
+@dataclass(frozen=True, slots=True)
+class CameraHeading:
+    """The camera's own heading in one hypothesis' frame (means over its pairs)."""
+
+    residual: float
+    turn_deg: float
+    forward: float
+
+    @property
+    def obeys(self) -> Obeys:
+        """Whether it obeys heading there, and how clearly."""
+        if self.residual < CAMERA_DECISIVE:
+            return "clearly"
+        return "obeys" if self.residual < HEADING_CAMERA else "no"
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingExtra:
+    """Per hypothesis: ``min`` (the best segment's residual), ``camera`` (the camera's own
+    heading residual, mean over the pairs), ``camera_forward`` (mean), ``camera_turn``
+    (degrees the camera turns in the hypothesis' frame, the most over its pairs)."""
+
+    min: dict[str, float]
+    camera: dict[str, float]
+    camera_forward: dict[str, float]
+    camera_turn: dict[str, float]
+
+    def to_json(self) -> dict[str, dict[str, float]]:
+        """The criterion's JSON ``extra``."""
+        return {"min": self.min, "camera": self.camera, "camera_forward": self.camera_forward,
+                "camera_turn": self.camera_turn}
+
+    def camera_in(self, h: str) -> CameraHeading | None:
+        """The camera's own heading in ``h``'s frame, ``None`` when not finite there."""
+        res = self.camera.get(h)
+        if res is None or not np.isfinite(res):
+            return None
+        return CameraHeading(residual=float(res),
+                             turn_deg=float(self.camera_turn.get(h, float("nan"))),
+                             forward=float(self.camera_forward.get(h, float("nan"))))
+
+
+def extra_of(res: CriterionResult | None) -> HeadingExtra | None:
+    """The heading result's extras (``None`` for another criterion's, or no result)."""
+    return res.extra if res is not None and isinstance(res.extra, HeadingExtra) else None
+
+
+def camera_residuals(res: CriterionResult | None) -> dict[str, float]:
+    """The camera's own heading residual per hypothesis (finite ones) from the heading
+    criterion's result."""
+    ex = extra_of(res)
+    if ex is None:
+        return {}
+    return {h: float(v) for h, v in ex.camera.items() if np.isfinite(v)}
 
 
 def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
@@ -330,10 +481,10 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
             a_body - m_q * b_body, var_a + m_q * m_q * var_b))
         return PairScore(value=quick_val, m=m_q * fam.to_raw,
                          informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
-                         detail={"camera_residual": camera_residual,
-                                 "camera_turn_deg": camera_turn,
-                                 "camera_forward": camera_forward,
-                                 "spinning": spin > MAX_SPIN_DEG_S})
+                         detail=HeadingCamera(camera_residual=camera_residual,
+                                              camera_turn_deg=camera_turn,
+                                              camera_forward=camera_forward,
+                                              spinning=spin > MAX_SPIN_DEG_S))
     cand, attempts = candidates(a_body, b_body, rot, rng, samples=samples)
     mode, mass, spread = _peak(cand)
 
@@ -391,15 +542,16 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
         curve=Curve(log_m=grid, value=curve, to_raw=fam.to_raw),
         histogram=Histogram(edges_log_m=edges, counts=counts.astype(np.float64),
                             samples=int(cand.size), attempts=attempts),
-        detail={"residual": val, "peak_mass": mass, "spread": spread,
-                "peak_m": float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
-                "samples": int(cand.size), "turn_deg": turn, "spin_deg_s": spin,
-                "spinning": spin > MAX_SPIN_DEG_S,
-                "camera_residual": camera_residual,
-                "camera_turn_deg": camera_turn,
-                "camera_forward": camera_forward,
-                "lever_arm": float(np.linalg.norm(lever)),
-                "m_no_lever_arm": float(np.exp(lm) * fam.to_raw)},
+        detail=HeadingDetail(
+            residual=val, peak_mass=mass, spread=spread,
+            peak_m=float(np.exp(mode) * fam.to_raw) if np.isfinite(mode) else None,
+            samples=int(cand.size), turn_deg=turn, spin_deg_s=spin,
+            spinning=spin > MAX_SPIN_DEG_S,
+            camera_residual=camera_residual,
+            camera_turn_deg=camera_turn,
+            camera_forward=camera_forward,
+            lever_arm=float(np.linalg.norm(lever)),
+            m_no_lever_arm=float(np.exp(lm) * fam.to_raw)),
     )
 
 
@@ -417,18 +569,21 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     forward: dict[str, float] = {}
     camera_turn: dict[str, float] = {}
 
-    def detail(h: str, key: str, how: Callable[[list[float]], float]) -> float:
-        vals = [p.detail[key] for (hh, _), p in pairs.items() if hh == h and key in p.detail]
+    def detail(h: str, key: Callable[[HeadingCamera], float],
+               how: Callable[[list[float]], float]) -> float:
+        vals = [key(p.detail) for (hh, _), p in pairs.items()
+                if hh == h and isinstance(p.detail, HeadingCamera)]
         return float(how(vals)) if vals else float("nan")
 
     for h in hypotheses:
-        camera[h] = detail(h, "camera_residual", np.mean)
-        camera_turn[h] = detail(h, "camera_turn_deg", max)
-        forward[h] = detail(h, "camera_forward", np.mean)
+        camera[h] = detail(h, lambda d: d.camera_residual, np.mean)
+        camera_turn[h] = detail(h, lambda d: d.camera_turn_deg, max)
+        forward[h] = detail(h, lambda d: d.camera_forward, np.mean)
         # a spinning segment has no heading: its pair says nothing (and a hypothesis under
         # which everything spins gets no heading support at all)
         own = [p.value for (hh, _), p in pairs.items()
-               if hh == h and np.isfinite(p.value) and not p.detail.get("spinning", False)]
+               if hh == h and np.isfinite(p.value)
+               and not (isinstance(p.detail, HeadingCamera) and p.detail.spinning)]
         scores[h] = float(np.mean(own)) if own else float("nan")
         best_obj[h] = float(np.min(own)) if own else float("nan")
     best, margin = margin_of(scores, floor=FLOOR)
@@ -445,6 +600,67 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"min": best_obj, "camera": camera, "camera_forward": forward,
-               "camera_turn": camera_turn},
+        extra=HeadingExtra(min=best_obj, camera=camera, camera_forward=forward,
+                           camera_turn=camera_turn),
     )
+
+
+def camera_decisive(res: CriterionResult) -> bool:
+    """Whether the camera obeys heading in some hypothesis' frame and breaks it in another's
+    (see :data:`CAMERA_DECISIVE`)."""
+    cams = camera_residuals(res).values()
+    return bool(cams) and min(cams) < CAMERA_DECISIVE <= max(cams)
+
+
+def supported_turn(res: CriterionResult, hypotheses: Sequence[str]) -> dict[str, float]:
+    """The degrees the camera turns in each hypothesis' frame where it obeys heading clearly
+    there (below :data:`CAMERA_DECISIVE`; 0 elsewhere, and where missing or not finite)."""
+    cams = camera_residuals(res)
+    ex = extra_of(res)
+    turns = ex.camera_turn if ex is not None else {}
+    out = {}
+    for h in hypotheses:
+        v = float(turns.get(h, 0.0))
+        out[h] = max(v, 0.0) if np.isfinite(v) and cams.get(h, np.inf) < CAMERA_DECISIVE else 0.0
+    return out
+
+
+def _extra(get: Callable[[HeadingExtra], dict[str, float]]
+           ) -> Callable[[CriterionResult, Sequence[str]], Mapping[str, float]]:
+    def values(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
+        ex = extra_of(res)
+        return get(ex) if ex is not None else {}
+    return values
+
+
+class Heading:
+    """The heading criterion (:class:`bgrerun.core.criteria.base.Criterion`)."""
+
+    name = NAME
+    section = "paper 3.2"
+    description = "body-frame velocity direction"
+    needs_scale = True
+    scale = True
+    features = (
+        Feature("scores", FLOOR, own_scores),
+        Feature("min", 0.002, _extra(lambda ex: ex.min)),
+        # the camera's own heading decides only where it obeys heading in one frame and
+        # breaks it in another
+        Feature("camera", 0.002, _extra(lambda ex: ex.camera), informative=camera_decisive),
+        # more is better: turning while obeying heading is what singles out a vehicle's
+        # background (driving straight, anything driving straight complies)
+        Feature("camera_turn", 10.0, supported_turn, support=True),
+    )
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """:func:`score_pair` on the scorer's heading grid with the pair's generator."""
+        return score_pair(fam, ctx.heading_grid, ctx.rng, samples=ctx.heading_samples,
+                          quick=ctx.quick)
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """:func:`aggregate`."""
+        return aggregate(pairs, hypotheses)
+
+
+CRITERION = Heading()

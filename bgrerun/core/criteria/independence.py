@@ -18,16 +18,23 @@ Both are quadratic forms in ``m`` of 3x3 covariances, so the whole grid costs no
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 from bgrerun.core.criteria.base import (
     F64,
     CriterionResult,
     Curve,
+    Feature,
+    JsonValue,
+    PairContext,
     PairScore,
     bounded_refine,
     centred_cov,
     margin_of,
+    own_scores,
     rv_coefficient,
 )
 from bgrerun.core.family import PairFamily
@@ -37,6 +44,59 @@ NAME = "independence"
 FLOOR = 0.02
 CENTRED = True
 PAPER_FLOOR = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class IndependenceDetail:
+    """One pair's numbers beside its score.
+
+    Attributes
+    ----------
+    rv:
+        The minimum velocity RV (the score).
+    dip_ratio:
+        How clearly the curve dips there (:func:`bgrerun.core.criteria.base.dips`).
+    paper:
+        The paper's measure ``sum_a |pearson|`` on positions at its own minimum.
+    m_paper:
+        Where that minimum lies (recording units).
+    paper_on_bound:
+        Whether it lies on the edge of the scale range.
+    paper_curve:
+        The paper's measure over ``m`` (for the report; not in the JSON).
+    frames:
+        Frames with velocities.
+    """
+
+    rv: float
+    dip_ratio: float
+    paper: float
+    m_paper: float
+    paper_on_bound: bool
+    paper_curve: Curve
+    frames: int
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"rv": self.rv, "dip_ratio": self.dip_ratio, "paper": self.paper,
+                "m_paper": self.m_paper, "paper_on_bound": self.paper_on_bound,
+                "frames": self.frames}
+
+
+@dataclass(frozen=True, slots=True)
+class IndependenceExtra:
+    """Per hypothesis, the paper's measure (mean over segments) next to the score."""
+
+    paper: dict[str, float]
+
+    def to_json(self) -> dict[str, dict[str, float]]:
+        """The criterion's JSON ``extra``."""
+        return {"paper": self.paper}
+
+
+def detail_of(p: PairScore) -> IndependenceDetail | None:
+    """``p``'s detail, when ``p`` is an independence pair that was scored."""
+    return p.detail if isinstance(p.detail, IndependenceDetail) else None
 
 
 def _rv_curve(saa: F64, sab: F64, sbb: F64, log_m: F64) -> F64:
@@ -94,15 +154,15 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
         informative=not on_bound,
         reasons=tuple(reasons),
         curve=Curve(log_m=grid, value=rv, to_raw=fam.to_raw),
-        detail={
-            "rv": val,
-            "dip_ratio": ratio,
-            "paper": valp,
-            "m_paper": float(np.exp(lmp) * fam.to_raw),
-            "paper_on_bound": bound_p,
-            "paper_curve": Curve(log_m=grid, value=paper, to_raw=fam.to_raw),
-            "frames": int(ok.sum()),
-        },
+        detail=IndependenceDetail(
+            rv=val,
+            dip_ratio=ratio,
+            paper=valp,
+            m_paper=float(np.exp(lmp) * fam.to_raw),
+            paper_on_bound=bound_p,
+            paper_curve=Curve(log_m=grid, value=paper, to_raw=fam.to_raw),
+            frames=int(ok.sum()),
+        ),
     )
 
 
@@ -113,7 +173,8 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     for h in hypotheses:
         own = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
         scores[h] = float(np.mean([p.value for p in own])) if own else float("nan")
-        paper[h] = float(np.mean([p.detail["paper"] for p in own])) if own else float("nan")
+        details = [d for d in map(detail_of, own) if d is not None]
+        paper[h] = float(np.mean([d.paper for d in details])) if details else float("nan")
     best, margin = margin_of(scores, floor=FLOOR)
     reasons: list[str] = []
     interior = [p for p in pairs.values() if p.informative]
@@ -123,5 +184,32 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"paper": paper},
+        extra=IndependenceExtra(paper=paper),
     )
+
+
+def _paper(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
+    return res.extra.paper if isinstance(res.extra, IndependenceExtra) else {}
+
+
+class Independence:
+    """The independence criterion (:class:`bgrerun.core.criteria.base.Criterion`)."""
+
+    name = NAME
+    section = "paper 3.1"
+    description = "object vs camera velocities"
+    needs_scale = True
+    scale = True
+    features = (Feature("scores", FLOOR, own_scores), Feature("paper", PAPER_FLOOR, _paper))
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """:func:`score_pair` on the scorer's grid."""
+        return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """:func:`aggregate`."""
+        return aggregate(pairs, hypotheses)
+
+
+CRITERION = Independence()

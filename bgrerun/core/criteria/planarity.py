@@ -13,15 +13,22 @@ each other as planar too. Both cases are detected and reported.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 from bgrerun.core.criteria.base import (
     F64,
     CriterionResult,
     Curve,
+    Feature,
+    JsonValue,
+    PairContext,
     PairScore,
     bounded_refine,
     margin_of,
+    own_scores,
 )
 from bgrerun.core.family import LOG_M_RANGE, PairFamily
 from bgrerun.core.numerics import minimize_bounded
@@ -34,6 +41,56 @@ DIP_FLOOR = 1e-4
 PLANAR = 0.02
 #: Plane normals closer than this (degrees) count as parallel.
 PARALLEL_DEG = 12.0
+
+
+@dataclass(frozen=True, slots=True)
+class PlanarityDetail:
+    """One pair's numbers beside its score.
+
+    Attributes
+    ----------
+    nonplanarity:
+        ``lambda3 / lambda2`` at the best ``m`` (the score).
+    normal:
+        The path's plane normal there (the hypothesis' frame).
+    linearity:
+        ``lambda2 / lambda1`` there (near 0: a line, every plane through it fits).
+    dip_ratio:
+        How clearly the curve dips (:func:`bgrerun.core.criteria.base.dips`).
+    svd_init_m:
+        The linear plane fit's ``m`` (recording units), ``None`` when not usable.
+    linearity_curve:
+        ``lambda2 / lambda1`` over ``m`` (for the report; not in the JSON).
+    """
+
+    nonplanarity: float
+    normal: tuple[float, float, float]
+    linearity: float
+    dip_ratio: float
+    svd_init_m: float | None
+    linearity_curve: Curve
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"nonplanarity": self.nonplanarity, "normal": list(self.normal),
+                "linearity": self.linearity, "dip_ratio": self.dip_ratio,
+                "svd_init_m": self.svd_init_m}
+
+
+@dataclass(frozen=True, slots=True)
+class PlanarityExtra:
+    """Per hypothesis, the mean over segments of ``log(nonplanarity + FLOOR)``."""
+
+    mean_log: dict[str, float]
+
+    def to_json(self) -> dict[str, dict[str, float]]:
+        """The criterion's JSON ``extra``."""
+        return {"mean_log": self.mean_log}
+
+
+def detail_of(p: PairScore) -> PlanarityDetail | None:
+    """``p``'s detail, when ``p`` is a planarity pair that was scored."""
+    return p.detail if isinstance(p.detail, PlanarityDetail) else None
 
 
 def scatter(ctt: F64, ctu: F64, cuu: F64, log_m: F64) -> F64:
@@ -113,10 +170,11 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
         informative=not on_bound and lin >= 1e-3,
         reasons=tuple(reasons),
         curve=Curve(log_m=grid, value=ratio, to_raw=fam.to_raw),
-        detail={"nonplanarity": val, "normal": normal.tolist(), "linearity": lin,
-                "dip_ratio": dip,
-                "svd_init_m": None if lm0 is None else float(np.exp(lm0) * fam.to_raw),
-                "linearity_curve": Curve(log_m=grid, value=linearity, to_raw=fam.to_raw)},
+        detail=PlanarityDetail(
+            nonplanarity=val, normal=(float(normal[0]), float(normal[1]), float(normal[2])),
+            linearity=lin, dip_ratio=dip,
+            svd_init_m=None if lm0 is None else float(np.exp(lm0) * fam.to_raw),
+            linearity_curve=Curve(log_m=grid, value=linearity, to_raw=fam.to_raw)),
     )
 
 
@@ -135,8 +193,9 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
         reasons.append("one moving object: planarity is symmetric and cannot decide")
         informative = False
     if best is not None and informative:
-        normals = [np.asarray(p.detail["normal"]) for (hh, _), p in pairs.items()
-                   if hh == best and np.isfinite(p.value) and p.value < PLANAR]
+        normals = [np.asarray(d.normal) for (hh, _), p in pairs.items()
+                   if hh == best and np.isfinite(p.value) and p.value < PLANAR
+                   and (d := detail_of(p)) is not None]
         if len(normals) >= len(hypotheses) - 1 and len(normals) >= 2:
             cosines = [abs(float(normals[0] @ n)) for n in normals[1:]]
             if min(cosines) > np.cos(np.deg2rad(PARALLEL_DEG)):
@@ -149,8 +208,36 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"mean_log": mean_log},
+        extra=PlanarityExtra(mean_log=mean_log),
     )
+
+
+def _mean_log(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
+    return res.extra.mean_log if isinstance(res.extra, PlanarityExtra) else {}
+
+
+class Planarity:
+    """The planarity criterion (:class:`bgrerun.core.criteria.base.Criterion`)."""
+
+    name = NAME
+    section = "paper 3.3"
+    description = "lambda3 / lambda2 of the path"
+    needs_scale = True
+    scale = True
+    features = (Feature("scores", FLOOR, own_scores),
+                Feature("mean_log", 0.0, _mean_log, log=False))
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """:func:`score_pair` on the scorer's grid."""
+        return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """:func:`aggregate`."""
+        return aggregate(pairs, hypotheses)
+
+
+CRITERION = Planarity()
 
 
 def table(result: CriterionResult, names: list[str]) -> list[list[float | None]]:

@@ -14,9 +14,21 @@ hypothesis the mean over segments.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from bgrerun.core.criteria.base import F64, CriterionResult, PairScore, bounded_refine, margin_of
+from bgrerun.core.criteria.base import (
+    F64,
+    CriterionResult,
+    Feature,
+    JsonValue,
+    PairContext,
+    PairScore,
+    bounded_refine,
+    margin_of,
+    own_scores,
+)
 from bgrerun.core.criteria.planarity import covariances, scatter
 from bgrerun.core.family import PairFamily
 
@@ -24,6 +36,19 @@ NAME = "rank"
 FLOOR = 0.05
 #: Rotations slower than this (RMS, degrees per second) have rank 0.
 MIN_RATE_DEG_S = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class RankDetail:
+    """One pair's two ranks (their sum is the score): the path's effective rank at its best
+    ``m`` and the rotation's (0 for a segment that does not rotate)."""
+
+    path_rank: float
+    rotation_rank: float
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"path_rank": self.path_rank, "rotation_rank": self.rotation_rank}
 
 
 def effective_rank(s: F64) -> F64:
@@ -61,7 +86,7 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
         reasons = ("the path's rank is lowest on the edge of the scale range",)
     return PairScore(value=pos_rank + rot_rank, m=float(np.exp(lm) * fam.to_raw),
                      informative=not on_bound, reasons=reasons,
-                     detail={"path_rank": pos_rank, "rotation_rank": rot_rank})
+                     detail=RankDetail(path_rank=pos_rank, rotation_rank=rot_rank))
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
@@ -76,3 +101,26 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
         name=NAME, scores=scores, background=best, informative=best is not None,
         margin=margin, reasons=(), pairs=pairs,
     )
+
+
+class Rank:
+    """The rank criterion (:class:`bgrerun.core.criteria.base.Criterion`)."""
+
+    name = NAME
+    section = "the paper's future work"
+    description = "effective rank of paths and rotations"
+    needs_scale = True
+    scale = False
+    features = (Feature("scores", FLOOR, own_scores),)
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """:func:`score_pair` on the scorer's grid."""
+        return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """:func:`aggregate`."""
+        return aggregate(pairs, hypotheses)
+
+
+CRITERION = Rank()

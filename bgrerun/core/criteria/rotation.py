@@ -17,13 +17,20 @@ the objects turn together (driving).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 from bgrerun.core.criteria.base import (
     CriterionResult,
+    Feature,
+    JsonValue,
+    PairContext,
     PairScore,
     centred_cov,
     margin_of,
+    own_scores,
     rv_coefficient,
 )
 from bgrerun.core.family import PairFamily
@@ -32,6 +39,39 @@ NAME = "rotation_independence"
 FLOOR = 0.02
 #: Objects rotating slower than this (RMS, degrees per second) tell nothing.
 MIN_RATE_DEG_S = 2.0
+#: Floor of the rotation energy feature (degrees per second).
+ENERGY_FLOOR = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class RotationDetail:
+    """One pair's numbers beside its score: the RV (the score), the segment's and the
+    camera's RMS rotation rates (degrees per second) and the two pieces of the RV
+    (``||S_co||^2`` and ``||S_cc|| ||S_oo||``) that the aggregate pools."""
+
+    rv: float
+    rate_deg_s: float
+    camera_rate_deg_s: float
+    rv_num: float
+    rv_den: float
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The pair's JSON keys."""
+        return {"rv": self.rv, "rate_deg_s": self.rate_deg_s,
+                "camera_rate_deg_s": self.camera_rate_deg_s, "rv_num": self.rv_num,
+                "rv_den": self.rv_den}
+
+
+@dataclass(frozen=True, slots=True)
+class RotationExtra:
+    """Per hypothesis, ``energy``: the mean angular speed of the segments plus the camera's
+    (degrees per second) seen from it."""
+
+    energy: dict[str, float]
+
+    def to_json(self) -> dict[str, dict[str, float]]:
+        """The criterion's JSON ``extra``."""
+        return {"energy": self.energy}
 
 
 def score_pair(fam: PairFamily) -> PairScore:
@@ -56,8 +96,8 @@ def score_pair(fam: PairFamily) -> PairScore:
         reasons.append(f"the camera rotates at only {rate_c:.1f} deg/s")
         informative = False
     return PairScore(value=rv, informative=informative, reasons=tuple(reasons),
-                     detail={"rv": rv, "rate_deg_s": rate_o, "camera_rate_deg_s": rate_c,
-                             "rv_num": num, "rv_den": den})
+                     detail=RotationDetail(rv=rv, rate_deg_s=rate_o, camera_rate_deg_s=rate_c,
+                                           rv_num=num, rv_den=den))
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
@@ -70,12 +110,13 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     scores: dict[str, float] = {}
     energy: dict[str, float] = {}
     for h in hypotheses:
-        mine = [p for (hh, _), p in pairs.items() if hh == h and np.isfinite(p.value)]
-        den = sum(p.detail["rv_den"] for p in mine)
-        scores[h] = (float(sum(p.detail["rv_num"] for p in mine) / den)
+        mine = [p.detail for (hh, _), p in pairs.items()
+                if hh == h and np.isfinite(p.value) and isinstance(p.detail, RotationDetail)]
+        den = sum(d.rv_den for d in mine)
+        scores[h] = (float(sum(d.rv_num for d in mine) / den)
                      if mine and den > 0 else float("nan"))
-        energy[h] = (float(np.mean([p.detail["rate_deg_s"] for p in mine])
-                           + np.mean([p.detail["camera_rate_deg_s"] for p in mine]))
+        energy[h] = (float(np.mean([d.rate_deg_s for d in mine])
+                           + np.mean([d.camera_rate_deg_s for d in mine]))
                      if mine else float("nan"))
     best, margin = margin_of(scores, floor=FLOOR)
     reasons: list[str] = []
@@ -86,5 +127,33 @@ def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) ->
     return CriterionResult(
         name=NAME, scores=scores, background=best if informative else None,
         informative=informative, margin=margin, reasons=tuple(reasons), pairs=pairs,
-        extra={"energy": energy},
+        extra=RotationExtra(energy=energy),
     )
+
+
+def _energy(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
+    return res.extra.energy if isinstance(res.extra, RotationExtra) else {}
+
+
+class RotationIndependence:
+    """The rotation independence criterion (:class:`bgrerun.core.criteria.base.Criterion`)."""
+
+    name = NAME
+    section = "the paper's future work"
+    description = "camera vs object angular velocities"
+    needs_scale = False
+    scale = False
+    features = (Feature("scores", FLOOR, own_scores),
+                Feature("energy", ENERGY_FLOOR, _energy))
+
+    def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
+        """:func:`score_pair` (no scale, no grid)."""
+        return score_pair(fam)
+
+    def aggregate(self, pairs: dict[tuple[str, str], PairScore],
+                  hypotheses: list[str]) -> CriterionResult:
+        """:func:`aggregate`."""
+        return aggregate(pairs, hypotheses)
+
+
+CRITERION = RotationIndependence()
