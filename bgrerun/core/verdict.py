@@ -184,21 +184,32 @@ class CombinerModel:
         Free text: which scenes the weights were fitted on.
     calibration:
         Reliability table measured on held-out scenes: rows ``[low, high, count, accuracy]``.
+    features:
+        The :func:`feature_names` the weights are for (default: those of the criteria
+        registered when the model is made).
     """
 
     weights: tuple[float, ...]
     threshold: float
     fitted_on: str = ""
     calibration: tuple[tuple[float, float, int, float], ...] = ()
+    features: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.features:
+            object.__setattr__(self, "features", tuple(feature_names()))
+        if len(self.features) != len(self.weights):
+            msg = f"{len(self.weights)} combiner weights for {len(self.features)} features"
+            raise ValueError(msg)
 
     def named_weights(self) -> dict[str, float]:
         """Weights by feature name."""
-        return dict(zip(feature_names(), self.weights, strict=True))
+        return dict(zip(self.features, self.weights, strict=True))
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return {
-            "features": feature_names(),
+            "features": list(self.features),
             "weights": list(self.weights),
             "threshold": self.threshold,
             "fitted_on": self.fitted_on,
@@ -219,6 +230,7 @@ class CombinerModel:
                 (float(r[0]), float(r[1]), int(r[2]), float(r[3]))
                 for r in data.get("calibration", [])
             ),
+            features=tuple(str(f) for f in data["features"]),
         )
 
 
@@ -270,7 +282,13 @@ class Verdict:
 def combine(
     criteria: dict[str, CriterionResult], hypotheses: list[str], model: CombinerModel
 ) -> Verdict:
-    """Combine the criteria into a verdict with the model's weights."""
+    """Combine the criteria into a verdict with the model's weights.
+
+    Raises ``ValueError`` when the model's weights are for other features than the
+    registered criteria's (a criterion added without refitting the combiner)."""
+    if model.features != tuple(feature_names()):
+        msg = "the combiner's weights are for other features than the registered criteria's"
+        raise ValueError(msg)
     feats = feature_matrix(criteria, hypotheses)
     p = probabilities(feats, np.asarray(model.weights, dtype=float))
     i = int(np.argmax(p))
