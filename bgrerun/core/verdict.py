@@ -74,10 +74,10 @@ def features() -> tuple[tuple[str, Feature], ...]:
 #: context has weights of its own.
 CONTEXTS: tuple[str, ...] = ("free camera", "sideways heading camera", "vehicle camera")
 #: A camera obeys heading when its residual in the best hypothesis' frame is below
-#: :data:`HEADING_CAMERA` (defined with the heading criterion, as is
-#: :data:`CAMERA_DECISIVE`: the camera's own heading decides between hypotheses when it
-#: obeys heading that clearly in some hypothesis' frame and not in another's) ...
-#: ... and looks where it goes when its travel is within about 45 degrees of its axis.
+#: :data:`HEADING_CAMERA`, and decides between hypotheses when it obeys heading more
+#: clearly than :data:`CAMERA_DECISIVE` in one frame and not in another (both defined with
+#: the heading criterion, :mod:`bgrerun.core.criteria.heading`). It looks where it goes
+#: when its travel is within about 45 degrees of its axis (``|cos|`` above this).
 FORWARD = 0.7
 
 
