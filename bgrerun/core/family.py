@@ -17,19 +17,29 @@ This module is numpy only and does no I/O.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from bgrerun.errors import ScoringError
-from readers.pairing import pair_tracks
+from readers.pairing import median_period_ns, pair_tracks
 from readers.records import SegmentTrack
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 Bool = NDArray[np.bool_]
+T = TypeVar("T")
+
+
+def _memo(store: dict[Any, Any], key: object, make: Callable[[], T]) -> T:
+    """``store[key]``, made by ``make()`` the first time."""
+    if key not in store:
+        store[key] = make()
+    return cast(T, store[key])
 
 #: ``log m`` search range (normalised units), as the method recommends.
 LOG_M_RANGE = (np.log(1e-3), np.log(1e3))
@@ -118,11 +128,19 @@ class Track:
     motion: float
     rotation_deg: float
     quat_xyzw: F64
+    #: Quantities of this segment over all its frames that every pair with it as the
+    #: hypothesis shares (:func:`pair_family`): computed once, on first use.
+    memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def frames(self) -> int:
         """Number of kept samples."""
         return int(self.stamps_ns.shape[0])
+
+    @property
+    def period_ns(self) -> int:
+        """Median stamp difference (0 for fewer than two samples), computed once."""
+        return _memo(self.memo, "period_ns", lambda: median_period_ns(self.stamps_ns))
 
     def as_segment(self) -> SegmentTrack:
         """The kept samples as a :class:`SegmentTrack` (for pairing); positions normalised."""
@@ -207,17 +225,29 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
 OMEGA_LAG = 3
 
 
+def _lag_steps(stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
+    """Seconds spanned by every ``lag`` frames ``(M - lag,)``, and where that spans no gap."""
+    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
+    period = float(np.median(dt)) if dt.size else 1.0
+    ok = (dt > 0) & (dt <= 2.0 * period)
+    return dt, ok
+
+
+def _angular_velocity(rot: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F64, Bool]:
+    if rot.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    dt, ok = steps
+    d = rot[lag:] @ rot[:-lag].transpose(0, 2, 1)
+    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
 def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
     """Spatial angular velocities ``(M - lag, 3)`` (rad/s) of rotations ``(M, 3, 3)`` over
     ``lag`` frames, and where they are valid (the lag spans no gap)."""
     if rot.shape[0] <= lag:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    d = rot[lag:] @ rot[:-lag].transpose(0, 2, 1)
-    dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
-    period = float(np.median(dt)) if dt.size else 1.0
-    ok = (dt > 0) & (dt <= 2.0 * period)
-    w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
-    return w, ok
+    return _angular_velocity(rot, lag, _lag_steps(stamps_ns, lag))
 
 
 #: Polynomial order of the Savitzky-Golay velocity filter.
@@ -262,6 +292,48 @@ def jitter_var(x: F64) -> F64:
     return np.asarray(mad * mad, dtype=np.float64)
 
 
+@dataclass(frozen=True, eq=False)
+class _DerivativePlan:
+    """How :func:`derivative` filters a set of stamps: per run of frames, its start, end and
+    kernel, and the validity mask."""
+
+    runs: tuple[tuple[int, int, F64], ...]
+    valid: Bool
+
+
+def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
+    m = stamps_ns.shape[0]
+    valid = np.zeros(m, dtype=bool)
+    if m < 5:
+        return _DerivativePlan((), valid)
+    dt_all = np.diff(stamps_ns)
+    period = _period_ns(dt_all)
+    window = _window_frames(period, window_s)
+    breaks = np.flatnonzero(dt_all > 5 * period) + 1
+    starts = np.concatenate([[0], breaks])
+    ends = np.concatenate([breaks, [m]])
+    runs: list[tuple[int, int, F64]] = []
+    for s, e in zip(starts, ends, strict=True):
+        n = int(e - s)
+        w = min(window, n if n % 2 == 1 else n - 1)
+        if w < 5:
+            continue
+        order = min(SG_ORDER, w - 2)
+        runs.append((int(s), int(e), _sg_kernel(w, period, order)))
+        valid[s:e] = True
+        # within half a window of a run's end the padding biases the fit
+        valid[s : s + w // 2] = False
+        valid[e - w // 2 : e] = False
+    return _DerivativePlan(tuple(runs), valid)
+
+
+def _apply_plan(x: F64, plan: _DerivativePlan) -> F64:
+    out = np.zeros_like(x)
+    for s, e, kernel in plan.runs:
+        out[s:e] = convolve_nearest(x[s:e], kernel)
+    return out
+
+
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
     """Smoothed time derivative (Savitzky-Golay, order 2) of ``x`` ``(M, D)`` per second.
 
@@ -271,29 +343,34 @@ def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, B
     half a window at each end of a run is marked invalid. Returns the derivative
     ``(M, D)`` and a validity mask ``(M,)``.
     """
-    m = x.shape[0]
-    out = np.zeros_like(x)
-    valid = np.zeros(m, dtype=bool)
-    if m < 5:
-        return out, valid
-    dt_all = np.diff(stamps_ns)
-    period = _period_ns(dt_all)
-    window = _window_frames(period, window_s)
-    breaks = np.flatnonzero(dt_all > 5 * period) + 1
-    starts = np.concatenate([[0], breaks])
-    ends = np.concatenate([breaks, [m]])
-    for s, e in zip(starts, ends, strict=True):
-        n = int(e - s)
-        w = min(window, n if n % 2 == 1 else n - 1)
-        if w < 5:
-            continue
-        order = min(SG_ORDER, w - 2)
-        out[s:e] = convolve_nearest(x[s:e], _sg_kernel(w, period, order))
-        valid[s:e] = True
-        # within half a window of a run's end the padding biases the fit
-        valid[s : s + w // 2] = False
-        valid[e - w // 2 : e] = False
-    return out, valid
+    if x.shape[0] < 5:
+        return np.zeros_like(x), np.zeros(x.shape[0], dtype=bool)
+    plan = _derivative_plan(stamps_ns, window_s)
+    return _apply_plan(x, plan), plan.valid
+
+
+@dataclass(frozen=True, eq=False)
+class _HypothesisSide:
+    """What a family takes from its hypothesis alone when it spans all of the hypothesis'
+    frames (the common case): shared by every such family of that hypothesis."""
+
+    plan: _DerivativePlan
+    a: F64
+    steps: tuple[F64, Bool]
+    omega: F64
+    memo: dict[Any, Any]
+
+
+def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
+    def make() -> _HypothesisSide:
+        plan = _derivative_plan(th.stamps_ns, window_s)
+        a = (_apply_plan(th.pos, plan) if th.pos.shape[0] >= 5 else np.zeros_like(th.pos))
+        steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
+                 else (np.zeros(0), np.zeros(0, dtype=bool)))
+        omega, _ = _angular_velocity(th.rot, OMEGA_LAG, steps)
+        return _HypothesisSide(plan=plan, a=a, steps=steps, omega=omega, memo={})
+
+    return _memo(th.memo, ("side", float(window_s)), make)
 
 
 @dataclass(frozen=True, eq=False)
@@ -345,11 +422,28 @@ class PairFamily:
     omega_o: F64
     omega_ok: Bool
     window_s: float = 2.0
+    #: Derived quantities of this family (not copied by :func:`dataclasses.replace`).
+    _memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False,
+                                  compare=False)
+    #: Quantities of the hypothesis' side alone, shared with every family over all of the
+    #: hypothesis' frames (a fresh, unshared one after :func:`dataclasses.replace`).
+    _shared: dict[Any, Any] = field(default_factory=dict, init=False, repr=False,
+                                    compare=False)
 
     @property
     def frames(self) -> int:
         """Common frames ``M``."""
         return int(self.stamps_ns.shape[0])
+
+    def cached(self, key: object, make: Callable[[], T]) -> T:
+        """A quantity of this family, made by ``make()`` on first use."""
+        return _memo(self._memo, key, make)
+
+    def shared(self, key: object, make: Callable[[], T]) -> T:
+        """A quantity of the hypothesis' side alone (``t``, ``r_h``, ``a``, ``omega_h``,
+        ``vel_ok``, the stamps), made by ``make()`` on first use and shared with every
+        family of the same hypothesis over the same (all of its) frames."""
+        return _memo(self._shared, key, make)
 
     def x(self, m: float) -> F64:
         """The centroid path ``t - m u`` ``(M, 3)`` at normalised relative scale ``m``."""
@@ -370,11 +464,19 @@ def pair_family(
     ``geometry_only`` skips the velocities and angular velocities (left empty), for callers
     that only place things (the report).
     """
-    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tolerance_ns,
+    tol = tolerance_ns
+    if tol is None and not interpolate:
+        # the pairing's default (a quarter of the shorter median period), from the periods
+        # each track computes once
+        periods = [p for p in (th.period_ns, tk.period_ns) if p > 0]
+        tol = max(1_000, min(periods) // 4) if periods else 1_000
+    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
                          interpolate=interpolate)
     ia = paired.index_a
-    r_h = th.rot[ia]
-    t = th.pos[ia]
+    # the common frames are all of h's (indices increase strictly): share h's side
+    whole = ia.shape[0] == th.frames
+    r_h = th.rot if whole else th.rot[ia]
+    t = th.pos if whole else th.pos[ia]
     if interpolate:
         r_k = quat_to_matrix(paired.quat_b)
         t_k = paired.pos_b
@@ -383,23 +485,35 @@ def pair_family(
         t_k = tk.pos[paired.index_b]
     r_o = r_h @ r_k.transpose(0, 2, 1)
     u = (r_o @ t_k[:, :, None])[:, :, 0]
-    stamps = paired.stamps_ns
+    stamps = th.stamps_ns if whole else paired.stamps_ns
+    to_raw = th.scale / tk.scale
     if geometry_only:
         zeros = np.zeros((stamps.shape[0], 6))
         none = np.zeros((0, 3))
         return PairFamily(
             h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
             a=zeros[:, :3], b=zeros[:, 3:], vel_ok=np.zeros(stamps.shape[0], dtype=bool),
-            to_raw=th.scale / tk.scale, omega_h=none, omega_o=none,
+            to_raw=to_raw, omega_h=none, omega_o=none,
             omega_ok=np.zeros(0, dtype=bool),
         )
+    if whole:
+        side = _hypothesis_side(th, window_s)
+        b = (_apply_plan(u, side.plan) if u.shape[0] >= 5 else np.zeros_like(u))
+        omega_o, _ = _angular_velocity(r_o, OMEGA_LAG, side.steps)
+        fam = PairFamily(
+            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+            a=side.a, b=b, vel_ok=side.plan.valid, to_raw=to_raw,
+            omega_h=side.omega, omega_o=omega_o, omega_ok=side.steps[1], window_s=window_s,
+        )
+        object.__setattr__(fam, "_shared", side.memo)
+        return fam
     both = np.concatenate([t, u], axis=1)
     d, ok = derivative(both, stamps, window_s=window_s)
     omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)
     omega_o, _ = angular_velocity(r_o, stamps, OMEGA_LAG)
     return PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
-        a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=th.scale / tk.scale,
+        a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
     )
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from bgrerun.core.criteria.base import (
     F64,
@@ -353,9 +354,12 @@ def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     has ``var_a + m^2 var_b``."""
     if fam.t.shape[0] < 5:
         return 0.0, 0.0
-    gain = derivative_noise_gain(fam.stamps_ns, window_s=fam.window_s)
-    return (gain * float(np.mean(jitter_var(fam.t))),
-            gain * float(np.mean(jitter_var(fam.u))))
+    # the camera's side is the hypothesis' alone: shared by its families
+    var_a = fam.shared("heading.var_a", lambda: derivative_noise_gain(
+        fam.stamps_ns, window_s=fam.window_s) * float(np.mean(jitter_var(fam.t))))
+    gain = fam.shared("heading.gain", lambda: derivative_noise_gain(
+        fam.stamps_ns, window_s=fam.window_s))
+    return var_a, fam.cached("heading.var_b", lambda: gain * float(np.mean(jitter_var(fam.u))))
 
 
 #: Rotations :func:`turn_span` compares (evenly spaced): all pairs of them.
@@ -435,6 +439,24 @@ def _peak(samples: F64) -> tuple[float, float, float]:
     return mode, mass, spread
 
 
+def _camera_side(fam: PairFamily, idx: NDArray[np.intp], var_a: float
+                 ) -> tuple[float, float, float]:
+    """The camera's own heading residual beyond noise, how far it turns and how forward it
+    looks, over the frames ``idx`` (the hypothesis' side alone: ``r_h``, ``a``, stamps)."""
+    # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
+    cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
+    cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
+    cam_omega = body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64))
+    camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
+    camera_residual = beyond_noise(camera_raw, noise_residual(
+        cam_body - _skew(cam_omega) @ cam_arm, var_a))
+    camera_forward = _forward(cam_body)
+    # how far the camera turns in h's frame over these frames: obeying heading while
+    # turning is what tells a vehicle's frame (driving straight, anything complies)
+    camera_turn = turn_span(fam.r_h[cidx])
+    return camera_residual, camera_turn, camera_forward
+
+
 def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                *, samples: int = 400, quick: bool = False) -> PairScore:
     """Heading compliance of ``fam.k`` under hypothesis ``fam.h``.
@@ -455,20 +477,11 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     ref = rot[idx.size // 2]
     turn = float(np.rad2deg(np.linalg.norm(
         rotation_log(ref.T @ rot), axis=1).max()))
-    # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
-    cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
-    cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
-    cam_omega = body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64))
-    camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
     # What pose noise alone gives: a slow camera's direction is noisier, which would
     # favour frames in which it moves fast (another car's) over the true one.
     var_a, var_b = velocity_noise(fam)
-    camera_residual = beyond_noise(camera_raw, noise_residual(
-        cam_body - _skew(cam_omega) @ cam_arm, var_a))
-    camera_forward = _forward(cam_body)
-    # how far the camera turns in h's frame over these frames: obeying heading while
-    # turning is what tells a vehicle's frame (driving straight, anything complies)
-    camera_turn = turn_span(fam.r_h[cidx])
+    camera_residual, camera_turn, camera_forward = fam.shared(
+        "heading.camera", lambda: _camera_side(fam, idx, var_a))
     stride = max(1, idx.size // CURVE_FRAMES)
     curve = residual(a_body[::stride], b_body[::stride], grid)
     # RMS rate of the object's rotation in h's frame, degrees per second

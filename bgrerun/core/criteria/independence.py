@@ -123,7 +123,8 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
                          reasons=("too few frames with velocities",))
     a, b = fam.a[ok], fam.b[ok]
     if CENTRED:
-        saa, sab, sbb = centred_cov(a, a), centred_cov(a, b), centred_cov(b, b)
+        saa = fam.shared("independence.saa", lambda: centred_cov(a, a))
+        sab, sbb = centred_cov(a, b), centred_cov(b, b)
     else:
         n = a.shape[0]
         saa, sab, sbb = a.T @ a / n, a.T @ b / n, b.T @ b / n

@@ -108,11 +108,15 @@ def _nonplanarity(s: F64) -> tuple[F64, F64]:
 
 
 def covariances(fam: PairFamily) -> tuple[F64, F64, F64]:
-    """Centred ``S_tt``, ``S_tu``, ``S_uu`` of the pair (``3x3`` each)."""
-    tc = fam.t - fam.t.mean(axis=0)
-    uc = fam.u - fam.u.mean(axis=0)
-    n = max(fam.frames, 1)
-    return tc.T @ tc / n, tc.T @ uc / n, uc.T @ uc / n
+    """Centred ``S_tt``, ``S_tu``, ``S_uu`` of the pair (``3x3`` each), computed once per
+    family (planarity and rank share them)."""
+    def make() -> tuple[F64, F64, F64]:
+        tc = fam.t - fam.t.mean(axis=0)
+        uc = fam.u - fam.u.mean(axis=0)
+        n = max(fam.frames, 1)
+        return tc.T @ tc / n, tc.T @ uc / n, uc.T @ uc / n
+
+    return fam.cached("covariances", make)
 
 
 def svd_init(ctt: F64, ctu: F64, cuu: F64) -> float | None:

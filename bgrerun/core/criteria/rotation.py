@@ -80,13 +80,15 @@ def score_pair(fam: PairFamily) -> PairScore:
     if int(okc.sum()) < 10:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
     wc, wo = wc[okc], wo[okc]
-    s_co, s_cc, s_oo = centred_cov(wc, wo), centred_cov(wc, wc), centred_cov(wo, wo)
+    s_cc = fam.shared("rotation.s_cc", lambda: centred_cov(wc, wc))
+    s_co, s_oo = centred_cov(wc, wo), centred_cov(wo, wo)
     rv = float(rv_coefficient(s_co, s_cc, s_oo))
     # the pieces of the RV, so that segments can be pooled by how much they rotate
     num = float(np.sum(s_co * s_co))
     den = float(np.sqrt(np.sum(s_cc * s_cc) * np.sum(s_oo * s_oo)))
     rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
-    rate_c = float(np.rad2deg(np.sqrt(np.mean(np.sum(wc * wc, axis=1)))))
+    rate_c = fam.shared("rotation.rate_c", lambda: float(np.rad2deg(np.sqrt(np.mean(np.sum(
+        wc * wc, axis=1))))))
     reasons: list[str] = []
     informative = True
     if rate_o < MIN_RATE_DEG_S:

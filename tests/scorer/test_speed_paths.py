@@ -1,0 +1,100 @@
+"""The scorer's shortcuts give what the plain computation gives.
+
+- A family over all of its hypothesis' frames shares the hypothesis' side (velocities,
+  angular velocities, the camera's heading, noise levels) with the other families of that
+  hypothesis: the family and every criterion's score equal those computed with nothing
+  shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bgrerun.core.criteria import registry
+from bgrerun.core.criteria.base import PairContext, PairScore
+from bgrerun.core.family import (
+    OMEGA_LAG,
+    PairFamily,
+    angular_velocity,
+    derivative,
+    log_grid,
+    pair_family,
+    prepare_track,
+)
+from bgrerun.synth.generators import Recipe, make_scene
+
+
+def _scene(seed: int, *, partial: bool = False, frames: int = 1500):  # type: ignore[no-untyped-def]
+    recipe = Recipe("speed", "hand-held", ("car", "person", "ball"), "shortcut test scene")
+    return make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic",
+                      frames=frames, rate_hz=20.0, partial=partial)
+
+
+def _scores(fam: PairFamily, seed: int = 5) -> dict[str, PairScore]:
+    ctx = PairContext(grid=log_grid(161), heading_grid=log_grid(61),
+                      rng=np.random.default_rng(seed))
+    return {c.name: c.score(fam, ctx) for c in registry()}
+
+
+def _same_score(p: PairScore, q: PairScore) -> None:
+    np.testing.assert_equal(p.value, q.value)
+    assert p.m == q.m
+    assert p.informative == q.informative
+    assert p.reasons == q.reasons
+    assert (p.detail is None) == (q.detail is None)
+    if p.detail is not None and q.detail is not None:
+        assert p.detail.to_json() == q.detail.to_json()
+    if p.curve is not None and q.curve is not None:
+        np.testing.assert_array_equal(p.curve.value, q.curve.value)
+
+
+@pytest.mark.parametrize("seed", [71, 72])
+def test_shared_hypothesis_side_changes_nothing(seed: int) -> None:
+    segs = _scene(seed).recording.segments
+    shared = {s.name: prepare_track(s, drop_outliers=False) for s in segs}
+    h = segs[0].name
+    for other in segs[1:]:
+        # the families of one hypothesis share its side: score them one after the other
+        fam = pair_family(shared[h], shared[other.name])
+        assert fam.frames == shared[h].frames
+        # the plain computation, on fresh tracks (nothing shared yet)
+        fresh_h = prepare_track(segs[0], drop_outliers=False)
+        fresh_k = prepare_track(other, drop_outliers=False)
+        ref = pair_family(fresh_h, fresh_k)
+        both = np.concatenate([ref.t, ref.u], axis=1)
+        d, ok = derivative(both, ref.stamps_ns, window_s=ref.window_s)
+        np.testing.assert_array_equal(fam.a, d[:, :3])
+        np.testing.assert_array_equal(fam.b, d[:, 3:])
+        np.testing.assert_array_equal(fam.vel_ok, ok)
+        w_h, w_ok = angular_velocity(ref.r_h, ref.stamps_ns, OMEGA_LAG)
+        w_o, _ = angular_velocity(ref.r_o, ref.stamps_ns, OMEGA_LAG)
+        np.testing.assert_array_equal(fam.omega_h, w_h)
+        np.testing.assert_array_equal(fam.omega_o, w_o)
+        np.testing.assert_array_equal(fam.omega_ok, w_ok)
+        got, want = _scores(fam), _scores(ref)
+        for c in want:
+            _same_score(got[c], want[c])
+
+
+def test_a_replaced_family_shares_nothing() -> None:
+    segs = _scene(73).recording.segments
+    tracks = {s.name: prepare_track(s, drop_outliers=False) for s in segs}
+    fam = pair_family(tracks[segs[0].name], tracks[segs[1].name])
+    _scores(fam)  # fills the shared side
+    n = fam.frames // 2
+    part = dataclasses.replace(
+        fam, stamps_ns=fam.stamps_ns[:n], t=fam.t[:n], u=fam.u[:n], r_o=fam.r_o[:n],
+        r_h=fam.r_h[:n], a=fam.a[:n], b=fam.b[:n], vel_ok=fam.vel_ok[:n],
+        omega_h=fam.omega_h[: n - OMEGA_LAG], omega_o=fam.omega_o[: n - OMEGA_LAG],
+        omega_ok=fam.omega_ok[: n - OMEGA_LAG])
+    # the same half built from copies (no memo at all)
+    copy = PairFamily(**{f.name: (np.array(getattr(part, f.name))
+                                  if isinstance(getattr(part, f.name), np.ndarray)
+                                  else getattr(part, f.name))
+                         for f in dataclasses.fields(PairFamily) if f.init})
+    got, want = _scores(part), _scores(copy)
+    for c in want:
+        _same_score(got[c], want[c])
