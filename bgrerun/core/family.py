@@ -373,6 +373,83 @@ def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
     return _memo(th.memo, ("side", float(window_s)), make)
 
 
+@dataclass(frozen=True, slots=True)
+class Moments:
+    """First and second moments of a series of 6-vectors ``z = [x, y]`` over some frames:
+    the sufficient statistics of every criterion that is a quadratic form in ``m``.
+
+    Attributes
+    ----------
+    count:
+        Frames summed.
+    ref:
+        ``(6,)`` the point the moments are taken about (for accuracy: near the mean).
+    s1:
+        ``(6,)`` mean of ``z - ref``.
+    s2:
+        ``(6, 6)`` mean of ``(z - ref)(z - ref)^T``.
+    """
+
+    count: int
+    ref: F64
+    s1: F64
+    s2: F64
+
+    def cov(self) -> F64:
+        """``(6, 6)`` covariance (about the mean, divided by the count)."""
+        return np.asarray(self.s2 - np.outer(self.s1, self.s1), dtype=np.float64)
+
+    def second(self) -> F64:
+        """``(6, 6)`` second moment about the origin, ``mean(z z^T)``."""
+        r, m = self.ref, self.s1
+        return np.asarray(self.s2 + np.outer(r, m) + np.outer(m, r) + np.outer(r, r),
+                          dtype=np.float64)
+
+
+def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
+                   ) -> list[Moments]:
+    """:class:`Moments` of ``z[:n]`` (the rows where ``mask``) for every ``n`` of ``ns``
+    (non-decreasing), by running sums: each frame is summed once."""
+    out: list[Moments] = []
+    cnt, prev = 0, 0
+    s1 = np.zeros(z.shape[1])
+    s2 = np.zeros((z.shape[1], z.shape[1]))
+    for n in ns:
+        if n > prev:
+            blk = z[prev:n] if mask is None else z[prev:n][mask[prev:n]]
+            blk = blk - ref
+            cnt += blk.shape[0]
+            s1 = s1 + blk.sum(axis=0)
+            s2 = s2 + blk.T @ blk
+            prev = n
+        c = max(cnt, 1)
+        out.append(Moments(count=cnt, ref=ref, s1=s1 / c, s2=s2 / c))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class FamilyMoments:
+    """A family's sufficient statistics over its first ``n`` frames, for some ``n``.
+
+    Attributes
+    ----------
+    frames:
+        The ``n``.
+    pos:
+        Of ``[t, u]`` over every frame.
+    vel:
+        Of ``[a, b]`` over the frames with velocities (``vel_ok``).
+    rot:
+        Of ``[omega_h, omega_o]`` over the valid angular velocities (``omega_ok``; the
+        first ``n - OMEGA_LAG``).
+    """
+
+    frames: tuple[int, ...]
+    pos: list[Moments]
+    vel: list[Moments]
+    rot: list[Moments]
+
+
 @dataclass(frozen=True, eq=False)
 class PairFamily:
     """Hypothesis ``h`` and segment ``k`` over their common frames (normalised units).
@@ -444,6 +521,25 @@ class PairFamily:
         ``vel_ok``, the stamps), made by ``make()`` on first use and shared with every
         family of the same hypothesis over the same (all of its) frames."""
         return _memo(self._shared, key, make)
+
+    def moments(self, ns: tuple[int, ...] | None = None) -> FamilyMoments:
+        """The sufficient statistics over the first ``n`` frames for every ``n`` of ``ns``
+        (non-decreasing; default: all frames), computed once per ``ns``."""
+        key = (self.frames,) if ns is None else tuple(int(n) for n in ns)
+
+        def make() -> FamilyMoments:
+            pos = np.concatenate([self.t, self.u], axis=1)
+            vel = np.concatenate([self.a, self.b], axis=1)
+            rot = np.concatenate([self.omega_h, self.omega_o], axis=1)
+            ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)
+            zero = np.zeros(6)
+            omega_ns = tuple(max(n - OMEGA_LAG, 0) for n in key)
+            return FamilyMoments(
+                frames=key, pos=prefix_moments(pos, None, key, ref),
+                vel=prefix_moments(vel, self.vel_ok, key, zero),
+                rot=prefix_moments(rot, self.omega_ok, omega_ns, zero))
+
+        return self.cached(("moments", key), make)
 
     def x(self, m: float) -> F64:
         """The centroid path ``t - m u`` ``(M, 3)`` at normalised relative scale ``m``."""

@@ -36,7 +36,7 @@ import numpy as np
 from bgrerun.core.analysis import Analysis, Evidence, ScaleChoice, SegmentSummary
 from bgrerun.core.bodies import Bodies, find_bodies
 from bgrerun.core.criteria import heading, names, registry
-from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore
+from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore, PrefixScoring
 from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.core.scale import choose_scale, scale_evidence
@@ -190,17 +190,43 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
     scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
                            grid_h=log_grid(opts.heading_grid_points),
                            samples=opts.heading_samples)
-    evidence: list[dict[str, PairScore] | None] = []
-    if ends.size:
-        grid, grid_h = log_grid(81), log_grid(31)
-        for end in ends:
-            part = _truncate(fam, int(end))
-            if part.frames < opts.min_common_frames:
-                evidence.append(None)
-                continue
-            evidence.append(_score_family(_subsample(part, EVIDENCE_FRAMES), opts, grid=grid,
-                                          grid_h=grid_h, samples=0, quick=True))
+    evidence = _prefix_evidence(fam, ends, opts) if ends.size else []
     return _PairResult((h, k), fam.frames, scores, evidence)
+
+
+def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
+                     ) -> list[dict[str, PairScore] | None]:
+    """The quick scores of the pair on the frames up to every end stamp (``None`` where too
+    few): from running sums for the criteria that offer it (every frame of the prefix,
+    exactly), else on a uniform subsample of :data:`EVIDENCE_FRAMES` of the prefix."""
+    grid, grid_h = log_grid(81), log_grid(31)
+    ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
+    live = tuple(n for n in ns if n >= opts.min_common_frames)
+    crits = registry()
+    ctx = PairContext(grid=grid, heading_grid=grid_h, rng=_pair_rng(opts.seed, fam.h, fam.k),
+                      heading_samples=0, quick=True)
+    running = {c.name: dict(zip(live, c.score_prefixes(fam, live, ctx), strict=True))
+               for c in crits if isinstance(c, PrefixScoring)}
+    out: list[dict[str, PairScore] | None] = []
+    for end, n in zip(ends, ns, strict=True):
+        if n < opts.min_common_frames:
+            out.append(None)
+            continue
+        part: tuple[PairFamily, PairContext] | None = None
+        scores: dict[str, PairScore] = {}
+        for c in crits:
+            if c.name in running:
+                scores[c.name] = running[c.name][n]
+                continue
+            if part is None:
+                # each prefix its own generator, drawn from in the registry's order
+                part = (_subsample(_truncate(fam, int(end)), EVIDENCE_FRAMES),
+                        PairContext(grid=grid, heading_grid=grid_h,
+                                    rng=_pair_rng(opts.seed, fam.h, fam.k), heading_samples=0,
+                                    quick=True))
+            scores[c.name] = c.score(*part)
+        out.append(scores)
+    return out
 
 
 _FORKED: dict[str, object] = {}

@@ -98,3 +98,40 @@ def test_a_replaced_family_shares_nothing() -> None:
     got, want = _scores(part), _scores(copy)
     for c in want:
         _same_score(got[c], want[c])
+
+
+def _close(p: PairScore, q: PairScore) -> None:
+    np.testing.assert_allclose(p.value, q.value, rtol=1e-9, atol=1e-12)
+    assert p.informative == q.informative
+    assert p.reasons == q.reasons
+    if p.m is not None or q.m is not None:
+        np.testing.assert_allclose(p.m, q.m, rtol=1e-9)
+    if p.detail is not None and q.detail is not None:
+        for key, v in q.detail.to_json().items():
+            np.testing.assert_allclose(np.asarray(p.detail.to_json()[key], dtype=float),
+                                       np.asarray(v, dtype=float), rtol=1e-9, atol=1e-12,
+                                       err_msg=key)
+    if p.curve is not None and q.curve is not None:
+        np.testing.assert_allclose(p.curve.value, q.curve.value, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(("seed", "partial"), [(74, False), (75, True)])
+def test_prefix_scores_from_running_sums_equal_rescoring(seed: int, partial: bool) -> None:
+    from bgrerun.core.criteria.base import PrefixScoring
+    from bgrerun.core.scorer import _truncate
+
+    segs = _scene(seed, partial=partial).recording.segments
+    tracks = {s.name: prepare_track(s) for s in segs}
+    ctx = PairContext(grid=log_grid(81), heading_grid=log_grid(31),
+                      rng=np.random.default_rng(0), heading_samples=0, quick=True)
+    running = [c for c in registry() if isinstance(c, PrefixScoring)]
+    assert {c.name for c in running} == {"independence", "planarity", "rank",
+                                         "rotation_independence"}
+    for k in (segs[1].name, segs[3].name):
+        fam = pair_family(tracks[segs[0].name], tracks[k])
+        ends = fam.stamps_ns[np.linspace(5, fam.frames - 1, 7).astype(int)]
+        ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
+        for c in running:
+            got = c.score_prefixes(fam, ns, ctx)
+            for end, g in zip(ends, got, strict=True):
+                _close(g, c.score(_truncate(fam, int(end)), ctx))

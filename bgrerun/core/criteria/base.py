@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -288,6 +288,19 @@ class Criterion(Protocol):
                   hypotheses: list[str]) -> CriterionResult:
         """Every hypothesis' score from its pairs, the pick, whether it is informative and
         its margin."""
+        ...
+
+
+@runtime_checkable
+class PrefixScoring(Protocol):
+    """A criterion that also scores a pair's prefixes from running sums (the evidence over
+    time): :meth:`score_prefixes` gives, for every ``n`` of ``ns`` (non-decreasing), what
+    :meth:`Criterion.score` with ``ctx.quick`` gives on the pair's first ``n`` frames.
+    The scorer re-scores the prefixes of the criteria without it."""
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """The quick score of every prefix ``fam`` restricted to its first ``n`` frames."""
         ...
 
 

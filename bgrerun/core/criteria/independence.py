@@ -37,7 +37,7 @@ from bgrerun.core.criteria.base import (
     own_scores,
     rv_coefficient,
 )
-from bgrerun.core.family import PairFamily
+from bgrerun.core.family import Moments, PairFamily
 
 NAME = "independence"
 #: Added to the scores before taking log ratios in the margin.
@@ -114,20 +114,28 @@ def _paper_curve(ctt: F64, ctu: F64, cuu: F64, log_m: F64) -> F64:
     return np.asarray(r.sum(axis=1), dtype=np.float64)
 
 
-def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
-    """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``."""
-    ok = fam.vel_ok
+def score_moments(vel: Moments, pos: Moments, grid: F64, to_raw: float, *,
+                  refine: bool = True) -> PairScore:
+    """Independence from a pair's sufficient statistics: the moments of the velocities
+    ``[a, b]`` (over the frames with velocities) and of the positions ``[t, u]``."""
+    if vel.count < 10:
+        return _too_few()
+    sv = vel.cov() if CENTRED else vel.second()
+    sp = np.diagonal(pos.cov().reshape(2, 3, 2, 3), axis1=1, axis2=3)  # (2, 2, 3)
+    return score_cov(sv[:3, :3], sv[:3, 3:], sv[3:, 3:], sp[0, 0], sp[0, 1], cuu=sp[1, 1],
+                     count=vel.count, grid=grid, to_raw=to_raw, refine=refine)
+
+
+def _too_few() -> PairScore:
+    return PairScore(value=float("nan"), informative=False,
+                     reasons=("too few frames with velocities",))
+
+
+def score_cov(saa: F64, sab: F64, sbb: F64, ctt: F64, ctu: F64, *, cuu: F64, count: int,
+              grid: F64, to_raw: float, refine: bool = True) -> PairScore:
+    """Independence from the velocity covariances (``3x3``) and the per-axis position
+    covariances (``3``) of ``t`` and ``u``."""
     reasons: list[str] = []
-    if int(ok.sum()) < 10:
-        return PairScore(value=float("nan"), informative=False,
-                         reasons=("too few frames with velocities",))
-    a, b = fam.a[ok], fam.b[ok]
-    if CENTRED:
-        saa = fam.shared("independence.saa", lambda: centred_cov(a, a))
-        sab, sbb = centred_cov(a, b), centred_cov(b, b)
-    else:
-        n = a.shape[0]
-        saa, sab, sbb = a.T @ a / n, a.T @ b / n, b.T @ b / n
     rv = _rv_curve(saa, sab, sbb, grid)
 
     def f_rv(lm: float) -> float:
@@ -135,12 +143,6 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
 
     lm, val, on_bound, ratio = bounded_refine(f_rv, grid, rv, floor=FLOOR, refine=refine)
     # the paper's measure on positions
-    tc = fam.t - fam.t.mean(axis=0)
-    uc = fam.u - fam.u.mean(axis=0)
-    n = max(fam.frames, 1)
-    ctt = (tc * tc).sum(axis=0) / n
-    ctu = (tc * uc).sum(axis=0) / n
-    cuu = (uc * uc).sum(axis=0) / n
     paper = _paper_curve(ctt, ctu, cuu, grid)
 
     def f_paper(lmp: float) -> float:
@@ -151,20 +153,50 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
         reasons.append("velocity correlation is lowest on the edge of the scale range")
     return PairScore(
         value=val,
-        m=float(np.exp(lm) * fam.to_raw),
+        m=float(np.exp(lm) * to_raw),
         informative=not on_bound,
         reasons=tuple(reasons),
-        curve=Curve(log_m=grid, value=rv, to_raw=fam.to_raw),
+        curve=Curve(log_m=grid, value=rv, to_raw=to_raw),
         detail=IndependenceDetail(
             rv=val,
             dip_ratio=ratio,
             paper=valp,
-            m_paper=float(np.exp(lmp) * fam.to_raw),
+            m_paper=float(np.exp(lmp) * to_raw),
             paper_on_bound=bound_p,
-            paper_curve=Curve(log_m=grid, value=paper, to_raw=fam.to_raw),
-            frames=int(ok.sum()),
+            paper_curve=Curve(log_m=grid, value=paper, to_raw=to_raw),
+            frames=count,
         ),
     )
+
+
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
+    """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``."""
+    ok = fam.vel_ok
+    if int(ok.sum()) < 10:
+        return _too_few()
+    a, b = fam.a[ok], fam.b[ok]
+    if CENTRED:
+        saa = fam.shared("independence.saa", lambda: centred_cov(a, a))
+        sab, sbb = centred_cov(a, b), centred_cov(b, b)
+    else:
+        n = a.shape[0]
+        saa, sab, sbb = a.T @ a / n, a.T @ b / n, b.T @ b / n
+    tc = fam.t - fam.t.mean(axis=0)
+    uc = fam.u - fam.u.mean(axis=0)
+    n = max(fam.frames, 1)
+    ctt = (tc * tc).sum(axis=0) / n
+    ctu = (tc * uc).sum(axis=0) / n
+    cuu = (uc * uc).sum(axis=0) / n
+    return score_cov(saa, sab, sbb, ctt, ctu, cuu=cuu, count=int(ok.sum()), grid=grid,
+                     to_raw=fam.to_raw, refine=refine)
+
+
+def score_prefixes(fam: PairFamily, ns: tuple[int, ...], grid: F64) -> list[PairScore]:
+    """:func:`score_pair` (quick) on the first ``n`` frames for every ``n`` of ``ns``, from
+    running sums."""
+    mo = fam.moments(ns)
+    return [score_moments(v, p, grid, fam.to_raw, refine=False)
+            for v, p in zip(mo.vel, mo.pos, strict=True)]
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
@@ -206,6 +238,11 @@ class Independence:
     def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
         """:func:`score_pair` on the scorer's grid."""
         return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """:func:`score_prefixes` on the scorer's grid."""
+        return score_prefixes(fam, ns, ctx.grid)
 
     def aggregate(self, pairs: dict[tuple[str, str], PairScore],
                   hypotheses: list[str]) -> CriterionResult:

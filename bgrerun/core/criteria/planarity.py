@@ -30,7 +30,7 @@ from bgrerun.core.criteria.base import (
     margin_of,
     own_scores,
 )
-from bgrerun.core.family import LOG_M_RANGE, PairFamily
+from bgrerun.core.family import LOG_M_RANGE, Moments, PairFamily
 from bgrerun.core.numerics import minimize_bounded
 
 NAME = "planarity"
@@ -119,6 +119,12 @@ def covariances(fam: PairFamily) -> tuple[F64, F64, F64]:
     return fam.cached("covariances", make)
 
 
+def split_cov(pos: Moments) -> tuple[F64, F64, F64]:
+    """``S_tt``, ``S_tu``, ``S_uu`` from the moments of ``[t, u]``."""
+    c = pos.cov()
+    return c[:3, :3], c[:3, 3:], c[3:, 3:]
+
+
 def svd_init(ctt: F64, ctu: F64, cuu: F64) -> float | None:
     """``log m0`` from the plane fit linear in ``(n, m n)``: the smallest right singular
     vector of the centred ``[t, -u]`` (here from its 6x6 scatter), or ``None`` if not usable."""
@@ -145,7 +151,28 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
     """Non-planarity of ``fam.k``'s path under hypothesis ``fam.h``, minimised over ``m``."""
     if fam.frames < 8:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
-    ctt, ctu, cuu = covariances(fam)
+    return score_cov(*covariances(fam), grid, fam.to_raw, refine=refine)
+
+
+def score_prefixes(fam: PairFamily, ns: tuple[int, ...], grid: F64) -> list[PairScore]:
+    """:func:`score_pair` (quick) on the first ``n`` frames for every ``n`` of ``ns``, from
+    running sums."""
+    mo = fam.moments(ns)
+    return [score_moments(p, n, grid, fam.to_raw, refine=False)
+            for n, p in zip(mo.frames, mo.pos, strict=True)]
+
+
+def score_moments(pos: Moments, frames: int, grid: F64, to_raw: float, *,
+                  refine: bool = True) -> PairScore:
+    """Planarity from the moments of the positions ``[t, u]`` over ``frames`` frames."""
+    if frames < 8:
+        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+    return score_cov(*split_cov(pos), grid, to_raw, refine=refine)
+
+
+def score_cov(ctt: F64, ctu: F64, cuu: F64, grid: F64, to_raw: float, *,
+              refine: bool = True) -> PairScore:
+    """Planarity from the centred position covariances ``S_tt``, ``S_tu``, ``S_uu``."""
     s = scatter(ctt, ctu, cuu, grid)
     ratio, linearity = _nonplanarity(s)
 
@@ -170,15 +197,15 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
         reasons.append("the path is a line: every plane through it fits")
     return PairScore(
         value=val,
-        m=float(np.exp(lm) * fam.to_raw),
+        m=float(np.exp(lm) * to_raw),
         informative=not on_bound and lin >= 1e-3,
         reasons=tuple(reasons),
-        curve=Curve(log_m=grid, value=ratio, to_raw=fam.to_raw),
+        curve=Curve(log_m=grid, value=ratio, to_raw=to_raw),
         detail=PlanarityDetail(
             nonplanarity=val, normal=(float(normal[0]), float(normal[1]), float(normal[2])),
             linearity=lin, dip_ratio=dip,
-            svd_init_m=None if lm0 is None else float(np.exp(lm0) * fam.to_raw),
-            linearity_curve=Curve(log_m=grid, value=linearity, to_raw=fam.to_raw)),
+            svd_init_m=None if lm0 is None else float(np.exp(lm0) * to_raw),
+            linearity_curve=Curve(log_m=grid, value=linearity, to_raw=to_raw)),
     )
 
 
@@ -234,6 +261,11 @@ class Planarity:
     def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
         """:func:`score_pair` on the scorer's grid."""
         return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """:func:`score_prefixes` on the scorer's grid."""
+        return score_prefixes(fam, ns, ctx.grid)
 
     def aggregate(self, pairs: dict[tuple[str, str], PairScore],
                   hypotheses: list[str]) -> CriterionResult:

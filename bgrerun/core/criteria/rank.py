@@ -29,8 +29,8 @@ from bgrerun.core.criteria.base import (
     margin_of,
     own_scores,
 )
-from bgrerun.core.criteria.planarity import covariances, scatter
-from bgrerun.core.family import PairFamily
+from bgrerun.core.criteria.planarity import covariances, scatter, split_cov
+from bgrerun.core.family import Moments, PairFamily
 
 NAME = "rank"
 FLOOR = 0.05
@@ -60,11 +60,22 @@ def effective_rank(s: F64) -> F64:
     return np.asarray(np.exp(ent), dtype=np.float64)
 
 
-def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
-    """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
-    if fam.frames < 8:
+def score_moments(pos: Moments, rot: Moments, frames: int, grid: F64, to_raw: float, *,
+                  refine: bool = True) -> PairScore:
+    """Rank from the moments of the positions ``[t, u]`` (over ``frames`` frames) and of the
+    angular velocities ``[omega_h, omega_o]``."""
+    if frames < 8:
         return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
-    ctt, ctu, cuu = covariances(fam)
+    s_oo = rot.second()[3:, 3:]
+    rate = float(np.rad2deg(np.sqrt(np.trace(s_oo)))) if rot.count else 0.0
+    return score_cov(*split_cov(pos), count=rot.count, s_oo=s_oo, rate=rate, grid=grid,
+                     to_raw=to_raw, refine=refine)
+
+
+def score_cov(ctt: F64, ctu: F64, cuu: F64, *, count: int, s_oo: F64, rate: float, grid: F64,
+              to_raw: float, refine: bool = True) -> PairScore:
+    """Rank from the centred position covariances and the object's angular velocities'
+    count, second moment ``(3, 3)`` (about 0) and RMS rate (degrees per second)."""
     er = effective_rank(scatter(ctt, ctu, cuu, grid))
 
     def f(lm: float) -> float:
@@ -72,21 +83,38 @@ def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
 
     lm, pos_rank, on_bound, _ = bounded_refine(f, grid, er, floor=0.0, min_ratio=1.05,
                                                refine=refine)
-    wo = fam.omega_o[fam.omega_ok]
-    rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
-    if wo.shape[0] < 5:
+    if count < 5:
         rot_rank = 2.0
     elif rate < MIN_RATE_DEG_S:
         # no rotation at all: rank 0 (the effective rank of pure noise would be 3)
         rot_rank = 0.0
     else:
-        rot_rank = float(effective_rank((wo.T @ wo / wo.shape[0])[None])[0])
+        rot_rank = float(effective_rank(s_oo[None])[0])
     reasons: tuple[str, ...] = ()
     if on_bound:
         reasons = ("the path's rank is lowest on the edge of the scale range",)
-    return PairScore(value=pos_rank + rot_rank, m=float(np.exp(lm) * fam.to_raw),
+    return PairScore(value=pos_rank + rot_rank, m=float(np.exp(lm) * to_raw),
                      informative=not on_bound, reasons=reasons,
                      detail=RankDetail(path_rank=pos_rank, rotation_rank=rot_rank))
+
+
+def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
+    """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
+    if fam.frames < 8:
+        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+    wo = fam.omega_o[fam.omega_ok]
+    rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
+    s_oo = wo.T @ wo / max(wo.shape[0], 1)
+    return score_cov(*covariances(fam), count=wo.shape[0], s_oo=s_oo, rate=rate, grid=grid,
+                     to_raw=fam.to_raw, refine=refine)
+
+
+def score_prefixes(fam: PairFamily, ns: tuple[int, ...], grid: F64) -> list[PairScore]:
+    """:func:`score_pair` (quick) on the first ``n`` frames for every ``n`` of ``ns``, from
+    running sums."""
+    mo = fam.moments(ns)
+    return [score_moments(p, r, n, grid, fam.to_raw, refine=False)
+            for n, p, r in zip(mo.frames, mo.pos, mo.rot, strict=True)]
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
@@ -116,6 +144,11 @@ class Rank:
     def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
         """:func:`score_pair` on the scorer's grid."""
         return score_pair(fam, ctx.grid, refine=not ctx.quick)
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """:func:`score_prefixes` on the scorer's grid."""
+        return score_prefixes(fam, ns, ctx.grid)
 
     def aggregate(self, pairs: dict[tuple[str, str], PairScore],
                   hypotheses: list[str]) -> CriterionResult:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bgrerun.core.criteria.base import (
+    F64,
     CriterionResult,
     Feature,
     JsonValue,
@@ -33,7 +34,7 @@ from bgrerun.core.criteria.base import (
     own_scores,
     rv_coefficient,
 )
-from bgrerun.core.family import PairFamily
+from bgrerun.core.family import Moments, PairFamily
 
 NAME = "rotation_independence"
 FLOOR = 0.02
@@ -74,21 +75,29 @@ class RotationExtra:
         return {"energy": self.energy}
 
 
-def score_pair(fam: PairFamily) -> PairScore:
-    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
-    wc, okc, wo = fam.omega_h, fam.omega_ok, fam.omega_o
-    if int(okc.sum()) < 10:
-        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
-    wc, wo = wc[okc], wo[okc]
-    s_cc = fam.shared("rotation.s_cc", lambda: centred_cov(wc, wc))
-    s_co, s_oo = centred_cov(wc, wo), centred_cov(wo, wo)
+def score_moments(rot: Moments) -> PairScore:
+    """Rotation independence from the moments of ``[omega_h, omega_o]`` over the valid
+    angular velocities."""
+    if rot.count < 10:
+        return _too_few()
+    c = rot.cov()
+    second = rot.second()
+    return score_cov(c[:3, 3:], c[:3, :3], c[3:, 3:],
+                     float(np.rad2deg(np.sqrt(np.trace(second[3:, 3:])))),
+                     float(np.rad2deg(np.sqrt(np.trace(second[:3, :3])))))
+
+
+def _too_few() -> PairScore:
+    return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
+
+
+def score_cov(s_co: F64, s_cc: F64, s_oo: F64, rate_o: float, rate_c: float) -> PairScore:
+    """Rotation independence from the angular velocities' centred covariances (``3x3``)
+    and the RMS rates (degrees per second) of the object and the camera."""
     rv = float(rv_coefficient(s_co, s_cc, s_oo))
     # the pieces of the RV, so that segments can be pooled by how much they rotate
     num = float(np.sum(s_co * s_co))
     den = float(np.sqrt(np.sum(s_cc * s_cc) * np.sum(s_oo * s_oo)))
-    rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
-    rate_c = fam.shared("rotation.rate_c", lambda: float(np.rad2deg(np.sqrt(np.mean(np.sum(
-        wc * wc, axis=1))))))
     reasons: list[str] = []
     informative = True
     if rate_o < MIN_RATE_DEG_S:
@@ -100,6 +109,26 @@ def score_pair(fam: PairFamily) -> PairScore:
     return PairScore(value=rv, informative=informative, reasons=tuple(reasons),
                      detail=RotationDetail(rv=rv, rate_deg_s=rate_o, camera_rate_deg_s=rate_c,
                                            rv_num=num, rv_den=den))
+
+
+def score_pair(fam: PairFamily) -> PairScore:
+    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
+    wc, okc, wo = fam.omega_h, fam.omega_ok, fam.omega_o
+    if int(okc.sum()) < 10:
+        return _too_few()
+    wc, wo = wc[okc], wo[okc]
+    s_cc = fam.shared("rotation.s_cc", lambda: centred_cov(wc, wc))
+    s_co, s_oo = centred_cov(wc, wo), centred_cov(wo, wo)
+    rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
+    rate_c = fam.shared("rotation.rate_c", lambda: float(np.rad2deg(np.sqrt(np.mean(np.sum(
+        wc * wc, axis=1))))))
+    return score_cov(s_co, s_cc, s_oo, rate_o, rate_c)
+
+
+def score_prefixes(fam: PairFamily, ns: tuple[int, ...]) -> list[PairScore]:
+    """:func:`score_pair` on the first ``n`` frames for every ``n`` of ``ns``, from running
+    sums."""
+    return [score_moments(r) for r in fam.moments(ns).rot]
 
 
 def aggregate(pairs: dict[tuple[str, str], PairScore], hypotheses: list[str]) -> CriterionResult:
@@ -151,6 +180,11 @@ class RotationIndependence:
     def score(self, fam: PairFamily, ctx: PairContext) -> PairScore:
         """:func:`score_pair` (no scale, no grid)."""
         return score_pair(fam)
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """:func:`score_prefixes`."""
+        return score_prefixes(fam, ns)
 
     def aggregate(self, pairs: dict[tuple[str, str], PairScore],
                   hypotheses: list[str]) -> CriterionResult:
