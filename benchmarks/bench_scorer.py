@@ -1,42 +1,66 @@
-"""Scorer speed: 8 segments x 10,000 frames, in memory (no I/O).
+"""Scorer speed: in memory (no I/O), the issue's workload by default (8 segments x 25,000
+frames at 20 Hz), with and without the evidence over time.
 
-    python benchmarks/bench_scorer.py [--segments 8] [--frames 10000] [--repeat 3]
+    python benchmarks/bench_scorer.py [--segments 8] [--frames 25000] [--repeat 3]
+                                      [--jobs 1] [--baseline-src DIR]
 
-Baseline named in the same run: the same scene at 1,000 frames (so the ratio shows how the
-cost grows with frames). Target (issue "Scorer"): under 2 s for 8 x 10,000.
+Every measurement is a fresh process that builds the seeded scene, then times
+``analyze`` (medians of ``--repeat`` runs in that process; scene making and imports not
+counted). Printed: the whole-recording scoring (``evidence=False``, what ``analyze --json``
+runs) and the added cost of the evidence over time (``evidence=True``, what a report
+runs), and the per-pair cost.
+
+Baselines named in the same run:
+
+- the same scene at 1,000 frames (how the cost grows with frames);
+- with ``--baseline-src DIR`` (a checkout of another revision, e.g. ``git worktree add
+  --detach /tmp/base main``), the same measurements with that revision's code, alternating
+  with this one's, and the speedups (baseline time / this time).
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
+import json
+import os
+import subprocess
 import sys
-import time
+from pathlib import Path
 
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = r"""
+import json, statistics, sys, time
 import numpy as np
-
 from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import Recipe, make_scene
-
-
-def scene(segments: int, frames: int, seed: int = 0):  # type: ignore[no-untyped-def]
-    """A scene with ``segments`` bodies (the background and ``segments - 1`` objects)."""
-    kinds = ("car", "person", "stairs", "ball", "drone")
-    bodies = tuple(kinds[i % len(kinds)] for i in range(segments - 1))
-    recipe = Recipe("bench", "hand-held", bodies, f"benchmark scene, {segments} segments")
-    return make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic",
-                      frames=frames, partial=False)
-
-
-def timed(rec, repeat: int) -> tuple[float, object]:  # type: ignore[no-untyped-def]
-    """Median wall time of ``analyze`` over ``repeat`` runs."""
+segments, frames, repeat, jobs, seed = (int(x) for x in sys.argv[1:6])
+kinds = ("car", "person", "stairs", "ball", "drone", "car", "person")
+bodies = tuple(kinds[i % len(kinds)] for i in range(segments - 1))
+recipe = Recipe("bench", "hand-held", bodies, f"benchmark scene, {segments} segments")
+scene = make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic", frames=frames,
+                   rate_hz=20.0, partial=False)
+out = {}
+for ev in (False, True):
     times = []
-    result = None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        result = analyze(rec, ScoreOptions())
+        res = analyze(scene.recording, ScoreOptions(evidence=ev, jobs=jobs))
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), result
+    out["evidence" if ev else "score"] = statistics.median(times)
+out["pick"] = res.verdict.pick
+print(json.dumps(out))
+"""
+
+
+def run(src: Path, segments: int, frames: int, *, repeat: int, jobs: int, seed: int
+        ) -> dict[str, float]:
+    """One fresh process timing the scorer of the source tree ``src``."""
+    env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD, str(segments), str(frames), str(repeat), str(jobs),
+         str(seed)], capture_output=True, text=True, check=True, env=env, cwd=src)
+    return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
 def main() -> int:
@@ -44,20 +68,40 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--segments", type=int, default=8)
-    ap.add_argument("--frames", type=int, default=10_000)
+    ap.add_argument("--frames", type=int, default=25_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--jobs", type=int, default=1, help="the scorer's worker processes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--baseline-src", type=Path, default=None,
+                    help="another revision's source tree to compare with")
     args = ap.parse_args()
-    small = scene(args.segments, 1_000)
-    big = scene(args.segments, args.frames)
-    t_small, _ = timed(small.recording, args.repeat)
-    t_big, res = timed(big.recording, args.repeat)
+    trees = {"this": ROOT}
+    if args.baseline_src is not None:
+        trees["baseline"] = args.baseline_src.resolve()
     pairs = args.segments * (args.segments - 1)
-    print(f"scorer, {args.segments} segments ({pairs} hypothesis x object pairs)")
-    print(f"  baseline   1,000 frames: {t_small:7.3f} s")
-    print(f"  {args.frames:>8,} frames:       {t_big:7.3f} s   (target < 2 s)")
-    print(f"  ratio {args.frames // 1000}x frames -> {t_big / t_small:.2f}x time")
-    print(f"  per pair: {1e3 * t_big / pairs:.1f} ms; verdict {res.verdict.background} "  # type: ignore[attr-defined]
-          f"(confidence {res.verdict.confidence:.2f})")  # type: ignore[attr-defined]
+    res: dict[str, dict[int, dict[str, float]]] = {name: {} for name in trees}
+    for frames in (1_000, args.frames):
+        for name, src in trees.items():  # alternating
+            res[name][frames] = run(src, args.segments, frames, repeat=args.repeat,
+                                    jobs=args.jobs, seed=args.seed)
+    print(f"scorer, {args.segments} segments ({pairs} hypothesis x object pairs), "
+          f"jobs {args.jobs}, seed {args.seed}, medians of {args.repeat} "
+          f"(load average {os.getloadavg()[0]:.1f})")
+    for name, by in res.items():
+        small, big = by[1_000], by[args.frames]
+        print(f"  {name:8s} 1,000 frames: score {small['score']:6.3f} s, +evidence "
+              f"{small['evidence'] - small['score']:6.3f} s")
+        print(f"  {name:8s} {args.frames:,} frames: score {big['score']:6.3f} s "
+              f"({1e3 * big['score'] / pairs:.1f} ms per pair), +evidence "
+              f"{big['evidence'] - big['score']:6.3f} s; growth {args.frames // 1000}x "
+              f"frames -> {big['score'] / small['score']:.2f}x time; pick {big['pick']}")
+    if "baseline" in res:
+        b, t = res["baseline"][args.frames], res["this"][args.frames]
+        print("speedups (baseline / this):")
+        print(f"  scoring (analyze --json's work): {b['score'] / t['score']:.2f}x")
+        print(f"  evidence over time (added):      "
+              f"{(b['evidence'] - b['score']) / max(t['evidence'] - t['score'], 1e-9):.2f}x")
+        print(f"  scoring with evidence (report):  {b['evidence'] / t['evidence']:.2f}x")
     return 0
 
 
