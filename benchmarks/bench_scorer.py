@@ -5,9 +5,9 @@ frames at 20 Hz), with and without the evidence over time.
                                       [--jobs 1] [--baseline-src DIR]
 
 Every measurement is a fresh process that builds the seeded scene, then times
-``analyze`` (medians of ``--repeat`` runs in that process; scene making and imports not
-counted). Printed: the whole-recording scoring (``evidence=False``, what ``analyze --json``
-runs) and the added cost of the evidence over time (``evidence=True``, what a report
+``analyze`` (medians of ``--repeat`` runs in that process, wall and CPU time; scene
+making and imports not counted). Printed: the whole-recording scoring (``evidence=False``,
+what ``analyze --json`` runs) and the added cost of the evidence over time (``evidence=True``, what a report
 runs), and the per-pair cost.
 
 Baselines named in the same run:
@@ -42,12 +42,14 @@ scene = make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic", f
                    rate_hz=20.0, partial=False)
 out = {}
 for ev in (False, True):
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = analyze(scene.recording, ScoreOptions(evidence=ev, jobs=jobs))
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     out["evidence" if ev else "score"] = statistics.median(times)
+    out["evidence_cpu" if ev else "score_cpu"] = statistics.median(cpu)
 out["pick"] = res.verdict.pick
 print(json.dumps(out))
 """
@@ -102,6 +104,12 @@ def main() -> int:
         print(f"  evidence over time (added):      "
               f"{(b['evidence'] - b['score']) / max(t['evidence'] - t['score'], 1e-9):.2f}x")
         print(f"  scoring with evidence (report):  {b['evidence'] / t['evidence']:.2f}x")
+        print("speedups in CPU time (this process only; steadier on a shared machine):")
+        ev_b = b["evidence_cpu"] - b["score_cpu"]
+        ev_t = t["evidence_cpu"] - t["score_cpu"]
+        print(f"  scoring: {b['score_cpu'] / t['score_cpu']:.2f}x "
+              f"({b['score_cpu']:.2f} s -> {t['score_cpu']:.2f} s); evidence (added): "
+              f"{ev_b / max(ev_t, 1e-9):.2f}x ({ev_b:.2f} s -> {ev_t:.2f} s)")
     return 0
 
 
