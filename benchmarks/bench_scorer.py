@@ -7,8 +7,8 @@ frames at 20 Hz), with and without the evidence over time.
 Every measurement is a fresh process that builds the seeded scene, then times
 ``analyze`` (medians of ``--repeat`` runs in that process, wall and CPU time; scene
 making and imports not counted). Printed: the whole-recording scoring (``evidence=False``,
-what ``analyze --json`` runs) and the added cost of the evidence over time (``evidence=True``, what a report
-runs), and the per-pair cost.
+what ``analyze --json`` runs) and the added cost of the evidence over time
+(``evidence=True``, what a report runs), and the per-pair cost.
 
 Baselines named in the same run:
 
