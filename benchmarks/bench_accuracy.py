@@ -116,7 +116,7 @@ def scene_of(kind: str, seed: int) -> Scene:
 def write_in_rotation(segments: Any, tmp: str, stem: str, index: int) -> tuple[str, Path]:
     """Write ``segments`` as ``tmp/<stem><suffix>`` in the ``index``-th layout of the rotation
     (ROS 2 / ROS 1 / JSON / protobuf MCAP, ROS 1 bag, ROS 2 bags); the layout and the path."""
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     layout, pose_type, points_type = LAYOUTS[index % len(LAYOUTS)]
     path = Path(tmp) / f"{stem}{SUFFIX[layout]}"

@@ -35,7 +35,7 @@ import numpy as np
 from bgrerun.batch.index import read_index
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.synth.generators import RECIPES, make_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = ("mcap-ros2", "mcap-ros1", "ros1bag", "ros2bag-sqlite3", "ros2bag-mcap")

@@ -69,7 +69,7 @@ def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path
     """Write the seeded scene as ROS 2 MCAP and ROS 1 bag; returns both paths and the size
     of the decoded arrays (MB)."""
     from bgrerun.synth.generators import Recipe, make_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     kinds = ("car", "person", "stairs", "ball", "drone", "car", "person")
     recipe = Recipe("bench", "hand-held", kinds[: SEGMENTS - 1], "end-to-end benchmark scene")
@@ -119,7 +119,7 @@ def run_long(minutes: float, segments: int, repeat: int) -> int:
     import json
 
     from bgrerun.synth.long import long_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))

@@ -57,7 +57,7 @@ def main() -> None:
 
     from bgrerun.synth.generators import make_scene
     from bgrerun.synth.video import scene_video
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="bench-images-"))
     folder.mkdir(parents=True, exist_ok=True)

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bgrerun.synth.writers import write_recording
 from readers import open_recording
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 
 
 def make_segments(n_segments: int, frames: int, seed: int) -> list[SegmentTrack]:

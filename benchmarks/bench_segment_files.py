@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bgrerun.synth.writers import write_recording
+from bgrerun.synth.writers.files import write_colmap_model, write_points, write_trajectory
 from readers import open_recording
-from readers.file_writers import write_colmap_model, write_points, write_trajectory
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 
 
 def make_segments(n: int, frames: int, points: int, seed: int) -> list[SegmentTrack]:

@@ -67,3 +67,15 @@ class TooFewCommonFrames(ScoringError):
                                                if len(self.short) > 5 else "")
         return (f"too few common frames between segments (fewer than "
                 f"{self.min_common_frames}{': ' + listed if listed else ''})")
+
+
+class MissingExtra(BgrerunError, ImportError):
+    """A part of bgrerun needs an optional dependency group that is not installed.
+    ``extra`` names the group (``pip install 'bgrerun[<extra>]'``), ``module`` the module
+    that could not be imported."""
+
+    def __init__(self, extra: str, module: str) -> None:
+        self.extra = extra
+        self.module = module
+        super().__init__(f"needs the optional dependencies {extra!r} (module {module!r} is "
+                         f"not installed)")

@@ -41,6 +41,7 @@ def error_message(err: BaseException, *, path: str | None = None) -> str:
     """
     from bgrerun.errors import (
         BgrerunError,
+        MissingExtra,
         ScoreOptionError,
         TooFewCommonFrames,
         TooFewSegments,
@@ -63,6 +64,10 @@ def error_message(err: BaseException, *, path: str | None = None) -> str:
             text = f"{err.count_text()}{detail}; {hint}"
         elif isinstance(err, TooFewCommonFrames):
             text = f"{err.what()}; try --interpolate or a larger --tolerance"
+        elif isinstance(err, MissingExtra):
+            text = (f"this command needs the optional dependencies bgrerun[{err.extra}] "
+                    f"(module {err.module!r} is not installed): "
+                    f"pip install 'bgrerun[{err.extra}]'")
         else:
             text = str(err)
         return one_line(f"{path}: {text}" if path else text)

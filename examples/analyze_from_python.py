@@ -37,7 +37,7 @@ def main() -> int:
         if path is None:
             from bgrerun.synth.generators import make_scene
             from bgrerun.synth.video import scene_video
-            from readers.writers import write_recording
+            from bgrerun.synth.writers import write_recording
 
             scene = make_scene("demo", rng=np.random.default_rng(1), noise="realistic")
             path = str(write_recording(Path(tmp) / "scene.mcap", scene.recording.segments,

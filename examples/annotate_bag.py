@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 
 from bgrerun.annotate.annotation import ANALYSIS_TOPIC, EVIDENCE_TOPIC, annotate
 from bgrerun.synth.generators import make_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 
 def demo_bag(directory: Path) -> Path:

@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from bgrerun.batch.run import BatchResult, run_batch
 from bgrerun.synth.generators import make_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 
 def demo_recordings(directory: Path) -> list[Path]:

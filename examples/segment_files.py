@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from bgrerun.core.scorer import ScoreOptions, analyze
+from bgrerun.synth.writers import write_recording
 from readers import ReaderError, ReadOptions, open_recording
-from readers.writers import write_recording
 
 
 def verdict(inputs: list[Path], fps: float | None) -> str | None:
@@ -47,7 +47,11 @@ def main() -> int:
             return 0
         with tempfile.TemporaryDirectory() as tmp:
             from bgrerun.synth.generators import make_scene
-            from readers.file_writers import write_colmap_model, write_points, write_trajectory
+            from bgrerun.synth.writers.files import (
+                write_colmap_model,
+                write_points,
+                write_trajectory,
+            )
 
             scene = make_scene("street", rng=np.random.default_rng(3), noise="realistic",
                                rate_hz=15.0)

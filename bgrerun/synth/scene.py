@@ -329,11 +329,11 @@ def write_scene(scene: Scene, path: str | Path, *, layout: str = "mcap-ros2",
                 **options: Any) -> Path:
     """Write a scene's segments as a recording in any reader layout.
 
-    A thin wrapper over :func:`readers.writers.write_recording` (``layout``: ``mcap-ros2``,
+    A thin wrapper over :func:`bgrerun.synth.writers.write_recording` (``layout``: ``mcap-ros2``,
     ``mcap-ros1``, ``mcap-json``, ``mcap-protobuf``, ``ros1bag``, ``ros2bag-sqlite3``,
     ``ros2bag-mcap``; further ``options`` such as ``pose_type`` or ``points_type`` are passed
     on). Returns the path written.
     """
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     return write_recording(path, scene.recording.segments, layout=layout, **options)

@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from bgrerun.synth.scene import Scene
+from bgrerun.synth.writers import Video
 from readers.records import CameraIntrinsics
-from readers.writers import Video
 
 U8 = NDArray[np.uint8]
 F64 = NDArray[np.float64]
@@ -182,7 +182,7 @@ class SceneRenderer:
 
     def video(self, *, masks: bool = True, topics: Sequence[str] | None = None,
               raw: bool = False, mask_png: bool = False) -> Video:
-        """A :class:`readers.writers.Video` of the whole scene (``topics``: image, camera
+        """A :class:`bgrerun.synth.writers.Video` of the whole scene (``topics``: image, camera
         info and mask topics, default ``/camera/image/compressed`` (``/camera/image_raw``
         when ``raw``), ``/camera/camera_info``, ``/camera/mask``); ``raw``: raw ``rgb8``
         frames instead of JPEG; ``mask_png``: PNG masks instead of raw ``mono8``."""

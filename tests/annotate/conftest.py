@@ -12,7 +12,7 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> Base:
     from bgrerun import analyze
     from bgrerun.core.scorer import ScoreOptions
     from bgrerun.synth.generators import make_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     scene = make_scene("street", rng=np.random.default_rng(0), noise="realistic", frames=60)
     d = tmp_path_factory.mktemp("base")

@@ -45,7 +45,7 @@ def assert_sidecar(out: Path, src: Path, *, evidence: int) -> None:
 def test_ros1_bag_through_the_cli(tmp_path: Path, base: Base,
                                   capsys: pytest.CaptureFixture[str]) -> None:
     from bgrerun.cli.commands.annotate import run
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     bag = write_recording(tmp_path / "in.bag", base.segments, layout="ros1bag")
     before = tree_state(bag)
@@ -65,7 +65,7 @@ def test_ros1_bag_through_the_cli(tmp_path: Path, base: Base,
 
 @pytest.mark.parametrize("layout", ["ros2bag-sqlite3", "ros2bag-mcap"])
 def test_ros2_bag_directory(tmp_path: Path, base: Base, layout: str) -> None:
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     bag = write_recording(tmp_path / "bagdir", base.segments, layout=layout)
     assert bag.is_dir()
@@ -86,7 +86,7 @@ def test_ros2_bag_directory(tmp_path: Path, base: Base, layout: str) -> None:
 
 def test_ros2_db3_inside_its_directory(tmp_path: Path, base: Base) -> None:
     """A ``.db3`` given directly: the sidecar hashes that file."""
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     bag = write_recording(tmp_path / "bagdir", base.segments, layout="ros2bag-sqlite3")
     db3 = next(bag.glob("*.db3"))

@@ -57,7 +57,7 @@ def assert_preserved(src: Path, out: Path, *, extra_metadata: int = 1,
 @pytest.mark.parametrize(("name", "kwargs"), VARIANTS, ids=[v[0] for v in VARIANTS])
 def test_writer_variants_survive(tmp_path: Path, base: Base, name: str,
                                  kwargs: dict[str, Any]) -> None:
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     src = write_recording(tmp_path / f"{name}.mcap", base.segments, **kwargs)
     before = src.read_bytes()

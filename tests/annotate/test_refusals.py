@@ -77,7 +77,7 @@ def test_out_is_in_through_another_path(src: Path, capsys: pytest.CaptureFixture
 @pytest.mark.parametrize("target", ["dir", "db3", "metadata"])
 def test_out_inside_the_bag_directory(tmp_path: Path, base: Base,
                                       capsys: pytest.CaptureFixture[str], target: str) -> None:
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     bag = write_recording(tmp_path / "bagdir", base.segments, layout="ros2bag-sqlite3")
     source = {"dir": bag, "db3": next(bag.glob("*.db3")), "metadata": bag / "metadata.yaml"}

@@ -34,7 +34,7 @@ def write_fleet(root: Path, *, frames: int = 80,
                 specs: tuple[tuple[str, str, str, int], ...] = FLEET) -> Fleet:
     """Write the recordings of ``specs`` under ``root``."""
     from bgrerun.synth.generators import make_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     paths = []
     for rel, recipe, layout, seed in specs:

@@ -53,7 +53,7 @@ def test_what_is_redone(mine: Fleet, tmp_path: Path) -> None:
     import numpy as np
 
     from bgrerun.synth.generators import make_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     scene = make_scene("driving", rng=np.random.default_rng(9), noise="realistic", frames=80)
     write_recording(changed, scene.recording.segments, layout="ros1bag", overwrite=True)

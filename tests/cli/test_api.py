@@ -14,8 +14,8 @@ import bgrerun
 from bgrerun.cli.main import main
 from bgrerun.errors import ScoringError
 from bgrerun.synth.generators import make_scene
+from bgrerun.synth.writers import write_recording
 from readers import ReaderError, SegmentSpec, open_recording
-from readers.writers import write_recording
 
 
 def _strip(doc: object) -> object:

@@ -9,7 +9,7 @@ import pytest
 
 from bgrerun.cli.main import main
 from bgrerun.synth.long import long_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 
 def test_analyze_prints_and_writes_the_spans(tmp_path: Path,

@@ -16,7 +16,7 @@ import pytest
 from bgrerun.cli.main import main
 from bgrerun.outputs import OutputError, Staging, check_outputs
 from bgrerun.synth.generators import make_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 
 @pytest.fixture(scope="module")

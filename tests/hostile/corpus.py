@@ -25,8 +25,8 @@ import numpy as np
 import zstandard
 
 from bgrerun.synth.generators import make_scene
+from bgrerun.synth.writers import write_recording
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 
 GiB = 1 << 30
 MCAP_MAGIC = b"\x89MCAP0\r\n"

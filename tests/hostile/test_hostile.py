@@ -26,7 +26,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from readers.writers import COMPRESSIONS, write_recording
+from bgrerun.synth.writers import COMPRESSIONS, write_recording
 from tests.hostile import corpus
 from tests.hostile.probe import COMMANDS, Outcome, argv, digest, run
 

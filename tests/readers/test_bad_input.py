@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bgrerun.synth.writers import write_recording
 from readers import ReaderError, ReadOptions, SegmentSpec, open_recording
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 from tests.readers.conftest import make_segment, real_data_dir, target
 from tests.readers.rawmcap import pose_stamped_cdr, write_pose_mcap
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bgrerun.synth.writers import write_recording
 from readers import (
     ReaderError,
     ReadOptions,
@@ -18,7 +19,6 @@ from readers import (
 )
 from readers.errors import OptionError
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 from tests.readers.rawmcap import pose_stamped_cdr, write_pose_mcap
 
 

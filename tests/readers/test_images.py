@@ -21,10 +21,10 @@ from scipy.spatial.transform import Rotation
 
 from bgrerun.synth.generators import make_scene
 from bgrerun.synth.video import SceneRenderer
+from bgrerun.synth.writers import LAYOUTS, Video, write_recording
 from readers import load_mapping, open_recording
 from readers.images import stream_images
 from readers.records import Recording
-from readers.writers import LAYOUTS, Video, write_recording
 
 FRAMES = 60
 BGRERUN = str(Path(sys.executable).parent / "bgrerun")

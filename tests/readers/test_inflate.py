@@ -17,9 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bgrerun.cli.main import main
+from bgrerun.synth.writers import write_recording
 from readers import ReaderError, ReadOptions, open_recording
 from readers.sources.inflate import InflateError, InflateLimits, inflate, limits
-from readers.writers import write_recording
 from tests.hostile import corpus
 
 GiB = 1 << 30

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from bgrerun.cli.main import main
+from bgrerun.synth.writers import write_recording
 from readers.records import SegmentTrack
-from readers.writers import write_recording
 from tests.readers.conftest import PROJECT_ROOT
 
 KEYS = {"schema", "input", "container", "start_ns", "end_ns", "topics", "segments", "warnings"}

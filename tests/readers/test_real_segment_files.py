@@ -12,8 +12,8 @@ from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
 from bgrerun.cli.main import main
+from bgrerun.synth.writers.files import write_trajectory
 from readers import ReadOptions, SegmentSpec, open_recording
-from readers.file_writers import write_trajectory
 from readers.records import SegmentTrack
 
 

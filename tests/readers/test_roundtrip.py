@@ -1,4 +1,4 @@
-"""Every layout written by ``readers.writers`` reads back to what was written."""
+"""Every layout written by ``bgrerun.synth.writers`` reads back to what was written."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bgrerun.synth.writers import CLOUD_LAYOUTS, COMPRESSIONS, combinations, write_recording
 from readers import ReadOptions, SegmentSpec, load_mapping, open_recording
 from readers.records import Recording, SegmentTrack
-from readers.writers import CLOUD_LAYOUTS, COMPRESSIONS, combinations, write_recording
 from tests.readers.conftest import target
 
 

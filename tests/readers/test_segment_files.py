@@ -13,10 +13,15 @@ import pytest
 
 from bgrerun.cli.main import main
 from bgrerun.synth.generators import make_scene
+from bgrerun.synth.writers import write_recording
+from bgrerun.synth.writers.files import (
+    seconds_text,
+    write_colmap_model,
+    write_points,
+    write_trajectory,
+)
 from readers import open_recording
-from readers.file_writers import seconds_text, write_colmap_model, write_points, write_trajectory
 from readers.records import CameraIntrinsics, SegmentTrack
-from readers.writers import write_recording
 from tests.readers.tfbag import write_tf_tree_bag
 
 RATE_HZ = 15.0

@@ -14,8 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bgrerun.cli.main import main
+from bgrerun.synth.writers.files import write_colmap_model, write_points, write_trajectory
 from readers import ReaderError, ReadOptions, open_recording
-from readers.file_writers import write_colmap_model, write_points, write_trajectory
 from readers.records import SegmentTrack
 from tests.readers.conftest import make_segment
 from tests.readers.tfbag import write_edges

@@ -1,4 +1,4 @@
-"""Round trips of ``readers.writers`` through independent third-party readers.
+"""Round trips of ``bgrerun.synth.writers`` through independent third-party readers.
 
 Nothing here uses our own readers: ROS bags and ROS 2 MCAP go through rosbags' ``AnyReader``,
 ROS 1 MCAP through ``mcap`` + ``mcap_ros1``, foxglove JSON through ``json``, foxglove
@@ -29,9 +29,7 @@ from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
-from readers import writers
-from readers.records import SegmentTrack
-from readers.writers import (
+from bgrerun.synth.writers import (
     CLOUD_LAYOUTS,
     COMPRESSIONS,
     FOXGLOVE_LAYOUTS,
@@ -42,6 +40,8 @@ from readers.writers import (
     combinations,
     write_recording,
 )
+from bgrerun.synth.writers import recording as writers
+from readers.records import SegmentTrack
 
 BASE_NS = 1_700_000_000_123_456_789
 PERIOD_NS = 33_366_667
@@ -1193,7 +1193,7 @@ def test_failure_leaves_nothing_behind(
     tmp_path: Path, segments: list[SegmentTrack], layout: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     calls = {"n": 0}
-    original = writers._cloud
+    original = writers.pack_cloud
 
     def failing(*args: Any, **kwargs: Any) -> Any:
         calls["n"] += 1
@@ -1202,7 +1202,7 @@ def test_failure_leaves_nothing_behind(
             raise OSError(msg)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(writers, "_cloud", failing)
+    monkeypatch.setattr(writers, "pack_cloud", failing)
     foxglove = layout in FOXGLOVE_LAYOUTS
     path = target(tmp_path, layout)
     with pytest.raises(OSError, match="disk on fire"):
@@ -1215,7 +1215,7 @@ def test_failure_leaves_nothing_behind(
         )
     assert list(tmp_path.iterdir()) == []
     # and a failed overwrite keeps the old recording
-    monkeypatch.setattr(writers, "_cloud", original)
+    monkeypatch.setattr(writers, "pack_cloud", original)
     write_recording(
         path,
         segments[:1],
@@ -1224,7 +1224,7 @@ def test_failure_leaves_nothing_behind(
         pose_type="PoseInFrame" if foxglove else "PoseStamped",
     )
     calls["n"] = 0
-    monkeypatch.setattr(writers, "_cloud", failing)
+    monkeypatch.setattr(writers, "pack_cloud", failing)
     with pytest.raises(OSError, match="disk on fire"):
         write_recording(
             path,

@@ -1,5 +1,5 @@
 """A ROS 2 bag whose segments' camera poses are only given by a multi-level TF tree, written
-with rosbags directly (not by :mod:`readers.writers`, so the test does not read back what
+with rosbags directly (not by :mod:`bgrerun.synth.writers`, so the test does not read back what
 the code under test wrote).
 
 Per segment ``<seg>``::

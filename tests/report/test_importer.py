@@ -16,7 +16,7 @@ import pytest
 from bgrerun.cli import importer
 from bgrerun.report.paths import Paths
 from bgrerun.synth.generators import make_scene
-from readers.writers import write_recording
+from bgrerun.synth.writers import write_recording
 
 from .conftest import REPO, RERUN, rrd_summary
 

@@ -274,7 +274,7 @@ def test_raw_video_and_png_masks(tmp_path: Path) -> None:
     pixels as recorded, the masks decoded to the labels."""
     from bgrerun.synth.generators import make_scene
     from bgrerun.synth.video import SceneRenderer
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     scene = make_scene("demo", rng=np.random.default_rng(7), noise="clean", frames=90,
                        largest_is_background=False)

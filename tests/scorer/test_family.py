@@ -90,8 +90,8 @@ def test_prepare_track_normalises_and_drops_outliers() -> None:
 
 def test_scenes_write_in_every_layout(tmp_path) -> None:  # type: ignore[no-untyped-def]
     from bgrerun.synth import write_scene
+    from bgrerun.synth.writers import LAYOUTS
     from readers import open_recording
-    from readers.writers import LAYOUTS
 
     scene = make_scene("street", rng=np.random.default_rng(0), noise="realistic", frames=60)
     for layout in LAYOUTS:

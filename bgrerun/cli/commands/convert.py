@@ -63,7 +63,7 @@ def run(
     def work() -> int:
         from bgrerun.outputs import Staging, check_outputs
         from readers import input_files, open_recording
-        from readers.writers import write_recording
+        from readers.sources.mcap_write import LayoutError, write_default_mcap
 
         if not paths:
             msg = f"{out}: give the inputs, then the MCAP file to write (INPUT... OUT.mcap)"
@@ -79,11 +79,11 @@ def run(
                 "; ".join(rec.warnings) or "no pose data"
             msg = f"{rec.provenance.path}: no segment to convert ({why})"
             raise BgrerunError(msg)
-        with Staging() as staged:
-            tmp = staged.path(out)
-            write_recording(tmp, list(rec.segments), layout="mcap-ros2",
-                            pose_type="PoseStamped", points_type="PointCloud2",
-                            cloud_layout="xyz64", overwrite=True)
+        with Staging() as staged, staged.open(out, "wb") as handle:
+            try:
+                write_default_mcap(handle, rec.segments)
+            except LayoutError as err:
+                raise BgrerunError(f"{out}: cannot write the default layout ({err})") from None
         if not quiet:
             for w in rec.warnings:
                 print(f"warning: {w}")

@@ -55,7 +55,7 @@ def run(*, out: str = DEFAULT_OUT, spawn: bool = False, seed: int = SEED,
         from bgrerun.report import emit_report
         from bgrerun.synth.generators import make_scene
         from bgrerun.synth.video import scene_video
-        from readers.writers import write_recording
+        from bgrerun.synth.writers import write_recording
 
         started = time.perf_counter()
         progress = Progress("demo")

@@ -6,7 +6,7 @@ Numbers are written with 17 significant digits and stamps as exact decimals, so 
 the files back gives the same float64 poses and integer nanosecond stamps (KITTI rotations
 pass through a 3x3 matrix, which costs a few ulps).
 
-Nothing here imports from ``bgrerun``.
+Needs no extra: numpy, scipy and the readers' COLMAP constants only.
 """
 
 from __future__ import annotations
