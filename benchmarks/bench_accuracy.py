@@ -100,7 +100,7 @@ AV2_TIERS = {"av2": "realistic", "av2-hard": "hard"}
 
 @functools.lru_cache(maxsize=2)
 def _av2_scenes(seed: int, noise: str = "realistic") -> list[Scene]:
-    from bgrerun.synth.av2 import all_av2_scenes
+    from av2_scenes import all_av2_scenes
 
     return all_av2_scenes(seed=seed, noise=noise)
 
@@ -411,7 +411,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         jobs = [(t, args.seed_base + i, i, tmp) for t in TIERS for i in range(args.per_tier)]
         if not args.no_av2:
-            from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
+            from av2_scenes import all_av2_scenes, default_av2_root
 
             if default_av2_root() is None:
                 print("Argoverse 2 logs not found: no real-motion scenes", file=sys.stderr)

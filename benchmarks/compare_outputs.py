@@ -98,7 +98,7 @@ def record(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         jobs = [(t, args.seed_base + i, i, tmp) for t in TIERS for i in range(args.per_tier)]
         if not args.no_av2:
-            from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
+            from av2_scenes import all_av2_scenes, default_av2_root
 
             if default_av2_root() is not None:
                 for av2_seed, tier in itertools.product(

@@ -12,8 +12,9 @@ Scenes: :func:`bgrerun.synth.generators.random_scene` over the noise tiers, seed
 ``[0, train)`` for fitting and ``[100000, 100000 + valid)`` for the threshold and the
 calibration table (never the scenes the weights were fitted on); and, where the Argoverse 2
 logs are present (``../shared/data/real/av2`` or ``$BGRERUN_REAL_DATA/av2``), the
-real-motion scenes of :func:`bgrerun.synth.av2.all_av2_scenes` for ``--av2-seeds`` at the
-``--av2-noise`` tiers (analysed as ``bgrerun analyze`` does), fitted alongside.
+real-motion scenes of :func:`av2_scenes.all_av2_scenes` (the loader in this folder) for
+``--av2-seeds`` at the ``--av2-noise`` tiers (analysed as ``bgrerun analyze`` does), fitted
+alongside.
 
 There are only four logs, so the real-motion check is **leave one log out**: for each log,
 the weights are fitted again without that log's scenes and scored on its scenes of
@@ -78,7 +79,7 @@ _AV2_CACHE: dict[tuple[int, str], list[Any]] = {}
 def av2_features(job: tuple[int, int, str]) -> Row | None:
     """:func:`_row` of scene ``index`` of the Argoverse 2 scenes of ``seed`` at noise tier
     ``noise`` (analysed as ``bgrerun analyze`` does); the tier is ``av2:<log id>``."""
-    from bgrerun.synth.av2 import all_av2_scenes
+    from av2_scenes import all_av2_scenes
 
     seed, index, noise = job
     key = (seed, noise)
@@ -100,7 +101,7 @@ def collect(seeds: range, jobs: int) -> list[Row]:
 def collect_av2(seeds: list[int], noise: str, jobs: int) -> list[Row]:
     """Features of the Argoverse 2 scenes of ``seeds`` at one noise tier (empty without the
     logs)."""
-    from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
+    from av2_scenes import all_av2_scenes, default_av2_root
 
     if not seeds or default_av2_root() is None:
         return []
@@ -228,7 +229,7 @@ def main() -> int:
                   f"{1 - right - wrong:.3f}")
     if args.write:
         real = (f"; and {len(av2)} real-motion scenes from {len({r[0] for r in av2})} "
-                f"Argoverse 2 logs (bgrerun.synth.av2, seeds {args.av2_seeds}, noise "
+                f"Argoverse 2 logs (benchmarks/av2_scenes.py, seeds {args.av2_seeds}, noise "
                 f"{args.av2_noise})") if av2 else ""
         model = CombinerModel(
             weights=tuple(float(x) for x in w), threshold=threshold,

@@ -7,9 +7,9 @@ import functools
 import itertools
 
 import pytest
+from av2_scenes import all_av2_scenes, default_av2_root
 
 from bgrerun.core.scorer import analyze
-from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 from bgrerun.synth.scene import Scene
 
 pytestmark = pytest.mark.skipif(

@@ -1,4 +1,4 @@
-"""Real-motion scenes from Argoverse 2 (``bgrerun.synth.av2``).
+"""Real-motion scenes from Argoverse 2 (``benchmarks/av2_scenes.py``).
 
 The geometry checks recompute the truth from the raw feather files with their own few
 lines (not through the module), then check the reconstructions with the method's family
@@ -13,11 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
-from numpy.typing import NDArray
-from pyarrow import feather
-from scipy.spatial.transform import Rotation
-
-from bgrerun.synth.av2 import (
+from av2_scenes import (
     DEFAULT_CAMERA_POSITION,
     DEFAULT_CAMERA_QUAT_XYZW,
     Av2Log,
@@ -28,6 +24,10 @@ from bgrerun.synth.av2 import (
     load_av2_log,
     sample_cuboid_surface,
 )
+from numpy.typing import NDArray
+from pyarrow import feather
+from scipy.spatial.transform import Rotation
+
 from bgrerun.synth.scene import NOISE_TIERS, Scene
 
 F64 = NDArray[np.float64]
