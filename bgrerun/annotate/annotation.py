@@ -34,7 +34,8 @@ MCAP input
     library gets `` + bgrerun <version>`` appended (it names who wrote the file; pass
     ``library_suffix=False`` to :func:`copy_mcap` to keep it). Records the Python mcap
     reader does not know (user opcodes >= 0x80) are dropped; messages outside chunks in
-    an otherwise chunked file go into chunks.
+    an otherwise chunked file go into chunks. The copy is
+    :func:`readers.sources.mcap_copy.copy_records`; this module adds the annotation.
 
 ROS 1 bag, ROS 2 bag directory or ``.db3`` input
     The output is a sidecar MCAP (empty profile) with the two channels above and the
@@ -55,7 +56,6 @@ import json
 import math
 import os
 import secrets
-import struct
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -63,9 +63,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO, cast
 
 import numpy as np
-from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
@@ -74,9 +71,9 @@ from bgrerun.core.analysis import SCHEMA as ANALYSIS_SCHEMA_NAME
 from bgrerun.errors import ReportError
 from bgrerun.options import AnalysisOptions
 from bgrerun.outputs import OutputError, check_outputs
-from readers.api import third_party_errors
-from readers.containers import MCAP_MAGIC, sniff
+from readers.containers import sniff
 from readers.errors import ReaderError
+from readers.sources.mcap_copy import CopyStats, RefusedTopic, copy_records
 
 if TYPE_CHECKING:
     from bgrerun.core.analysis import Analysis
@@ -270,30 +267,6 @@ class AnnotateError(ReportError):
         self.path = str(path)
         self.what = what
         super().__init__(f"{self.path}: {what}")
-
-
-@dataclass(frozen=True, slots=True)
-class CopyStats:
-    """What :func:`copy_mcap` copied from the input (annotations not counted).
-
-    ``compression`` is the output's chunk compression (``"zstd"``, ``"lz4"``, ``""``),
-    ``chunk_size`` its chunk threshold in bytes (0 when unchunked). ``start_ns`` and
-    ``end_ns`` span the input messages' log times (``None`` without messages).
-    """
-
-    profile: str
-    library: str
-    chunked: bool
-    compression: str
-    chunk_size: int
-    schemas: int
-    channels: int
-    messages: int
-    attachments: int
-    metadata: int
-    start_ns: int | None
-    end_ns: int | None
-    bytes_read: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -537,242 +510,6 @@ def _write_annotation(sink: JsonChannels, analysis: Analysis, *, start_ns: int) 
     return len(docs)
 
 
-# --------------------------------------------------------------------------------------
-# The raw MCAP copy.
-
-
-@dataclass(frozen=True, slots=True)
-class _Layout:
-    chunked: bool
-    compression: str
-    chunk_size: int
-
-
-def _scan_layout(handle: BinaryIO) -> _Layout:
-    """The chunking of an MCAP file from its top-level record headers (bodies are skipped).
-
-    Chunked with the first chunk's compression and the largest uncompressed chunk size as
-    the threshold; unchunked when a message comes before any chunk. Parse problems just
-    end the scan (the copy itself reports them).
-    """
-    handle.seek(0, os.SEEK_END)
-    size = handle.tell()
-    pos = len(MCAP_MAGIC)
-    compression: str | None = None
-    largest = 0
-    head = struct.Struct("<BQ")
-    fixed = struct.Struct("<QQQII")
-    while pos + head.size <= size:
-        handle.seek(pos)
-        op, length = head.unpack(handle.read(head.size))
-        body = pos + head.size
-        if op == Opcode.CHUNK:
-            raw = handle.read(fixed.size)
-            if len(raw) < fixed.size:
-                break
-            _, _, usize, _, clen = fixed.unpack(raw)
-            name = handle.read(clen) if clen <= 16 else b"?"
-            if compression is None:
-                compression = name.decode("utf-8", "replace")
-            largest = max(largest, usize)
-        elif op == Opcode.MESSAGE and compression is None:
-            return _Layout(chunked=False, compression="", chunk_size=0)
-        elif op in (Opcode.DATA_END, Opcode.FOOTER):
-            break
-        pos = body + length
-    if compression is None:
-        return _Layout(chunked=True, compression="zstd", chunk_size=_DEFAULT_CHUNK)
-    if compression not in _COMPRESSION:
-        compression = "zstd"
-    return _Layout(chunked=True, compression=compression,
-                   chunk_size=largest if largest > 0 else _DEFAULT_CHUNK)
-
-
-def _describe(err: BaseException) -> str:
-    text = " ".join(str(err).split())
-    name = type(err).__name__
-    if isinstance(err, PermissionError):
-        return "permission denied"
-    if name == "EndOfFile" or isinstance(err, EOFError):
-        return f"truncated or corrupt MCAP ({name}{': ' + text if text else ''})"
-    return f"corrupt or unreadable MCAP ({name}{': ' + text if text else ''})"
-
-
-def _records(handle: BinaryIO, path: Path) -> Iterator[Any]:
-    """Every record of the file in order, chunks opened; read errors become ReaderError."""
-    errors = third_party_errors()
-    reader = StreamReader(handle, emit_chunks=True, validate_crcs=True)
-    it = iter(reader.records)
-    while True:
-        try:
-            record = next(it)
-            if isinstance(record, Chunk):
-                inner = breakup_chunk(record, validate_crc=True)
-        except StopIteration:
-            return
-        except errors as err:
-            raise ReaderError(path, _describe(err)) from err
-        if isinstance(record, Chunk):
-            yield from inner
-        else:
-            yield record
-
-
-class _Copier:
-    def __init__(self, path: Path, out: _Output, layout: _Layout, *, library_suffix: bool) -> None:
-        self.path = path
-        self.out = out
-        self.layout = layout
-        self.library_suffix = library_suffix
-        self.writer: Any = None
-        self.header: Header | None = None
-        self.schemas: dict[int, tuple[Schema, int]] = {}
-        self.channels: dict[int, tuple[Channel, int]] = {}
-        self.messages = 0
-        self.attachments = 0
-        self.metadata = 0
-        self.start: int | None = None
-        self.end: int | None = None
-
-    def library(self) -> str:
-        lib = self.header.library if self.header else ""
-        if not self.library_suffix:
-            return lib
-        return f"{lib} + {LIBRARY}" if lib else LIBRARY
-
-    def open(self) -> Any:
-        if self.writer is None:
-            if self.header is None:
-                raise ReaderError(self.path, "corrupt MCAP (no header record)")
-            kw: dict[str, Any] = {"use_chunking": self.layout.chunked}
-            if self.layout.chunked:
-                kw["chunk_size"] = self.layout.chunk_size
-            self.writer = McapWriter(
-                cast(Any, self.out), compression=_COMPRESSION[self.layout.compression],
-                enable_crcs=True, enable_data_crcs=True, **kw,
-            )
-            self.writer.start(profile=self.header.profile, library=self.library())
-        return self.writer
-
-    def schema(self, rec: Schema) -> None:
-        seen = self.schemas.get(rec.id)
-        if seen is not None:
-            old = seen[0]
-            if (old.name, old.encoding, old.data) != (rec.name, rec.encoding, rec.data):
-                raise ReaderError(self.path, f"corrupt MCAP (schema id {rec.id} redefined)")
-            return
-        new = self.open().register_schema(name=rec.name, encoding=rec.encoding, data=rec.data)
-        self.schemas[rec.id] = (rec, int(new))
-
-    def channel(self, rec: Channel) -> None:
-        seen = self.channels.get(rec.id)
-        if seen is not None:
-            old = seen[0]
-            if (old.topic, old.message_encoding, old.schema_id, old.metadata) != (
-                rec.topic, rec.message_encoding, rec.schema_id, rec.metadata
-            ):
-                raise ReaderError(self.path, f"corrupt MCAP (channel id {rec.id} redefined)")
-            return
-        if rec.topic in (ANALYSIS_TOPIC, EVIDENCE_TOPIC):
-            raise AnnotateError(self.path, f"already annotated (has a {rec.topic} channel); "
-                                "annotate the original recording")
-        if rec.schema_id == 0:
-            schema_id = 0
-        elif rec.schema_id in self.schemas:
-            schema_id = self.schemas[rec.schema_id][1]
-        else:
-            raise ReaderError(self.path, f"corrupt MCAP (channel {rec.topic!r} refers to "
-                              f"schema id {rec.schema_id}, not defined before it)")
-        new = self.open().register_channel(
-            topic=rec.topic, message_encoding=rec.message_encoding, schema_id=schema_id,
-            metadata=dict(rec.metadata),
-        )
-        self.channels[rec.id] = (rec, int(new))
-
-    def message(self, rec: Message) -> None:
-        seen = self.channels.get(rec.channel_id)
-        if seen is None:
-            raise ReaderError(self.path, f"corrupt MCAP (message on channel id "
-                              f"{rec.channel_id}, not defined before it)")
-        self.writer.add_message(seen[1], log_time=rec.log_time, data=rec.data,
-                                publish_time=rec.publish_time, sequence=rec.sequence)
-        self.messages += 1
-        t = rec.log_time
-        self.start = t if self.start is None else min(self.start, t)
-        self.end = t if self.end is None else max(self.end, t)
-
-    def stats(self, bytes_read: int) -> CopyStats:
-        return CopyStats(
-            profile=self.header.profile if self.header else "",
-            library=self.library(),
-            chunked=self.layout.chunked,
-            compression=self.layout.compression,
-            chunk_size=self.layout.chunk_size,
-            schemas=len(self.schemas),
-            channels=len(self.channels),
-            messages=self.messages,
-            attachments=self.attachments,
-            metadata=self.metadata,
-            start_ns=self.start,
-            end_ns=self.end,
-            bytes_read=bytes_read,
-        )
-
-
-def _copy_into(
-    path: Path,
-    out: _Output,
-    *,
-    library_suffix: bool,
-    extra: Callable[[JsonChannels, CopyStats], None] | None,
-    progress: Callable[[str, int, int], None] | None,
-) -> CopyStats:
-    try:
-        handle: BinaryIO = path.open("rb")
-    except OSError as err:
-        raise ReaderError(path, f"cannot read: {err.strerror or err}") from err
-    with handle:
-        try:
-            layout = _scan_layout(handle)
-            handle.seek(0)
-            total = os.fstat(handle.fileno()).st_size
-        except (OSError, struct.error) as err:
-            raise ReaderError(path, _describe(err)) from err
-        copier = _Copier(path, out, layout, library_suffix=library_suffix)
-        in_data = True
-        for rec in _records(handle, path):
-            if isinstance(rec, Header):
-                copier.header = rec
-            elif not in_data:
-                continue  # summary section: regenerated by the writer
-            elif isinstance(rec, Schema):
-                copier.schema(rec)
-            elif isinstance(rec, Channel):
-                copier.channel(rec)
-            elif isinstance(rec, Message):
-                copier.message(rec)
-                if progress is not None and copier.messages % 4096 == 0:
-                    progress("copy", handle.tell(), total)
-            elif isinstance(rec, Attachment):
-                copier.open().add_attachment(
-                    create_time=rec.create_time, log_time=rec.log_time, name=rec.name,
-                    media_type=rec.media_type, data=rec.data,
-                )
-                copier.attachments += 1
-            elif isinstance(rec, Metadata):
-                copier.open().add_metadata(rec.name, dict(rec.metadata))
-                copier.metadata += 1
-            elif isinstance(rec, DataEnd):
-                in_data = False
-        writer = copier.open()
-        stats = copier.stats(total)
-        if extra is not None:
-            extra(JsonChannels(writer), stats)
-        writer.finish()
-        if progress is not None:
-            progress("copy", total, total)
-    return stats
-
 
 def copy_mcap(
     source: str | Path,
@@ -808,9 +545,16 @@ def copy_mcap(
     """
     src, dst = Path(source), Path(out)
     check_output(src, dst, force=force)
+    add = None if extra is None else (lambda w, stats: extra(JsonChannels(w), stats))
     with _atomic(dst, force=force) as handle:
-        return _copy_into(src, handle, library_suffix=library_suffix, extra=extra,
-                          progress=progress)
+        try:
+            return copy_records(src, cast(Any, handle),
+                                library_suffix=LIBRARY if library_suffix else None,
+                                refuse_topics=(ANALYSIS_TOPIC, EVIDENCE_TOPIC), extra=add,
+                                progress=progress)
+        except RefusedTopic as err:
+            raise AnnotateError(src, f"already annotated (has a {err.topic} channel); "
+                                "annotate the original recording") from None
 
 
 def _sidecar(
