@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import stat
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -143,12 +143,49 @@ def check_outputs(inputs: Sequence[PathLike], outputs: Sequence[PathLike | None]
 
 
 def _temporary(target: Path) -> Path:
+    """A new empty hidden file ``.<name>.<random>.tmp`` beside ``target`` (mode 0666 less
+    the umask, as the output itself would get)."""
+    while True:
+        tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
+                         0o666)
+        except FileExistsError:
+            continue
+        except OSError as err:
+            raise OutputError(target, f"cannot write there ({err.strerror or err})") from None
+        os.close(fd)
+        return tmp
+
+
+class OutputExists(OutputError):
+    """An output staged with ``replace=False`` exists (it appeared while the run worked)."""
+
+    def __init__(self, path: PathLike) -> None:
+        super().__init__(path, "exists")
+
+
+def _place(tmp: Path, dst: Path, *, replace: bool) -> None:
+    """Move ``tmp`` onto ``dst``; without ``replace`` never over an existing file (a hard
+    link is made, which fails if ``dst`` exists; a rename where links are not possible)."""
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        if replace:
+            os.replace(tmp, dst)
+            return
+        try:
+            os.link(tmp, dst)
+        except FileExistsError:
+            raise OutputExists(dst) from None
+        except OSError:  # no hard links on this file system
+            if os.path.lexists(dst):
+                raise OutputExists(dst) from None
+            os.replace(tmp, dst)
+            return
+        os.unlink(tmp)
+    except OutputError:
+        raise
     except OSError as err:
-        raise OutputError(target, f"cannot write there ({err.strerror or err})") from None
-    os.close(fd)
-    return Path(tmp)
+        raise OutputError(dst, f"cannot write ({err.strerror or err})") from None
 
 
 class Staging:
@@ -162,23 +199,28 @@ class Staging:
         # here a.json is in place; had anything raised, no output of the run would exist
 
     Temporary files are made when asked for, so an unwritable directory is found before the
-    work starts.
+    work starts. On commit each is flushed to disk (fsync) and renamed onto its target;
+    ``replace=False`` refuses a target that exists by then (:class:`OutputExists`). This is
+    the one atomic-write helper of bgrerun: the CLI's outputs, the batch's index, summary
+    and per-recording files, the annotated copies and the ``.rrd`` reports go through it.
     """
 
     def __init__(self) -> None:
-        self._staged: list[tuple[Path, Path]] = []
+        self._staged: list[tuple[Path, Path, bool]] = []
 
-    def path(self, target: PathLike) -> Path:
+    def path(self, target: PathLike, *, replace: bool = True) -> Path:
         """A new temporary file beside ``target``, moved onto it when the run succeeds."""
         dst = Path(os.fspath(target))
         tmp = _temporary(dst)
-        self._staged.append((tmp, dst))
+        self._staged.append((tmp, dst, replace))
         return tmp
 
     @contextlib.contextmanager
-    def open(self, target: PathLike, mode: str = "w") -> Iterator[IO[Any]]:
-        """Open the temporary file of ``target`` for writing."""
-        tmp = self.path(target)
+    def open(self, target: PathLike, mode: str = "w", *,
+             replace: bool = True) -> Iterator[IO[Any]]:
+        """Open the temporary file of ``target`` for writing; write errors become
+        :class:`OutputError` naming ``target``."""
+        tmp = self.path(target, replace=replace)
         try:
             with tmp.open(mode) as handle:
                 yield handle
@@ -187,19 +229,25 @@ class Staging:
 
     def discard(self) -> None:
         """Remove every temporary file (nothing is placed)."""
-        for tmp, _ in self._staged:
+        for tmp, _, _ in self._staged:
             with contextlib.suppress(OSError):
                 tmp.unlink(missing_ok=True)
         self._staged.clear()
 
     def commit(self) -> None:
-        """Move every temporary file onto its target."""
+        """Flush every temporary file to disk, then move each onto its target."""
         try:
-            for tmp, dst in self._staged:
+            for tmp, dst, _ in self._staged:
                 try:
-                    os.replace(tmp, dst)
+                    fd = os.open(tmp, os.O_RDONLY | getattr(os, "O_BINARY", 0))
+                    try:
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
                 except OSError as err:
                     raise OutputError(dst, f"cannot write ({err.strerror or err})") from None
+            for tmp, dst, replace in self._staged:
+                _place(tmp, dst, replace=replace)
         finally:
             self.discard()
 
@@ -215,7 +263,14 @@ class Staging:
 
 
 @contextlib.contextmanager
-def atomic_output(path: PathLike, mode: str = "w") -> Iterator[IO[Any]]:
+def atomic_output(path: PathLike, mode: str = "w", *, replace: bool = True) -> Iterator[IO[Any]]:
     """Write one output through a temporary file beside ``path``, renamed on success."""
-    with Staging() as out, out.open(path, mode) as handle:
+    with Staging() as out, out.open(path, mode, replace=replace) as handle:
         yield handle
+
+
+def atomic_write(path: PathLike, write: Callable[[IO[bytes]], object], *,
+                 replace: bool = True) -> None:
+    """Call ``write`` on the binary temporary file of ``path`` (see :class:`Staging`)."""
+    with atomic_output(path, "wb", replace=replace) as handle:
+        write(handle)

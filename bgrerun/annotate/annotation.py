@@ -55,7 +55,6 @@ import hashlib
 import json
 import math
 import os
-import secrets
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -70,7 +69,7 @@ from bgrerun import __version__
 from bgrerun.core.analysis import SCHEMA as ANALYSIS_SCHEMA_NAME
 from bgrerun.errors import ReportError
 from bgrerun.options import AnalysisOptions
-from bgrerun.outputs import OutputError, check_outputs
+from bgrerun.outputs import OutputError, OutputExists, Staging, check_outputs
 from readers.containers import sniff
 from readers.errors import ReaderError
 from readers.sources.mcap_copy import CopyStats, RefusedTopic, copy_records
@@ -402,74 +401,18 @@ def evidence_documents(analysis: Analysis) -> list[dict[str, Any]]:
 # Writing.
 
 
-class _Output:
-    """The temporary output file; write errors become :class:`AnnotateError`."""
-
-    def __init__(self, handle: BinaryIO, name: Path) -> None:
-        self._handle = handle
-        self._name = name
-
-    def write(self, data: bytes | memoryview) -> int:
-        try:
-            return self._handle.write(data)
-        except OSError as err:
-            raise AnnotateError(self._name, f"cannot write: {err.strerror or err}") from err
-
-    def tell(self) -> int:
-        return self._handle.tell()
-
-    def flush(self) -> None:
-        self._handle.flush()
-
-
 @contextlib.contextmanager
-def _atomic(out: Path, *, force: bool) -> Iterator[_Output]:
-    """A new temporary file beside ``out``, moved to ``out`` on success, removed on error.
-
-    Without ``force`` the move never replaces a file that appeared meanwhile (a hard link
-    is made, which fails if ``out`` exists).
-    """
-    while True:
-        tmp = out.parent / f".{out.name}.{secrets.token_hex(4)}.tmp"
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
-                         0o666)
-        except FileExistsError:
-            continue
-        except OSError as err:
-            raise AnnotateError(out, f"cannot write: {err.strerror or err}") from err
-        break
+def _atomic(out: Path, *, force: bool) -> Iterator[BinaryIO]:
+    """A new temporary file beside ``out``, moved to ``out`` on success, removed on error
+    (:class:`bgrerun.outputs.Staging`). Without ``force`` the move never replaces a file
+    that appeared meanwhile."""
     try:
-        with os.fdopen(fd, "wb") as handle:
-            yield _Output(handle, out)
-            handle.flush()
-            os.fsync(handle.fileno())
-        _place(tmp, out, force=force)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _place(tmp: Path, out: Path, *, force: bool) -> None:
-    try:
-        if force:
-            os.replace(tmp, out)
-            return
-        try:
-            os.link(tmp, out)
-        except FileExistsError as err:
-            raise AnnotateError(out, "exists (use --force to replace it)") from err
-        except OSError:  # no hard links on this file system
-            if os.path.lexists(out):
-                raise AnnotateError(out, "exists (use --force to replace it)") from None
-            os.replace(tmp, out)
-            return
-        os.unlink(tmp)
-    except AnnotateError:
-        raise
-    except OSError as err:
-        raise AnnotateError(out, f"cannot write: {err.strerror or err}") from err
+        with Staging() as staged, staged.open(out, "wb", replace=force) as handle:
+            yield cast(BinaryIO, handle)
+    except OutputExists as err:
+        raise AnnotateError(out, "exists (use --force to replace it)") from err
+    except OutputError as err:
+        raise AnnotateError(err.path, err.problem) from err
 
 
 class JsonChannels:
@@ -548,7 +491,7 @@ def copy_mcap(
     add = None if extra is None else (lambda w, stats: extra(JsonChannels(w), stats))
     with _atomic(dst, force=force) as handle:
         try:
-            return copy_records(src, cast(Any, handle),
+            return copy_records(src, handle,
                                 library_suffix=LIBRARY if library_suffix else None,
                                 refuse_topics=(ANALYSIS_TOPIC, EVIDENCE_TOPIC), extra=add,
                                 progress=progress)

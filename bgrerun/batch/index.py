@@ -46,20 +46,18 @@ added within ``/1``; none is removed or changes type.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import os
 import re
-import secrets
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bgrerun.errors import BatchError
+from bgrerun.outputs import atomic_write
 
 INDEX_SCHEMA_NAME = "bgrerun.batch-index/1"
 INDEX_FILE = "index.parquet"
@@ -165,33 +163,8 @@ def rows_to_table(rows: Iterable[IndexRow]) -> pa.Table:
     return pa.Table.from_pylist([_to_dict(r) for r in ordered], schema=INDEX_SCHEMA)
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
-    """Call ``write`` on a new hidden file ``.<name>.<random>.tmp`` beside ``path`` (mode
-    0666 less the umask), fsync it and rename it onto ``path``; on any exception the
-    temporary file is removed and ``path`` is left as it was."""
-    target = Path(path)
-    while True:
-        tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
-                         0o666)
-        except FileExistsError:
-            continue
-        break
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def write_index(path: str | Path, rows: Iterable[IndexRow]) -> None:
-    """Write ``rows`` to ``path`` atomically (see :func:`atomic_write`)."""
+    """Write ``rows`` to ``path`` atomically (:func:`bgrerun.outputs.atomic_write`)."""
     table = rows_to_table(rows)
     atomic_write(path, lambda handle: pq.write_table(table, handle, compression="zstd"))
 

@@ -49,7 +49,7 @@ from pathlib import Path
 from types import FrameType
 from typing import IO, TYPE_CHECKING
 
-from bgrerun.batch.index import INDEX_FILE, IndexRow, atomic_write, read_index, write_index
+from bgrerun.batch.index import INDEX_FILE, IndexRow, read_index, write_index
 from bgrerun.batch.jobs import (
     RECORDINGS_DIR,
     Job,
@@ -62,7 +62,7 @@ from bgrerun.batch.jobs import (
 )
 from bgrerun.errors import BatchError
 from bgrerun.options import AnalysisOptions
-from bgrerun.outputs import OutputError, check_not_input
+from bgrerun.outputs import OutputError, atomic_write, check_not_input
 
 if TYPE_CHECKING:
     from bgrerun.batch.engines import Engine

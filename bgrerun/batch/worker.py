@@ -20,8 +20,9 @@ from typing import Any
 from bgrerun import __version__
 from bgrerun.annotate.annotation import annotate, content_sha256
 from bgrerun.api import analyze
-from bgrerun.batch.index import CRITERIA, IndexRow, atomic_write
+from bgrerun.batch.index import CRITERIA, IndexRow
 from bgrerun.batch.jobs import Job, Outcome, describe, reusable, tree_size
+from bgrerun.outputs import atomic_write
 
 # --------------------------------------------------------------------------------------
 # The work.

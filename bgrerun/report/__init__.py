@@ -10,7 +10,6 @@ The scorer never imports this package (it imports Rerun).
 
 from __future__ import annotations
 
-import contextlib
 import os
 import uuid
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING
 import rerun as rr
 
 from bgrerun.errors import ReportError
+from bgrerun.outputs import OutputError, Staging
 from bgrerun.report.blueprint import report_blueprint
 from bgrerun.report.log import ExtraTimes, ReportStats, log_report
 
@@ -39,8 +39,11 @@ def write_rrd(
     recording_id: str | None = None,
     max_draw_frames: int = 5000,
     max_points: int = 20000,
+    atomic: bool = True,
 ) -> Path:
-    """Write the report to ``path`` (through a temporary file beside it, then renamed).
+    """Write the report to ``path`` (through a temporary file beside it, then renamed:
+    :class:`bgrerun.outputs.Staging`; ``atomic=False``: straight into ``path``, for a
+    caller that staged it already).
 
     Returns the path written. Raises :class:`~bgrerun.errors.ReportError` when it cannot be
     written (the CLI prints it as one line).
@@ -49,25 +52,31 @@ def write_rrd(
     if not target.parent.is_dir():
         msg = f"cannot write {target}: no directory {target.parent}"
         raise ReportError(msg)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")
-    rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
+    if not atomic:
+        _save(analysis, target, application_id=application_id, recording_id=recording_id,
+              max_draw_frames=max_draw_frames, max_points=max_points)
+        return target
     try:
-        rec.save(tmp, default_blueprint=report_blueprint(analysis))
-        log_report(analysis, rec, max_draw_frames=max_draw_frames, max_points=max_points)
-        rec.flush()
-        rec.disconnect()
-        if not tmp.exists():
-            msg = f"cannot write {target}: rerun wrote no file"
-            raise ReportError(msg)
-        try:
-            tmp.replace(target)
-        except OSError as err:
-            msg = f"cannot write {target}: {err.strerror or err}"
-            raise ReportError(msg) from err
-    finally:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
+        with Staging() as staged:
+            _save(analysis, staged.path(target), application_id=application_id,
+                  recording_id=recording_id, max_draw_frames=max_draw_frames,
+                  max_points=max_points)
+    except OutputError as err:
+        msg = f"cannot write {target}: {err.problem}"
+        raise ReportError(msg) from err
     return target
+
+
+def _save(analysis: Analysis, file: Path, *, application_id: str, recording_id: str | None,
+          max_draw_frames: int, max_points: int) -> None:
+    rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
+    rec.save(file, default_blueprint=report_blueprint(analysis))
+    log_report(analysis, rec, max_draw_frames=max_draw_frames, max_points=max_points)
+    rec.flush()
+    rec.disconnect()
+    if not file.is_file() or file.stat().st_size == 0:
+        msg = f"cannot write {file}: rerun wrote no file"
+        raise ReportError(msg)
 
 
 def emit_report(
@@ -77,12 +86,15 @@ def emit_report(
     spawn: bool = False,
     connect: str | None = None,
     application_id: str = APPLICATION_ID,
+    atomic: bool = True,
 ) -> None:
     """Write the report to ``rrd``, open it in a new viewer (``spawn``) and/or send it to a
-    running one (``connect``: a URL, ``""`` for Rerun's default)."""
+    running one (``connect``: a URL, ``""`` for Rerun's default). ``atomic=False``: ``rrd``
+    is a temporary file the caller staged (:func:`write_rrd`)."""
     recording_id = str(uuid.uuid4())
     if rrd:
-        write_rrd(analysis, rrd, application_id=application_id, recording_id=recording_id)
+        write_rrd(analysis, rrd, application_id=application_id, recording_id=recording_id,
+                  atomic=atomic)
     if not spawn and connect is None:
         return
     blueprint = report_blueprint(analysis)

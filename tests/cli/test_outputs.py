@@ -157,3 +157,44 @@ def test_a_batch_never_writes_into_an_input_bag(bagdir, capsys) -> None:  # type
     assert "inside the input directory" in err[0]
     assert _digest(bagdir) == before
     assert not (bagdir / "results").exists()
+
+
+def test_analyze_stages_each_output_once(mcap, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from bgrerun import outputs
+
+    made: list[str] = []
+    original = outputs._temporary
+
+    def counting(target: Path) -> Path:
+        made.append(target.name)
+        return original(target)
+
+    monkeypatch.setattr(outputs, "_temporary", counting)
+    assert main(["analyze", str(mcap), "--json", str(tmp_path / "a.json"), "--rrd",
+                 str(tmp_path / "a.rrd"), "--quiet"]) == 0
+    assert sorted(made) == ["a.json", "a.rrd"]
+    assert (tmp_path / "a.rrd").stat().st_size > 0
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_staging_without_replace_never_overwrites_a_file_that_appeared(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from bgrerun.outputs import OutputExists
+
+    target = tmp_path / "x.bin"
+    staged = Staging()
+    staged.path(target, replace=False).write_bytes(b"new")
+    target.write_bytes(b"theirs")  # appears while the run works
+    with pytest.raises(OutputExists):
+        staged.commit()
+    assert target.read_bytes() == b"theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.bin"]
+    with Staging() as staged:
+        staged.path(target).write_bytes(b"new")
+    assert target.read_bytes() == b"new"
+    assert (target.stat().st_mode & 0o777) == 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -114,7 +114,7 @@ def run(
             if want_report:
                 from bgrerun.report import emit_report
 
-                emit_report(analysis, rrd=rrd_tmp, spawn=spawn, connect=connect)
+                emit_report(analysis, rrd=rrd_tmp, spawn=spawn, connect=connect, atomic=False)
         if not quiet and json_out != "-":
             print("\n".join(analysis.summary_lines()))
             for target in (json_out, rrd):
