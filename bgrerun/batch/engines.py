@@ -1,7 +1,7 @@
 """Where the recordings of a batch are processed: a local process pool, or Ray.
 
 Both engines run :func:`bgrerun.batch.worker.process_job` (through
-:func:`bgrerun.batch.jobs.run_job`) once per recording and hand each
+:func:`bgrerun.batch.pool.run_job`) once per recording and hand each
 :class:`~bgrerun.batch.jobs.Outcome` to ``on_result`` in the calling thread, as it comes;
 ``tick`` is called at least twice a second (for the progress line). On ``KeyboardInterrupt``
 (Ctrl-C, or SIGTERM turned into it by the batch) they stop their workers and re-raise;
@@ -23,7 +23,8 @@ from typing import Any, Protocol
 
 from bgrerun import __version__
 from bgrerun.batch.index import IndexRow
-from bgrerun.batch.jobs import Job, Outcome, describe, init_worker, local_process_job, run_job
+from bgrerun.batch.jobs import Job, Outcome, describe
+from bgrerun.batch.pool import init_worker, local_process_job, run_job
 from bgrerun.errors import BatchError
 
 OnResult = Callable[[Outcome], None]
@@ -31,7 +32,8 @@ Tick = Callable[[], None]
 
 RAY_MISSING = "--engine ray needs Ray: pip install 'bgrerun[ray]'"
 
-_PRELOAD = ["bgrerun.batch.jobs", "bgrerun.batch.worker", "bgrerun.core.scorer", "readers"]
+_PRELOAD = ["bgrerun.batch.jobs", "bgrerun.batch.pool", "bgrerun.batch.worker",
+            "bgrerun.core.scorer", "readers"]
 """Modules the fork server imports once, so that workers start without importing them."""
 
 _TICK_S = 0.5

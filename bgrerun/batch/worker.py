@@ -4,7 +4,7 @@ and describe all that as one :class:`~bgrerun.batch.index.IndexRow`.
 :func:`process_job` never raises for a problem of the recording: reader and scoring errors,
 output errors and unexpected exceptions all end up in the row's ``error`` and
 ``error_type``. It runs in a process-pool worker or a Ray task (through
-:func:`bgrerun.batch.jobs.run_job`).
+:func:`bgrerun.batch.pool.run_job`).
 """
 
 from __future__ import annotations

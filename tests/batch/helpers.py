@@ -93,7 +93,8 @@ def alive(pid: int) -> bool:
 def crash_or_process(job: object) -> object:
     """Pool worker function: dies (like a segfault) on recordings named ``crash*``, raises
     on ``raise*``, else does the real work."""
-    from bgrerun.batch.jobs import Job, local_process_job
+    from bgrerun.batch.jobs import Job
+    from bgrerun.batch.pool import local_process_job
 
     assert isinstance(job, Job)
     stem = Path(job.path).name
