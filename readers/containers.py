@@ -74,7 +74,7 @@ def kind_of_head(head: bytes) -> InputKind | None:
 
 
 def _detect_dir(path: Path) -> InputKind:
-    from readers.sources import segment_files as files
+    from readers.sources import segment_dirs as files
 
     if (path / "metadata.yaml").exists():
         return "ros2bag"

@@ -379,8 +379,8 @@ def stream_images(path: str | Path, topics: Sequence[str], *, keep: Keep | None 
     ReaderError
         The recording cannot be read (the same errors as :func:`readers.open_recording`).
     """
-    from readers.api import describe_error, third_party_errors
     from readers.sources import open_source
+    from readers.third_party import describe_error, third_party_errors
 
     p = Path(path)
     wanted = set(topics)

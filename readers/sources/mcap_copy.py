@@ -32,9 +32,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from readers.api import third_party_errors
 from readers.containers import MCAP_MAGIC
 from readers.errors import ReaderError
+from readers.third_party import third_party_errors
 
 __all__ = ["CopyStats", "RefusedTopic", "copy_records"]
 

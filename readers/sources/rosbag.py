@@ -576,7 +576,7 @@ class Ros2BagSource:
         """Scan every storage file in order."""
         if self.compression_mode != "file":
             return self._scan(self.files, select, progress)
-        from readers.api import third_party_errors  # lazy: readers.api imports this module
+        from readers.third_party import third_party_errors
 
         with _decompressed(self.path, self.files, self.compression_format) as files:
             caught: tuple[type[BaseException], ...] = (ReaderError, *third_party_errors())

@@ -53,52 +53,22 @@ from readers.records import (
     TopicInfo,
 )
 from readers.sources import colmap, trajectory
+from readers.sources.segment_dirs import (
+    TIMESTAMPS_FILE,
+    colmap_model_dir,
+    colmap_segment_dirs,
+    sniff_trajectory,
+    trajectory_files,
+)
 from readers.sources.textfile import data_lines, read_text, stamps_from_seconds
 from readers.sources.tracks import finish_track
 
 FILE_KINDS = ("trajectory", "trajectory-dir", "colmap-model", "colmap-dir")
-TIMESTAMPS_FILE = "timestamps.txt"
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 _NS_NAME = re.compile(r"^\d{16,19}$")
 _SECONDS_NAME = re.compile(r"^\d{1,10}\.\d{1,9}$")
 
 _FORMAT_LABEL = {"tum": "TUM", "kitti": "KITTI", "euroc": "EuRoC/ASL CSV"}
-
-
-def colmap_model_dir(directory: Path) -> Path | None:
-    """Where the model of a segment directory is: itself, or ``sparse/0``, or ``sparse``."""
-    for cand in (directory, directory / "sparse" / "0", directory / "sparse"):
-        if cand.is_dir() and colmap.model_files(cand) is not None:
-            return cand
-    return None
-
-
-def colmap_segment_dirs(directory: Path) -> list[Path]:
-    """Sub-directories of ``directory`` that hold a model (sorted by name)."""
-    try:
-        subs = sorted(p for p in directory.iterdir() if p.is_dir() and
-                      not p.name.startswith("."))
-    except OSError as err:
-        raise ReaderError(directory, f"cannot list directory: {err.strerror or err}") from err
-    return [p for p in subs if colmap_model_dir(p) is not None]
-
-
-def trajectory_files(directory: Path) -> list[Path]:
-    """Files directly in ``directory`` sniffed as trajectories (sorted by name)."""
-    out = []
-    try:
-        entries = sorted(directory.iterdir())
-    except OSError as err:
-        raise ReaderError(directory, f"cannot list directory: {err.strerror or err}") from err
-    for p in entries:
-        if p.name.startswith(".") or p.suffix.lower() in trajectory.POINTS_SUFFIXES:
-            continue
-        if p.name == TIMESTAMPS_FILE or p.name.endswith(("_times.txt", ".times")) or \
-                p.name == "times.txt":
-            continue
-        if p.is_file() and sniff_trajectory(p) is not None:
-            out.append(p)
-    return out
 
 
 def companions(path: Path) -> list[Path]:
@@ -107,16 +77,6 @@ def companions(path: Path) -> list[Path]:
         return []
     found = [trajectory.points_file(path), trajectory.times_file(path)]
     return [p for p in found if p is not None]
-
-
-def sniff_trajectory(path: Path) -> str | None:
-    """The trajectory format of a file, or ``None``."""
-    try:
-        with path.open("rb") as f:
-            head = f.read(trajectory.SNIFF_BYTES)
-    except OSError:
-        return None
-    return trajectory.sniff_text(head)
 
 
 def _segment_name(directory: Path) -> str:
