@@ -3,7 +3,8 @@ index's ``error`` column and the Rerun importer's stderr line all come from
 :func:`error_message`.
 
 The layers below raise typed errors with fields (:class:`readers.errors.OptionError`,
-:class:`bgrerun.errors.ScoreOptionError`, :class:`~bgrerun.errors.TooFewSegments`,
+:class:`readers.errors.OptionHint`, :class:`bgrerun.errors.ScoreOptionError`,
+:class:`~bgrerun.errors.TooFewSegments`,
 :class:`~bgrerun.errors.TooFewCommonFrames`) and library wording; here they get the
 command line's words: the flag of an option, the hint a user at a shell can follow.
 Importing this module costs the standard library only.
@@ -47,10 +48,12 @@ def error_message(err: BaseException, *, path: str | None = None) -> str:
         TooFewSegments,
     )
     from bgrerun.outputs import OutputError
-    from readers.errors import OptionError, ReaderError
+    from readers.errors import OptionError, OptionHint, ReaderError
 
     if isinstance(err, OptionError):
         return one_line(f"{FLAGS.get(err.option, err.option)}: {err.what}")
+    if isinstance(err, OptionHint):
+        return one_line(err.worded(FLAGS.get(err.option, err.option)))
     if isinstance(err, ReaderError | OutputError):
         return one_line(str(err))
     if isinstance(err, BgrerunError):

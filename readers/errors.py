@@ -42,6 +42,26 @@ class OptionError(ReaderError):
         super().__init__(option, what)
 
 
+class OptionHint(ReaderError):
+    """A reader error whose remedy is a reader option. ``template`` is the problem worded
+    with ``{option}`` where the option is named and ``option`` names the
+    :class:`~readers.records.ReadOptions` field; the message (``what``) names the field
+    (``ReadOptions.fps``), and a front end words it with :meth:`worded` (a CLI: its
+    flag)."""
+
+    def __init__(self, path: str | Path, template: str, *, option: str,
+                 topic: str | None = None) -> None:
+        self.option = option
+        self.template = template
+        super().__init__(path, template.replace("{option}", f"ReadOptions.{option}"),
+                         topic=topic)
+
+    def worded(self, name: str) -> str:
+        """The message with the option called ``name``."""
+        where = f"{self.path}: {self.topic}: " if self.topic else f"{self.path}: "
+        return where + self.template.replace("{option}", name)
+
+
 class CorruptRecord(ValueError):
     """Our own decoders' signal that the bytes of a record are damaged (a length past its
     end, a missing field). :func:`readers.open_recording` turns it into a

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from readers.discover import sanitise
-from readers.errors import ReaderError
+from readers.errors import OptionHint, ReaderError
 from readers.records import (
     CameraIntrinsics,
     Provenance,
@@ -104,9 +104,9 @@ def read_files(
 ) -> Recording:
     """The recording made of file inputs (see the module docstring)."""
     if options.segments:
-        raise ReaderError(paths[0], "explicit segment mappings (--segment, a mapping file's "
-                          "segments) apply to recordings with topics; file inputs are one "
-                          "segment each, named by their file or directory")
+        raise OptionHint(paths[0], "explicit segment mappings ({option}, a mapping file's "
+                         "segments) apply to recordings with topics; file inputs are one "
+                         "segment each, named by their file or directory", option="segments")
     warnings: list[str] = []
     built: list[_Built] = []
     containers: set[str] = set()
@@ -247,8 +247,9 @@ def _colmap_stamps(
         for k, nm in enumerate(names):
             m = _LAST_NUMBER.search(Path(nm).stem)
             if m is None:
-                raise ReaderError(model.images_file, f"image {model.image_ids[k]} ({nm!r}): no "
-                                  "frame number in its name for --fps (e.g. 000123.png)")
+                raise OptionHint(model.images_file, f"image {model.image_ids[k]} ({nm!r}): no "
+                                 "frame number in its name for {option} (e.g. 000123.png)",
+                                 option="fps")
             idx[k] = int(m.group(1))
         return (np.round(idx * (1e9 / fps)).astype(np.int64),
                 f"--fps {fps:g} (frame index from the image name)")
@@ -267,10 +268,10 @@ def _colmap_stamps(
     for k, nm in enumerate(names):
         value = _name_stamp(nm)
         if value is None:
-            raise ReaderError(model.images_file, f"no stamp for image {nm!r}: give --fps N "
-                              f"(frame index = the last number in the name), or "
-                              f"{TIMESTAMPS_FILE} (NAME SECONDS per line) in {seg_dir} or "
-                              "the directory above it")
+            raise OptionHint(model.images_file, f"no stamp for image {nm!r}: give "
+                             "{option} N (frame index = the last number in the name), or "
+                             f"{TIMESTAMPS_FILE} (NAME SECONDS per line) in {seg_dir} or "
+                             "the directory above it", option="fps")
         out[k] = value
     return out, "the image names (times)"
 

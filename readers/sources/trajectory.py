@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from readers.errors import ReaderError
+from readers.errors import OptionHint, ReaderError
 from readers.records import F64, I64
 from readers.sources.textfile import (
     LineOf,
@@ -187,9 +187,9 @@ def _kitti(path: Path, text: str, fps: float | None) -> Trajectory:
     else:
         tfile = times_file(path)
         if tfile is None:
-            raise ReaderError(path, f"KITTI poses carry no stamps: give --fps N, or put a "
-                              f"times file beside it ({path.stem}_times.txt or times.txt, "
-                              "one time in seconds per line)")
+            raise OptionHint(path, "KITTI poses carry no stamps: give {option} N, or put a "
+                             f"times file beside it ({path.stem}_times.txt or times.txt, "
+                             "one time in seconds per line)", option="fps")
         ttext = read_text(tfile, what="times file")
         trows = data_lines(ttext)
         bad_rows = [ln for ln, row in trows if len(row.split()) != 1]

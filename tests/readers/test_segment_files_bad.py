@@ -14,8 +14,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bgrerun.cli.main import main
+from bgrerun.messages import error_message
 from bgrerun.synth.writers.files import write_colmap_model, write_points, write_trajectory
 from readers import ReaderError, ReadOptions, open_recording
+from readers.errors import OptionHint
 from readers.records import SegmentTrack
 from tests.readers.conftest import make_segment
 from tests.readers.tfbag import write_edges
@@ -32,7 +34,10 @@ def _raises(path: Path | list[Path], *words: str, names: Path | None = None,
             options: ReadOptions | None = None) -> ReaderError:
     with pytest.raises(ReaderError) as info:
         open_recording(path, options or ReadOptions())
-    text = str(info.value)
+    if isinstance(info.value, OptionHint):  # library words: the field, never a flag
+        assert "--" not in str(info.value)
+        assert f"ReadOptions.{info.value.option}" in str(info.value)
+    text = error_message(info.value)  # what the CLI prints
     first = names or (path[0] if isinstance(path, list) else path)
     assert text.startswith(f"{first}: "), text
     for w in words:
@@ -94,7 +99,9 @@ def test_unsorted_stamps_are_sorted_with_a_warning(tmp_path: Path) -> None:
 
 def test_kitti_without_stamps(tmp_path: Path) -> None:
     p = write_trajectory(tmp_path / "a.txt", _seg(), "kitti", times_file=False)
-    _raises(p, "--fps", "a_times.txt")
+    err = _raises(p, "give --fps N", "a_times.txt")
+    assert isinstance(err, OptionHint)
+    assert err.option == "fps"
     rec = open_recording(p, ReadOptions(fps=10.0))
     assert rec.segments[0].stamps_ns[1] == 100_000_000
 
