@@ -26,3 +26,21 @@ def test_every_runtime_dependency_is_imported_by_the_runtime() -> None:
         if not re.search(rf"^\s*(from|import) {module}\b", source, flags=re.M):
             unused.append(name)
     assert unused == []
+
+
+def test_the_demo_extra_is_imported_by_the_writers_only() -> None:
+    """rosbags and foxglove-schemas-protobuf (the ``demo`` extra) are not runtime
+    dependencies: only the recording writers (``bgrerun/synth/writers``) import them."""
+    extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]["demo"]
+    modules = [MODULE.get(n, n.replace("-", "_"))
+               for n in (re.split(r"[<>=!~\[ ;]", d, maxsplit=1)[0] for d in extra)]
+    assert sorted(modules) == ["foxglove_schemas_protobuf", "rosbags"]
+    writers = ROOT / "bgrerun" / "synth" / "writers"
+    users = sorted(
+        str(p.relative_to(ROOT)) for pkg in ("bgrerun", "readers")
+        for p in (ROOT / pkg).rglob("*.py")
+        if not p.is_relative_to(writers) and any(
+            re.search(rf"^\s*(from|import) {re.escape(m)}\b", p.read_text(), flags=re.M)
+            for m in modules))
+    assert users == []
