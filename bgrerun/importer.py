@@ -20,10 +20,27 @@ Exit status:
   by the CLI (:mod:`readers.sources.inflate`);
 - 0 after the report was written.
 
+Streaming: the report reaches the viewer in two parts, as soon as each is ready. Once the
+recording is read (and is one the scorer can take: at least two segments of enough frames),
+every segment's camera poses as read go out first, columnar (``send_columns``) under
+``{prefix}/trajectories/{segment}`` on the report's ``frame`` and ``time`` timelines, so the
+viewer shows the trajectories while the scorer runs; the analysis (report and blueprint)
+follows when it is ready. Nothing is written before the read succeeded, so every failure
+above (66, 2) leaves stdout empty. Should the scorer still refuse the recording after the
+trajectories went out (no two hypotheses share enough frames), the stream ends with a
+``{prefix}/summary`` saying why, exit 0: the viewer shows what there is.
+
+Rerun 0.41 streams a valid RRD only through one sink for the whole run (each read of a
+``binary_stream`` is a complete RRD with its own header and manifest, and those do not
+concatenate). Its file sink is opened on the saved stdout descriptor by name
+(``/proc/self/fd/N``) when that is a pipe (what the viewer gives) or an empty regular file;
+anything else (a socket, a terminal, a file with content) gets the report encoded in memory
+and written at the end, in one piece, as before.
+
 Nothing but the RRD stream is written to stdout; logs go to stderr, and for the whole run
 descriptor 1 itself points at stderr (:mod:`bgrerun.fdguard`), so that not even C or
-Fortran code (LAPACK) can write into the stream: the report is encoded in memory and
-written to the saved descriptor at the end. Only regular files and
+Fortran code (LAPACK) can write into the stream: the RRD bytes go to the saved descriptor
+only. Only regular files and
 directories are looked at: a FIFO, socket or device is 66 at once, never opened.
 """
 
@@ -33,13 +50,20 @@ import argparse
 import contextlib
 import hashlib
 import os
+import select
+import stat
 import sys
 import tempfile
 import time
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+    from readers.records import Recording
 
 #: "Not a file this importer handles": ``rr.EXTERNAL_IMPORTER_INCOMPATIBLE_EXIT_CODE``.
 INCOMPATIBLE = 66
@@ -170,6 +194,103 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[n:]
 
 
+def streamable(fd: int) -> str | None:
+    """The name Rerun's file sink can open ``fd`` by to stream into it (``/proc/self/fd/N``),
+    or ``None``: only a pipe or FIFO, or an empty regular file at offset 0 (opening it by
+    name truncates, which must lose nothing)."""
+    name = f"/proc/self/fd/{fd}"
+    try:
+        st = os.fstat(fd)
+        if not os.path.exists(name):
+            return None
+        if stat.S_ISFIFO(st.st_mode):
+            return name
+        if stat.S_ISREG(st.st_mode) and st.st_size == 0 and os.lseek(fd, 0, os.SEEK_CUR) == 0:
+            return name
+    except OSError:
+        return None
+    return None
+
+
+def reader_gone(fd: int) -> bool:
+    """Whether the reading end of the pipe ``fd`` was closed (the viewer went away)."""
+    try:
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & select.POLLERR for _fd, ev in poller.poll(0))
+    except (OSError, ValueError):
+        return False
+
+
+def _time_columns(frames: Any, stamps_ns: Any,
+                  extra_times: Sequence[tuple[str, Any, int]]) -> list[rr.TimeColumn]:
+    """The report's timelines (``frame``, ``time``) and the viewer's extra time points, as
+    the report logs them (:mod:`bgrerun.report.log`)."""
+    import numpy as np
+    import rerun as rr
+
+    n = int(frames.shape[0])
+    out = [rr.TimeColumn("frame", sequence=frames.astype(np.int64)),
+           rr.TimeColumn("time", timestamp=stamps_ns.astype(np.int64).astype("datetime64[ns]"))]
+    for name, kind, value in extra_times:
+        full = np.full(n, value, dtype=np.int64)
+        if kind == "sequence":
+            out.append(rr.TimeColumn(name, sequence=full))
+        elif kind == "duration":
+            out.append(rr.TimeColumn(name, duration=full.astype("timedelta64[ns]")))
+        else:
+            out.append(rr.TimeColumn(name, timestamp=full.astype("datetime64[ns]")))
+    return out
+
+
+#: Vertices of a trajectory's static path line (its poses are all sent, per frame).
+PATH_VERTICES = 5000
+
+
+def trajectory_path(prefix: str, segment: str) -> str:
+    """Entity of one segment's raw trajectory."""
+    import rerun as rr
+
+    root = f"/{prefix.strip('/')}" if prefix.strip("/") else ""
+    return f"{root}/trajectories/{rr.escape_entity_path_part(segment)}"
+
+
+def log_trajectories(rec: rr.RecordingStream, recording: Recording, *, prefix: str,
+                     extra_times: Sequence[tuple[str, Any, int]] = ()) -> list[str]:
+    """Each segment's camera poses as read (camera in segment, the readers' convention),
+    columnar: ``{trajectory}/camera`` a ``Transform3D`` per frame on the report's timelines
+    (frame ``i`` is the ``i``-th distinct stamp over every segment, as in the report), and
+    ``{trajectory}/path`` the static path (at most :data:`PATH_VERTICES` vertices). Returns
+    the entity paths logged."""
+    import numpy as np
+    import rerun as rr
+
+    segs = [s for s in recording.segments if s.frames]
+    if not segs:
+        return []
+    stamps = np.unique(np.concatenate([s.stamps_ns for s in segs]))
+    out: list[str] = []
+    for s in segs:
+        base = trajectory_path(prefix, s.name)
+        frames = np.searchsorted(stamps, s.stamps_ns).astype(np.int64)
+        rec.send_columns(f"{base}/camera", indexes=_time_columns(frames, s.stamps_ns, extra_times),
+                         columns=rr.Transform3D.columns(translation=s.position,
+                                                        quaternion=s.quat_xyzw))
+        step = max(1, -(-s.frames // PATH_VERTICES))
+        line = s.position[::step]
+        if line.shape[0] and (s.frames - 1) % step:
+            line = np.concatenate([line, s.position[-1:]])
+        rec.log(f"{base}/path", rr.LineStrips3D([line]), static=True)
+        out += [f"{base}/camera", f"{base}/path"]
+    return out
+
+
+def scorable(recording: Recording, min_frames: int) -> bool:
+    """Whether the scorer gets past its first checks on ``recording`` (two segments or more,
+    at least two of ``min_frames`` frames); it refuses the others at once, before any work."""
+    return sum(1 for s in recording.segments if s.frames >= min_frames) >= 2
+
+
 def _run(
     path: str,
     stream_fd: int,
@@ -191,10 +312,15 @@ def _run(
         from readers.errors import ReaderError
 
         try:
-            from bgrerun.api import analyze
+            from bgrerun.api import analyze_recording
             from bgrerun.scorer import ScoreOptions
+            from readers.api import open_recording
+            from readers.records import ReadOptions
 
-            analysis = analyze(path, score=ScoreOptions(evidence=True))
+            score = ScoreOptions(evidence=True)
+            recording = open_recording(path, ReadOptions())
+            if not scorable(recording, score.min_common_frames):
+                analyze_recording(recording, score=score)  # says why (raises at once)
         except ReaderError as err:
             _say(f"error: {error_message(err)}")
             return 2
@@ -203,31 +329,63 @@ def _run(
             return INCOMPATIBLE
         import rerun as rr
 
-        from bgrerun.report import log_report, report_blueprint
-
         base = (entity_path_prefix or "").strip("/")
         prefix = f"{base}/{PREFIX}" if base else PREFIX
         app = application_id or opened_application_id or PREFIX
         rid = recording_id or opened_recording_id or str(uuid.uuid4())
         rec = rr.RecordingStream(app, recording_id=rid)
-        # encoded in memory and written to the real stdout in one piece at the end (the
-        # SDK's partial reads of a binary stream do not concatenate into one valid RRD);
-        # the report is drawn from at most 5,000 frames, so it stays small
-        stream = rec.binary_stream()  # type: ignore[misc]
-        rec.send_blueprint(report_blueprint(analysis, prefix=prefix), make_active=False,
-                           make_default=True)
-        log_report(analysis, rec, prefix=prefix, extra_times=extra_times,
-                   recording_name=False)
+        target = streamable(stream_fd)
+        buffered = None
+        if target is not None:
+            rec.save(target)  # the file sink writes into the viewer's pipe as it goes
+        else:
+            buffered = rec.binary_stream()  # type: ignore[misc]
+        # the raw trajectories first: the viewer shows them while the scorer runs
+        log_trajectories(rec, recording, prefix=prefix, extra_times=extra_times)
         rec.flush()
-        data = stream.read(flush=True) or b""
+        status = _analysis(rec, recording, score, path=path, prefix=prefix,
+                           extra_times=extra_times)
+        rec.flush()
+        data = buffered.read(flush=True) or b"" if buffered is not None else b""
         rec.disconnect()
         try:
-            _write_all(stream_fd, data)
+            if data:
+                _write_all(stream_fd, data)
         except OSError as err:
             _say(f"{path}: the viewer closed the stream ({err.strerror or err})")
             return 1
-        _say(f"{path}: {analysis.summary_lines()[0]}")
+        if target is not None and reader_gone(stream_fd):
+            _say(f"{path}: the viewer closed the stream")
+            return 1
+        _say(status)
     return 0
+
+
+def _analysis(rec: rr.RecordingStream, recording: Recording, score: Any, *, path: str,
+              prefix: str, extra_times: Sequence[tuple[str, Any, int]]) -> str:
+    """Score and log the report into ``rec``; the stderr line to end with."""
+    import rerun as rr
+
+    from bgrerun.api import analyze_recording
+    from bgrerun.errors import BgrerunError
+    from bgrerun.messages import error_message
+    from bgrerun.report import log_report, report_blueprint
+
+    try:
+        analysis = analyze_recording(recording, score=score)
+    except BgrerunError as err:
+        # the trajectories are in the viewer already: say there why nothing follows
+        why = error_message(err)
+        root = f"/{prefix}"
+        rec.log(f"{root}/summary", rr.TextDocument(
+            f"# bgrerun: nothing to analyse\n\n{why}\n\nThe segments' trajectories, as "
+            f"read, are under `{root}/trajectories`.", media_type=rr.MediaType.MARKDOWN),
+            static=True)
+        return f"{path}: trajectories only, nothing to analyse ({why})"
+    rec.send_blueprint(report_blueprint(analysis, prefix=prefix), make_active=False,
+                       make_default=True)
+    log_report(analysis, rec, prefix=prefix, extra_times=extra_times, recording_name=False)
+    return f"{path}: {analysis.summary_lines()[0]}"
 
 
 def build_parser() -> argparse.ArgumentParser:

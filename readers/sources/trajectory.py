@@ -36,7 +36,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from readers.errors import ReaderError
 from readers.records import F64, I64
@@ -180,6 +179,8 @@ def _kitti(path: Path, text: str, fps: float | None) -> Trajectory:
         i = int(bad[0])
         raise ReaderError(path, f"line {line_of(i)}: the 3x3 part is not a rotation "
                           f"(determinant {det[i]:.4g})")
+    from scipy.spatial.transform import Rotation  # on use: scipy is slow to import
+
     quat = Rotation.from_matrix(rot).as_quat()
     if fps is not None:
         stamps = np.round(np.arange(n) * (1e9 / fps)).astype(np.int64)
