@@ -25,6 +25,7 @@ from typing import Any, BinaryIO
 
 import apsw
 import numpy as np
+from numpy.typing import NDArray
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
@@ -32,6 +33,7 @@ from readers.containers import ROSBAG1_MAGIC
 from readers.decode.vector import Buffer
 from readers.errors import CorruptRecord, ReaderError
 from readers.msgtypes import normalise_type
+from readers.records import I64
 from readers.sources.base import (
     ChannelDesc,
     Progress,
@@ -100,6 +102,42 @@ def _u32(fields: dict[bytes, bytes], name: bytes) -> int:
     if v is None or len(v) != 4:
         raise CorruptRecord(f"record field {name.decode()!r} missing or malformed")
     return int(_U32.unpack(v)[0])
+
+
+def _field_spans(buf: Buffer, start: int, end: int) -> dict[bytes, tuple[int, int]]:
+    """Where each field's value lies in a well-formed record header, relative to ``start``
+    (``(start, end)``; the last of a repeated name, as :func:`_fields` keeps)."""
+    out: dict[bytes, tuple[int, int]] = {}
+    pos = start
+    while pos < end:
+        (n,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        name, _sep, _value = bytes(buf[pos : pos + n]).partition(b"=")
+        out[name] = (pos - start + len(name) + 1, pos - start + n)
+        pos += n
+    return out
+
+
+def _message_layout(data: Buffer, start: int, hl: int) -> tuple[NDArray[np.bool_], int, int] | None:
+    """For a message record header at ``start`` (``hl`` bytes): which header bytes every
+    message header of the same layout shares (field lengths and names, the op), and where
+    its ``conn`` (4 bytes) and ``time`` (8 bytes) values start. ``None`` when it is not a
+    well-formed message header (such records are read one by one)."""
+    try:
+        fields = _fields(data, start, start + hl)
+    except CorruptRecord:
+        return None
+    op, conn, t = fields.get(b"op"), fields.get(b"conn"), fields.get(b"time")
+    if op is None or len(op) != 1 or op[0] != _OP_MSG:
+        return None
+    if conn is None or len(conn) != 4 or t is None or len(t) != 8:
+        return None
+    spans = _field_spans(data, start, start + hl)
+    fixed = np.ones(hl, dtype=bool)
+    for name, (lo, hi) in spans.items():
+        if name != b"op":
+            fixed[lo:hi] = False
+    return fixed, spans[b"conn"][0], spans[b"time"][0]
 
 
 class Ros1BagSource:
@@ -249,43 +287,83 @@ class Ros1BagSource:
         self.sinks[cid] = self.select(desc)
 
     def _chunk(self, data: Buffer, at: int) -> None:
+        """One chunk: a walk that only reads the record lengths, then the headers parsed as
+        arrays, one layout at a time (a topic's message headers share theirs: same field
+        names and lengths, only ``conn`` and ``time`` differ); headers of any other layout,
+        connection records and anything malformed, one by one as before, in file order."""
         n = len(data)
-        pos = 0
-        conns: list[int] = []
-        times: list[int] = []
-        offs: list[int] = []
-        lens: list[int] = []
+        starts: list[int] = []
+        hls: list[int] = []
+        dls: list[int] = []
         unpack = _U32.unpack_from
-        while pos < n:
-            if pos + 4 > n:
-                raise self.fail(f"chunk at offset {at}: record cut off")
-            (hl,) = unpack(data, pos)
-            hs = pos + 4
-            he = hs + hl
-            if he + 4 > n:
-                raise self.fail(f"chunk at offset {at}: record header runs past the chunk")
+        pos = 0
+        walk_error: ReaderError | None = None
+        try:
+            while pos < n:
+                if pos + 4 > n:
+                    raise self.fail(f"chunk at offset {at}: record cut off")
+                (hl,) = unpack(data, pos)
+                he = pos + 4 + hl
+                if he + 4 > n:
+                    raise self.fail(f"chunk at offset {at}: record header runs past the chunk")
+                (dl,) = unpack(data, he)
+                de = he + 4 + dl
+                if de > n:
+                    raise self.fail(f"chunk at offset {at}: record data runs past the chunk")
+                starts.append(pos)
+                hls.append(hl)
+                dls.append(dl)
+                pos = de
+        except ReaderError as err:
+            walk_error = err  # raised after the records before it (their errors come first)
+        st = np.array(starts, dtype=np.int64)
+        hl_a = np.array(hls, dtype=np.int64)
+        dl_a = np.array(dls, dtype=np.int64)
+        m = int(st.shape[0])
+        conn = np.zeros(m, dtype=np.int64)
+        when = np.zeros(m, dtype=np.int64)
+        is_msg = np.zeros(m, dtype=bool)
+        one_by_one: list[int] = []
+        arr = np.frombuffer(data, dtype=np.uint8)
+        for hl in np.unique(hl_a).tolist():
+            idx = np.flatnonzero(hl_a == hl)
+            layout = _message_layout(data, int(st[idx[0]]) + 4, hl) if walk_error is None else None
+            if layout is None:
+                one_by_one += idx.tolist()
+                continue
+            fixed, c0, t0 = layout
+            rows = arr[(st[idx] + 4)[:, None] + np.arange(hl, dtype=np.int64)]
+            ok = (rows[:, fixed] == rows[0, fixed]).all(axis=1)
+            good = idx[ok]
+            rows = rows[ok]
+            conn[good] = np.ascontiguousarray(rows[:, c0 : c0 + 4]).view("<u4").ravel()
+            secs = np.ascontiguousarray(rows[:, t0 : t0 + 8]).view("<u4").reshape(-1, 2)
+            when[good] = secs[:, 0].astype(np.int64) * 1_000_000_000 + secs[:, 1]
+            is_msg[good] = True
+            one_by_one += idx[~ok].tolist()
+        for i in sorted(one_by_one):
+            hs = int(st[i]) + 4
+            he = hs + int(hl_a[i])
             fields = _fields(data, hs, he)
-            (dl,) = unpack(data, he)
-            ds = he + 4
-            de = ds + dl
-            if de > n:
-                raise self.fail(f"chunk at offset {at}: record data runs past the chunk")
             op = _op(fields)
             if op == _OP_MSG:
-                conns.append(_u32(fields, b"conn"))
+                conn[i] = _u32(fields, b"conn")
                 t = fields.get(b"time")
                 if t is None or len(t) != 8:
                     raise self.fail(f"chunk at offset {at}: message without a valid time")
                 sec, nsec = _TIME.unpack(t)
-                times.append(sec * 1_000_000_000 + nsec)
-                offs.append(ds)
-                lens.append(dl)
+                when[i] = sec * 1_000_000_000 + nsec
+                is_msg[i] = True
             elif op == _OP_CONNECTION:
-                self._connection(fields, memoryview(data)[ds:de])
-            pos = de
-        if times:
-            self.seen.append((min(times), max(times), len(times)))
-        self._dispatch(data, conns, times, offs, lens)
+                self._connection(fields, memoryview(data)[he + 4 : he + 4 + int(dl_a[i])])
+        if walk_error is not None:
+            raise walk_error
+        msgs = np.flatnonzero(is_msg)
+        if not msgs.shape[0]:
+            return
+        t_all = when[msgs]
+        self.seen.append((int(t_all.min()), int(t_all.max()), int(t_all.shape[0])))
+        self._dispatch(data, conn[msgs], t_all, st[msgs] + 8 + hl_a[msgs], dl_a[msgs])
 
     def _messages(self, data_msgs: list[tuple[dict[bytes, bytes], bytes]]) -> None:
         for fields, payload in data_msgs:
@@ -293,18 +371,14 @@ class Ros1BagSource:
             if len(t) != 8:
                 raise self.fail("message without a valid time")
             sec, nsec = _TIME.unpack(t)
-            self._dispatch(payload, [_u32(fields, b"conn")], [sec * 1_000_000_000 + nsec],
-                           [0], [len(payload)])
+            self._dispatch(payload, np.array([_u32(fields, b"conn")], dtype=np.int64),
+                           np.array([sec * 1_000_000_000 + nsec], dtype=np.int64),
+                           np.zeros(1, dtype=np.int64),
+                           np.array([len(payload)], dtype=np.int64))
 
-    def _dispatch(
-        self, buf: Buffer, conns: list[int], times: list[int], offs: list[int], lens: list[int]
-    ) -> None:
-        if not conns:
+    def _dispatch(self, buf: Buffer, c: I64, t: I64, o: I64, ln: I64) -> None:
+        if not c.shape[0]:
             return
-        c = np.array(conns, dtype=np.int64)
-        t = np.array(times, dtype=np.int64)
-        o = np.array(offs, dtype=np.int64)
-        ln = np.array(lens, dtype=np.int64)
         self.counter.span(t)
         ids = np.unique(c).tolist()
         for cid in ids:
