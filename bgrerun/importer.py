@@ -54,6 +54,7 @@ import select
 import stat
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from collections.abc import Sequence
@@ -281,8 +282,26 @@ def log_trajectories(rec: rr.RecordingStream, recording: Recording, *, prefix: s
         if line.shape[0] and (s.frames - 1) % step:
             line = np.concatenate([line, s.position[-1:]])
         rec.log(f"{base}/path", rr.LineStrips3D([line]), static=True)
+        if not out:
+            rec.flush()  # the first segment out at once, the others as they are encoded
         out += [f"{base}/camera", f"{base}/path"]
     return out
+
+
+#: ``ScoreOptions().min_common_frames``, here so that the check before the first bytes
+#: imports no scorer (a test holds the two equal).
+MIN_FRAMES = 20
+
+
+def _preload_rerun() -> None:
+    with contextlib.suppress(Exception):  # the main thread's own import says what failed
+        import rerun  # noqa: F401
+
+
+def _score_options() -> Any:
+    from bgrerun.scorer import ScoreOptions
+
+    return ScoreOptions(evidence=True)
 
 
 def scorable(recording: Recording, min_frames: int) -> bool:
@@ -312,21 +331,24 @@ def _run(
         from readers.errors import ReaderError
 
         try:
-            from bgrerun.api import analyze_recording
-            from bgrerun.scorer import ScoreOptions
             from readers.api import open_recording
             from readers.records import ReadOptions
 
-            score = ScoreOptions(evidence=True)
+            # Rerun's import (its bindings, blueprint classes) overlaps the read
+            preload = threading.Thread(target=_preload_rerun, daemon=True)
+            preload.start()
             recording = open_recording(path, ReadOptions())
-            if not scorable(recording, score.min_common_frames):
-                analyze_recording(recording, score=score)  # says why (raises at once)
+            if not scorable(recording, MIN_FRAMES):
+                from bgrerun.api import analyze_recording
+
+                analyze_recording(recording, score=_score_options())  # says why, at once
         except ReaderError as err:
             _say(f"error: {error_message(err)}")
             return 2
         except BgrerunError as err:
             _say(f"{path}: nothing to show ({error_message(err)})")
             return INCOMPATIBLE
+        preload.join()
         import rerun as rr
 
         base = (entity_path_prefix or "").strip("/")
@@ -343,7 +365,8 @@ def _run(
         # the raw trajectories first: the viewer shows them while the scorer runs
         log_trajectories(rec, recording, prefix=prefix, extra_times=extra_times)
         rec.flush()
-        status = _analysis(rec, recording, score, path=path, prefix=prefix,
+        # the scorer's imports (scipy...) only now: they would delay the first bytes
+        status = _analysis(rec, recording, _score_options(), path=path, prefix=prefix,
                            extra_times=extra_times)
         rec.flush()
         data = buffered.read(flush=True) or b"" if buffered is not None else b""

@@ -256,3 +256,129 @@ def test_bag_with_a_video_opens_on_the_camera_view(scene: Any, tmp_path: Path) -
         node = next(iter(node.contents))
     assert isinstance(node, rrb.Spatial2DView)
     assert str(images[0]).startswith("/bgrerun/")
+
+
+# ------------------------------------------------------------------ streaming
+
+
+def _chunk_order(rrd: Path) -> list[str]:
+    """Entity path of every recording chunk, in the order the stream holds them."""
+    from rerun.chunk import RrdReader
+
+    return [chunk.entity_path for chunk in RrdReader(rrd).stream()]
+
+
+def _verify(rrd: Path) -> None:
+    res = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True,
+                         timeout=120, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+
+
+def _trajectories_then_analysis(rrd: Path, scene: Any, prefix: str = "/bgrerun") -> None:
+    order = _chunk_order(rrd)
+    traj = [i for i, e in enumerate(order) if e.startswith(f"{prefix}/trajectories/")]
+    rest = [i for i, e in enumerate(order)
+            if e.startswith(f"{prefix}/") and not e.startswith(f"{prefix}/trajectories/")]
+    assert traj, order[:20]
+    assert rest, order[:20]
+    # the first part of the stream holds every raw trajectory, the analysis only follows
+    assert max(traj) < min(rest), (order[: max(traj) + 2])
+    s = rrd_summary(rrd)
+    for seg in scene.recording.segments:
+        cam = s[f"{importer.trajectory_path(prefix, seg.name)}/camera"]
+        assert cam.rows["Transform3D:translation"] == seg.frames  # every pose as read
+        assert cam.timelines == {"frame", "time"}
+        assert s[f"{importer.trajectory_path(prefix, seg.name)}/path"].static
+
+
+def test_stream_holds_the_trajectories_before_the_analysis(bags: dict[str, Path],
+                                                           scene: Any, tmp_path: Path) -> None:
+    """Through a pipe (what the viewer gives the importer), the stream is written as it goes:
+    the raw trajectories first, the analysis after; the whole stream is one valid RRD."""
+    res = _run_importer(str(bags["ros1"]), "--recording-id", "rid")
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = tmp_path / "piped.rrd"
+    out.write_bytes(res.stdout)
+    _verify(out)
+    _trajectories_then_analysis(out, scene)
+    from rerun.chunk import RrdReader
+
+    assert [r.recording_id for r in RrdReader(out).recordings()] == ["rid"]
+    assert len(RrdReader(out).blueprints()) >= 1
+    assert Paths("bgrerun").summary in rrd_summary(out)
+
+
+def test_stream_to_a_socket_is_buffered_and_whole(bags: dict[str, Path], scene: Any,
+                                                  tmp_path: Path) -> None:
+    """A stdout Rerun cannot open by name (a socket) gets the same stream, written at the
+    end in one piece."""
+    import socket
+
+    ours, theirs = socket.socketpair()
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with ours, theirs:
+        proc = subprocess.Popen([sys.executable, "-m", "bgrerun.importer", str(bags["ros1"])],
+                                stdout=theirs.fileno(), stderr=subprocess.PIPE, env=env)
+        theirs.close()
+        data = bytearray()
+        while chunk := ours.recv(1 << 16):
+            data += chunk
+        _err = proc.communicate(timeout=180)[1]
+    assert proc.returncode == 0, _err[-2000:]
+    out = tmp_path / "socket.rrd"
+    out.write_bytes(bytes(data))
+    _verify(out)
+    _trajectories_then_analysis(out, scene)
+
+
+def test_streamable_descriptors(tmp_path: Path) -> None:
+    r, w = os.pipe()
+    full = tmp_path / "full.rrd"
+    full.write_bytes(b"something")
+    empty = tmp_path / "empty.rrd"
+    empty.touch()
+    try:
+        assert importer.streamable(w) == f"/proc/self/fd/{w}"
+        with full.open("ab") as f:
+            assert importer.streamable(f.fileno()) is None  # opening it by name truncates
+        with empty.open("wb") as f:
+            assert importer.streamable(f.fileno()) == f"/proc/self/fd/{f.fileno()}"
+        assert not importer.reader_gone(w)
+        os.close(r)
+        r = -1
+        assert importer.reader_gone(w)
+    finally:
+        os.close(w)
+        if r >= 0:
+            os.close(r)
+
+
+def test_min_frames_is_the_scorers() -> None:
+    from bgrerun.scorer import ScoreOptions
+
+    assert importer.MIN_FRAMES == ScoreOptions().min_common_frames
+
+
+def test_refused_after_the_trajectories_went_out(scene: Any, tmp_path: Path) -> None:
+    """Two segments of enough frames whose stamps never meet: the trajectories are streamed,
+    then the scorer refuses (too few common frames); the stream ends with a summary that
+    says why, exit 0, one stderr line."""
+    import dataclasses
+
+    segs = list(scene.recording.segments)
+    period = int(np.median(np.diff(segs[0].stamps_ns)))
+    apart = [dataclasses.replace(s, stamps_ns=s.stamps_ns + i * period // len(segs))
+             for i, s in enumerate(segs)]
+    bag = write_recording(tmp_path / "apart.bag", apart, layout="ros1bag")
+    res = _run_importer(str(bag))
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = res.stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and "too few common frames" in lines[0], lines
+    out = tmp_path / "apart.rrd"
+    out.write_bytes(res.stdout)
+    _verify(out)
+    s = rrd_summary(out)
+    assert Paths("bgrerun").summary in s
+    assert not [e for e in s if e.startswith("/bgrerun/hypotheses/")]
+    for seg in apart:
+        assert f"{importer.trajectory_path('bgrerun', seg.name)}/camera" in s
