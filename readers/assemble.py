@@ -145,6 +145,16 @@ def clean_poses(
     return stamps, quat, pos
 
 
+def _all_rows(rows: I64, size: int) -> bool:
+    """Whether ``rows`` is ``0, 1, ..., size - 1``."""
+    n = int(rows.shape[0])
+    if n != size:
+        return False
+    if n == 0:
+        return True
+    return int(rows[0]) == 0 and int(rows[-1]) == n - 1 and bool((np.diff(rows) == 1).all())
+
+
 def build_track(
     path: Path,
     take: Take,
@@ -157,27 +167,38 @@ def build_track(
     for k, part in enumerate(take.parts):
         t = part.topic
         rows = part.rows
-        stamp = t.stamp[rows]
-        stamped = t.stamped[rows]
+        # every sample of the topic, in order (the usual case): its arrays, not copies
+        whole = _all_rows(rows, t.size)
+
+        def pick(a: np.ndarray, rows: I64 = rows, whole: bool = whole) -> np.ndarray:
+            return a if whole else a[rows]
+
+        stamp = pick(t.stamp)
+        stamped = pick(t.stamped)
         if not bool(stamped.all()):
-            stamp = np.where(stamped, stamp, t.log_time[rows])
+            stamp = np.where(stamped, stamp, pick(t.log_time))
         elif stamp.shape[0] > 1 and not bool(stamp.any()):
-            stamp = t.log_time[rows]
+            stamp = pick(t.log_time)
             warnings.append(
                 f"{t.topic}: all {stamp.shape[0]} stamps are zero; the log times are used"
             )
         stamps_l.append(stamp)
-        quat_l.append(t.quat[rows])
-        pos_l.append(t.pos[rows])
-        msg_l.append(t.msg[rows])
-        idx_l.append(t.index[rows])
-        topic_l.append(np.full(rows.shape[0], k, dtype=np.int64))
-    stamps = np.concatenate(stamps_l).astype(np.int64)
-    quat = np.concatenate(quat_l)
-    pos = np.concatenate(pos_l)
-    msg = np.concatenate(msg_l)
-    idx = np.concatenate(idx_l)
-    src = np.concatenate(topic_l)
+        quat_l.append(pick(t.quat))
+        pos_l.append(pick(t.pos))
+        msg_l.append(pick(t.msg))
+        idx_l.append(pick(t.index))
+        topic_l.append(np.broadcast_to(np.full(1, k, dtype=np.int64), (rows.shape[0],)))
+
+    def join(parts: list[np.ndarray]) -> np.ndarray:
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    stamps = join(stamps_l).astype(np.int64, copy=False)
+    quat = join(quat_l)
+    pos = join(pos_l)
+    msg = join(msg_l)
+    idx = join(idx_l)
+    src = join(topic_l)
+    del stamps_l, quat_l, pos_l, msg_l, idx_l, topic_l
     if take.composed is not None:
         # a TF chain, already composed at the camera's stamps (readers.tf)
         stamps, quat, pos = take.composed.stamps, take.composed.quat, take.composed.pos

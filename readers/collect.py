@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,14 +98,17 @@ def _fail(path: Path, topic: str, err: DecodeError, base: int) -> ReaderError:
 def _topic_from_batch(
     desc: ChannelDesc, kind: mt.Kind, messages: int, batch: PoseBatch, logs: I64
 ) -> PoseTopic:
-    stamped = batch.stamped if batch.stamped is not None else np.ones(batch.size, dtype=bool)
+    # all stamped / not indexed: one shared read-only value, no array per sample
+    stamped = (batch.stamped if batch.stamped is not None
+               else np.broadcast_to(np.ones(1, dtype=bool), (batch.size,)))
     return PoseTopic(
         topic=desc.topic,
         type=desc.type,
         kind=kind,
         messages=messages,
         msg=batch.msg,
-        index=batch.index if batch.index is not None else np.zeros(batch.size, np.int64),
+        index=(batch.index if batch.index is not None
+               else np.broadcast_to(np.zeros(1, np.int64), (batch.size,))),
         stamp=batch.stamp,
         log_time=logs,
         stamped=stamped,
@@ -141,9 +145,12 @@ class PoseSink:
         self.parts.append(batch)
 
     def finish(self) -> PoseTopic:
-        """All samples."""
+        """All samples. The batches are joined one field at a time and let go as they are
+        (the sink keeps none of them), so that the peak is the batches and one joined
+        field, not the batches twice."""
         with_child = self.kind in ("transform", "tf") or self.desc.type == mt.ODOMETRY
         parts = [p for p in self.parts if p.size] or [empty_batch(with_child=with_child)]
+        self.parts = []
         frame_table: dict[str, int] = {}
         frame_names: list[str] = []
         child_table: dict[str, int] = {}
@@ -155,6 +162,13 @@ class PoseSink:
             for p in parts
             if p.child is not None
         ]
+
+        def join(name: str) -> NDArray[Any]:
+            out = np.concatenate([getattr(q, name) for q in parts])
+            for q in parts:
+                setattr(q, name, None)  # let go of this field's batches now
+            return out
+
         stamped = (
             None
             if all(p.stamped is None for p in parts)
@@ -162,21 +176,35 @@ class PoseSink:
                 [p.stamped if p.stamped is not None else np.ones(p.size, bool) for p in parts]
             )
         )
-        batch = PoseBatch(
-            msg=np.concatenate([p.msg for p in parts]),
-            stamp=np.concatenate([p.stamp for p in parts]),
-            stamped=stamped,
-            quat=np.concatenate([p.quat for p in parts]),
-            pos=np.concatenate([p.pos for p in parts]),
-            frame=np.concatenate(frames),
-            frame_names=frame_names,
-            child=np.concatenate(children) if has_child else None,
-            child_names=child_names if has_child else None,
-            index=np.concatenate(
+        index = (
+            None
+            if all(p.index is None for p in parts)
+            else np.concatenate(
                 [p.index if p.index is not None else np.zeros(p.size, np.int64) for p in parts]
-            ),
+            )
+        )
+        for p in parts:
+            p.index = p.stamped = None
+        frame = np.concatenate(frames)
+        del frames
+        child = np.concatenate(children) if has_child else None
+        del children
+        msg, stamp, quat, pos = join("msg"), join("stamp"), join("quat"), join("pos")
+        parts.clear()
+        batch = PoseBatch(
+            msg=msg,
+            stamp=stamp,
+            stamped=stamped,
+            quat=quat,
+            pos=pos,
+            frame=frame,
+            frame_names=frame_names,
+            child=child,
+            child_names=child_names if has_child else None,
+            index=index,
         )
         logs = np.concatenate(self.logs) if self.logs else np.zeros(0, np.int64)
+        self.logs = []
         return _topic_from_batch(self.desc, self.kind, self.n, batch, logs)
 
 
