@@ -12,7 +12,11 @@ ROS 1 bag, then in one run, alternating, ``--repeat`` times each (medians printe
 - rosbags ``AnyReader`` + ``deserialize`` over the pose topics, collecting the poses into
   arrays (what most Python tools do) on both files;
 - the peak memory (``/usr/bin/time -v``, maximum resident set size) of each, and of a Python
-  that only imports what ``bgrerun analyze`` imports (the interpreter's own floor).
+  that only imports what ``bgrerun analyze`` imports (the interpreter's own floor);
+- the viewer plugin ``rerun-importer-bgrerun`` on the ROS 1 bag, its stdout a pipe as the
+  viewer gives it: the time to its first byte on stdout, to its first MB (the trajectories
+  flowing) and to the end of the stream (targets: first byte < 1 s, complete <= 4.0x
+  ``rerun mcap convert`` of the MCAP).
 
 Every command is a fresh process. One line per figure, then the ratios. With ``--grow N``
 also ``analyze --json`` on an N-frame recording, for the growth with frames.
@@ -111,6 +115,37 @@ def measure(cmd: list[str]) -> tuple[float, float]:
     match = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
     rss = int(match.group(1)) / 1024 if match else float("nan")
     return wall, rss
+
+
+def measure_stream(cmd: list[str]) -> tuple[float, float, float, float]:
+    """Seconds to the first byte on stdout, to the first MB, to the end of the stream (the
+    process gone), and the peak RSS (MB) of one fresh process whose stdout is a pipe."""
+    timer = shutil.which("time") or "/usr/bin/time"
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([timer, "-v", *cmd], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    assert proc.stderr is not None
+    first: float | None = None
+    first_mb: float | None = None
+    got = 0
+    while chunk := proc.stdout.read1(1 << 16):
+        now = time.perf_counter() - t0
+        if first is None:
+            first = now
+        got += len(chunk)
+        if got >= 1 << 20 and first_mb is None:
+            first_mb = now
+    err = proc.stderr.read().decode(errors="replace")
+    code = proc.wait()
+    done = time.perf_counter() - t0
+    if code != 0:
+        msg = f"{' '.join(cmd)} failed ({code}): {err[-2000:]}"
+        raise RuntimeError(msg)
+    match = re.search(r"Maximum resident set size \(kbytes\): (\d+)", err)
+    rss = int(match.group(1)) / 1024 if match else float("nan")
+    nan = float("nan")
+    return (nan if first is None else first), (nan if first_mb is None else first_mb), done, rss
 
 
 def run_long(minutes: float, segments: int, repeat: int) -> int:
@@ -249,18 +284,26 @@ def main() -> int:
             "rosbags AnyReader+deserialize (bag)": [py, "-c", ROSBAGS_PASS, str(bag)],
             "python + bgrerun imports only": [py, "-c", IMPORTS_ONLY],
         }
+        importer = [py, "-m", "bgrerun.importer", str(bag)]
         walls: dict[str, list[float]] = {k: [] for k in jobs}
         rss: dict[str, float] = {}
+        streams: list[tuple[float, float, float, float]] = []
         for _ in range(args.repeat):
             for name, cmd in jobs.items():
                 w, m = measure(cmd)
                 walls[name].append(w)
                 rss[name] = max(rss.get(name, 0.0), m)
+            streams.append(measure_stream(importer))
         med = {k: statistics.median(v) for k, v in walls.items()}
+        first, first_mb, done = (statistics.median(s[i] for s in streams) for i in range(3))
+        rss["importer (bag)"] = max(s[3] for s in streams)
         load = os.getloadavg()[0]
         print(f"medians of {args.repeat} alternating runs (load average {load:.1f}):")
         for name in jobs:
             print(f"  {name:40s} {med[name]:7.2f} s   peak RSS {rss[name]:7.0f} MB")
+        print(f"  {'rerun-importer-bgrerun (bag), piped':40s} first byte {first:.2f} s, "
+              f"first MB {first_mb:.2f} s, complete {done:.2f} s   peak RSS "
+              f"{rss['importer (bag)']:7.0f} MB")
         conv = med["rerun mcap convert (MCAP)"]
         base = rss["python + bgrerun imports only"]
         print("ratios:")
@@ -283,6 +326,9 @@ def main() -> int:
                 f"  analyze --json peak memory above the import floor ({kind}): "
                 f"{growth:.0f} MB = {growth / decoded:.1f}x the decoded arrays (target <= 3x)"
             )
+        print(f"  importer (bag): first byte on stdout {first:.2f} s (target < 1 s), first MB "
+              f"{first_mb:.2f} s; complete / rerun mcap convert (MCAP): {done / conv:.2f}x "
+              "(target <= 4.0x)")
         if args.grow:
             mcap2, _, _ = make_recording(folder, args.grow)
             cmd = [*bgrerun, "analyze", str(mcap2), "--json", str(folder / "g.json"), "--quiet"]
