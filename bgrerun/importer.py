@@ -54,7 +54,6 @@ import select
 import stat
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from collections.abc import Sequence
@@ -293,11 +292,6 @@ def log_trajectories(rec: rr.RecordingStream, recording: Recording, *, prefix: s
 MIN_FRAMES = 20
 
 
-def _preload_rerun() -> None:
-    with contextlib.suppress(Exception):  # the main thread's own import says what failed
-        import rerun  # noqa: F401
-
-
 def _score_options() -> Any:
     from bgrerun.scorer import ScoreOptions
 
@@ -334,9 +328,6 @@ def _run(
             from readers.api import open_recording
             from readers.records import ReadOptions
 
-            # Rerun's import (its bindings, blueprint classes) overlaps the read
-            preload = threading.Thread(target=_preload_rerun, daemon=True)
-            preload.start()
             recording = open_recording(path, ReadOptions())
             if not scorable(recording, MIN_FRAMES):
                 from bgrerun.api import analyze_recording
@@ -348,7 +339,6 @@ def _run(
         except BgrerunError as err:
             _say(f"{path}: nothing to show ({error_message(err)})")
             return INCOMPATIBLE
-        preload.join()
         import rerun as rr
 
         base = (entity_path_prefix or "").strip("/")
