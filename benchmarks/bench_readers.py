@@ -8,9 +8,19 @@ Writes (seeded) a ROS 2 MCAP (zstd chunks) and a ROS 2 bag (sqlite3) with 8 segm
 - rosbags: ``AnyReader([path])`` over the same topics, ``deserialize`` every message and
   collect stamps, positions and quaternions into numpy arrays per topic.
 
-Prints messages/s for each (wall and CPU time, medians) and the ratio. Usage::
+Prints messages/s for each (wall and CPU time, medians) and the ratio. Then, for the ROS 1
+bag, ROS 2 MCAP and ROS 2 bag of the same segments:
+
+- the decode's peak memory (``tracemalloc``, which sees numpy's buffers) over the decoded
+  arrays (stamps, quaternions, positions: what the :class:`Recording` holds), target <= 3x;
+- with ``--grow K`` (default 4), the same recordings with K times the frames (25,000 ->
+  100,000 per segment), ``open_recording`` timed alternating with the small ones: the time
+  ratio, target <= 4.4x for 4x frames.
+
+Usage::
 
     PYTHONPATH=. python benchmarks/bench_readers.py [--segments 8] [--frames 25000] [--reps 5]
+        [--grow 4] [--seed 0]
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ import argparse
 import statistics
 import tempfile
 import time
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
@@ -88,6 +99,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=25_000)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--grow", type=int, default=4, metavar="K",
+                    help="also time K x the frames (0: skip)")
     args = ap.parse_args()
     segs = make_segments(args.segments, args.frames, args.seed)
     n = args.segments * args.frames
@@ -117,6 +130,59 @@ def main() -> None:
             print(f"  rosbags AnyReader+deserialize  {n / b:>10,.0f} msg/s wall ({b:.3f} s), "
                   f"{n / cb:>10,.0f} msg/s CPU ({cb:.3f} s)")
             print(f"  ratio {b / a:.1f}x wall, {cb / ca:.1f}x CPU")
+        memory_and_growth(Path(tmp), segs, args)
+
+
+LAYOUTS = {"ROS 1 bag": ("bench.bag", "ros1bag"), "ROS 2 MCAP (zstd)": ("bench.mcap", "mcap-ros2"),
+           "ROS 2 bag (sqlite3)": ("bench_bag", "ros2bag-sqlite3")}
+
+
+def write_all(folder: Path, segs: list[SegmentTrack], tag: str) -> dict[str, Path]:
+    """The segments in every layout of :data:`LAYOUTS`."""
+    folder.mkdir(exist_ok=True)
+    return {label: write_recording(folder / f"{tag}-{name}", segs, layout=layout,
+                                   points_type="none", overwrite=True)
+            for label, (name, layout) in LAYOUTS.items()}
+
+
+def decode_peak(path: Path) -> tuple[float, float]:
+    """Peak bytes traced while ``open_recording`` reads ``path`` and the bytes of the decoded
+    arrays it returns (both MB)."""
+    tracemalloc.start()
+    try:
+        rec = open_recording(path)
+        _cur, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    arrays = sum(s.stamps_ns.nbytes + s.quat_xyzw.nbytes + s.position.nbytes + s.points.nbytes
+                 for s in rec.segments)
+    return peak / 1e6, arrays / 1e6
+
+
+def memory_and_growth(folder: Path, segs: list[SegmentTrack], args: argparse.Namespace) -> None:
+    """Peak memory over the decoded arrays, and the time growth with frames."""
+    small = write_all(folder / "small", segs, "small")
+    print("decode peak memory (tracemalloc) over the decoded arrays (target <= 3x):")
+    for label, path in small.items():
+        peak, arrays = decode_peak(path)
+        print(f"  {label:22s} peak {peak:7.1f} MB, arrays {arrays:6.1f} MB = {peak / arrays:.2f}x")
+    if args.grow <= 1:
+        return
+    big = write_all(folder / "big", make_segments(args.segments, args.frames * args.grow,
+                                                  args.seed), "big")
+    n = args.segments * args.frames
+    print(f"growth {args.frames:,} -> {args.frames * args.grow:,} frames per segment "
+          f"(target <= 4.4x for 4x), medians of {args.reps} alternating runs:")
+    for label in LAYOUTS:
+        a: list[float] = []
+        b: list[float] = []
+        for _ in range(args.reps):
+            a.append(_timed(read_ours, small[label], n)[0])
+            b.append(_timed(read_ours, big[label], n * args.grow)[0])
+        ta, tb = statistics.median(a), statistics.median(b)
+        peak, arrays = decode_peak(big[label])
+        print(f"  {label:22s} {ta:.3f} s -> {tb:.3f} s = {tb / ta:.2f}x; peak at "
+              f"{args.grow}x frames {peak / arrays:.2f}x the arrays")
 
 
 def _timed(read: Callable[[Path], int], path: Path, n: int) -> tuple[float, float]:
