@@ -1,6 +1,6 @@
 """End to end: bgrerun against the viewer's own importer and a plain rosbags pass.
 
-    python benchmarks/bench_end_to_end.py [--frames 25000] [--repeat 3] [--grow 100000]
+    python benchmarks/bench_end_to_end.py [--frames 25000] [--repeat 3] [--grow 100000] [--seed 0]
     python benchmarks/bench_end_to_end.py --long [--repeat 3] [--minutes 20] [--segments 100]
 
 Generates (seeded) a recording of 8 segments x ``--frames`` frames (8 x 25,000 = 200k
@@ -217,6 +217,7 @@ def main() -> int:
         metavar="N",
         help="also time analyze --json on an N-frame recording",
     )
+    ap.add_argument("--seed", type=int, default=0, help="the generated recording's seed")
     ap.add_argument("--long", action="store_true",
                     help="the long-recording benchmark instead (see above)")
     ap.add_argument("--minutes", type=float, default=20.0)
@@ -230,7 +231,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
-        mcap, bag, decoded = make_recording(folder, args.frames)
+        mcap, bag, decoded = make_recording(folder, args.frames, args.seed)
         msgs = SEGMENTS * args.frames
         print(
             f"recording: {SEGMENTS} segments x {args.frames:,} frames = {msgs:,} PoseStamped "
@@ -330,7 +331,7 @@ def main() -> int:
               f"{first_mb:.2f} s; complete / rerun mcap convert (MCAP): {done / conv:.2f}x "
               "(target <= 4.0x)")
         if args.grow:
-            mcap2, _, _ = make_recording(folder, args.grow)
+            mcap2, _, _ = make_recording(folder, args.grow, args.seed)
             cmd = [*bgrerun, "analyze", str(mcap2), "--json", str(folder / "g.json"), "--quiet"]
             w2 = statistics.median(measure(cmd)[0] for _ in range(args.repeat))
             print(
