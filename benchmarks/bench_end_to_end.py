@@ -65,7 +65,8 @@ arrays = {k: np.asarray(v) for k, v in out.items()}
 print(sum(len(a) for a in arrays.values()))
 """
 
-IMPORTS_ONLY = "import bgrerun.commands.analyze, bgrerun.scorer, readers, readers.api, numpy"
+IMPORTS_ONLY = (
+    "import bgrerun.cli.commands.analyze, bgrerun.core.scorer, readers, readers.api, numpy")
 
 
 def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path, float]:
@@ -157,7 +158,7 @@ def run_long(minutes: float, segments: int, repeat: int) -> int:
 
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
@@ -227,7 +228,7 @@ def main() -> int:
         return run_long(args.minutes, args.segments, args.repeat)
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
@@ -285,7 +286,7 @@ def main() -> int:
             "rosbags AnyReader+deserialize (bag)": [py, "-c", ROSBAGS_PASS, str(bag)],
             "python + bgrerun imports only": [py, "-c", IMPORTS_ONLY],
         }
-        importer = [py, "-m", "bgrerun.importer", str(bag)]
+        importer = [py, "-m", "bgrerun.cli.importer", str(bag)]
         walls: dict[str, list[float]] = {k: [] for k in jobs}
         rss: dict[str, float] = {}
         streams: list[tuple[float, float, float, float]] = []
