@@ -328,9 +328,12 @@ def main() -> int:
                 f"  analyze --json peak memory above the import floor ({kind}): "
                 f"{growth:.0f} MB = {growth / decoded:.1f}x the decoded arrays (target <= 3x)"
             )
-        print(f"  importer (bag): first byte on stdout {first:.2f} s (target < 1 s), first MB "
-              f"{first_mb:.2f} s; complete / rerun mcap convert (MCAP): {done / conv:.2f}x "
-              "(target <= 4.0x)")
+        floor = med["python + bgrerun imports only"]
+        print(f"  importer (bag): first byte on stdout {first:.2f} s (target < 1 s; "
+              f"{first / floor:.2f}x a bare python + bgrerun imports, which the load slows "
+              f"alike), first MB {first_mb:.2f} s; complete / rerun mcap convert (MCAP): "
+              f"{done / conv:.2f}x (target <= 4.0x); complete / analyze --rrd (bag): "
+              f"{done / med['analyze --rrd (bag)']:.2f}x")
         if args.grow:
             mcap2, _, _ = make_recording(folder, args.grow, args.seed)
             cmd = [*bgrerun, "analyze", str(mcap2), "--json", str(folder / "g.json"), "--quiet"]

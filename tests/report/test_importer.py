@@ -356,7 +356,7 @@ def test_streamable_descriptors(tmp_path: Path) -> None:
 def test_min_frames_is_the_scorers() -> None:
     from bgrerun.core.scorer import ScoreOptions
 
-    assert importer.MIN_FRAMES == ScoreOptions().min_common_frames
+    assert ScoreOptions().min_common_frames == importer.MIN_FRAMES
 
 
 def test_refused_after_the_trajectories_went_out(scene: Any, tmp_path: Path) -> None:
@@ -373,7 +373,8 @@ def test_refused_after_the_trajectories_went_out(scene: Any, tmp_path: Path) -> 
     res = _run_importer(str(bag))
     assert res.returncode == 0, res.stderr[-2000:]
     lines = res.stderr.decode().strip().splitlines()
-    assert len(lines) == 1 and "too few common frames" in lines[0], lines
+    assert len(lines) == 1, lines
+    assert "too few common frames" in lines[0], lines
     out = tmp_path / "apart.rrd"
     out.write_bytes(res.stdout)
     _verify(out)
