@@ -34,7 +34,7 @@ def write_fleet(root: Path, *, frames: int = 80,
                 specs: tuple[tuple[str, str, str, int], ...] = FLEET) -> Fleet:
     """Write the recordings of ``specs`` under ``root``."""
     from bgrerun.synth.generators import make_scene
-    from readers.writers import write_recording
+    from bgrerun.synth.writers import write_recording
 
     paths = []
     for rel, recipe, layout, seed in specs:
@@ -93,7 +93,8 @@ def alive(pid: int) -> bool:
 def crash_or_process(job: object) -> object:
     """Pool worker function: dies (like a segfault) on recordings named ``crash*``, raises
     on ``raise*``, else does the real work."""
-    from bgrerun.batch.jobs import Job, local_process_job
+    from bgrerun.batch.jobs import Job
+    from bgrerun.batch.pool import local_process_job
 
     assert isinstance(job, Job)
     stem = Path(job.path).name

@@ -7,10 +7,10 @@ import functools
 import itertools
 
 import pytest
+from av2_scenes import all_av2_scenes, default_av2_root
 
 from bgrerun.core.criteria import heading
 from bgrerun.core.scorer import analyze
-from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 from bgrerun.synth.scene import Scene
 
 pytestmark = pytest.mark.skipif(
