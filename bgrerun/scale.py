@@ -17,20 +17,25 @@ and misfit the pair actually has: a minimum that only a few frames fix (a single
 turn) moves a lot from replicate to replicate, one fixed by the whole recording does not.
 Replicates whose minimum falls on the edge of the local grid say the curve is flat there.
 
-- ``heading``: the speed-weighted scatter of the unit body-frame velocities ``A - m B``
-  (the criterion's own residual, :func:`bgrerun.criteria.heading.residual`); the shift the
-  lever arm makes to the estimate is added to the interval as a systematic term.
+- ``heading``: the scatter of the body-frame velocities ``A - m B``, each frame weighted by
+  what its direction is worth (pose noise and the body's own misfit,
+  :func:`heading_interval`); the residual is the share of that scatter across the heading.
 - ``planarity``: the scatter of ``t - m u`` (weighted moments of ``t`` and ``u``).
 - ``independence``: the RV coefficient of the velocity covariances.
 
+Each side of the 90 % interval is the replicates' 5 % (95 %) quantile distance, widened
+by a factor per criterion and combined with the width of the curve's minimum at its own
+level (the misfit the replicates share and cannot see), :data:`SPREAD`, fitted on
+development scenes by ``benchmarks/fit_scale_intervals.py``.
+
 :func:`scale_evidence` attaches the interval to each criterion's :class:`PairScore`
-(``detail["log_m_interval"]``, normalised; ``detail["m_interval"]`` in recording units);
-:func:`choose_scale` combines them: the criteria that can fix ``m`` in this pair (heading
-where the object obeys heading and the replicates agree, planarity where the path is
-planar at a real dip, independence at a real dip as a last resort) are averaged in
-``log m`` with inverse-variance weights when their intervals agree, and the pair is
-*unobservable* when none is left, when the interval is wider than
-:data:`MAX_LOG_WIDTH`, or when they disagree.
+(``detail["scale_m"]`` and ``detail["m_interval"]`` in recording units);
+:func:`choose_scale` combines them: the criteria of a physical model that can fix ``m``
+in this pair (heading where the object obeys heading, planarity where the path is planar
+at a real dip) are averaged in ``log m`` with inverse-variance weights when their
+intervals agree, independence (at a real dip) only where neither gives an interval narrow
+enough; the pair is *unobservable* when nothing is left, when the combined interval is
+wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 """
 
 from __future__ import annotations
@@ -60,13 +65,19 @@ MIN_HALF_WIDTH = 0.02
 MIN_BLOCKS = 2
 #: Quantiles of the 90 % interval.
 QUANTILES = (0.05, 0.95)
-#: Per criterion, the bootstrap spread is multiplied by this. The replicates share the
-#: estimate's systematic misfit (a lever arm, a road that is not quite a plane, motion that
-#: is not quite independent), so their spread is narrower than the error: the bare 5-95 %
-#: bootstrap range covered the truth for only 55-65 % of objects. The factors were
-#: measured on development scenes (simulated seeds 300000-300059 of every tier, Argoverse 2
-#: seeds 0-2), never on the seeds ``benchmarks/bench_accuracy.py`` reports.
-INFLATE = {"heading": 2.0, "planarity": 2.0, "independence": 3.0}
+#: Per criterion ``(f, k)``: each side of the 90 % interval is ``sqrt((f q)^2 + (k w)^2)``
+#: (at least :data:`MIN_HALF_WIDTH`), ``q`` the distance from the estimate to the
+#: replicates' 5 % (95 %) quantile, ``w`` the width of the curve's minimum at its own level
+#: (:func:`_interval`). The replicates share the estimate's systematic misfit (a lever
+#: arm, a road that is not quite a plane, motion that is not quite independent), so their
+#: spread is narrower than the error: the bare 5-95 % range covered the truth for only
+#: 55-65 % of objects. Fitted by ``benchmarks/fit_scale_intervals.py`` (the narrowest
+#: intervals that cover the truth for 85-96 % of the objects whose interval is narrow
+#: enough to give a scale, in every tier at once) on development scenes only (simulated
+#: seeds 300000-300059 of every tier, Argoverse 2 seeds 0-2, checked log by log), never on
+#: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's and planarity's minima
+#: widths add nothing there (``k`` 0); independence's do.
+SPREAD = {"heading": (1.7, 0.0), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
@@ -82,6 +93,12 @@ MAX_LOG_WIDTH = 1.4
 #: Two criteria disagree when their estimates are further apart than the sum of their
 #: interval half-widths times this.
 DISAGREE = 1.0
+#: Smallest direction misfit (variance, rad^2) :func:`heading_interval` assumes: about
+#: half a degree, what a body obeying heading exactly still shows through smoothing.
+MIN_MISFIT = 1e-4
+#: Correlation assumed between the errors of two criteria's estimates of one object's scale
+#: when they are averaged (they see the same frames and the same misfit).
+CORRELATION = 0.5
 #: Heading residual below which an object counts as obeying heading for its scale.
 HEADING_OBEYS = 0.05
 #: Non-planarity below which a path counts as planar for its scale.
@@ -90,16 +107,33 @@ PLANAR_FOR_SCALE = 0.02
 
 @dataclass(frozen=True, slots=True)
 class Interval:
-    """A criterion's estimate of ``log m`` (normalised) with its 90 % bootstrap interval.
+    """A criterion's estimate of ``log m`` (normalised) and what its 90 % interval is made of.
 
-    ``flat`` is the share of replicates whose minimum fell on the edge of the local grid.
+    ``q_lo`` and ``q_hi`` are the distances from the estimate down to the replicates' 5 %
+    and up to their 95 % quantile (each measured from the replicates' median; infinite when
+    the curve is flat on that side), ``misfit`` the half-width of the curve's minimum at
+    the level of the minimum itself (see :func:`_interval`), ``flat`` the share of
+    replicates whose minimum fell on the edge of the local grid, ``blocks`` how many blocks
+    of frames were resampled.
     """
 
     log_m: float
-    lo: float
-    hi: float
+    q_lo: float
+    q_hi: float
+    misfit: float
     flat: float
     blocks: int
+
+    def bounds(self, spread: tuple[float, float]) -> tuple[float, float]:
+        """The 90 % interval ``(lo, hi)`` in ``log m`` for a criterion's ``(f, k)`` of
+        :data:`SPREAD`: each side ``sqrt((f q)^2 + (k misfit)^2)``, at least
+        :data:`MIN_HALF_WIDTH`."""
+        f, k = spread
+
+        def side(q: float) -> float:
+            return max(float(np.hypot(f * q, k * self.misfit)), MIN_HALF_WIDTH)
+
+        return self.log_m - side(self.q_lo), self.log_m + side(self.q_hi)
 
 
 def block_weights(n: int, block: int, replicates: int, rng: np.random.Generator) -> F64:
@@ -172,10 +206,16 @@ def _argmin_refined(curves: F64, grid: F64) -> tuple[F64, F64]:
     return np.asarray(x, dtype=np.float64), np.asarray(edge, dtype=np.float64)
 
 
-def _interval(curves: F64, grid: F64, blocks: int, inflate: float) -> Interval:
+def _interval(curves: F64, grid: F64, blocks: int) -> Interval:
     """Row 0 of ``curves`` is the curve on every frame (the estimate), the other rows the
     bootstrap replicates (its spread). A minimum on the edge of the local grid means the
-    curve falls on beyond it: that side of the interval is unbounded."""
+    curve falls on beyond it: that side of the interval is unbounded.
+
+    The replicates share the estimate's systematic misfit (a lever arm, a road that is not
+    quite a plane), which moves the minimum the more, the flatter the curve is where the
+    misfit sits: ``misfit`` is how far from the minimum the parabola through it rises by
+    the minimum's own value (a curve that is zero at its minimum, a perfect fit, has none).
+    """
     x, edge = _argmin_refined(curves, grid)
     est = float(x[0])
     side = np.where(x <= grid[0], -np.inf, np.where(x >= grid[-1], np.inf, 0.0))
@@ -184,11 +224,20 @@ def _interval(curves: F64, grid: F64, blocks: int, inflate: float) -> Interval:
     # no interpolation between order statistics: some may be infinite
     q_lo = float(np.quantile(boot, QUANTILES[0], method="lower")) if boot.size else 0.0
     q_hi = float(np.quantile(boot, QUANTILES[1], method="higher")) if boot.size else 0.0
-    lo = est + inflate * float(q_lo) if np.isfinite(q_lo) else -np.inf
-    hi = est + inflate * float(q_hi) if np.isfinite(q_hi) else np.inf
+    d_lo, d_hi = -q_lo, q_hi
     if edge[0]:
-        lo, hi = (-np.inf, hi) if side[0] < 0 else (lo, np.inf)
-    return Interval(log_m=est, lo=lo, hi=hi, flat=float(edge[1:].mean()), blocks=blocks)
+        d_lo, d_hi = (np.inf, d_hi) if side[0] < 0 else (d_lo, np.inf)
+    # the width of the minimum at its own level
+    row = np.where(np.isfinite(curves[0]), curves[0], np.inf)
+    i = int(np.clip(np.argmin(row), 1, grid.size - 2))
+    step = float(grid[1] - grid[0])
+    curv = (row[i - 1] - 2.0 * row[i] + row[i + 1]) / step ** 2
+    level = max(float(row[i]), 0.0)
+    misfit = (float(np.sqrt(2.0 * level / curv)) if curv > 0 and np.isfinite(curv)
+              else LOCAL_HALF_WIDTH)
+    return Interval(log_m=est, q_lo=float(d_lo), q_hi=float(d_hi),
+                    misfit=min(misfit, LOCAL_HALF_WIDTH), flat=float(edge[1:].mean()),
+                    blocks=blocks)
 
 
 def _weights(n: int, block: int, replicates: int, rng: np.random.Generator) -> F64:
@@ -212,8 +261,21 @@ def _block_frames(fam: PairFamily, idx: np.ndarray) -> int:
 
 
 def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
-                     *, replicates: int = REPLICATES) -> Interval | None:
-    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised)."""
+                     *, misfit: float = 0.0, replicates: int = REPLICATES) -> Interval | None:
+    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised).
+
+    The objective is heading's residual weighted by what each frame's direction is worth:
+    the component of the body-frame velocity ``w = A - m B`` across the heading ``f``
+    (``f`` the top eigenvector of the weighted scatter) has, per frame, the pose noise's
+    variance ``var_a + m^2 var_b`` on each axis plus the body's own misfit, a direction
+    error of variance ``misfit`` (heading's residual beyond noise) that grows with the
+    speed, ``misfit |w|^2``. Each frame is weighted by the inverse of that sum, and what
+    the noise alone adds (``2 (var_a + m^2 var_b)`` per frame) is taken out. Where the
+    noise dominates this is the maximum-likelihood fit of a constant heading (slow frames
+    say as much as fast ones about ``m``); where the misfit dominates it is heading's own
+    residual of unit directions (noise-free scenes). The plain speed-weighted residual
+    gives slow, noisy frames the weight of fast ones regardless of the noise.
+    """
     idx = _frames(fam.vel_ok)
     block = _block_frames(fam, idx)
     blocks = idx.size // block
@@ -225,23 +287,25 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     grid = _local_grid(log_m)
     m = np.exp(grid)[:, None, None]
     w = a_body[None] - m * b_body[None]  # (G, n, 3)
-    speed = np.sqrt((w * w).sum(axis=2))  # (G, n)
-    inv = 1.0 / np.maximum(speed, 1e-300)
+    var_a, var_b = velocity_noise(fam) if DEBIAS else (0.0, 0.0)
+    var = var_a + np.exp(2.0 * grid) * var_b  # (G,)
+    # each frame's weight, at the starting estimate (weights that moved with m would move
+    # the minimum: iteratively reweighted, not a likelihood of m)
+    m0 = float(np.exp(log_m))
+    w0 = a_body - m0 * b_body
+    g = 1.0 / np.maximum(var_a + m0 * m0 * var_b + max(misfit, MIN_MISFIT)
+                         * (w0 * w0).sum(axis=1), 1e-300)  # (n,)
     iu, ju = _UPPER
-    outer = w[:, :, iu] * w[:, :, ju] * inv[:, :, None]  # (G, n, 6): the scatter's terms
+    outer = w[:, :, iu] * w[:, :, ju] * g[None, :, None]  # (G, n, 6): the scatter's terms
     wts = _weights(idx.size, block, replicates, rng)
-    g, n = speed.shape
-    six = (wts @ outer.transpose(1, 0, 2).reshape(n, g * 6)).reshape(-1, g, 6)
-    tot = np.maximum(wts @ speed.T, 1e-300)  # (B + 1, G)
-    s = _symmetric(six / tot[:, :, None])
-    curves = 1.0 - sym3_eigvalsh(s)[..., -1]
-    if DEBIAS:
-        # what pose noise alone adds to the residual at each m (noise_residual): it grows
-        # with m, so left in it pulls the minimum towards small m
-        var_a, var_b = velocity_noise(fam)
-        var = var_a + np.exp(2.0 * grid) * var_b
-        curves = curves - 2.0 * var[None, :] * (wts @ inv.T) / tot
-    return _interval(curves, grid, blocks, INFLATE["heading"])
+    n = idx.size
+    six = (wts @ outer.transpose(1, 0, 2).reshape(n, grid.size * 6)).reshape(-1, grid.size, 6)
+    ev = sym3_eigvalsh(_symmetric(six))
+    tot = np.maximum(wts @ g, 1e-300)[:, None]  # (B + 1, 1): the rows' total weights
+    perp = (ev[..., 0] + ev[..., 1]) / tot - 2.0 * var[None, :]
+    whole = np.maximum(ev.sum(axis=-1) / tot - 3.0 * var[None, :], 1e-300)
+    curves = perp / whole
+    return _interval(curves, grid, blocks)
 
 
 def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
@@ -275,7 +339,7 @@ def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
         s = s - var[None, :, None, None] * np.eye(3)
     ev = sym3_eigvalsh(s)
     curves = ev[..., 0] / np.maximum(ev[..., 1], 1e-300)
-    return _interval(curves, grid, idx.size // block, INFLATE["planarity"])
+    return _interval(curves, grid, idx.size // block)
 
 
 def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
@@ -305,20 +369,22 @@ def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generato
     sxy = saa[:, None] - m * sab.transpose(0, 2, 1)[:, None]
     sxx = saa[:, None] - m * (sab + sab.transpose(0, 2, 1))[:, None] + m * m * sbb[:, None]
     curves = rv_coefficient(sxy, sxx, np.broadcast_to(saa[:, None], sxx.shape))
-    return _interval(curves, grid, idx.size // block, INFLATE["independence"])
+    return _interval(curves, grid, idx.size // block)
 
 
-def _attach(p: PairScore, iv: Interval | None, to_raw: float, *,
+def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str, *,
             shift: float = 0.0) -> None:
     """Put ``iv`` (plus a systematic ``shift`` of the estimate, whose start is kept in the
-    interval) into ``p.detail``."""
+    interval) into ``p.detail``, its 90 % interval from ``name``'s :data:`SPREAD`."""
     if iv is None:
         return
     est = iv.log_m + shift
-    lo = min(iv.lo + shift, iv.lo, est - MIN_HALF_WIDTH)
-    hi = max(iv.hi + shift, iv.hi, est + MIN_HALF_WIDTH)
+    lo0, hi0 = iv.bounds(SPREAD[name])
+    lo = min(lo0 + shift, lo0)
+    hi = max(hi0 + shift, hi0)
     p.detail["scale_m"] = float(np.exp(est) * to_raw)
     p.detail["m_interval"] = [float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)]
+    p.detail["scale_spread"] = [iv.q_lo, iv.q_hi, iv.misfit]
     p.detail["scale_flat"] = iv.flat
     p.detail["scale_blocks"] = iv.blocks
 
@@ -337,7 +403,7 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
                     rng: np.random.Generator) -> None:
     # only the criteria that choose_scale may use get an interval (the bootstrap is most of
     # a pair's cost): heading where the object obeys it, planarity where the path is planar
-    # at a dip, independence only when neither gives a usable estimate
+    # at a dip, independence at a real dip
     hd = scores.get("heading")
     if _heading_counts(hd):
         assert hd is not None
@@ -346,22 +412,20 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
         lm = float(np.log(base / fam.to_raw))
         # the lever arm moves the estimate (a systematic correction, kept with its start)
         shift = float(np.log(hd.m / base)) if LEVER_SHIFT else 0.0
-        _attach(hd, heading_interval(fam, lm, rng), fam.to_raw, shift=shift)
+        _attach(hd, heading_interval(fam, lm, rng, misfit=float(hd.value)), fam.to_raw,
+                "heading", shift=shift)
     pl = scores.get("planarity")
     if _planarity_counts(pl):
         assert pl is not None
         assert pl.m is not None
         _attach(pl, planarity_interval(fam, float(np.log(pl.m / fam.to_raw)), rng),
-                fam.to_raw)
-    strong = [e for e in (_estimate("heading", hd) if _heading_counts(hd) else None,
-                          _estimate("planarity", pl) if _planarity_counts(pl) else None)
-              if e is not None and _usable(e)]
+                fam.to_raw, "planarity")
     ind = scores.get("independence")
-    if not strong and _independence_counts(ind):
+    if _independence_counts(ind):
         assert ind is not None
         assert ind.m is not None
         _attach(ind, independence_interval(fam, float(np.log(ind.m / fam.to_raw)), rng),
-                fam.to_raw)
+                fam.to_raw, "independence")
 
 
 def _heading_counts(p: PairScore | None) -> bool:
@@ -405,13 +469,20 @@ def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
                      blocks=int(p.detail.get("scale_blocks", 0)))
 
 
-def _usable(e: _Estimate) -> bool:
-    return e.width <= MAX_LOG_WIDTH and e.blocks >= MIN_BLOCKS
+def _bounded(e: _Estimate) -> bool:
+    return bool(np.isfinite(e.lo) and np.isfinite(e.hi)) and e.blocks >= MIN_BLOCKS
 
 
 def _unobservable(reason: str, interval: tuple[float, float] | None = None) -> ScaleChoice:
     return ScaleChoice(m=None, source=f"unobservable ({reason})", interval=interval,
                        reason=reason)
+
+
+def _apart(a: _Estimate, b: _Estimate) -> bool:
+    """Whether the intervals of ``a`` and ``b`` (each a 90 % interval) miss each other by
+    more than :data:`DISAGREE` times the sides that face each other."""
+    lo, hi = (a, b) if a.log_m <= b.log_m else (b, a)
+    return hi.log_m - lo.log_m > DISAGREE * ((lo.hi - lo.log_m) + (hi.log_m - hi.lo))
 
 
 def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
@@ -420,47 +491,53 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
 
     The criteria that may fix ``m``: heading where the object obeys it (residual below
     :data:`HEADING_OBEYS`), planarity where the path is planar (below
-    :data:`PLANAR_FOR_SCALE`) at a real dip, and, only when neither does, independence at
-    a real dip. Each needs an interval narrower than :data:`MAX_LOG_WIDTH` from at least
-    :data:`MIN_BLOCKS` blocks of frames. Agreeing estimates are averaged in ``log m`` with
-    inverse-variance weights; estimates that disagree make the scale unobservable.
-    Unobservable reasons: ``too few frames``, ``no turn``, ``straight co-driving``,
-    ``criteria disagree``, ``flat minimum``.
+    :data:`PLANAR_FOR_SCALE`) at a real dip, and independence at a real dip. Every one
+    whose interval is bounded on both sides, from at least :data:`MIN_BLOCKS` blocks of
+    frames, and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence only when
+    neither of the others does): they are averaged in ``log m`` with inverse-variance
+    weights (each interval a Gaussian's 90 % range; errors correlated by
+    :data:`CORRELATION`). An estimate that misses the sharpest one is dropped when it is
+    much vaguer (at least twice as wide) and makes the scale unobservable otherwise. Unobservable reasons: ``too few frames``, ``no turn``, ``straight
+    co-driving``, ``criteria disagree``, ``flat minimum``.
     """
     hd = per_criterion.get("heading")
-    pl = per_criterion.get("planarity")
-    ind = per_criterion.get("independence")
-    strong: list[_Estimate] = []
-    weak: list[_Estimate] = []
     seen: list[_Estimate] = []
-    for name, p, counts, into in (("heading", hd, _heading_counts, strong),
-                                  ("planarity", pl, _planarity_counts, strong),
-                                  ("independence", ind, _independence_counts, weak)):
+    for name, counts in (("heading", _heading_counts), ("planarity", _planarity_counts),
+                         ("independence", _independence_counts)):
+        p = per_criterion.get(name)
         e = _estimate(name, p) if counts(p) else None
         if e is not None:
             seen.append(e)
-            into.append(e)
-    usable = [e for e in strong if _usable(e)]
+    bounded = [e for e in seen if _bounded(e) and e.width <= MAX_LOG_WIDTH]
+    # independence only where the criteria of a physical model (a heading, a plane) give
+    # nothing narrow enough: its premise, motions independent of each other, holds only
+    # statistically, and where it fails (cars on one road) its estimate is biased
+    usable = sorted((e for e in bounded if e.name != "independence"), key=lambda e: e.width)
     if not usable:
-        usable = [e for e in weak if _usable(e)]
+        usable = sorted(bounded, key=lambda e: e.width)
     if not usable:
         return _unobservable(_why_not(hd, seen))
-    usable.sort(key=lambda e: e.width)
     best = usable[0]
     agree = [best]
     for e in usable[1:]:
-        gap = abs(e.log_m - best.log_m)
-        if gap <= DISAGREE * 0.5 * (e.width + best.width):
+        if not _apart(e, best):
             agree.append(e)
         elif e.width <= 2.0 * best.width:
             lo = min(x.lo for x in usable)
             hi = max(x.hi for x in usable)
             return _unobservable("criteria disagree", (float(np.exp(lo)), float(np.exp(hi))))
-    w = np.array([1.0 / max(0.5 * e.width, 1e-3) ** 2 for e in agree])
+    sd = np.array([max(0.5 * e.width, 1e-3) for e in agree])
+    w = 1.0 / sd ** 2
     centre = float(np.sum(w * [e.log_m for e in agree]) / w.sum())
-    shrink = float(np.sqrt(1.0 / w.sum())) / max(0.5 * best.width, 1e-3)
+    # the criteria see the same frames, so their errors are not independent: the weighted
+    # mean's spread with a correlation of CORRELATION between any two of them
+    cov = CORRELATION * np.outer(sd, sd)
+    np.fill_diagonal(cov, sd ** 2)
+    shrink = float(np.sqrt(w @ cov @ w) / w.sum()) / sd[0]
     lo = min(centre - (best.log_m - best.lo) * shrink, centre - MIN_HALF_WIDTH)
     hi = max(centre + (best.hi - best.log_m) * shrink, centre + MIN_HALF_WIDTH)
+    if hi - lo > MAX_LOG_WIDTH:
+        return _unobservable(_why_not(hd, seen), (float(np.exp(lo)), float(np.exp(hi))))
     return ScaleChoice(m=float(np.exp(centre)), source=" + ".join(e.name for e in agree),
                        interval=(float(np.exp(lo)), float(np.exp(hi))))
 
