@@ -7,7 +7,7 @@ import pytest
 
 from bgrerun.analysis import ScaleChoice, format_scale, scale_json
 from bgrerun.criteria.base import PairScore
-from bgrerun.scale import block_weights, choose_scale, sym3_eigvalsh
+from bgrerun.scale import MIN_HALF_WIDTH, Interval, block_weights, choose_scale, sym3_eigvalsh
 from bgrerun.scorer import analyze
 from bgrerun.synth.generators import background_points, box_points, look_at, random_scene
 from bgrerun.synth.scene import BodyMotion, CameraMotion, Scene, reconstruct
@@ -32,6 +32,18 @@ def test_closed_form_eigenvalues_match_lapack() -> None:
     s[:5] = np.eye(3)
     s[5:10] = np.diag([1.0, 1.0, 3.0])
     assert np.allclose(sym3_eigvalsh(s), np.linalg.eigvalsh(s), atol=1e-10)
+
+
+def test_interval_sides_combine_the_bootstrap_spread_and_the_minimum_width() -> None:
+    iv = Interval(log_m=0.5, q_lo=0.1, q_hi=0.2, misfit=0.3, flat=0.0, blocks=8)
+    lo, hi = iv.bounds((2.0, 1.0))
+    assert lo == pytest.approx(0.5 - np.hypot(0.2, 0.3))
+    assert hi == pytest.approx(0.5 + np.hypot(0.4, 0.3))
+    # never narrower than the floor; an unbounded side stays unbounded
+    sharp = Interval(log_m=0.0, q_lo=0.0, q_hi=np.inf, misfit=0.0, flat=0.5, blocks=8)
+    lo, hi = sharp.bounds((1.5, 0.0))
+    assert lo == pytest.approx(-MIN_HALF_WIDTH)
+    assert hi == np.inf
 
 
 def _pair(m: float, lo: float, hi: float, *, value: float = 0.001, informative: bool = True,
@@ -71,6 +83,13 @@ def test_a_flat_minimum_is_unobservable_and_independence_is_only_a_fallback() ->
     assert choose_scale({"heading": _pair(2.0, 1.9, 2.1), "independence": ind}).source == \
         "heading"
     assert choose_scale({"heading": wide, "independence": ind}).source == "independence"
+    # independence does not join (nor contradict) a physical criterion even when it agrees
+    # and is sharper: its premise holds only statistically
+    close = _pair(2.05, 2.0, 2.1, value=0.2)
+    assert choose_scale({"heading": _pair(2.0, 1.8, 2.2), "independence": close}).source == \
+        "heading"
+    # two physical criteria that each leave the scale open do not add up to a scale
+    assert choose_scale({"heading": wide, "planarity": _pair(2.0, 0.3, 15.0)}).m is None
 
 
 def test_reasons_when_nothing_fixes_the_scale() -> None:
@@ -157,3 +176,28 @@ def test_intervals_cover_the_truth_on_simulated_scenes() -> None:
     assert len(covered) >= 0.5 * total
     assert np.mean(covered) >= 0.75, (np.mean(covered), len(covered))
     assert np.median(errors) < 0.05, errors
+
+
+def test_intervals_cover_the_truth_at_hard_noise() -> None:
+    """Heavy pose noise (the hard tier, seeds 510000+ that none of the constants were set
+    on): the intervals still cover the truth for most observable objects, and they widen
+    rather than the estimates going wrong with narrow intervals."""
+    covered, errors, widths = [], [], []
+    for seed in range(510000, 510010):
+        scene = random_scene(seed, noise="hard")
+        a = analyze(scene.recording)
+        bg = scene.truth.background
+        for k, ch in a.scales.get(bg, {}).items():
+            if k not in scene.truth.relative_scale or ch.m is None:
+                continue
+            assert ch.interval is not None
+            want = scene.truth.relative_scale[k]
+            covered.append(ch.interval[0] <= want <= ch.interval[1])
+            errors.append(abs(np.log(ch.m / want)))
+            widths.append(np.log(ch.interval[1] / ch.interval[0]))
+    assert len(covered) >= 10
+    assert np.mean(covered) >= 0.75, (np.mean(covered), len(covered))
+    assert np.median(errors) < 0.08, errors
+    # an estimate far off has a wide interval: errors beyond the interval's whole width
+    # are rare
+    assert np.mean(np.array(errors) > np.array(widths)) <= 0.15
