@@ -3,7 +3,7 @@
     python benchmarks/fit_scale_intervals.py [--seeds 300000-300059] [--av2-seeds 0,1,2]
                                              [--jobs 2] [--cache FILE] [--objects]
 
-The defaults are the development scenes :data:`bgrerun.scale.SPREAD` was fitted on (never
+The defaults are the development scenes :data:`bgrerun.core.scale.SPREAD` was fitted on (never
 the seeds ``bench_accuracy.py`` reports: simulated 200000 and up, Argoverse 2 seeds 10-12).
 
 For every scene (simulated ``clean`` / ``realistic`` / ``hard`` at ``--seeds``, Argoverse 2
@@ -19,7 +19,7 @@ within :data:`BAND`, the narrowest. Argoverse 2 has only four logs: the fit is
 repeated without each log and its coverage measured on that log (the figure for driving
 the fit has not seen).
 
-Then, with the shipped :data:`~bgrerun.scale.SPREAD`, :func:`bgrerun.scale.choose_scale`
+Then, with the shipped :data:`~bgrerun.core.scale.SPREAD`, :func:`bgrerun.core.scale.choose_scale`
 per object: per tier the share marked unobservable, the coverage, the median error over
 the observable objects, by source; ``--objects`` lists every object (which criteria gave
 the scale, each one's estimate and interval, how far the object and the camera turn).
@@ -41,11 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from bgrerun import scale
-from bgrerun.criteria import heading, independence, planarity
-from bgrerun.criteria.base import PairScore
-from bgrerun.family import PairFamily, log_grid, prepare_track
-from bgrerun.scorer import ScoreOptions, _family, _pair_rng
+from bgrerun.core import scale
+from bgrerun.core.criteria import heading, independence, planarity
+from bgrerun.core.criteria.base import PairScore
+from bgrerun.core.family import PairFamily, log_grid, prepare_track
+from bgrerun.core.scorer import ScoreOptions, _family, _pair_rng
 
 SIM_TIERS = ("clean", "realistic", "hard")
 AV2_TIERS = {"av2": "realistic", "av2-hard": "hard"}
@@ -156,7 +156,7 @@ def _rng(p: Pair) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class Bare:
-    """A criterion's estimate with what its interval is made of (:class:`~bgrerun.scale.
+    """A criterion's estimate with what its interval is made of (:class:`~bgrerun.core.scale.
     Interval`: the bootstrap quantile distances and the minimum's width at its own level)."""
 
     tier: str
@@ -194,7 +194,7 @@ def _covered(rows: list[Bare], f: float, k: float) -> tuple[np.ndarray, np.ndarr
 def _loss(rows: list[Bare], f: float, k: float) -> float:
     """Squared deviations from 90 % coverage per tier (weighted by the tier's count), over
     the estimates whose interval is narrow enough to give a scale
-    (:data:`bgrerun.scale.MAX_LOG_WIDTH`): the others are never reported, and a wide
+    (:data:`bgrerun.core.scale.MAX_LOG_WIDTH`): the others are never reported, and a wide
     interval covers easily. A small penalty on the median width breaks ties."""
     tiers = np.array([r.tier for r in rows])
     cov, width = _covered(rows, f, k)
@@ -273,7 +273,7 @@ def report_fit(bare: dict[str, list[Bare]]) -> None:
 
 
 def check(pairs: list[Pair], *, objects: bool) -> None:
-    """Per tier, what :func:`bgrerun.scale.choose_scale` gives with the shipped constants."""
+    """Per tier, what :func:`bgrerun.core.scale.choose_scale` gives with the shipped constants."""
     by: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for p in pairs:
         scores = {c: copy.deepcopy(s) for c, s in p.scores.items()}
