@@ -269,12 +269,13 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     (``f`` the top eigenvector of the weighted scatter) has, per frame, the pose noise's
     variance ``var_a + m^2 var_b`` on each axis plus the body's own misfit, a direction
     error of variance ``misfit`` (heading's residual beyond noise) that grows with the
-    speed, ``misfit |w|^2``. Each frame is weighted by the inverse of that sum, and what
-    the noise alone adds (``2 (var_a + m^2 var_b)`` per frame) is taken out. Where the
-    noise dominates this is the maximum-likelihood fit of a constant heading (slow frames
-    say as much as fast ones about ``m``); where the misfit dominates it is heading's own
-    residual of unit directions (noise-free scenes). The plain speed-weighted residual
-    gives slow, noisy frames the weight of fast ones regardless of the noise.
+    speed, ``misfit |w|^2``. Each frame is weighted by the inverse of that sum (at the
+    starting estimate ``log_m``), and the residual is the weighted scatter's share across
+    the heading, with what the noise alone adds taken out of both parts (``2`` and ``3``
+    times ``var_a + m^2 var_b``). Where the noise dominates this is the maximum-likelihood
+    fit of a constant heading (slow frames say as much as fast ones about ``m``); where
+    the misfit dominates it is heading's own residual of unit directions (noise-free
+    scenes). The plain speed-weighted residual weighs frames the same whatever the noise.
     """
     idx = _frames(fam.vel_ok)
     block = _block_frames(fam, idx)
