@@ -174,11 +174,11 @@ def bare_intervals(pairs: list[Pair]) -> dict[str, list[Bare]]:
         scores = {c: copy.deepcopy(s) for c, s in p.scores.items()}
         scale.scale_evidence(p.fam, scores, _rng(p))
         for c, s in scores.items():
-            if "scale_spread" not in s.detail:
+            if s.scale is None or s.scale.spread is None:
                 continue
-            q_lo, q_hi, misfit = s.detail["scale_spread"]
+            q_lo, q_hi, misfit = s.scale.spread
             out[c].append(Bare(tier=p.tier, source=p.source,
-                               error=p.log_m_true - float(np.log(s.detail["scale_m"])),
+                               error=p.log_m_true - float(np.log(s.scale.scale_m)),
                                q_lo=q_lo, q_hi=q_hi, misfit=misfit))
     return out
 
@@ -322,23 +322,25 @@ def _object_line(r: dict[str, Any]) -> str:
     p: Pair = r["pair"]
 
     def est(c: str) -> str:
-        d = r["scores"][c].detail
-        if "scale_m" not in d:
+        ev = r["scores"][c].scale
+        if ev is None:
             return f"{c[:3]} -"
-        lo, hi = d["m_interval"]
+        lo, hi = ev.m_interval
+
         def rel(v: float) -> str:
             return f"{np.log(v) - p.log_m_true:+.2f}" if 0 < v < np.inf else "inf"
 
-        return f"{c[:3]} {rel(d['scale_m'])} [{rel(lo)}, {rel(hi)}]"
+        return f"{c[:3]} {rel(ev.scale_m)} [{rel(lo)}, {rel(hi)}]"
 
     hd = r["scores"]["heading"].detail
+    turn = getattr(hd, "turn_deg", 0.0)
+    camera_turn = getattr(hd, "camera_turn_deg", 0.0)
     err = f"{r['error']:.3f}" if "error" in r else "-"
     return (f"- {p.tier} {p.seed} {p.name} ({p.kind}): {r['choice'].source}, error {err}, "
             f"covered {r.get('covered', '-')}; " + "; ".join(est(c) for c in
                                                               ("heading", "planarity",
                                                                "independence"))
-            + f"; turn {hd.get('turn_deg', 0):.0f}, camera turn "
-              f"{hd.get('camera_turn_deg', 0):.0f}")
+            + f"; turn {turn:.0f}, camera turn {camera_turn:.0f}")
 
 
 def main() -> int:
