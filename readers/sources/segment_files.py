@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from readers.discover import sanitise
-from readers.errors import ReaderError
+from readers.errors import OptionHint, ReaderError
 from readers.records import (
     CameraIntrinsics,
     Provenance,
@@ -53,52 +53,22 @@ from readers.records import (
     TopicInfo,
 )
 from readers.sources import colmap, trajectory
+from readers.sources.segment_dirs import (
+    TIMESTAMPS_FILE,
+    colmap_model_dir,
+    colmap_segment_dirs,
+    sniff_trajectory,
+    trajectory_files,
+)
 from readers.sources.textfile import data_lines, read_text, stamps_from_seconds
 from readers.sources.tracks import finish_track
 
 FILE_KINDS = ("trajectory", "trajectory-dir", "colmap-model", "colmap-dir")
-TIMESTAMPS_FILE = "timestamps.txt"
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 _NS_NAME = re.compile(r"^\d{16,19}$")
 _SECONDS_NAME = re.compile(r"^\d{1,10}\.\d{1,9}$")
 
 _FORMAT_LABEL = {"tum": "TUM", "kitti": "KITTI", "euroc": "EuRoC/ASL CSV"}
-
-
-def colmap_model_dir(directory: Path) -> Path | None:
-    """Where the model of a segment directory is: itself, or ``sparse/0``, or ``sparse``."""
-    for cand in (directory, directory / "sparse" / "0", directory / "sparse"):
-        if cand.is_dir() and colmap.model_files(cand) is not None:
-            return cand
-    return None
-
-
-def colmap_segment_dirs(directory: Path) -> list[Path]:
-    """Sub-directories of ``directory`` that hold a model (sorted by name)."""
-    try:
-        subs = sorted(p for p in directory.iterdir() if p.is_dir() and
-                      not p.name.startswith("."))
-    except OSError as err:
-        raise ReaderError(directory, f"cannot list directory: {err.strerror or err}") from err
-    return [p for p in subs if colmap_model_dir(p) is not None]
-
-
-def trajectory_files(directory: Path) -> list[Path]:
-    """Files directly in ``directory`` sniffed as trajectories (sorted by name)."""
-    out = []
-    try:
-        entries = sorted(directory.iterdir())
-    except OSError as err:
-        raise ReaderError(directory, f"cannot list directory: {err.strerror or err}") from err
-    for p in entries:
-        if p.name.startswith(".") or p.suffix.lower() in trajectory.POINTS_SUFFIXES:
-            continue
-        if p.name == TIMESTAMPS_FILE or p.name.endswith(("_times.txt", ".times")) or \
-                p.name == "times.txt":
-            continue
-        if p.is_file() and sniff_trajectory(p) is not None:
-            out.append(p)
-    return out
 
 
 def companions(path: Path) -> list[Path]:
@@ -107,16 +77,6 @@ def companions(path: Path) -> list[Path]:
         return []
     found = [trajectory.points_file(path), trajectory.times_file(path)]
     return [p for p in found if p is not None]
-
-
-def sniff_trajectory(path: Path) -> str | None:
-    """The trajectory format of a file, or ``None``."""
-    try:
-        with path.open("rb") as f:
-            head = f.read(trajectory.SNIFF_BYTES)
-    except OSError:
-        return None
-    return trajectory.sniff_text(head)
 
 
 def _segment_name(directory: Path) -> str:
@@ -144,9 +104,9 @@ def read_files(
 ) -> Recording:
     """The recording made of file inputs (see the module docstring)."""
     if options.segments:
-        raise ReaderError(paths[0], "explicit segment mappings (--segment, a mapping file's "
-                          "segments) apply to recordings with topics; file inputs are one "
-                          "segment each, named by their file or directory")
+        raise OptionHint(paths[0], "explicit segment mappings ({option}, a mapping file's "
+                         "segments) apply to recordings with topics; file inputs are one "
+                         "segment each, named by their file or directory", option="segments")
     warnings: list[str] = []
     built: list[_Built] = []
     containers: set[str] = set()
@@ -287,8 +247,9 @@ def _colmap_stamps(
         for k, nm in enumerate(names):
             m = _LAST_NUMBER.search(Path(nm).stem)
             if m is None:
-                raise ReaderError(model.images_file, f"image {model.image_ids[k]} ({nm!r}): no "
-                                  "frame number in its name for --fps (e.g. 000123.png)")
+                raise OptionHint(model.images_file, f"image {model.image_ids[k]} ({nm!r}): no "
+                                 "frame number in its name for {option} (e.g. 000123.png)",
+                                 option="fps")
             idx[k] = int(m.group(1))
         return (np.round(idx * (1e9 / fps)).astype(np.int64),
                 f"--fps {fps:g} (frame index from the image name)")
@@ -307,10 +268,10 @@ def _colmap_stamps(
     for k, nm in enumerate(names):
         value = _name_stamp(nm)
         if value is None:
-            raise ReaderError(model.images_file, f"no stamp for image {nm!r}: give --fps N "
-                              f"(frame index = the last number in the name), or "
-                              f"{TIMESTAMPS_FILE} (NAME SECONDS per line) in {seg_dir} or "
-                              "the directory above it")
+            raise OptionHint(model.images_file, f"no stamp for image {nm!r}: give "
+                             "{option} N (frame index = the last number in the name), or "
+                             f"{TIMESTAMPS_FILE} (NAME SECONDS per line) in {seg_dir} or "
+                             "the directory above it", option="fps")
         out[k] = value
     return out, "the image names (times)"
 

@@ -91,17 +91,26 @@ class ScaleEvidence:
         Share of the bootstrap replicates that found the curve flat.
     blocks:
         Blocks of frames the bootstrap drew.
+    spread:
+        What the interval is made of (``log m``): the bootstrap's distances down and up
+        from the estimate (``inf`` when unbounded) and the width of the curve's minimum at
+        its own level (:class:`bgrerun.core.scale.Interval`), or ``None``.
     """
 
     scale_m: float
     m_interval: tuple[float, float]
     flat: float
     blocks: int
+    spread: tuple[float, float, float] | None = None
 
     def to_json(self) -> dict[str, JsonValue]:
         """The keys the pair's JSON entry carries after the criterion's detail."""
-        return {"scale_m": self.scale_m, "m_interval": list(self.m_interval),
-                "scale_flat": self.flat, "scale_blocks": self.blocks}
+        out: dict[str, JsonValue] = {"scale_m": self.scale_m,
+                                     "m_interval": list(self.m_interval),
+                                     "scale_flat": self.flat, "scale_blocks": self.blocks}
+        if self.spread is not None:
+            out["scale_spread"] = list(self.spread)
+        return out
 
 
 @dataclass(eq=False)
