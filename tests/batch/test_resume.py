@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
 
+from bgrerun.batch.engines import OnResult, Tick
 from bgrerun.batch.index import read_index
+from bgrerun.batch.jobs import Job
 from bgrerun.batch.run import run_batch
 from bgrerun.options import AnalysisOptions
 from tests.batch.helpers import Fleet, copy_fleet
@@ -17,6 +20,22 @@ from tests.batch.helpers import Fleet, copy_fleet
 
 def _mtimes(out: Path) -> dict[str, int]:
     return {p.name: p.stat().st_mtime_ns for p in (out / "recordings").iterdir()}
+
+
+class _Recorder:
+    """An engine that runs nothing and remembers every job it was given."""
+
+    name = "recorder"
+    workers = 1
+
+    def __init__(self) -> None:
+        self.given: list[str] = []
+
+    def prepare(self) -> None:
+        pass
+
+    def run(self, jobs: Sequence[Job], on_result: OnResult, tick: Tick) -> None:
+        self.given.extend(job.path for job in jobs)
 
 
 @pytest.fixture
@@ -30,11 +49,11 @@ def test_second_run_does_nothing_and_is_fast(mine: Fleet, tmp_path: Path) -> Non
     assert first.analysed == len(mine.paths)
     before_rows = read_index(out / "index.parquet")
     before = _mtimes(out)
-    t0 = time.monotonic()
-    second = run_batch([mine.root], out=out, jobs=2)
-    took = time.monotonic() - t0
+    engine = _Recorder()
+    second = run_batch([mine.root], out=out, engine=engine)
     assert (second.analysed, second.skipped, second.failed) == (0, len(mine.paths), 0)
-    assert took < 1.0, f"a batch with nothing to do took {took:.2f} s"
+    # nothing to do means no job reaches a worker (no recording is read or hashed again)
+    assert engine.given == []
     assert _mtimes(out) == before
     assert read_index(out / "index.parquet") == before_rows
     assert second.rows == first.rows
