@@ -19,9 +19,9 @@ Keys beyond these are additions (``pick``, ``probabilities``, ``reasons``, ``com
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -32,12 +32,23 @@ if TYPE_CHECKING:
     from bgrerun.family import PairFamily, Track
     from bgrerun.timeline import Span, Timeline
     from bgrerun.verdict import CombinerModel, Verdict
+    from readers.pairing import PairedFrames
     from readers.records import Recording
 
 SCHEMA = "bgrerun.analysis/1"
 
 #: The CLI summary lists at most this many relative scales (the JSON has them all).
 SUMMARY_SCALES = 30
+
+
+@runtime_checkable
+class PairingSource(Protocol):
+    """Families that can hand out a pair's common frames without being rebuilt (the
+    scorer's :class:`~bgrerun.scorer.Families`)."""
+
+    def pairing(self, key: tuple[str, str]) -> PairedFrames:
+        """The common frames of ``key = (h, k)``, paired as the scorer paired them."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,22 +135,25 @@ class Analysis:
 
     # ------------------------------------------------------------------ geometry
 
-    def object_path(self, h: str, k: str, m: float | None = None) -> tuple[np.ndarray, F64]:
+    def object_path(self, h: str, k: str, m: float | None = None, *,
+                    select: Callable[[np.ndarray], np.ndarray] | None = None,
+                    ) -> tuple[np.ndarray, F64]:
         """Centroid path of segment ``k`` in ``h``'s frame, in ``h``'s recording units.
 
         Returns ``(stamps_ns (M,), path (M, 3))``; ``m`` (recording units) defaults to the
-        chosen relative scale. Raises ``KeyError`` if the pair was not scored.
+        chosen relative scale (the ratio of viewing depths when unobservable, as
+        :meth:`object_poses`); ``select`` as there. Raises ``KeyError`` if the pair was not
+        scored.
         """
-        fam = self.families[(h, k)]
-        if m is None:
-            choice = self.scales.get(h, {}).get(k)
-            m = choice.m if choice is not None and choice.m is not None else fam.to_raw
-        x = fam.x(m / fam.to_raw)
-        th = self.tracks[h]
-        return fam.stamps_ns, np.asarray(x * th.scale + th.centroid, dtype=np.float64)
+        if (h, k) not in self.families:
+            raise KeyError((h, k))
+        stamps, rot, trans, m_used = self.object_poses(h, k, m, select=select)
+        path = trans + m_used * (rot @ self.tracks[k].centroid)
+        return stamps, np.asarray(path, dtype=np.float64)
 
     def object_poses(
-        self, h: str, k: str, m: float | None = None
+        self, h: str, k: str, m: float | None = None, *,
+        select: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> tuple[np.ndarray, F64, F64, float]:
         """Per-frame pose of segment ``k``'s reconstruction in ``h``'s frame, at scale ``m``.
 
@@ -154,6 +168,11 @@ class Analysis:
         defaults to the chosen relative scale, or, when that is unobservable, to the ratio of
         the two reconstructions' viewing depths.
 
+        ``select`` receives the pair's common stamps and returns the rows wanted (indices,
+        ascending): only those are computed (the report draws a decimated replay). The
+        pair is taken from the families' own pairing when they offer one
+        (:class:`PairingSource`), so no family is rebuilt for it.
+
         Returns ``(stamps_ns (M,), rotation (M, 3, 3), translation (M, 3), m)``.
         Raises ``KeyError`` if ``h`` or ``k`` was not scored.
         """
@@ -161,23 +180,42 @@ class Analysis:
         if m is None:
             choice = self.scales.get(h, {}).get(k)
             m = choice.m if choice is not None and choice.m is not None else th.scale / tk.scale
-        fam = self.families.get((h, k))
-        if fam is not None:
-            stamps, r_o = fam.stamps_ns, fam.r_o
-            t_h = fam.t * th.scale + th.centroid
+        fams = self.families
+        if isinstance(fams, PairingSource) and (h, k) in fams:
+            paired = fams.pairing((h, k))
+        elif (h, k) in fams:
+            fam = fams[(h, k)]
+            rows = (np.arange(fam.frames) if select is None
+                    else np.asarray(select(fam.stamps_ns), dtype=np.int64))
+            r_o = fam.r_o[rows]
+            t_h = fam.t[rows] * th.scale + th.centroid
             # fam.u = R_o (t_k - c_k) / s_k, so R_o t_k = s_k u + R_o c_k
-            ro_tk = fam.u * tk.scale + r_o @ tk.centroid
+            ro_tk = fam.u[rows] * tk.scale + r_o @ tk.centroid
+            translation = np.asarray(t_h - m * ro_tk, dtype=np.float64)
+            return (fam.stamps_ns[rows], np.asarray(r_o, dtype=np.float64), translation,
+                    float(m))
         else:
             from readers.pairing import pair_tracks
 
             paired = pair_tracks(th.as_segment(), tk.as_segment())
-            stamps = paired.stamps_ns
-            r_o = np.einsum("nij,nkj->nik", th.rot[paired.index_a], tk.rot[paired.index_b])
-            t_h = th.pos[paired.index_a] * th.scale + th.centroid
-            t_k = tk.pos[paired.index_b] * tk.scale + tk.centroid
-            ro_tk = np.einsum("nij,nj->ni", r_o, t_k)
+        rows = (np.arange(paired.frames) if select is None
+                else np.asarray(select(paired.stamps_ns), dtype=np.int64))
+        r_h = th.rot[paired.index_a[rows]]
+        if paired.interpolated:
+            from bgrerun.family import quat_to_matrix
+
+            r_k = quat_to_matrix(paired.quat_b[rows])
+            pos_k = paired.pos_b[rows]
+        else:
+            r_k = tk.rot[paired.index_b[rows]]
+            pos_k = tk.pos[paired.index_b[rows]]
+        r_o = r_h @ r_k.transpose(0, 2, 1)
+        t_h = th.pos[paired.index_a[rows]] * th.scale + th.centroid
+        t_k = pos_k * tk.scale + tk.centroid
+        ro_tk = (r_o @ t_k[:, :, None])[:, :, 0]
         translation = np.asarray(t_h - m * ro_tk, dtype=np.float64)
-        return stamps, np.asarray(r_o, dtype=np.float64), translation, float(m)
+        return (paired.stamps_ns[rows], np.asarray(r_o, dtype=np.float64), translation,
+                float(m))
 
     def camera_poses(self, h: str) -> tuple[np.ndarray, F64, F64]:
         """The camera in ``h``'s frame over ``h``'s kept samples (gross outliers dropped).

@@ -59,6 +59,7 @@ from bgrerun.verdict import (
     combine,
     default_model,
 )
+from readers.pairing import PairedFrames, median_period_ns, pair_tracks, tolerance_from_periods
 from readers.records import Recording
 
 Progress = Callable[[str, int, int], None]
@@ -261,6 +262,7 @@ class Families(Mapping[tuple[str, str], PairFamily]):
         self._opts = opts
         self._cache: OrderedDict[tuple[str, str], PairFamily] = OrderedDict()
         self._keep = keep
+        self._periods: dict[str, int] = {}
 
     def __getitem__(self, key: tuple[str, str]) -> PairFamily:
         if key not in self._set:
@@ -274,6 +276,25 @@ class Families(Mapping[tuple[str, str], PairFamily]):
         else:
             self._cache.move_to_end(key)
         return fam
+
+    def pairing(self, key: tuple[str, str]) -> PairedFrames:
+        """The common frames of ``key``, paired as its family was (no family built: what
+        placing things needs, :meth:`~bgrerun.analysis.Analysis.object_poses`)."""
+        if key not in self._set:
+            raise KeyError(key)
+        h, k = key
+        th, tk = self._tracks[h], self._tracks[k]
+        tol = self._opts.tolerance_ns
+        if tol is None and not self._opts.interpolate:
+            tol = tolerance_from_periods(self._period(h), self._period(k))
+        return pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
+                           interpolate=self._opts.interpolate)
+
+    def _period(self, name: str) -> int:
+        p = self._periods.get(name)
+        if p is None:
+            p = self._periods[name] = median_period_ns(self._tracks[name].stamps_ns)
+        return p
 
     def __iter__(self) -> Iterator[tuple[str, str]]:
         return iter(self._keys)

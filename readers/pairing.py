@@ -65,7 +65,13 @@ def median_period_ns(stamps_ns: I64) -> int:
 
 def default_tolerance_ns(a: I64, b: I64) -> int:
     """Default matching tolerance: a quarter of the shorter median period, at least 1 µs."""
-    periods = [p for p in (median_period_ns(a), median_period_ns(b)) if p > 0]
+    return tolerance_from_periods(median_period_ns(a), median_period_ns(b))
+
+
+def tolerance_from_periods(period_a: int, period_b: int) -> int:
+    """:func:`default_tolerance_ns` from the two median periods (for callers that pair one
+    segment with many and keep its period)."""
+    periods = [p for p in (period_a, period_b) if p > 0]
     if not periods:
         return 1_000
     return max(1_000, min(periods) // 4)

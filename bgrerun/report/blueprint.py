@@ -18,6 +18,7 @@ the end where the verdict is settled; the blueprint and selection panels start c
 from __future__ import annotations
 
 import math
+import weakref
 
 import rerun as rr
 import rerun.blueprint as rrb
@@ -44,13 +45,23 @@ EVIDENCE_TITLES = {
 
 
 def _trail_range(a: Analysis) -> rrb.VisibleTimeRanges:
+    """The recent-trail time range of the replays' trail entities (one object for every
+    view: converting it costs more than the rest of a view)."""
+    hit = _TRAILS.get(a)
+    if hit is not None:
+        return hit
     n, seconds = trail_window(recording_frames(a, 1))
-    return rrb.VisibleTimeRanges([
+    _TRAILS[a] = rrb.VisibleTimeRanges([
         rrb.VisibleTimeRange("frame", start=rrb.TimeRangeBoundary.cursor_relative(seq=-n),
                              end=rrb.TimeRangeBoundary.cursor_relative()),
         rrb.VisibleTimeRange("time", start=rrb.TimeRangeBoundary.cursor_relative(
             seconds=-seconds), end=rrb.TimeRangeBoundary.cursor_relative()),
     ])
+    return _TRAILS[a]
+
+
+_TRAILS: weakref.WeakKeyDictionary[Analysis, rrb.VisibleTimeRanges] = (
+    weakref.WeakKeyDictionary())
 
 
 def replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DView:

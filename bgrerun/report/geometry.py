@@ -88,13 +88,28 @@ class Frames:
         return out
 
 
+#: Frames drawn per trajectory by default (``max_draw_frames`` of the report).
+DRAW_FRAMES = 5000
+
+_FRAMES: weakref.WeakKeyDictionary[Analysis, dict[int, Frames]] = weakref.WeakKeyDictionary()
+
+
 def recording_frames(analysis: Analysis, max_draw_frames: int) -> Frames:
-    """The frame index over every segment's stamps and the drawing stride."""
-    parts = [s.stamps_ns for s in analysis.recording.segments]
-    stamps = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+    """The frame index over every segment's stamps and the drawing stride (computed once
+    per analysis and stride)."""
+    cache = _FRAMES.setdefault(analysis, {})
+    key = max(max_draw_frames, 1)
+    if key in cache:
+        return cache[key]
+    if cache:
+        stamps = next(iter(cache.values())).stamps_ns
+    else:
+        parts = [s.stamps_ns for s in analysis.recording.segments]
+        stamps = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
     n = int(stamps.shape[0])
-    stride = max(1, math.ceil(n / max(max_draw_frames, 1)))
-    return Frames(stamps_ns=stamps.astype(np.int64), stride=stride)
+    stride = max(1, math.ceil(n / key))
+    cache[key] = Frames(stamps_ns=stamps.astype(np.int64), stride=stride)
+    return cache[key]
 
 
 def display_target(analysis: Analysis) -> str | None:
@@ -127,12 +142,13 @@ def segment_colors(analysis: Analysis) -> dict[str, RGB]:
 
 @dataclass(frozen=True, eq=False)
 class Placement:
-    """Segment ``k`` placed in hypothesis ``h``'s frame.
+    """Segment ``k`` placed in hypothesis ``h``'s frame, at the frames the replay draws.
 
     Attributes
     ----------
     frames:
-        ``(M,)`` frame index of each pose.
+        ``(M,)`` frame index of each drawn pose (the drawing decimation, and the first and
+        last pose of every visible run).
     stamps_ns:
         ``(M,)`` the poses' stamps.
     rotation:
@@ -144,7 +160,11 @@ class Placement:
     centroid_path:
         ``(M, 3)`` where ``k``'s centroid is.
     runs:
-        ``(R, 2)`` start and end (exclusive) indices into the poses of each visible run.
+        ``(R, 2)`` start and end (exclusive) indices into the drawn poses of each visible
+        run (runs are cut where the pair is not tracked for more than :data:`GAP_FRAMES`
+        frames of the recording).
+    common:
+        Poses the pair has in all (before the decimation).
     """
 
     frames: I64
@@ -154,6 +174,7 @@ class Placement:
     m: float
     centroid_path: F64
     runs: I64
+    common: int = 0
 
 
 def visible_runs(frames: I64, gap: int = GAP_FRAMES) -> I64:
@@ -167,14 +188,46 @@ def visible_runs(frames: I64, gap: int = GAP_FRAMES) -> I64:
     return np.stack([starts, ends], axis=1).astype(np.int64)
 
 
+_PLACEMENTS: weakref.WeakKeyDictionary[
+    Analysis, dict[tuple[str, str, int], Placement]] = weakref.WeakKeyDictionary()
+
+
 def placement(analysis: Analysis, h: str, k: str, frames: Frames) -> Placement:
-    """Segment ``k``'s poses in ``h``'s frame at its chosen relative scale."""
-    stamps, rot, trans, m = analysis.object_poses(h, k)
+    """Segment ``k``'s poses in ``h``'s frame at its chosen relative scale, at the frames
+    drawn (only those are computed, from the scorer's pairing: no family is rebuilt).
+    Kept per analysis (the blueprint's view and the replay both ask)."""
+    cache = _PLACEMENTS.setdefault(analysis, {})
+    key = (h, k, frames.stride)
+    hit = cache.get(key)
+    if hit is not None:
+        return hit
+    found: dict[str, object] = {}
+
+    def select(stamps: I64) -> I64:
+        idx = frames.index(stamps)
+        runs = visible_runs(idx)
+        keep = frames.keep(idx)
+        if runs.shape[0]:
+            keep[runs[:, 0]] = True
+            keep[runs[:, 1] - 1] = True
+        rows = np.flatnonzero(keep).astype(np.int64)
+        found["runs"] = np.stack([np.searchsorted(rows, runs[:, 0]),
+                                  np.searchsorted(rows, runs[:, 1] - 1) + 1],
+                                 axis=1).astype(np.int64).reshape(-1, 2)
+        found["common"] = int(stamps.shape[0])
+        return rows
+
+    stamps, rot, trans, m = analysis.object_poses(h, k, select=select)
     centroid = analysis.tracks[k].centroid
-    path = trans + m * np.einsum("nij,j->ni", rot, centroid)
-    idx = frames.index(stamps)
-    return Placement(frames=idx, stamps_ns=stamps, rotation=rot, translation=trans, m=m,
-                     centroid_path=np.asarray(path, dtype=np.float64), runs=visible_runs(idx))
+    path = trans + m * (rot @ centroid)
+    runs = found.get("runs")
+    common = found.get("common")
+    pl = Placement(frames=frames.index(stamps), stamps_ns=stamps, rotation=rot,
+                   translation=trans, m=m, centroid_path=np.asarray(path, dtype=np.float64),
+                   runs=runs if isinstance(runs, np.ndarray) else np.zeros((0, 2), np.int64),
+                   common=common if isinstance(common, int) else int(stamps.shape[0]))
+    cache[key] = pl
+    return pl
 
 
 def subsample(points: F64, count: int, seed: int = 0) -> F64:
@@ -263,9 +316,11 @@ def _hypothesis_view(analysis: Analysis, h: str) -> View:
     # frame the action: the camera path and every object's centroid path, robustly (a
     # wrong hypothesis may fling objects far away; they stay drawn, outside the frame)
     core = [centre_path]
+    frames = recording_frames(analysis, DRAW_FRAMES)
     for k in analysis.recording.names:
         if (h, k) in analysis.families:
-            _, path = analysis.object_path(h, k)
+            # the drawn centroid path (the replay's own placement, decimated)
+            path = placement(analysis, h, k, frames).centroid_path
             core.append(path[np.all(np.isfinite(path), axis=1)])
     cloud = np.concatenate(core)
     cam_c = np.median(centre_path, axis=0)

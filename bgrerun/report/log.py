@@ -12,11 +12,11 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import PurePath
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from bgrerun.analysis import Analysis, ScaleChoice
 from bgrerun.criteria.base import Curve, PairScore
@@ -109,6 +109,7 @@ class _Logger:
         self.rec = rec
         self.extra = tuple(extra)
         self.entities: set[str] = set()
+        self.bars = _Bars()
 
     def indexes(self, frames: I64, stamps_ns: I64) -> list[rr.TimeColumn]:
         n = int(frames.shape[0])
@@ -165,6 +166,55 @@ def _strips(path: F64, runs: I64, keep: np.ndarray) -> list[F64]:
     return out
 
 
+_STRIPS: list[tuple[rr.ComponentDescriptor, pa.DataType]] = []
+
+
+def _segments_column(pts: F64) -> rr.ComponentColumnList:
+    """``LineStrips3D:strips``, one two-point strip per row, from ``pts`` ``(K, 2, 3)``,
+    built straight from the buffer (the SDK's converter walks the strips one by one)."""
+    if not _STRIPS:
+        ref = rr.LineStrips3D([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]]).as_component_batches()[0]
+        _STRIPS.append((ref.component_descriptor(), ref.as_arrow_array().type))
+    desc, strip_type = _STRIPS[0]
+    k = int(pts.shape[0])
+    flat = pa.array(np.ascontiguousarray(pts, dtype=np.float32).reshape(-1), type=pa.float32())
+    vec_type = strip_type.value_type
+    vecs = pa.FixedSizeListArray.from_arrays(flat, type=vec_type)
+    strips = pa.ListArray.from_arrays(np.arange(0, 2 * k + 1, 2, dtype=np.int32), vecs,
+                                      type=strip_type)
+    column = pa.ListArray.from_arrays(np.arange(k + 1, dtype=np.int32), strips)
+    return rr.ComponentColumnList([cast(rr.ComponentColumn, _Column(desc, column))])
+
+
+def quaternions(rot: F64) -> F64:
+    """``(N, 4)`` unit quaternions ``x, y, z, w`` of rotation matrices ``(N, 3, 3)``
+    (Shepperd's method, vectorised; the sign is free)."""
+    m = np.asarray(rot, dtype=np.float64)
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((m.shape[0], 4))
+    # w largest
+    s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
+    w = pick == 0
+    q[w] = np.stack([(m[w, 2, 1] - m[w, 1, 2]) / s[w], (m[w, 0, 2] - m[w, 2, 0]) / s[w],
+                     (m[w, 1, 0] - m[w, 0, 1]) / s[w], 0.25 * s[w]], axis=1)
+    for axis in range(3):
+        sel = pick == axis + 1
+        if not np.any(sel):
+            continue
+        a, b, c = axis, (axis + 1) % 3, (axis + 2) % 3
+        ms = m[sel]
+        t = np.sqrt(np.maximum(1.0 + ms[:, a, a] - ms[:, b, b] - ms[:, c, c], 1e-300)) * 2.0
+        out = np.empty((ms.shape[0], 4))
+        out[:, a] = 0.25 * t
+        out[:, b] = (ms[:, b, a] + ms[:, a, b]) / t
+        out[:, c] = (ms[:, c, a] + ms[:, a, c]) / t
+        out[:, 3] = (ms[:, c, b] - ms[:, b, c]) / t
+        q[sel] = out
+    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True), dtype=np.float64)
+
+
 def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, runs: I64,
            keep: np.ndarray, color: list[int], radius: float) -> None:
     """The path as one short segment per drawn frame, so that a visible time range on the
@@ -178,10 +228,8 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
     if not seg_to:
         return
     i, j = np.asarray(seg_from), np.asarray(seg_to)
-    pts = np.stack([path[i], path[j]], axis=1).reshape(-1, 3)
-    # a (K, 2, 3) array takes the SDK's numpy fast path (a list would go strip by strip)
-    lg.columns(entity, frames[j], stamps_ns[j], rr.LineStrips3D.columns(
-        strips=np.ascontiguousarray(pts.reshape(-1, 2, 3), dtype=np.float32)))
+    pts = np.stack([path[i], path[j]], axis=1)
+    lg.columns(entity, frames[j], stamps_ns[j], _segments_column(pts))
     lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
                                                   radii=rr.Radius.ui_points(radius)))
 
@@ -198,8 +246,8 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     stamps, rot, centre = a.camera_poses(h)
     fidx = frames.index(stamps)
     keep = frames.keep(fidx)
-    drawn.update(int(i) for i in fidx[keep])
-    quat = Rotation.from_matrix(rot[keep]).as_quat()
+    drawn.update(fidx[keep].tolist())
+    quat = quaternions(rot[keep])
     lg.columns(paths.camera(h), fidx[keep], stamps[keep],
                rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
     lg.static(paths.camera(h), pinhole(a.recording.intrinsics, size=0.08 * view.extent,
@@ -229,15 +277,13 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             continue
         if pl.frames.shape[0] == 0:
             continue
-        keep = frames.keep(pl.frames)
-        keep[pl.runs[:, 0]] = True
-        keep[pl.runs[:, 1] - 1] = True
-        drawn.update(int(i) for i in pl.frames[keep])
+        keep = np.ones(pl.frames.shape[0], dtype=bool)  # the placement holds drawn rows only
+        drawn.update(pl.frames.tolist())
         body = paths.body(h, k)
-        quat = Rotation.from_matrix(pl.rotation[keep]).as_quat()
-        lg.columns(body, pl.frames[keep], pl.stamps_ns[keep], rr.Transform3D.columns(
-            translation=pl.translation[keep], quaternion=quat,
-            scale=np.full((int(keep.sum()), 3), pl.m)))
+        quat = quaternions(pl.rotation)
+        lg.columns(body, pl.frames, pl.stamps_ns, rr.Transform3D.columns(
+            translation=pl.translation, quaternion=quat,
+            scale=np.full((pl.frames.shape[0], 3), pl.m)))
         # the points appear at the start of each visible run; after it they stay faded at
         # the last pose ("last seen"), until the next run
         if pts.shape[0]:
@@ -254,10 +300,11 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
                     rows_t.append(int(frames.stamps_ns[last + 1]))
                     alphas.append(LAST_SEEN_ALPHA)
             n_pts = int(pts.shape[0])
-            rgba = np.concatenate([np.tile(_rgba(color, al), (n_pts, 1)) for al in alphas])
+            rgba = np.repeat(np.array([_rgba(color, al) for al in alphas], dtype=np.uint8),
+                             n_pts, axis=0)
             rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
             lg.columns(body, rf, rt, rr.Points3D.columns(
-                positions=np.tile(pts, (len(alphas), 1)), colors=rgba.astype(np.uint8),
+                positions=np.tile(np.asarray(pts, np.float32), (len(alphas), 1)), colors=rgba,
             ).partition([n_pts] * len(alphas)))
             lg.columns(body, rf, rt, rr.Points3D.columns(
                 labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
@@ -305,14 +352,106 @@ def _evidence(lg: _Logger, a: Analysis, paths: Paths, frames: Frames,
                                         markers="circle", marker_sizes=6.0))
 
 
+class _Column:
+    """An Arrow column as :func:`rerun.send_columns` takes it (its descriptor and array)."""
+
+    def __init__(self, descriptor: rr.ComponentDescriptor, array: pa.Array) -> None:
+        self.descriptor = descriptor
+        self.array = array
+
+    def component_descriptor(self) -> rr.ComponentDescriptor:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Bars:
+    """Every bar chart of the report (the curves over the relative scale, their marks and
+    bands: hundreds of small static ``BarChart`` entities), converted to Arrow in one batch
+    and sent as one static chunk per entity (``send_columns`` without an index), instead
+    of one ``BarChart`` archetype built and logged per entity."""
+
+    def __init__(self) -> None:
+        self.paths: list[str] = []
+        self.x: list[F64] = []
+        self.y: list[F64] = []
+        self.widths: list[np.ndarray] = []
+        self.colors: list[int] = []
+
+    def add(self, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
+        ok = np.isfinite(x) & np.isfinite(y)
+        if not np.any(ok):
+            return False
+        n = int(ok.sum())
+        self.paths.append(path)
+        self.x.append(np.asarray(x[ok], dtype=np.float64))
+        self.y.append(np.asarray(y[ok], dtype=np.float64))
+        self.widths.append(np.full(n, width, dtype=np.float32))
+        r, g, b = color[0], color[1], color[2]
+        a = color[3] if len(color) > 3 else 255
+        self.colors.append((r << 24) | (g << 16) | (b << 8) | a)
+        return True
+
+    def send(self, lg: _Logger) -> None:
+        if not self.paths:
+            return
+        ref = {b.component_descriptor().component: b for b in rr.BarChart(
+            [0.0], abscissa=[0.0], widths=[1.0], color=[0, 0, 0, 0]).as_component_batches()}
+        desc = {name: b.component_descriptor() for name, b in ref.items()}
+        tensor = _TensorBuilder(ref["BarChart:values"].as_arrow_array().type)
+        unit = np.array([0, 1], dtype=np.int32)
+        colors = pa.array(np.asarray(self.colors, dtype=np.uint32), type=pa.uint32())
+        for i, path in enumerate(self.paths):
+            # one unsliced array per entity: the SDK's Arrow import takes a slice of a
+            # union as the union's start
+            n = np.array([0, self.y[i].shape[0]], dtype=np.int32)
+            cols = [
+                _Column(desc["BarChart:values"], pa.ListArray.from_arrays(
+                    unit, tensor.one(self.y[i]))),
+                _Column(desc["BarChart:abscissa"], pa.ListArray.from_arrays(
+                    unit, tensor.one(self.x[i]))),
+                _Column(desc["BarChart:widths"], pa.ListArray.from_arrays(
+                    n, pa.array(self.widths[i], type=pa.float32()))),
+                _Column(desc["BarChart:color"], pa.ListArray.from_arrays(
+                    unit, colors.take(pa.array([i])))),
+            ]
+            lg.rec.send_columns(path, indexes=[], columns=cast(list[rr.ComponentColumn], cols))
+            lg.entities.add(path)
+
+
+class _TensorBuilder:
+    """One-element ``TensorData`` Arrow arrays of 1-D float64 tensors (a ``BarChart``'s
+    values or abscissa), built straight from the buffers (the SDK's converter costs a
+    few milliseconds per tensor)."""
+
+    def __init__(self, tensor_type: pa.StructType) -> None:
+        self.type = tensor_type
+        self.fields = [tensor_type.field(i) for i in range(tensor_type.num_fields)]
+        self.union: pa.UnionType = self.fields[2].type
+        self.f64 = list(self.union.type_codes).index(11)
+        self.empty = [pa.array([], type=self.union.field(j).type)
+                      for j in range(self.union.num_fields)]
+        self.type_ids = pa.py_buffer(np.array([self.union.type_codes[self.f64]], np.int8))
+        self.offsets = pa.py_buffer(np.zeros(1, dtype=np.int32))
+        self.names = pa.nulls(1, type=self.fields[1].type)
+        self.unit = np.array([0, 1], dtype=np.int32)
+
+    def one(self, values: F64) -> pa.StructArray:
+        n = int(values.shape[0])
+        shape = pa.ListArray.from_arrays(self.unit, pa.array(np.array([n], np.uint64)),
+                                         type=self.fields[0].type)
+        children = list(self.empty)
+        children[self.f64] = pa.ListArray.from_arrays(
+            np.array([0, n], dtype=np.int32), pa.array(values, type=pa.float64()),
+            type=self.union.field(self.f64).type)
+        buffer = pa.Array.from_buffers(self.union, 1, [None, self.type_ids, self.offsets],
+                                       children=children)
+        return pa.StructArray.from_arrays([shape, self.names, buffer], fields=self.fields)
+
+
 def _bar(lg: _Logger, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
-    ok = np.isfinite(x) & np.isfinite(y)
-    if not np.any(ok):
-        return False
-    lg.static(path, rr.BarChart(y[ok].astype(np.float64), abscissa=x[ok].astype(np.float64),
-                                widths=np.full(int(ok.sum()), width, dtype=np.float32),
-                                color=color))
-    return True
+    return lg.bars.add(path, x, y, width=width, color=color)
 
 
 def _curve(lg: _Logger, path: str, curve: Curve, color: list[int]) -> float | None:
@@ -523,6 +662,7 @@ def log_report(
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
     _curves(lg, a, paths, colors, set(hyps))
+    lg.bars.send(lg)
     src = camera_source(a) if camera_view and target is not None else None
     cam: CameraStats | None = None
     problems: list[str] = []
