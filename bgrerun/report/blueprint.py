@@ -27,6 +27,7 @@ from bgrerun.analysis import Analysis
 from bgrerun.report.camera import camera_source
 from bgrerun.report.geometry import (
     display_target,
+    followed_spans,
     hypothesis_view,
     recording_frames,
     trail_window,
@@ -78,6 +79,39 @@ def replay_view(a: Analysis, h: str, paths: Paths, name: str) -> rrb.Spatial3DVi
         line_grid=rrb.LineGrid3D(visible=True, spacing=_grid_spacing(v.extent)),
         overrides=dict.fromkeys(trails, trail),
     )
+
+
+def followed_view(a: Analysis, paths: Paths, name: str) -> rrb.Spatial3DView | None:
+    """The followed replay of a timeline (``None`` for a recording judged as a whole): the
+    scene in the frame of whichever background segment is current, looked at as the first
+    span's replay."""
+    spans = followed_spans(a) if a.timeline is not None else []
+    if not spans:
+        return None
+    v = hypothesis_view(a, spans[0].segment)
+    objects = {k for k in a.recording.names if k in a.tracks} - {sp.segment for sp in spans}
+    trails = [paths.followed_trail("camera")] + [paths.followed_trail(k)
+                                                 for k in sorted(objects)]
+    return rrb.Spatial3DView(
+        origin=paths.followed,
+        contents=[f"{paths.followed_world}/**"],
+        name=name,
+        eye_controls=rrb.EyeControls3D(position=v.eye.tolist(), look_target=[0.0, 0.0, 0.0],
+                                       eye_up=[0.0, 0.0, 1.0],
+                                       tracking_entity=paths.followed_focus),
+        line_grid=rrb.LineGrid3D(visible=True, spacing=_grid_spacing(v.extent)),
+        overrides=dict.fromkeys(trails, _trail_range(a)),
+    )
+
+
+def followed_title(a: Analysis) -> str:
+    """The followed replay's title: the spans in order, ``->`` where the frames are chained,
+    ``| cut |`` where they are not."""
+    spans = followed_spans(a)
+    out = spans[0].segment if spans else ""
+    for sp in spans[1:]:
+        out += (" -> " if sp.chained else " | cut | ") + sp.segment
+    return f"Replay following the background: {out}"
 
 
 def camera_view(a: Analysis, h: str, paths: Paths) -> rrb.Spatial2DView:
@@ -166,7 +200,10 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
             title = (f"UNDECIDED: replay under the best guess {target} "
                      f"(confidence {v.confidence:.2f})")
             tab = f"Undecided (best guess {target})"
-        left: rrb.View | rrb.Container = replay_view(a, target, paths, title)
+        followed = followed_view(a, paths, f"{followed_title(a)} (overall {target}, "
+                                 f"{v.confidence:.2f})")
+        left: rrb.View | rrb.Container = (followed if followed is not None
+                                          else replay_view(a, target, paths, title))
         if camera_source(a) is not None:
             # the first view: the video with every segment's points, then the replay
             left = rrb.Vertical(camera_view(a, target, paths), left, row_shares=[1.0, 1.0])
@@ -181,7 +218,8 @@ def report_blueprint(analysis: Analysis, *, prefix: str = "",
             column_shares=[1.5, 1.0],
             name=tab,
         ))
-    spans_tab = timeline_tab(a, paths, lambda h, name: replay_view(a, h, paths, name))
+    spans_tab = timeline_tab(a, paths, lambda h, name: replay_view(a, h, paths, name),
+                             followed_view(a, paths, followed_title(a)))
     if spans_tab is not None:
         tabs.append(spans_tab)
     for h in hyps:

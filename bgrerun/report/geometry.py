@@ -17,6 +17,7 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import weakref
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bgrerun.analysis import Analysis
+from bgrerun.family import Track
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -372,3 +374,260 @@ def trail_window(frames: Frames) -> tuple[int, float]:
     period = float(np.median(np.diff(frames.stamps_ns))) * 1e-9
     n = round(TRAIL_SECONDS / period) if period > 0 else 50
     return max(5, min(int(n), frames.count)), TRAIL_SECONDS
+
+
+# ---------------------------------------------------------------------- the followed replay
+
+#: Common frames two background segments need over their overlap for their frames to be
+#: chained at a handover (fewer: the replay cuts to the new segment's own frame).
+CHAIN_FRAMES = 2
+#: The camera must move over the overlap by this many times its frame-to-frame noise for
+#: the similarity's scale to be fitted (else: the ratio of the viewing depths).
+MOVED_JITTERS = 5.0
+
+
+@dataclass(frozen=True, eq=False)
+class Display:
+    """``X_display = scale * rotation @ X + offset``: one background segment's frame (its
+    recording units) in the followed replay's display frame."""
+
+    scale: float
+    rotation: F64
+    offset: F64
+
+    def points(self, x: F64) -> F64:
+        """Points ``(..., 3)`` into the display frame."""
+        return np.asarray(self.scale * (x @ self.rotation.T) + self.offset, dtype=np.float64)
+
+    def then(self, scale: float, rotation: F64, offset: F64) -> Display:
+        """``self`` after ``X -> scale * rotation @ X + offset`` (a frame chained into this
+        one)."""
+        return Display(scale=self.scale * scale, rotation=self.rotation @ rotation,
+                       offset=self.scale * (self.rotation @ offset) + self.offset)
+
+
+@dataclass(frozen=True, eq=False)
+class FollowedSpan:
+    """One span of the followed replay.
+
+    Attributes
+    ----------
+    segment:
+        The span's background segment (its best guess when undecided).
+    decided:
+        Whether the span is decided.
+    start_ns, end_ns:
+        The span (both ends included).
+    display:
+        The segment's frame in the display frame.
+    chained:
+        How the span joins the previous one: ``None`` for the first span, ``True`` when
+        the two segments' frames are chained by their similarity over the overlap,
+        ``False`` for a cut (no overlap to chain them by).
+    overlap_frames:
+        Common frames of the previous span's segment and this one.
+    scale:
+        The similarity's scale (this segment's units into the previous one's), NaN at a
+        cut.
+    """
+
+    segment: str
+    decided: bool
+    start_ns: int
+    end_ns: int
+    display: Display
+    chained: bool | None
+    overlap_frames: int
+    scale: float
+
+
+def segment_similarity(analysis: Analysis, a: str, b: str) -> tuple[int, float, F64, F64]:
+    """The similarity taking segment ``b``'s frame onto segment ``a``'s (recording units),
+    ``X_a = s Q X_b + t``, from the two camera trajectories over their common frames:
+    ``Q`` the chordal mean of ``R_a R_b^T``, ``s`` and ``t`` a least-squares fit of the
+    camera centres given ``Q`` (the ratio of the two reconstructions' viewing depths when
+    the camera hardly moves over the overlap). Returns ``(common frames, s, Q, t)``;
+    fewer than :data:`CHAIN_FRAMES` common frames: ``(n, nan, I, 0)``."""
+    from readers.pairing import pair_tracks
+
+    ta, tb = analysis.tracks[a], analysis.tracks[b]
+    paired = pair_tracks(ta.as_segment(), tb.as_segment())
+    n = paired.frames
+    if n < CHAIN_FRAMES:
+        return n, float("nan"), np.eye(3), np.zeros(3)
+    ra, rb = ta.rot[paired.index_a], tb.rot[paired.index_b]
+    u, _, vt = np.linalg.svd((ra @ rb.transpose(0, 2, 1)).sum(axis=0))
+    d = float(np.sign(np.linalg.det(u @ vt)))
+    q = np.asarray(u @ np.diag([1.0, 1.0, d]) @ vt, dtype=np.float64)
+    ca = ta.pos[paired.index_a] * ta.scale + ta.centroid
+    cb = (tb.pos[paired.index_b] * tb.scale + tb.centroid) @ q.T
+    ma, mb = ca.mean(axis=0), cb.mean(axis=0)
+    ac, bc = ca - ma, cb - mb
+    den = float(np.sum(bc * bc))
+    # the camera's motion over the overlap must stand out of the poses' noise for the fit
+    from bgrerun.bodies import jitter
+
+    spread = float(np.sqrt(np.mean(np.sum(ac * ac, axis=1)))) / ta.scale
+    moved = spread > MOVED_JITTERS * max(jitter(ta), 1e-12)
+    s = float(np.sum(ac * bc)) / den if den > 1e-18 and moved else float("nan")
+    if not (np.isfinite(s) and s > 0):
+        s = _speed_ratio(ta, tb, int(paired.stamps_ns[0]), int(paired.stamps_ns[-1]))
+    if not (np.isfinite(s) and s > 0):
+        s = ta.scale / tb.scale
+    return n, s, q, np.asarray(ma - s * mb, dtype=np.float64)
+
+
+#: Seconds around a short overlap over which the camera's speed in each of two frames
+#: gives their scale ratio.
+SPEED_WINDOW_S = 2.0
+
+
+def _speed_ratio(ta: Track, tb: Track, lo_ns: int, hi_ns: int) -> float:
+    """The ratio of the camera's median speed in ``ta``'s frame to that in ``tb``'s (recording
+    units), each over :data:`SPEED_WINDOW_S` around the overlap ``[lo_ns, hi_ns]``; NaN when
+    the camera hardly moves there (within a few times its frame-to-frame noise)."""
+    from bgrerun.bodies import jitter
+
+    w = int(SPEED_WINDOW_S * 1e9)
+    speeds = []
+    for tr, a, b in ((ta, lo_ns - w, hi_ns), (tb, lo_ns, hi_ns + w)):
+        sel = (tr.stamps_ns >= a) & (tr.stamps_ns <= b)
+        if int(sel.sum()) < 3:
+            return float("nan")
+        step = np.linalg.norm(np.diff(tr.pos[sel], axis=0), axis=1)
+        dt = np.diff(tr.stamps_ns[sel]) * 1e-9
+        if float(np.median(step)) < MOVED_JITTERS * max(jitter(tr), 1e-12):
+            return float("nan")
+        speeds.append(float(np.median(step / np.maximum(dt, 1e-9))) * tr.scale)
+    return speeds[0] / speeds[1]
+
+
+def followed_spans(analysis: Analysis) -> list[FollowedSpan]:
+    """The spans of a timeline analysis in time order, each with its segment's frame in the
+    followed replay's display frame: the first segment's frame levelled and centred as its
+    own replay (:func:`hypothesis_view`), each next one chained onto the previous one by
+    their similarity over their overlap (a map restart continues the scene), or, without
+    overlap, a cut to the new segment's own levelled frame."""
+    spans = sorted(analysis.spans, key=lambda s: s.start_ns)
+    out: list[FollowedSpan] = []
+    for sp in spans:
+        g = sp.pick
+        if g not in analysis.tracks:
+            continue
+        if out and out[-1].segment == g:
+            prev = out[-1]
+            out.append(FollowedSpan(g, sp.segment is not None, sp.start_ns, sp.end_ns,
+                                    prev.display, True, 0, 1.0))
+            continue
+        own = hypothesis_view(analysis, g)
+        own_display = Display(1.0, own.level, -(own.level @ own.centre))
+        if not out:
+            out.append(FollowedSpan(g, sp.segment is not None, sp.start_ns, sp.end_ns,
+                                    own_display, None, 0, float("nan")))
+            continue
+        prev = out[-1]
+        n, s, q, t = segment_similarity(analysis, prev.segment, g)
+        if np.isfinite(s):
+            out.append(FollowedSpan(g, sp.segment is not None, sp.start_ns, sp.end_ns,
+                                    prev.display.then(s, q, t), True, n, s))
+        else:
+            out.append(FollowedSpan(g, sp.segment is not None, sp.start_ns, sp.end_ns,
+                                    own_display, False, n, float("nan")))
+    return out
+
+
+def _within(stamps: I64, spans: list[FollowedSpan], i: int) -> Bool:
+    """Which ``stamps`` the followed replay draws in span ``i``'s frame: from its start
+    (the first span: from the recording's start) to the next span's start."""
+    lo = spans[i].start_ns if i > 0 else np.iinfo(np.int64).min
+    hi = spans[i + 1].start_ns if i + 1 < len(spans) else np.iinfo(np.int64).max
+    return np.asarray((stamps >= lo) & (stamps < hi), dtype=bool)
+
+
+def followed_camera(analysis: Analysis, spans: list[FollowedSpan],
+                    frames: Frames) -> tuple[I64, F64, F64, I64]:
+    """The camera over the followed replay: in each span, the span's segment's camera
+    poses in the display frame, at the frames drawn. Returns ``(stamps_ns, rotation,
+    centre, runs)`` (``runs`` cut at every cut between spans)."""
+    parts_s: list[I64] = []
+    parts_r: list[F64] = []
+    parts_c: list[F64] = []
+    cuts: list[int] = []
+    for i, sp in enumerate(spans):
+        stamps, rot, centre = analysis.camera_poses(sp.segment)
+        sel = _within(stamps, spans, i)
+        if not np.any(sel):
+            continue
+        idx = frames.index(stamps[sel])
+        keep = frames.keep(idx)
+        if sp.chained is False and parts_s:
+            cuts.append(sum(p.shape[0] for p in parts_s))
+        parts_s.append(stamps[sel][keep])
+        parts_r.append(sp.display.rotation @ rot[sel][keep])
+        parts_c.append(sp.display.points(centre[sel][keep]))
+    if not parts_s:
+        return (np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3)),
+                np.zeros((0, 2), np.int64))
+    stamps = np.concatenate(parts_s)
+    runs = _split_runs(visible_runs(frames.index(stamps)), cuts)
+    return stamps, np.concatenate(parts_r), np.concatenate(parts_c), runs
+
+
+def _split_runs(runs: I64, cuts: list[int]) -> I64:
+    out: list[list[int]] = []
+    for s, e in runs.tolist():
+        inner = [c for c in cuts if s < c < e]
+        for a, b in zip([s, *inner], [*inner, e], strict=True):
+            out.append([a, b])
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
+def followed_placement(analysis: Analysis, spans: list[FollowedSpan], k: str,
+                       frames: Frames) -> FollowedPlacement | None:
+    """Object ``k`` over the followed replay: in each span during which it is tracked, its
+    placement under the span's segment (:func:`placement`, at that segment's chosen
+    relative scale, at the frames drawn) carried into the display frame; the scale of each
+    pose is in :attr:`FollowedPlacement.scales` (``m`` is NaN). Runs are cut at every cut
+    between spans. ``None`` when it is drawn in no span."""
+    parts: list[tuple[Placement, FollowedSpan, Bool]] = []
+    for i, sp in enumerate(spans):
+        if k == sp.segment or (sp.segment, k) not in analysis.families:
+            continue
+        pl = placement(analysis, sp.segment, k, frames)
+        sel = _within(pl.stamps_ns, spans, i)
+        if np.any(sel):
+            parts.append((pl, sp, sel))
+    if not parts:
+        return None
+    st: list[I64] = []
+    fr: list[I64] = []
+    rot: list[F64] = []
+    trans: list[F64] = []
+    path: list[F64] = []
+    scale: list[F64] = []
+    cuts: list[int] = []
+    for j, (pl, sp, sel) in enumerate(parts):
+        if j and sp.chained is False:
+            cuts.append(sum(x.shape[0] for x in st))
+        d = sp.display
+        st.append(pl.stamps_ns[sel])
+        fr.append(pl.frames[sel])
+        rot.append(d.rotation @ pl.rotation[sel])
+        trans.append(d.points(pl.translation[sel]))
+        path.append(d.points(pl.centroid_path[sel]))
+        scale.append(np.full(int(sel.sum()), d.scale * pl.m))
+    frames_all = np.concatenate(fr)
+    runs = _split_runs(visible_runs(frames_all), cuts)
+    return FollowedPlacement(
+        frames=frames_all, stamps_ns=np.concatenate(st), rotation=np.concatenate(rot),
+        translation=np.concatenate(trans), m=float("nan"),
+        centroid_path=np.concatenate(path), runs=runs, common=int(frames_all.shape[0]),
+        scales=np.concatenate(scale))
+
+
+@dataclass(frozen=True, eq=False)
+class FollowedPlacement(Placement):
+    """A :class:`Placement` over the followed replay; ``scales`` ``(M,)`` is the scale of
+    each pose (the span's segment's relative scale times its display scale)."""
+
+    scales: F64 = dataclasses.field(default_factory=lambda: np.zeros(0))

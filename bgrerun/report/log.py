@@ -8,6 +8,7 @@ over the relative scale, styles) are static. Entity paths: :mod:`bgrerun.report.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,10 +27,14 @@ from bgrerun.report.geometry import (
     F64,
     I64,
     RGB,
+    FollowedSpan,
     Frames,
     Placement,
     View,
     display_target,
+    followed_camera,
+    followed_placement,
+    followed_spans,
     hypothesis_view,
     placement,
     point_budget,
@@ -234,6 +239,49 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
                                                   radii=rr.Radius.ui_points(radius)))
 
 
+def _draw_object(lg: _Logger, pl: Placement, scales: F64, *, body: str, path: str,
+                 trail: str, pts: F64, color: RGB, label: str, frames: Frames) -> None:
+    """One object of a replay: its points moved by a transform per drawn pose (``scales``:
+    the scale of each), its centroid path and recent trail."""
+    keep = np.ones(pl.frames.shape[0], dtype=bool)  # the placement holds drawn rows only
+    quat = quaternions(pl.rotation)
+    lg.columns(body, pl.frames, pl.stamps_ns, rr.Transform3D.columns(
+        translation=pl.translation, quaternion=quat,
+        scale=np.repeat(np.asarray(scales, dtype=np.float64)[:, None], 3, axis=1)))
+    # the points appear at the start of each visible run; after it they stay faded at
+    # the last pose ("last seen"), until the next run
+    if pts.shape[0]:
+        rows_f: list[int] = []
+        rows_t: list[int] = []
+        alphas: list[int] = []
+        for s, e in pl.runs:
+            rows_f.append(int(pl.frames[s]))
+            rows_t.append(int(pl.stamps_ns[s]))
+            alphas.append(255)
+            last = int(pl.frames[e - 1])
+            if last + 1 < frames.count:
+                rows_f.append(last + 1)
+                rows_t.append(int(frames.stamps_ns[last + 1]))
+                alphas.append(LAST_SEEN_ALPHA)
+        n_pts = int(pts.shape[0])
+        rgba = np.repeat(np.array([_rgba(color, al) for al in alphas], dtype=np.uint8),
+                         n_pts, axis=0)
+        rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
+        lg.columns(body, rf, rt, rr.Points3D.columns(
+            positions=np.tile(np.asarray(pts, np.float32), (len(alphas), 1)), colors=rgba,
+        ).partition([n_pts] * len(alphas)))
+        lg.columns(body, rf, rt, rr.Points3D.columns(
+            labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
+        lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
+                                                show_labels=True))
+    strips = _strips(pl.centroid_path, pl.runs, keep)
+    if strips:
+        lg.static(path, rr.LineStrips3D(
+            strips, colors=_rgba(color, PATH_ALPHA), radii=rr.Radius.ui_points(1.0)))
+        _trail(lg, trail, pl.centroid_path, frames=pl.frames, stamps_ns=pl.stamps_ns,
+               runs=pl.runs, keep=keep, color=_rgba(color), radius=2.0)
+
+
 def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             colors: dict[str, RGB], view: View, budget: dict[str, int],
             segments: list[str]) -> set[int]:
@@ -277,46 +325,93 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             continue
         if pl.frames.shape[0] == 0:
             continue
-        keep = np.ones(pl.frames.shape[0], dtype=bool)  # the placement holds drawn rows only
         drawn.update(pl.frames.tolist())
-        body = paths.body(h, k)
-        quat = quaternions(pl.rotation)
-        lg.columns(body, pl.frames, pl.stamps_ns, rr.Transform3D.columns(
-            translation=pl.translation, quaternion=quat,
-            scale=np.full((pl.frames.shape[0], 3), pl.m)))
-        # the points appear at the start of each visible run; after it they stay faded at
-        # the last pose ("last seen"), until the next run
-        if pts.shape[0]:
-            rows_f: list[int] = []
-            rows_t: list[int] = []
-            alphas: list[int] = []
-            for s, e in pl.runs:
-                rows_f.append(int(pl.frames[s]))
-                rows_t.append(int(pl.stamps_ns[s]))
-                alphas.append(255)
-                last = int(pl.frames[e - 1])
-                if last + 1 < frames.count:
-                    rows_f.append(last + 1)
-                    rows_t.append(int(frames.stamps_ns[last + 1]))
-                    alphas.append(LAST_SEEN_ALPHA)
-            n_pts = int(pts.shape[0])
-            rgba = np.repeat(np.array([_rgba(color, al) for al in alphas], dtype=np.uint8),
-                             n_pts, axis=0)
-            rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
-            lg.columns(body, rf, rt, rr.Points3D.columns(
-                positions=np.tile(np.asarray(pts, np.float32), (len(alphas), 1)), colors=rgba,
-            ).partition([n_pts] * len(alphas)))
-            lg.columns(body, rf, rt, rr.Points3D.columns(
-                labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
-            lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
-                                                    show_labels=True))
-        strips = _strips(pl.centroid_path, pl.runs, keep)
+        _draw_object(lg, pl, np.full(pl.frames.shape[0], pl.m), body=paths.body(h, k),
+                     path=paths.path(h, k), trail=paths.trail(h, k), pts=pts, color=color,
+                     label=label, frames=frames)
+    return drawn
+
+
+def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, paths: Paths,
+                     frames: Frames, colors: dict[str, RGB], budget: dict[str, int],
+                     segments: list[str]) -> set[int]:
+    """The replay of a timeline in the frame of whichever background segment is current
+    (:func:`~bgrerun.report.geometry.followed_spans`): the camera and every object tracked
+    during a span drawn in that span's segment's frame, carried into one display frame
+    (chained at a handover with overlap, a cut without); each span's background points
+    appear when it starts and stay faded ("last seen") after a chained handover, or go at a
+    cut. Returns the drawn frame indices."""
+    drawn: set[int] = set()
+    if not spans:
+        return drawn
+    lg.static(paths.followed, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    first = hypothesis_view(a, spans[0].segment)
+    stamps, rot, centre, runs = followed_camera(a, spans, frames)
+    if stamps.shape[0]:
+        fidx = frames.index(stamps)
+        drawn.update(fidx.tolist())
+        cam = f"{paths.followed_world}/camera"
+        lg.columns(cam, fidx, stamps, rr.Transform3D.columns(
+            translation=centre, quaternion=quaternions(rot)))
+        # where the camera is, without its orientation: the view's eye follows it (a drive
+        # leaves any fixed view within a minute)
+        lg.columns(paths.followed_focus, fidx, stamps,
+                   rr.Transform3D.columns(translation=centre))
+        lg.static(cam, pinhole(a.recording.intrinsics, size=0.08 * first.extent,
+                               color=_rgba(CAMERA)))
+        keep = np.ones(stamps.shape[0], dtype=bool)
+        strips = _strips(centre, runs, keep)
         if strips:
-            lg.static(paths.path(h, k), rr.LineStrips3D(
-                strips, colors=_rgba(color, PATH_ALPHA), radii=rr.Radius.ui_points(1.0)))
-            _trail(lg, paths.trail(h, k), pl.centroid_path, frames=pl.frames,
-                   stamps_ns=pl.stamps_ns, runs=pl.runs, keep=keep, color=_rgba(color),
-                   radius=2.0)
+            lg.static(f"{paths.followed_world}/camera_path", rr.LineStrips3D(
+                strips, colors=_rgba(CAMERA, PATH_ALPHA), radii=rr.Radius.ui_points(0.8)))
+            _trail(lg, paths.followed_trail("camera"), centre, frames=fidx, stamps_ns=stamps,
+                   runs=runs, keep=keep, color=_rgba(CAMERA), radius=1.5)
+    # each span's background: its points in the display frame from the span's start
+    starts = frames.index(np.array([sp.start_ns for sp in spans], dtype=np.int64))
+    starts[0] = 0
+    rows: dict[str, list[tuple[int, F64, int, str]]] = {}
+    for i, sp in enumerate(spans):
+        pts = subsample(a.recording.segment(sp.segment).points, budget.get(sp.segment, 0))
+        who = sp.segment if sp.decided else f"{sp.segment}? (undecided, best guess)"
+        rows.setdefault(sp.segment, []).append(
+            (int(starts[i]), sp.display.points(pts), 255, f"{who}: the background now"))
+        if i + 1 < len(spans) and spans[i + 1].segment != sp.segment:
+            # after the span: faded where the next frame continues this one, gone at a cut
+            nxt = int(starts[i + 1])
+            if spans[i + 1].chained:
+                rows[sp.segment].append((nxt, sp.display.points(pts), LAST_SEEN_ALPHA,
+                                         f"{sp.segment} (earlier background)"))
+            else:
+                rows[sp.segment].append((nxt, np.zeros((0, 3)), 0, ""))
+    for g, items in rows.items():
+        items.sort(key=lambda r: r[0])
+        color = colors.get(g, (200, 200, 200))
+        ent = paths.followed_background(g)
+        fr = np.array([r[0] for r in items], dtype=np.int64)
+        lengths = [int(r[1].shape[0]) for r in items]
+        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
+            positions=np.concatenate([r[1] for r in items]).astype(np.float32),
+            colors=np.concatenate([np.tile(np.array(_rgba(color, r[2]), np.uint8),
+                                           (r[1].shape[0], 1)) for r in items]),
+        ).partition(lengths))
+        # one label per row (the first point of the row carries it)
+        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
+            labels=[r[3] for r in items]).partition([1 if r[3] else 0 for r in items]))
+        lg.static(ent, rr.Points3D.from_fields(radii=rr.Radius.ui_points(1.5),
+                                               show_labels=True))
+    # every object, under whichever segment is the background while it is tracked
+    backgrounds = {sp.segment for sp in spans}
+    for k in segments:
+        if k in backgrounds:
+            continue
+        pl = followed_placement(a, spans, k, frames)
+        if pl is None or pl.frames.shape[0] == 0:
+            continue
+        drawn.update(pl.frames.tolist())
+        pts = subsample(a.recording.segment(k).points, budget.get(k, 0))
+        _draw_object(lg, pl, pl.scales, body=f"{paths.followed_segment(k)}/body",
+                     path=f"{paths.followed_segment(k)}/path", trail=paths.followed_trail(k),
+                     pts=pts, color=colors.get(k, (255, 255, 255)), label=k, frames=frames)
     return drawn
 
 
@@ -592,6 +687,30 @@ def hypotheses_in_order(a: Analysis) -> list[str]:
     return replayed(a, ordered)
 
 
+def handover_lines(spans: list[FollowedSpan], frames: Frames) -> tuple[str, ...]:
+    """One summary line per change of background in the followed replay: chained (and by
+    what) or a cut."""
+    origin = int(frames.stamps_ns[0]) if frames.count else 0
+    out = []
+    for prev, sp in itertools.pairwise(spans):
+        when = _clock(sp.start_ns - origin)
+        if sp.chained:
+            how = (f"its frame chained onto {prev.segment}'s by their similarity over "
+                   f"{sp.overlap_frames} common frames (scale {sp.scale:.3g})"
+                   if sp.overlap_frames else "the same segment, the same frame")
+            out.append(f"{when}: {prev.segment} -> {sp.segment}, {how}: the scene continues")
+        else:
+            out.append(f"{when}: {prev.segment} -> {sp.segment}: **a cut** (no overlap to chain "
+                       f"the two frames by); from here the replay is in {sp.segment}'s own "
+                       "frame, and the earlier background is not drawn")
+    return tuple(out)
+
+
+def _clock(ns: int) -> str:
+    s = ns / 1e9
+    return f"{int(s // 60)}:{s % 60:04.1f}" if s >= 60 else f"{s:.1f} s"
+
+
 def log_report(
     analysis: Analysis,
     rec: rr.RecordingStream,
@@ -645,9 +764,11 @@ def log_report(
         "(its relative scale is unobservable)"
         for k, ch in (a.scales.get(target, {}) if target else {}).items() if ch.m is None
     )
+    spans = followed_spans(a) if a.timeline is not None else []
     drawing = Drawing(frames=frames.count, stride=frames.stride, drawn_frames=drawn_frames,
                       points_total=sum(sizes.values()), points_drawn=sum(budget.values()),
-                      max_points=max_points, scale_fallbacks=fallbacks)
+                      max_points=max_points, scale_fallbacks=fallbacks,
+                      handovers=handover_lines(spans, frames))
     # what a person reads first goes first: a viewer shows the report while it streams in
     _properties(rec, a, name=recording_name)
     lg.doc(paths.summary, summary(a, frames, colors, drawing))
@@ -661,6 +782,9 @@ def log_report(
         lg.doc(paths.note(h), hypothesis_note(a, h))
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
+    if spans:
+        drawn |= _followed_replay(lg, a, spans, paths=paths, frames=frames, colors=colors,
+                                  budget=budget, segments=scored)
     _curves(lg, a, paths, colors, set(hyps))
     lg.bars.send(lg)
     src = camera_source(a) if camera_view and target is not None else None

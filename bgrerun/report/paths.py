@@ -16,6 +16,11 @@
     {prefix}/evidence/{probability,<criterion>}/{h} Scalars on frame/time, SeriesLines
     {prefix}/curves/{h}/{k}/{group}/{curve,m_*}    BarChart over log10 m (static)
     {prefix}/curves/{h}/{k}/note                   TextDocument
+    {prefix}/timeline/replay                       the followed replay of a timeline: as a
+                                                   hypothesis' replay (world/camera,
+                                                   world/segments/{k}/...), in the frame of
+                                                   whichever background segment is current,
+    {prefix}/timeline/replay/world/background/{g}  Points3D per span of g (display frame)
 """
 
 from __future__ import annotations
@@ -84,6 +89,32 @@ class Paths:
         if k == "camera":
             return f"{self.world(h)}/camera_trail"
         return f"{self.segment(h, k)}/trail"
+
+    @property
+    def followed(self) -> str:
+        """The followed replay of a timeline (:func:`bgrerun.report.geometry.followed_spans`)."""
+        return f"{self.root}/timeline/replay"
+
+    @property
+    def followed_world(self) -> str:
+        return f"{self.followed}/world"
+
+    @property
+    def followed_focus(self) -> str:
+        """Where the camera is (a translation only), which the followed view's eye follows."""
+        return f"{self.followed_world}/focus"
+
+    def followed_background(self, g: str) -> str:
+        return f"{self.followed_world}/background/{part(g)}"
+
+    def followed_segment(self, k: str) -> str:
+        return f"{self.followed_world}/segments/{part(k)}"
+
+    def followed_trail(self, k: str) -> str:
+        """As :meth:`trail`, in the followed replay."""
+        if k == "camera":
+            return f"{self.followed_world}/camera_trail"
+        return f"{self.followed_segment(k)}/trail"
 
     @property
     def evidence(self) -> str:

@@ -52,6 +52,7 @@ class Drawing:
     scale_fallbacks: tuple[str, ...] = ()
     video: tuple[str, ...] = ()
     report_warnings: tuple[str, ...] = ()
+    handovers: tuple[str, ...] = ()
 
 
 def video_lines(cam: CameraStats, frames: Frames) -> tuple[str, ...]:
@@ -201,6 +202,12 @@ def summary(a: Analysis, frames: Frames, colors: dict[str, RGB], drawing: Drawin
     lines.extend(f"- {s}" for s in drawing.scale_fallbacks)
     lines.extend(f"- {s}" for s in drawing.video)
     lines.append("")
+    if drawing.handovers:
+        lines.append("## Replay over time")
+        lines.append("The Verdict tab's replay follows whichever background segment is current: "
+                     "within each span everything is drawn in that segment's frame.")
+        lines.extend(f"- {s}" for s in drawing.handovers)
+        lines.append("")
     lines.append("## How to read this report")
     if drawing.video:
         lines.append(

@@ -9,9 +9,11 @@ What a person sees (``bgrerun.timeline``): on the ``frame`` / ``time`` timelines
   per undecided span, at warning level);
 - ``{prefix}/timeline/confidence`` the chained probability of the current background per
   window, and ``{prefix}/timeline/posterior/{h}`` that of every span's segment;
-- in the blueprint, a **Background over time** tab: those views beside one replay per
-  span, in time order, each in its background segment's own frame (a segment's replay
-  holds data only while it is tracked).
+- in the blueprint, a **Background over time** tab: those views beside the followed replay
+  (``{prefix}/timeline/replay``: the scene in the frame of whichever background segment is
+  current, :func:`bgrerun.report.geometry.followed_spans`), then one replay per span, in
+  time order, each in its background segment's own frame (a segment's replay holds data
+  only while it is tracked).
 
 In a recording judged as a timeline, the report replays the spans' segments and the few
 most probable other hypotheses (:data:`OTHER_REPLAYS`), not every short-lived one.
@@ -112,7 +114,8 @@ def log_timeline(a: Analysis, paths: Paths, frames: Frames, *, send: Send,
 
 
 def timeline_tab(a: Analysis, paths: Paths,
-                 replay_view: Callable[[str, str], rrb.View]) -> rrb.Container | None:
+                 replay_view: Callable[[str, str], rrb.View],
+                 followed: rrb.View | None = None) -> rrb.Container | None:
     """The *Background over time* tab (``None`` for a recording judged as a whole)."""
     if a.timeline is None or not a.spans:
         return None
@@ -129,6 +132,8 @@ def timeline_tab(a: Analysis, paths: Paths,
         replays.append(replay_view(
             sp.pick, f"{_seconds(sp.start_ns, origin)}-{_seconds(sp.end_ns, origin)}: "
             f"{state} ({sp.confidence:.2f})"))
+    if followed is not None:
+        replays.insert(0, followed)
     axis = rrb.TimeAxis(view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                                                 end=rrb.TimeRangeBoundary.infinite()))
     return rrb.Horizontal(

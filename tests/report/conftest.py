@@ -107,15 +107,26 @@ def headless_render(parts: list[Path], out: Path, size: str = "1600x900") -> Any
     runtime = tempfile.mkdtemp(prefix="xdg-")
     os.chmod(runtime, 0o700)
     env = {**os.environ, "XDG_RUNTIME_DIR": runtime}
+    import signal
+
     try:
-        res = subprocess.run(
-            # its own port: another headless viewer may hold the default one, and the data
-            # would go there
+        # its own port: another headless viewer may hold the default one, and the data
+        # would go there; its own session, so that a timeout ends the viewer too (the
+        # ``rerun`` script runs the viewer as a child)
+        proc = subprocess.Popen(
             [str(RERUN), "-", "--headless", "--port", "auto", "--renderer", "vulkan",
              "--screenshot-to", str(out), "--window-size", size],
-            input=data, capture_output=True, timeout=180, check=False, env=env)
-    except (OSError, subprocess.TimeoutExpired) as err:
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+            start_new_session=True)
+    except OSError as err:
         pytest.skip(f"the Rerun viewer could not run headless here: {err}")
+    try:
+        _, stderr = proc.communicate(data, timeout=180)
+    except subprocess.TimeoutExpired as err:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.skip(f"the Rerun viewer could not run headless here: {err}")
+    res = subprocess.CompletedProcess(proc.args, proc.returncode, b"", stderr)
     if res.returncode != 0 or not out.exists():
         pytest.skip("the Rerun viewer could not render headless here (needs Vulkan, e.g. "
                     f"Debian mesa-vulkan-drivers): {res.stderr.decode(errors='replace')[-300:]}")

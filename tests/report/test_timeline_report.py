@@ -6,24 +6,33 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import rerun.blueprint as rrb
 
 from bgrerun.analysis import Analysis
 from bgrerun.report import report_blueprint, write_rrd
+from bgrerun.report.geometry import followed_spans
 from bgrerun.report.log import hypotheses_in_order
+from bgrerun.report.paths import Paths
 from bgrerun.report.timeline import OTHER_REPLAYS, span_segments
 from bgrerun.scorer import ScoreOptions, analyze
-from bgrerun.synth.long import long_scene
+from bgrerun.synth.long import LongScene, long_scene
 
-from .conftest import rrd_summary
+from .conftest import component_values, rrd_summary
 
 
 @pytest.fixture(scope="module")
-def long_analysis() -> Analysis:
-    ls = long_scene(7, duration_s=240.0, rate_hz=10.0, objects=24, camera="vehicle",
-                    split=True)
-    return analyze(ls.recording, ScoreOptions(evidence=True))
+def long_split() -> LongScene:
+    """Four background segments: two handovers with an overlap (0.1 s and 2.9 s), one
+    without."""
+    return long_scene(7, duration_s=240.0, rate_hz=10.0, objects=24, camera="vehicle",
+                      split=True)
+
+
+@pytest.fixture(scope="module")
+def long_analysis(long_split: LongScene) -> Analysis:
+    return analyze(long_split.recording, ScoreOptions(evidence=True))
 
 
 @pytest.fixture(scope="module")
@@ -76,5 +85,95 @@ def test_blueprint_has_the_timeline_tab(long_analysis: Analysis) -> None:
     assert "/timeline/current" in origins
     assert "/timeline/changes" in origins
     replays = [v for v in views if isinstance(v, rrb.Spatial3DView)]
-    assert [str(v.origin) for v in replays] == [
+    assert [str(v.origin) for v in replays] == ["/timeline/replay"] + [
         f"/hypotheses/{h}" for h in span_segments(long_analysis)]
+
+
+def _followed_camera(rrd: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The followed replay's camera: ``(time_ns (N,), centre (N, 3))`` in time order."""
+    from rerun.chunk import RrdReader
+
+    ts: list[int] = []
+    xs: list[list[float]] = []
+    for chunk in RrdReader(rrd).stream():
+        if chunk.entity_path != f"{Paths().followed_world}/camera":
+            continue
+        rb = chunk.to_record_batch()
+        if "Transform3D:translation" not in rb.schema.names:
+            continue
+        t = rb.column("time").cast("int64").to_pylist()
+        for ti, v in zip(t, rb.column("Transform3D:translation").to_pylist(), strict=True):
+            if v:
+                ts.append(ti)
+                xs.append(v[0])
+    order = np.argsort(ts)
+    return np.asarray(ts)[order], np.asarray(xs, dtype=np.float64)[order]
+
+
+def test_the_replay_follows_the_current_background(long_analysis: Analysis,
+                                                   long_split: LongScene,
+                                                   long_rrd: Path) -> None:
+    """Within each span the camera is drawn from that span's segment's poses; at a handover
+    with overlap the frames are chained, so the camera goes on where it was, at the speed it
+    had (a replay in one frame has no camera where that segment is not tracked, and one
+    that switched frames without chaining them jumps: the four maps' scales differ by up to
+    70x); at the handover without overlap, a cut, said in the summary."""
+    spans = followed_spans(long_analysis)
+    assert [sp.segment for sp in spans] == [sp.segment for sp in long_split.spans]
+    assert [sp.chained for sp in spans] == [None, True, True, False]
+    t, x = _followed_camera(long_rrd)
+    # the camera is drawn in every span, up to the end of the recording
+    for sp in spans:
+        assert np.any((t >= sp.start_ns) & (t <= sp.end_ns)), sp.segment
+    truth = long_split.scene.camera
+    true_speed = np.linalg.norm(np.diff(truth.position, axis=0), axis=1) / np.diff(
+        truth.stamps_ns * 1e-9)
+    step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    dt = np.diff(t) * 1e-9
+    for sp in spans[1:]:
+        i = int(np.searchsorted(t, sp.start_ns))
+        before = slice(max(i - 6, 0), i - 1)
+        after = slice(i, i + 5)
+        jump = step[i - 1]
+        if sp.chained:
+            # no jump at the handover, and the same speed on both sides, as the truth has
+            speed_before = float(np.median(step[before] / dt[before]))
+            speed_after = float(np.median(step[after] / dt[after]))
+            j = int(np.searchsorted(truth.stamps_ns, sp.start_ns))
+            true_ratio = float(np.median(true_speed[j:j + 5]) / np.median(true_speed[j - 6:j - 1]))
+            assert speed_after / speed_before == pytest.approx(true_ratio, rel=0.15), sp.segment
+            assert jump < 3.0 * speed_before * float(dt[i - 1]) + 1e-9, sp.segment
+    s = component_values(long_rrd, Paths().summary, "TextDocument:text")[-1][0]
+    assert "## Replay over time" in s
+    assert s.count("the scene continues") == 2
+    assert f"{spans[2].segment} -> {spans[3].segment}: **a cut**" in s
+
+
+def test_the_followed_replay_shows_objects_as_they_come_and_go(long_analysis: Analysis,
+                                                                long_rrd: Path) -> None:
+    spans = followed_spans(long_analysis)
+    ents = rrd_summary(long_rrd)
+    paths = Paths()
+    late = spans[-1]
+    # an object tracked only during the last span (after the cut) is in the followed replay
+    objects = [k for k in long_analysis.recording.names if k in long_analysis.tracks
+               and k not in {sp.segment for sp in spans}
+               and long_analysis.tracks[k].stamps_ns[0] > late.start_ns
+               and (late.segment, k) in long_analysis.families]
+    assert objects
+    for k in objects:
+        body = ents[f"{paths.followed_segment(k)}/body"]
+        assert body.rows["Transform3D:translation"] > 0
+        labels = component_values(long_rrd, f"{paths.followed_segment(k)}/body",
+                                  "Points3D:labels")
+        assert labels[0] == [k]
+    # every span's background appears when its span starts
+    for sp in spans:
+        assert f"{paths.followed_background(sp.segment)}" in ents
+    # the Verdict tab replays the followed scene, and so does the timeline tab first
+    bp = report_blueprint(long_analysis)
+    tabs = list(bp.root_container.contents)  # type: ignore[union-attr]
+    first = [v for v in _views(tabs[0]) if isinstance(v, rrb.Spatial3DView)]
+    assert [str(v.origin) for v in first] == [paths.followed]
+    second = [v for v in _views(tabs[1]) if isinstance(v, rrb.Spatial3DView)]
+    assert str(second[0].origin) == paths.followed
