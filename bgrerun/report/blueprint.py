@@ -97,8 +97,7 @@ def followed_view(a: Analysis, paths: Paths, name: str) -> rrb.Spatial3DView | N
         contents=[f"{paths.followed_world}/**"],
         name=name,
         eye_controls=rrb.EyeControls3D(position=v.eye.tolist(), look_target=[0.0, 0.0, 0.0],
-                                       eye_up=[0.0, 0.0, 1.0],
-                                       tracking_entity=paths.followed_focus),
+                                       eye_up=[0.0, 0.0, 1.0]),
         line_grid=rrb.LineGrid3D(visible=True, spacing=_grid_spacing(v.extent)),
         overrides=dict.fromkeys(trails, _trail_range(a)),
     )

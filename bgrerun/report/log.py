@@ -240,46 +240,83 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
 
 
 def _draw_object(lg: _Logger, pl: Placement, scales: F64, *, body: str, path: str,
-                 trail: str, pts: F64, color: RGB, label: str, frames: Frames) -> None:
+                 trail: str, pts: F64, color: RGB, label: str, frames: Frames,
+                 cuts: list[int] | None = None) -> None:
     """One object of a replay: its points moved by a transform per drawn pose (``scales``:
-    the scale of each), its centroid path and recent trail."""
+    the scale of each), its centroid path and recent trail.
+
+    ``cuts`` (the followed replay): frames where the display frame starts afresh; there the
+    object's faded points go and its path is replaced by the new frame's (so nothing drawn
+    in one frame is left standing in another)."""
     keep = np.ones(pl.frames.shape[0], dtype=bool)  # the placement holds drawn rows only
     quat = quaternions(pl.rotation)
     lg.columns(body, pl.frames, pl.stamps_ns, rr.Transform3D.columns(
         translation=pl.translation, quaternion=quat,
         scale=np.repeat(np.asarray(scales, dtype=np.float64)[:, None], 3, axis=1)))
+    cuts = sorted(cuts or [])
     # the points appear at the start of each visible run; after it they stay faded at
-    # the last pose ("last seen"), until the next run
+    # the last pose ("last seen"), until the next run (or a cut)
     if pts.shape[0]:
-        rows_f: list[int] = []
-        rows_t: list[int] = []
-        alphas: list[int] = []
-        for s, e in pl.runs:
-            rows_f.append(int(pl.frames[s]))
-            rows_t.append(int(pl.stamps_ns[s]))
-            alphas.append(255)
+        rows: list[tuple[int, int]] = []  # (frame, alpha); alpha 0: no points
+        starts = [int(pl.frames[s]) for s, _ in pl.runs]
+        for j, (_s, e) in enumerate(pl.runs):
+            rows.append((starts[j], 255))
             last = int(pl.frames[e - 1])
-            if last + 1 < frames.count:
-                rows_f.append(last + 1)
-                rows_t.append(int(frames.stamps_ns[last + 1]))
-                alphas.append(LAST_SEEN_ALPHA)
+            nxt = starts[j + 1] if j + 1 < len(starts) else frames.count
+            if last + 1 < min(nxt, frames.count):
+                rows.append((last + 1, LAST_SEEN_ALPHA))
+            rows.extend((c, 0) for c in cuts if last + 1 < c < nxt)
+        rows.sort()
         n_pts = int(pts.shape[0])
-        rgba = np.repeat(np.array([_rgba(color, al) for al in alphas], dtype=np.uint8),
+        shown = [r for r in rows if r[1]]
+        lengths = [n_pts if al else 0 for _, al in rows]
+        rgba = np.repeat(np.array([_rgba(color, al) for _, al in shown], dtype=np.uint8),
                          n_pts, axis=0)
-        rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
+        rf = np.asarray([f for f, _ in rows], np.int64)
+        rt = frames.stamps_ns[rf]
         lg.columns(body, rf, rt, rr.Points3D.columns(
-            positions=np.tile(np.asarray(pts, np.float32), (len(alphas), 1)), colors=rgba,
-        ).partition([n_pts] * len(alphas)))
+            positions=np.tile(np.asarray(pts, np.float32), (len(shown), 1)), colors=rgba,
+        ).partition(lengths))
         lg.columns(body, rf, rt, rr.Points3D.columns(
-            labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
+            labels=[label if al == 255 else f"{label} (last seen)" for _, al in shown],
+        ).partition([1 if al else 0 for _, al in rows]))
         lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
                                                 show_labels=True))
-    strips = _strips(pl.centroid_path, pl.runs, keep)
-    if strips:
-        lg.static(path, rr.LineStrips3D(
-            strips, colors=_rgba(color, PATH_ALPHA), radii=rr.Radius.ui_points(1.0)))
+    _paths(lg, path, pl.centroid_path, pl.frames, pl.runs, color=_rgba(color, PATH_ALPHA),
+           radius=1.0, frames=frames, cuts=cuts)
+    if pl.frames.shape[0] >= 2:
         _trail(lg, trail, pl.centroid_path, frames=pl.frames, stamps_ns=pl.stamps_ns,
                runs=pl.runs, keep=keep, color=_rgba(color), radius=2.0)
+
+
+def _paths(lg: _Logger, entity: str, path: F64, at: I64, runs: I64, *, color: list[int],
+           radius: float, frames: Frames, cuts: list[int]) -> None:
+    """The whole path (one strip per run): static, or, with ``cuts``, the strips of each
+    stretch between cuts from the stretch's start (a path drawn in one display frame is
+    not left standing in another)."""
+    keep = np.ones(path.shape[0], dtype=bool)
+    if not cuts:
+        strips = _strips(path, runs, keep)
+        if strips:
+            lg.static(entity, rr.LineStrips3D(strips, colors=color,
+                                              radii=rr.Radius.ui_points(radius)))
+        return
+    bounds = [0, *cuts, frames.count]
+    rows: list[int] = []
+    groups: list[list[F64]] = []
+    for lo, hi in itertools.pairwise(bounds):
+        inside = runs[(at[runs[:, 0]] >= lo) & (at[runs[:, 0]] < hi)]
+        strips = _strips(path, inside, keep)
+        if strips or groups:
+            rows.append(lo)
+            groups.append(strips)
+    if not any(groups):
+        return
+    rf = np.asarray(rows, dtype=np.int64)
+    lg.columns(entity, rf, frames.stamps_ns[rf], rr.LineStrips3D.columns(
+        strips=[s for g in groups for s in g]).partition([len(g) for g in groups]))
+    lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
+                                                  radii=rr.Radius.ui_points(radius)))
 
 
 def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
@@ -346,6 +383,9 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         return drawn
     lg.static(paths.followed, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     first = hypothesis_view(a, spans[0].segment)
+    starts = frames.index(np.array([sp.start_ns for sp in spans], dtype=np.int64))
+    starts[0] = 0
+    cuts = [int(starts[i]) for i, sp in enumerate(spans) if sp.chained is False]
     stamps, rot, centre, runs = followed_camera(a, spans, frames)
     if stamps.shape[0]:
         fidx = frames.index(stamps)
@@ -353,22 +393,15 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         cam = f"{paths.followed_world}/camera"
         lg.columns(cam, fidx, stamps, rr.Transform3D.columns(
             translation=centre, quaternion=quaternions(rot)))
-        # where the camera is, without its orientation: the view's eye follows it (a drive
-        # leaves any fixed view within a minute)
-        lg.columns(paths.followed_focus, fidx, stamps,
-                   rr.Transform3D.columns(translation=centre))
         lg.static(cam, pinhole(a.recording.intrinsics, size=0.08 * first.extent,
                                color=_rgba(CAMERA)))
         keep = np.ones(stamps.shape[0], dtype=bool)
-        strips = _strips(centre, runs, keep)
-        if strips:
-            lg.static(f"{paths.followed_world}/camera_path", rr.LineStrips3D(
-                strips, colors=_rgba(CAMERA, PATH_ALPHA), radii=rr.Radius.ui_points(0.8)))
+        _paths(lg, f"{paths.followed_world}/camera_path", centre, fidx, runs,
+               color=_rgba(CAMERA, PATH_ALPHA), radius=0.8, frames=frames, cuts=cuts)
+        if stamps.shape[0] >= 2:
             _trail(lg, paths.followed_trail("camera"), centre, frames=fidx, stamps_ns=stamps,
                    runs=runs, keep=keep, color=_rgba(CAMERA), radius=1.5)
     # each span's background: its points in the display frame from the span's start
-    starts = frames.index(np.array([sp.start_ns for sp in spans], dtype=np.int64))
-    starts[0] = 0
     rows: dict[str, list[tuple[int, F64, int, str]]] = {}
     for i, sp in enumerate(spans):
         pts = subsample(a.recording.segment(sp.segment).points, budget.get(sp.segment, 0))
@@ -381,8 +414,12 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
             if spans[i + 1].chained:
                 rows[sp.segment].append((nxt, sp.display.points(pts), LAST_SEEN_ALPHA,
                                          f"{sp.segment} (earlier background)"))
-            else:
-                rows[sp.segment].append((nxt, np.zeros((0, 3)), 0, ""))
+        if i + 1 < len(spans) and spans[i + 1].chained is False:
+            # a cut: every background drawn so far goes (another frame from here)
+            nxt = int(starts[i + 1])
+            for items in rows.values():
+                if items[-1][0] < nxt:
+                    items.append((nxt, np.zeros((0, 3)), 0, ""))
     for g, items in rows.items():
         items.sort(key=lambda r: r[0])
         color = colors.get(g, (200, 200, 200))
@@ -396,7 +433,7 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         ).partition(lengths))
         # one label per row (the first point of the row carries it)
         lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
-            labels=[r[3] for r in items]).partition([1 if r[3] else 0 for r in items]))
+            labels=[r[3] for r in items if r[3]]).partition([1 if r[3] else 0 for r in items]))
         lg.static(ent, rr.Points3D.from_fields(radii=rr.Radius.ui_points(1.5),
                                                show_labels=True))
     # every object, under whichever segment is the background while it is tracked
@@ -411,7 +448,8 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         pts = subsample(a.recording.segment(k).points, budget.get(k, 0))
         _draw_object(lg, pl, pl.scales, body=f"{paths.followed_segment(k)}/body",
                      path=f"{paths.followed_segment(k)}/path", trail=paths.followed_trail(k),
-                     pts=pts, color=colors.get(k, (255, 255, 255)), label=k, frames=frames)
+                     pts=pts, color=colors.get(k, (255, 255, 255)), label=k, frames=frames,
+                     cuts=cuts)
     return drawn
 
 

@@ -99,11 +99,6 @@ class Paths:
     def followed_world(self) -> str:
         return f"{self.followed}/world"
 
-    @property
-    def followed_focus(self) -> str:
-        """Where the camera is (a translation only), which the followed view's eye follows."""
-        return f"{self.followed_world}/focus"
-
     def followed_background(self, g: str) -> str:
         return f"{self.followed_world}/background/{part(g)}"
 

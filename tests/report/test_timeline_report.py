@@ -167,9 +167,19 @@ def test_the_followed_replay_shows_objects_as_they_come_and_go(long_analysis: An
         labels = component_values(long_rrd, f"{paths.followed_segment(k)}/body",
                                   "Points3D:labels")
         assert labels[0] == [k]
-    # every span's background appears when its span starts
+    # every span's background appears when its span starts; after a chained handover the
+    # earlier one stays, faded; at the cut every earlier one goes (another frame)
     for sp in spans:
         assert f"{paths.followed_background(sp.segment)}" in ents
+    for sp in spans[:3]:
+        rows = component_values(long_rrd, paths.followed_background(sp.segment),
+                                "Points3D:positions")
+        assert len(rows[0]) > 0, sp.segment
+        assert rows[-1] == [], sp.segment
+    last = component_values(long_rrd, paths.followed_background(spans[3].segment),
+                            "Points3D:positions")
+    assert len(last) == 1
+    assert len(last[0]) > 0
     # the Verdict tab replays the followed scene, and so does the timeline tab first
     bp = report_blueprint(long_analysis)
     tabs = list(bp.root_container.contents)  # type: ignore[union-attr]
