@@ -100,7 +100,8 @@ def profile_split(path: Path, repeat: int) -> str:
                      for n, v in zip(names, med, strict=True))
 
 
-IMPORTS_ONLY = "import bgrerun.commands.analyze, bgrerun.scorer, readers, readers.api, numpy"
+IMPORTS_ONLY = (
+    "import bgrerun.cli.commands.analyze, bgrerun.core.scorer, readers, readers.api, numpy")
 
 
 def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path, float]:
@@ -161,7 +162,7 @@ def run_long(minutes: float, segments: int, repeat: int) -> int:
 
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
@@ -232,7 +233,7 @@ def main() -> int:
         return run_long(args.minutes, args.segments, args.repeat)
     py = sys.executable
     rerun = str(Path(py).with_name("rerun"))
-    bgrerun = [py, "-m", "bgrerun.cli"]
+    bgrerun = [py, "-m", "bgrerun.cli.main"]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""What the report draws, computed from an :class:`~bgrerun.analysis.Analysis` (numpy only).
+"""What the report draws, computed from an :class:`~bgrerun.core.analysis.Analysis` (numpy only).
 
 Nothing here imports Rerun: the replay geometry, the drawing decimation, the colours and the
 viewing frame of each hypothesis are plain arrays, so they can be checked without a viewer.
@@ -11,7 +11,7 @@ Replay under hypothesis ``h`` (``h``'s frame is the world, ``h``'s recording uni
   ``R_k(i)^T (P - t_k(i))`` in ``k``'s units, ``m`` (the relative scale) times that in ``h``'s,
   placed by ``h``'s camera pose. That is one rigid motion with scale per frame,
   ``X = T(i) + m R_o(i) P`` with ``R_o = R_h R_k^T`` and ``T = t_h - m R_o t_k``
-  (:meth:`~bgrerun.analysis.Analysis.object_poses`), so each segment's points are logged once
+  (:meth:`~bgrerun.core.analysis.Analysis.object_poses`), so each segment's points are logged once
   in its own frame and moved by a per-frame transform.
 """
 
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bgrerun.analysis import Analysis
-from bgrerun.family import Track
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.family import Track
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -465,7 +465,7 @@ def segment_similarity(analysis: Analysis, a: str, b: str) -> tuple[int, float, 
     ac, bc = ca - ma, cb - mb
     den = float(np.sum(bc * bc))
     # the camera's motion over the overlap must stand out of the poses' noise for the fit
-    from bgrerun.bodies import jitter
+    from bgrerun.core.bodies import jitter
 
     spread = float(np.sqrt(np.mean(np.sum(ac * ac, axis=1)))) / ta.scale
     moved = spread > MOVED_JITTERS * max(jitter(ta), 1e-12)
@@ -486,7 +486,7 @@ def _speed_ratio(ta: Track, tb: Track, lo_ns: int, hi_ns: int) -> float:
     """The ratio of the camera's median speed in ``ta``'s frame to that in ``tb``'s (recording
     units), each over :data:`SPEED_WINDOW_S` around the overlap ``[lo_ns, hi_ns]``; NaN when
     the camera hardly moves there (within a few times its frame-to-frame noise)."""
-    from bgrerun.bodies import jitter
+    from bgrerun.core.bodies import jitter
 
     w = int(SPEED_WINDOW_S * 1e9)
     speeds = []

@@ -12,9 +12,15 @@ import pyarrow.parquet as pq
 import pytest
 
 from bgrerun import __version__
-from bgrerun.batch import BatchResult, run_batch
-from bgrerun.batch_index import INDEX_SCHEMA, INDEX_SCHEMA_NAME, IndexRow, read_index
-from bgrerun.criteria import CRITERIA
+from bgrerun.batch.index import (
+    INDEX_SCHEMA_NAME,
+    IndexRow,
+    criterion_columns,
+    index_schema,
+    read_index,
+)
+from bgrerun.batch.run import BatchResult, run_batch
+from bgrerun.core.criteria import CRITERIA
 from tests.batch.helpers import Fleet
 
 
@@ -38,11 +44,11 @@ def test_every_recording_has_one_row(done: BatchResult, fleet: Fleet) -> None:
 
 def test_schema(done: BatchResult) -> None:
     table = pq.read_table(done.index)
-    assert table.schema.equals(INDEX_SCHEMA, check_metadata=True)
+    assert table.schema.equals(index_schema(), check_metadata=True)
     assert table.schema.metadata[b"bgrerun.schema"] == INDEX_SCHEMA_NAME.encode()
-    assert [f.name for f in dataclasses.fields(IndexRow)] == sorted(
-        table.column_names, key=[f.name for f in dataclasses.fields(IndexRow)].index)
-    assert set(table.column_names) == {f.name for f in dataclasses.fields(IndexRow)}
+    # the row's fields, its picks as one criterion_<name> column per criterion
+    fields = [f.name for f in dataclasses.fields(IndexRow) if f.name != "picks"]
+    assert sorted(table.column_names) == sorted([*fields, *criterion_columns()])
     assert table.column("path").to_pylist() == sorted(table.column("path").to_pylist())
 
 
@@ -68,7 +74,7 @@ def test_rows_match_analysing_each_recording_alone(done: BatchResult) -> None:
 
 
 def test_content_hash_of_files_and_bag_directories(done: BatchResult) -> None:
-    from bgrerun.annotate import content_sha256
+    from bgrerun.annotate.annotation import content_sha256
 
     by_container = {r.container for r in done.rows}
     assert by_container == {"mcap", "ros1bag", "ros2bag"}
@@ -129,6 +135,8 @@ def test_summary_file_and_text(done: BatchResult) -> None:
 
 
 def test_index_names_the_scorers_criteria() -> None:
-    from bgrerun import batch_index, criteria
+    from bgrerun.batch import index as batch_index
+    from bgrerun.core import criteria
 
-    assert batch_index.CRITERIA == criteria.CRITERIA
+    assert batch_index.criteria() == criteria.CRITERIA
+    assert batch_index.criterion_columns() == tuple(f"criterion_{c}" for c in criteria.CRITERIA)

@@ -10,10 +10,10 @@ import pytest
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import Families
 from bgrerun.report import geometry, write_rrd
 from bgrerun.report.log import _Bars, _Logger, _segments_column, quaternions
-from bgrerun.scorer import Families
 
 from .conftest import component_values
 

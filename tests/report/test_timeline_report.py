@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import rerun.blueprint as rrb
 
-from bgrerun.analysis import Analysis
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.report import report_blueprint, write_rrd
 from bgrerun.report.geometry import followed_spans
 from bgrerun.report.log import hypotheses_in_order
 from bgrerun.report.paths import Paths
 from bgrerun.report.timeline import OTHER_REPLAYS, span_segments
-from bgrerun.scorer import ScoreOptions, analyze
 from bgrerun.synth.long import LongScene, long_scene
 
 from .conftest import component_values, rrd_summary

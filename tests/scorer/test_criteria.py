@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bgrerun.criteria import heading, independence, planarity, rank, rotation
-from bgrerun.criteria.base import dips
-from bgrerun.family import log_grid, pair_family, prepare_track
-from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.core.criteria import heading, independence, planarity, rank, rotation
+from bgrerun.core.criteria.base import dips
+from bgrerun.core.family import log_grid, pair_family, prepare_track
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import Recipe, make_scene
 
 GRID = log_grid(161)
@@ -115,7 +115,9 @@ def test_independence_curves_and_paper_measure() -> None:
         assert p.curve is not None
         assert p.curve.value.shape == GRID.shape
         assert 0.0 <= p.value <= 1.0
-        assert 0.0 <= p.detail["paper"] <= 3.0
+        d = independence.detail_of(p)
+        assert d is not None
+        assert 0.0 <= d.paper <= 3.0
         # m -> 0 gives the camera path itself: full correlation with the camera
         assert p.curve.value[0] > 0.95
 
@@ -128,7 +130,9 @@ def test_rotation_needs_no_scale_and_prefers_the_background() -> None:
         pairs = {key: rotation.score_pair(f) for key, f in fams.items()}
         res = rotation.aggregate(pairs, sorted({h for h, _ in fams}))
         assert all(p.m is None for p in pairs.values())
-        wins += min(res.extra["energy"], key=res.extra["energy"].get) == scene.truth.background
+        assert isinstance(res.extra, rotation.RotationExtra)
+        energy = res.extra.energy
+        wins += min(energy, key=energy.__getitem__) == scene.truth.background
     assert wins >= 5
 
 
@@ -137,8 +141,9 @@ def test_rank_is_between_one_and_three() -> None:
     for f in _families(scene).values():
         p = rank.score_pair(f, GRID)
         assert 1.0 <= p.value <= 6.0
-        assert 1.0 <= p.detail["path_rank"] <= 3.0
-        assert p.detail["rotation_rank"] == 0.0 or 1.0 <= p.detail["rotation_rank"] <= 3.0
+        assert isinstance(p.detail, rank.RankDetail)
+        assert 1.0 <= p.detail.path_rank <= 3.0
+        assert p.detail.rotation_rank == 0.0 or 1.0 <= p.detail.rotation_rank <= 3.0
 
 
 def test_dips_ignore_asymptotes() -> None:
@@ -163,8 +168,8 @@ def test_score_options_are_deterministic() -> None:
 def test_heading_noise_residual_predicts_what_noise_alone_gives() -> None:
     # A camera driving straight: its heading residual is pose noise only, and grows as it
     # slows down (direction noise ~ velocity noise / speed). The prediction must follow.
-    from bgrerun.criteria.heading import noise_residual, residual
-    from bgrerun.family import derivative, derivative_noise_gain, jitter_var
+    from bgrerun.core.criteria.heading import noise_residual, residual
+    from bgrerun.core.family import derivative, derivative_noise_gain, jitter_var
 
     rng = np.random.default_rng(5)
     stamps = (np.arange(400) * 1e8).astype(np.int64)  # 10 Hz
@@ -185,7 +190,9 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
 
     scene = make_scene("road", rng=np.random.default_rng(3), noise="clean")
     res = analyze(scene.recording).criteria["heading"]
-    turn = res.extra["camera_turn"]
+    extra = heading.extra_of(res)
+    assert extra is not None
+    turn = extra.camera_turn
     bg = scene.truth.background
     seg = next(s for s in scene.recording.segments if s.name == bg)
     rot = Rotation.from_quat(seg.quat_xyzw)
@@ -199,7 +206,7 @@ def test_heading_measures_how_far_the_camera_turns_in_each_frame() -> None:
 
 
 def test_a_residual_that_noise_explains_shows_no_compliance() -> None:
-    from bgrerun.criteria.heading import NOISE_RESOLUTION, beyond_noise
+    from bgrerun.core.criteria.heading import NOISE_RESOLUTION, beyond_noise
 
     # what is left beyond the noise counts as it is...
     assert beyond_noise(0.0062, 0.0040) == pytest.approx(0.0022)

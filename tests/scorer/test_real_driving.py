@@ -8,7 +8,8 @@ import itertools
 
 import pytest
 
-from bgrerun.scorer import analyze
+from bgrerun.core.criteria import heading
+from bgrerun.core.scorer import analyze
 from bgrerun.synth.av2 import all_av2_scenes, default_av2_root
 from bgrerun.synth.scene import Scene
 
@@ -56,11 +57,13 @@ def test_a_noisy_distant_frame_does_not_make_the_camera_obey_heading() -> None:
     # is so noisy that noise explains the camera's whole heading residual in its frame. That
     # used to read as "obeys heading exactly" (0.0), against 0.004 in the true frame, and
     # the pedestrian was picked at confidence 1.00.
-    from bgrerun.verdict import CAMERA_DECISIVE
+    from bgrerun.core.verdict import CAMERA_DECISIVE
 
     scene = tuple(all_av2_scenes(seed=11, noise="hard"))[10]
     a = analyze(scene.recording)
-    cams = a.criteria["heading"].extra["camera"]
+    extra = heading.extra_of(a.criteria["heading"])
+    assert extra is not None
+    cams = extra.camera
     person = "seg-35390e11"
     assert f"pedestrian {person}" in scene.truth.description
     assert cams[person] >= CAMERA_DECISIVE
