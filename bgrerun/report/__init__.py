@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import rerun as rr
+import rerun.blueprint as rrb
 
 from bgrerun.errors import ReportError
 from bgrerun.report.blueprint import report_blueprint
@@ -39,11 +40,16 @@ def write_rrd(
     recording_id: str | None = None,
     max_draw_frames: int = 5000,
     max_points: int = 20000,
+    blueprint: rrb.Blueprint | None = None,
 ) -> Path:
     """Write the report to ``path`` (through a temporary file beside it, then renamed).
 
-    Returns the path written. Raises :class:`~bgrerun.errors.ReportError` when it cannot be
-    written (the CLI prints it as one line).
+    ``blueprint`` is the default layout (:func:`report_blueprint` when not given: pass it
+    when the same report also goes elsewhere, so it is built once). Logging goes through
+    :func:`log_report` into the file's own :class:`rerun.RecordingStream` (any other stream
+    takes the same call). Returns the path written. Raises
+    :class:`~bgrerun.errors.ReportError` when it cannot be written (the CLI prints it as one
+    line).
     """
     target = Path(path)
     if not target.parent.is_dir():
@@ -52,7 +58,7 @@ def write_rrd(
     tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")
     rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
     try:
-        rec.save(tmp, default_blueprint=report_blueprint(analysis))
+        rec.save(tmp, default_blueprint=blueprint or report_blueprint(analysis))
         log_report(analysis, rec, max_draw_frames=max_draw_frames, max_points=max_points)
         rec.flush()
         rec.disconnect()
@@ -81,11 +87,12 @@ def emit_report(
     """Write the report to ``rrd``, open it in a new viewer (``spawn``) and/or send it to a
     running one (``connect``: a URL, ``""`` for Rerun's default)."""
     recording_id = str(uuid.uuid4())
+    blueprint = report_blueprint(analysis)  # once for every destination
     if rrd:
-        write_rrd(analysis, rrd, application_id=application_id, recording_id=recording_id)
+        write_rrd(analysis, rrd, application_id=application_id, recording_id=recording_id,
+                  blueprint=blueprint)
     if not spawn and connect is None:
         return
-    blueprint = report_blueprint(analysis)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     if spawn:
         rec.spawn(default_blueprint=blueprint)
