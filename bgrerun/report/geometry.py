@@ -507,8 +507,11 @@ def followed_spans(analysis: Analysis) -> list[FollowedSpan]:
     followed replay's display frame: the first segment's frame levelled and centred as its
     own replay (:func:`hypothesis_view`), each next one chained onto the previous one by
     their similarity over their overlap (a map restart continues the scene), or, without
-    overlap, a cut to the new segment's own levelled frame."""
+    overlap, a cut to the new segment's own levelled frame. Empty unless the spans name
+    at least two segments (with one, the replay under it is the followed replay)."""
     spans = sorted(analysis.spans, key=lambda s: s.start_ns)
+    if len({sp.pick for sp in spans if sp.pick in analysis.tracks}) < 2:
+        return []
     out: list[FollowedSpan] = []
     for sp in spans:
         g = sp.pick
