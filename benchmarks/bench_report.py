@@ -1,0 +1,64 @@
+"""The report alone: ``write_rrd`` of this checkout against another one, on the same file.
+
+    python benchmarks/bench_report.py FILE --baseline /path/to/other/checkout [--repeat 2]
+
+Each run is a fresh process that analyses ``FILE`` (with the evidence over time) and times
+``write_rrd`` only; the two checkouts alternate (the other one imported through
+``PYTHONPATH``, with this environment's packages), medians printed with their ratio.
+Make ``FILE`` with ``bench_end_to_end.py``'s recording (8 segments x 25,000 frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ONE = r"""
+import sys, time, tempfile
+import bgrerun
+from bgrerun.api import analyze
+from bgrerun.options import AnalysisOptions
+import bgrerun.report as report
+import pyarrow as pa
+pa.array([1])  # pyarrow's first conversion imports pandas where installed: not the report's
+opts = AnalysisOptions()
+a = analyze(sys.argv[1], read=opts.read_options(), score=opts.score_options(evidence=True))
+with tempfile.TemporaryDirectory() as d:
+    t = time.perf_counter()
+    report.write_rrd(a, d + "/r.rrd")
+    print(time.perf_counter() - t)
+"""
+
+
+def main() -> int:
+    """Run and print."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("file", type=Path)
+    ap.add_argument("--baseline", type=Path, required=True)
+    ap.add_argument("--repeat", type=int, default=2)
+    args = ap.parse_args()
+    runs: dict[str, list[float]] = {"this": [], "baseline": []}
+    for _ in range(args.repeat):
+        for name, times in runs.items():
+            env = dict(os.environ)
+            if name == "baseline":
+                env["PYTHONPATH"] = str(args.baseline.resolve())
+            out = subprocess.run([sys.executable, "-c", ONE, str(args.file)], env=env,
+                                 capture_output=True, text=True, check=True)
+            times.append(float(out.stdout.strip().splitlines()[-1]))
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    load = os.getloadavg()[0]
+    print(f"write_rrd, medians of {args.repeat} alternating runs (load average {load:.1f}):")
+    for name, v in med.items():
+        print(f"  {name:9s} {v:6.2f} s  ({', '.join(f'{x:.2f}' for x in runs[name])})")
+    print(f"  this / baseline: {med['this'] / med['baseline']:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
