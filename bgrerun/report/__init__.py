@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import rerun as rr
+import rerun.blueprint as rrb
 
 from bgrerun.errors import ReportError
 from bgrerun.outputs import OutputError, Staging
@@ -40,13 +41,18 @@ def write_rrd(
     max_draw_frames: int = 5000,
     max_points: int = 20000,
     atomic: bool = True,
+    blueprint: rrb.Blueprint | None = None,
 ) -> Path:
     """Write the report to ``path`` (through a temporary file beside it, then renamed:
     :class:`bgrerun.outputs.Staging`; ``atomic=False``: straight into ``path``, for a
     caller that staged it already).
 
-    Returns the path written. Raises :class:`~bgrerun.errors.ReportError` when it cannot be
-    written (the CLI prints it as one line).
+    ``blueprint`` is the default layout (:func:`report_blueprint` when not given: pass it
+    when the same report also goes elsewhere, so it is built once). Logging goes through
+    :func:`log_report` into the file's own :class:`rerun.RecordingStream` (any other stream
+    takes the same call). Returns the path written. Raises
+    :class:`~bgrerun.errors.ReportError` when it cannot be written (the CLI prints it as one
+    line).
     """
     target = Path(path)
     if not target.parent.is_dir():
@@ -54,13 +60,13 @@ def write_rrd(
         raise ReportError(msg)
     if not atomic:
         _save(analysis, target, application_id=application_id, recording_id=recording_id,
-              max_draw_frames=max_draw_frames, max_points=max_points)
+              max_draw_frames=max_draw_frames, max_points=max_points, blueprint=blueprint)
         return target
     try:
         with Staging() as staged:
             _save(analysis, staged.path(target), application_id=application_id,
                   recording_id=recording_id, max_draw_frames=max_draw_frames,
-                  max_points=max_points)
+                  max_points=max_points, blueprint=blueprint)
     except OutputError as err:
         msg = f"cannot write {target}: {err.problem}"
         raise ReportError(msg) from err
@@ -68,9 +74,9 @@ def write_rrd(
 
 
 def _save(analysis: Analysis, file: Path, *, application_id: str, recording_id: str | None,
-          max_draw_frames: int, max_points: int) -> None:
+          max_draw_frames: int, max_points: int, blueprint: rrb.Blueprint | None) -> None:
     rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
-    rec.save(file, default_blueprint=report_blueprint(analysis))
+    rec.save(file, default_blueprint=blueprint or report_blueprint(analysis))
     log_report(analysis, rec, max_draw_frames=max_draw_frames, max_points=max_points)
     rec.flush()
     rec.disconnect()
@@ -92,12 +98,12 @@ def emit_report(
     running one (``connect``: a URL, ``""`` for Rerun's default). ``atomic=False``: ``rrd``
     is a temporary file the caller staged (:func:`write_rrd`)."""
     recording_id = str(uuid.uuid4())
+    blueprint = report_blueprint(analysis)  # once for every destination
     if rrd:
         write_rrd(analysis, rrd, application_id=application_id, recording_id=recording_id,
-                  atomic=atomic)
+                  atomic=atomic, blueprint=blueprint)
     if not spawn and connect is None:
         return
-    blueprint = report_blueprint(analysis)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     if spawn:
         rec.spawn(default_blueprint=blueprint)

@@ -8,15 +8,16 @@ over the relative scale, styles) are static. Entity paths: :mod:`bgrerun.report.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import PurePath
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from bgrerun.core.analysis import Analysis, ScaleChoice
 from bgrerun.core.criteria import heading, independence, planarity
@@ -27,10 +28,14 @@ from bgrerun.report.geometry import (
     F64,
     I64,
     RGB,
+    FollowedSpan,
     Frames,
     Placement,
     View,
     display_target,
+    followed_camera,
+    followed_placement,
+    followed_spans,
     hypothesis_view,
     placement,
     point_budget,
@@ -110,6 +115,7 @@ class _Logger:
         self.rec = rec
         self.extra = tuple(extra)
         self.entities: set[str] = set()
+        self.bars = _Bars()
 
     def indexes(self, frames: I64, stamps_ns: I64) -> list[rr.TimeColumn]:
         n = int(frames.shape[0])
@@ -166,6 +172,55 @@ def _strips(path: F64, runs: I64, keep: np.ndarray) -> list[F64]:
     return out
 
 
+_STRIPS: list[tuple[rr.ComponentDescriptor, pa.DataType]] = []
+
+
+def _segments_column(pts: F64) -> rr.ComponentColumnList:
+    """``LineStrips3D:strips``, one two-point strip per row, from ``pts`` ``(K, 2, 3)``,
+    built straight from the buffer (the SDK's converter walks the strips one by one)."""
+    if not _STRIPS:
+        ref = rr.LineStrips3D([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]]).as_component_batches()[0]
+        _STRIPS.append((ref.component_descriptor(), ref.as_arrow_array().type))
+    desc, strip_type = _STRIPS[0]
+    k = int(pts.shape[0])
+    flat = pa.array(np.ascontiguousarray(pts, dtype=np.float32).reshape(-1), type=pa.float32())
+    vec_type = strip_type.value_type
+    vecs = pa.FixedSizeListArray.from_arrays(flat, type=vec_type)
+    strips = pa.ListArray.from_arrays(np.arange(0, 2 * k + 1, 2, dtype=np.int32), vecs,
+                                      type=strip_type)
+    column = pa.ListArray.from_arrays(np.arange(k + 1, dtype=np.int32), strips)
+    return rr.ComponentColumnList([cast(rr.ComponentColumn, _Column(desc, column))])
+
+
+def quaternions(rot: F64) -> F64:
+    """``(N, 4)`` unit quaternions ``x, y, z, w`` of rotation matrices ``(N, 3, 3)``
+    (Shepperd's method, vectorised; the sign is free)."""
+    m = np.asarray(rot, dtype=np.float64)
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((m.shape[0], 4))
+    # w largest
+    s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
+    w = pick == 0
+    q[w] = np.stack([(m[w, 2, 1] - m[w, 1, 2]) / s[w], (m[w, 0, 2] - m[w, 2, 0]) / s[w],
+                     (m[w, 1, 0] - m[w, 0, 1]) / s[w], 0.25 * s[w]], axis=1)
+    for axis in range(3):
+        sel = pick == axis + 1
+        if not np.any(sel):
+            continue
+        a, b, c = axis, (axis + 1) % 3, (axis + 2) % 3
+        ms = m[sel]
+        t = np.sqrt(np.maximum(1.0 + ms[:, a, a] - ms[:, b, b] - ms[:, c, c], 1e-300)) * 2.0
+        out = np.empty((ms.shape[0], 4))
+        out[:, a] = 0.25 * t
+        out[:, b] = (ms[:, b, a] + ms[:, a, b]) / t
+        out[:, c] = (ms[:, c, a] + ms[:, a, c]) / t
+        out[:, 3] = (ms[:, c, b] - ms[:, b, c]) / t
+        q[sel] = out
+    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True), dtype=np.float64)
+
+
 def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, runs: I64,
            keep: np.ndarray, color: list[int], radius: float) -> None:
     """The path as one short segment per drawn frame, so that a visible time range on the
@@ -179,10 +234,88 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
     if not seg_to:
         return
     i, j = np.asarray(seg_from), np.asarray(seg_to)
-    pts = np.stack([path[i], path[j]], axis=1).reshape(-1, 3)
-    # a (K, 2, 3) array takes the SDK's numpy fast path (a list would go strip by strip)
-    lg.columns(entity, frames[j], stamps_ns[j], rr.LineStrips3D.columns(
-        strips=np.ascontiguousarray(pts.reshape(-1, 2, 3), dtype=np.float32)))
+    pts = np.stack([path[i], path[j]], axis=1)
+    lg.columns(entity, frames[j], stamps_ns[j], _segments_column(pts))
+    lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
+                                                  radii=rr.Radius.ui_points(radius)))
+
+
+def _draw_object(lg: _Logger, pl: Placement, scales: F64, *, body: str, path: str,
+                 trail: str, pts: F64, color: RGB, label: str, frames: Frames,
+                 cuts: list[int] | None = None) -> None:
+    """One object of a replay: its points moved by a transform per drawn pose (``scales``:
+    the scale of each), its centroid path and recent trail.
+
+    ``cuts`` (the followed replay): frames where the display frame starts afresh; there the
+    object's faded points go and its path is replaced by the new frame's (so nothing drawn
+    in one frame is left standing in another)."""
+    keep = np.ones(pl.frames.shape[0], dtype=bool)  # the placement holds drawn rows only
+    quat = quaternions(pl.rotation)
+    lg.columns(body, pl.frames, pl.stamps_ns, rr.Transform3D.columns(
+        translation=pl.translation, quaternion=quat,
+        scale=np.repeat(np.asarray(scales, dtype=np.float64)[:, None], 3, axis=1)))
+    cuts = sorted(cuts or [])
+    # the points appear at the start of each visible run; after it they stay faded at
+    # the last pose ("last seen"), until the next run (or a cut)
+    if pts.shape[0]:
+        rows: list[tuple[int, int]] = []  # (frame, alpha); alpha 0: no points
+        starts = [int(pl.frames[s]) for s, _ in pl.runs]
+        for j, (_s, e) in enumerate(pl.runs):
+            rows.append((starts[j], 255))
+            last = int(pl.frames[e - 1])
+            nxt = starts[j + 1] if j + 1 < len(starts) else frames.count
+            if last + 1 < min(nxt, frames.count):
+                rows.append((last + 1, LAST_SEEN_ALPHA))
+            rows.extend((c, 0) for c in cuts if last + 1 < c < nxt)
+        rows.sort()
+        n_pts = int(pts.shape[0])
+        shown = [r for r in rows if r[1]]
+        lengths = [n_pts if al else 0 for _, al in rows]
+        rgba = np.repeat(np.array([_rgba(color, al) for _, al in shown], dtype=np.uint8),
+                         n_pts, axis=0)
+        rf = np.asarray([f for f, _ in rows], np.int64)
+        rt = frames.stamps_ns[rf]
+        lg.columns(body, rf, rt, rr.Points3D.columns(
+            positions=np.tile(np.asarray(pts, np.float32), (len(shown), 1)), colors=rgba,
+        ).partition(lengths))
+        lg.columns(body, rf, rt, rr.Points3D.columns(
+            labels=[label if al == 255 else f"{label} (last seen)" for _, al in shown],
+        ).partition([1 if al else 0 for _, al in rows]))
+        lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
+                                                show_labels=True))
+    _paths(lg, path, pl.centroid_path, pl.frames, pl.runs, color=_rgba(color, PATH_ALPHA),
+           radius=1.0, frames=frames, cuts=cuts)
+    if pl.frames.shape[0] >= 2:
+        _trail(lg, trail, pl.centroid_path, frames=pl.frames, stamps_ns=pl.stamps_ns,
+               runs=pl.runs, keep=keep, color=_rgba(color), radius=2.0)
+
+
+def _paths(lg: _Logger, entity: str, path: F64, at: I64, runs: I64, *, color: list[int],
+           radius: float, frames: Frames, cuts: list[int]) -> None:
+    """The whole path (one strip per run): static, or, with ``cuts``, the strips of each
+    stretch between cuts from the stretch's start (a path drawn in one display frame is
+    not left standing in another)."""
+    keep = np.ones(path.shape[0], dtype=bool)
+    if not cuts:
+        strips = _strips(path, runs, keep)
+        if strips:
+            lg.static(entity, rr.LineStrips3D(strips, colors=color,
+                                              radii=rr.Radius.ui_points(radius)))
+        return
+    bounds = [0, *cuts, frames.count]
+    rows: list[int] = []
+    groups: list[list[F64]] = []
+    for lo, hi in itertools.pairwise(bounds):
+        inside = runs[(at[runs[:, 0]] >= lo) & (at[runs[:, 0]] < hi)]
+        strips = _strips(path, inside, keep)
+        if strips or groups:
+            rows.append(lo)
+            groups.append(strips)
+    if not any(groups):
+        return
+    rf = np.asarray(rows, dtype=np.int64)
+    lg.columns(entity, rf, frames.stamps_ns[rf], rr.LineStrips3D.columns(
+        strips=[s for g in groups for s in g]).partition([len(g) for g in groups]))
     lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
                                                   radii=rr.Radius.ui_points(radius)))
 
@@ -199,8 +332,8 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     stamps, rot, centre = a.camera_poses(h)
     fidx = frames.index(stamps)
     keep = frames.keep(fidx)
-    drawn.update(int(i) for i in fidx[keep])
-    quat = Rotation.from_matrix(rot[keep]).as_quat()
+    drawn.update(fidx[keep].tolist())
+    quat = quaternions(rot[keep])
     lg.columns(paths.camera(h), fidx[keep], stamps[keep],
                rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
     lg.static(paths.camera(h), pinhole(a.recording.intrinsics, size=0.08 * view.extent,
@@ -230,47 +363,94 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             continue
         if pl.frames.shape[0] == 0:
             continue
-        keep = frames.keep(pl.frames)
-        keep[pl.runs[:, 0]] = True
-        keep[pl.runs[:, 1] - 1] = True
-        drawn.update(int(i) for i in pl.frames[keep])
-        body = paths.body(h, k)
-        quat = Rotation.from_matrix(pl.rotation[keep]).as_quat()
-        lg.columns(body, pl.frames[keep], pl.stamps_ns[keep], rr.Transform3D.columns(
-            translation=pl.translation[keep], quaternion=quat,
-            scale=np.full((int(keep.sum()), 3), pl.m)))
-        # the points appear at the start of each visible run; after it they stay faded at
-        # the last pose ("last seen"), until the next run
-        if pts.shape[0]:
-            rows_f: list[int] = []
-            rows_t: list[int] = []
-            alphas: list[int] = []
-            for s, e in pl.runs:
-                rows_f.append(int(pl.frames[s]))
-                rows_t.append(int(pl.stamps_ns[s]))
-                alphas.append(255)
-                last = int(pl.frames[e - 1])
-                if last + 1 < frames.count:
-                    rows_f.append(last + 1)
-                    rows_t.append(int(frames.stamps_ns[last + 1]))
-                    alphas.append(LAST_SEEN_ALPHA)
-            n_pts = int(pts.shape[0])
-            rgba = np.concatenate([np.tile(_rgba(color, al), (n_pts, 1)) for al in alphas])
-            rf, rt = np.asarray(rows_f, np.int64), np.asarray(rows_t, np.int64)
-            lg.columns(body, rf, rt, rr.Points3D.columns(
-                positions=np.tile(pts, (len(alphas), 1)), colors=rgba.astype(np.uint8),
-            ).partition([n_pts] * len(alphas)))
-            lg.columns(body, rf, rt, rr.Points3D.columns(
-                labels=[label if al == 255 else f"{label} (last seen)" for al in alphas]))
-            lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
-                                                    show_labels=True))
-        strips = _strips(pl.centroid_path, pl.runs, keep)
-        if strips:
-            lg.static(paths.path(h, k), rr.LineStrips3D(
-                strips, colors=_rgba(color, PATH_ALPHA), radii=rr.Radius.ui_points(1.0)))
-            _trail(lg, paths.trail(h, k), pl.centroid_path, frames=pl.frames,
-                   stamps_ns=pl.stamps_ns, runs=pl.runs, keep=keep, color=_rgba(color),
-                   radius=2.0)
+        drawn.update(pl.frames.tolist())
+        _draw_object(lg, pl, np.full(pl.frames.shape[0], pl.m), body=paths.body(h, k),
+                     path=paths.path(h, k), trail=paths.trail(h, k), pts=pts, color=color,
+                     label=label, frames=frames)
+    return drawn
+
+
+def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, paths: Paths,
+                     frames: Frames, colors: dict[str, RGB], budget: dict[str, int],
+                     segments: list[str]) -> set[int]:
+    """The replay of a timeline in the frame of whichever background segment is current
+    (:func:`~bgrerun.report.geometry.followed_spans`): the camera and every object tracked
+    during a span drawn in that span's segment's frame, carried into one display frame
+    (chained at a handover with overlap, a cut without); each span's background points
+    appear when it starts and stay faded ("last seen") after a chained handover, or go at a
+    cut. Returns the drawn frame indices."""
+    drawn: set[int] = set()
+    if not spans:
+        return drawn
+    lg.static(paths.followed, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    first = hypothesis_view(a, spans[0].segment)
+    starts = frames.index(np.array([sp.start_ns for sp in spans], dtype=np.int64))
+    starts[0] = 0
+    cuts = [int(starts[i]) for i, sp in enumerate(spans) if sp.chained is False]
+    stamps, rot, centre, runs = followed_camera(a, spans, frames)
+    if stamps.shape[0]:
+        fidx = frames.index(stamps)
+        drawn.update(fidx.tolist())
+        cam = f"{paths.followed_world}/camera"
+        lg.columns(cam, fidx, stamps, rr.Transform3D.columns(
+            translation=centre, quaternion=quaternions(rot)))
+        lg.static(cam, pinhole(a.recording.intrinsics, size=0.08 * first.extent,
+                               color=_rgba(CAMERA)))
+        keep = np.ones(stamps.shape[0], dtype=bool)
+        _paths(lg, f"{paths.followed_world}/camera_path", centre, fidx, runs,
+               color=_rgba(CAMERA, PATH_ALPHA), radius=0.8, frames=frames, cuts=cuts)
+        if stamps.shape[0] >= 2:
+            _trail(lg, paths.followed_trail("camera"), centre, frames=fidx, stamps_ns=stamps,
+                   runs=runs, keep=keep, color=_rgba(CAMERA), radius=1.5)
+    # each span's background: its points in the display frame from the span's start
+    rows: dict[str, list[tuple[int, F64, int, str]]] = {}
+    for i, sp in enumerate(spans):
+        pts = subsample(a.recording.segment(sp.segment).points, budget.get(sp.segment, 0))
+        who = sp.segment if sp.decided else f"{sp.segment}? (undecided, best guess)"
+        rows.setdefault(sp.segment, []).append(
+            (int(starts[i]), sp.display.points(pts), 255, f"{who}: the background now"))
+        if i + 1 < len(spans) and spans[i + 1].segment != sp.segment:
+            # after the span: faded where the next frame continues this one, gone at a cut
+            nxt = int(starts[i + 1])
+            if spans[i + 1].chained:
+                rows[sp.segment].append((nxt, sp.display.points(pts), LAST_SEEN_ALPHA,
+                                         f"{sp.segment} (earlier background)"))
+        if i + 1 < len(spans) and spans[i + 1].chained is False:
+            # a cut: every background drawn so far goes (another frame from here)
+            nxt = int(starts[i + 1])
+            for items in rows.values():
+                if items[-1][0] < nxt:
+                    items.append((nxt, np.zeros((0, 3)), 0, ""))
+    for g, items in rows.items():
+        items.sort(key=lambda r: r[0])
+        color = colors.get(g, (200, 200, 200))
+        ent = paths.followed_background(g)
+        fr = np.array([r[0] for r in items], dtype=np.int64)
+        lengths = [int(r[1].shape[0]) for r in items]
+        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
+            positions=np.concatenate([r[1] for r in items]).astype(np.float32),
+            colors=np.concatenate([np.tile(np.array(_rgba(color, r[2]), np.uint8),
+                                           (r[1].shape[0], 1)) for r in items]),
+        ).partition(lengths))
+        # one label per row (the first point of the row carries it)
+        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
+            labels=[r[3] for r in items if r[3]]).partition([1 if r[3] else 0 for r in items]))
+        lg.static(ent, rr.Points3D.from_fields(radii=rr.Radius.ui_points(1.5),
+                                               show_labels=True))
+    # every object, under whichever segment is the background while it is tracked
+    backgrounds = {sp.segment for sp in spans}
+    for k in segments:
+        if k in backgrounds:
+            continue
+        pl = followed_placement(a, spans, k, frames)
+        if pl is None or pl.frames.shape[0] == 0:
+            continue
+        drawn.update(pl.frames.tolist())
+        pts = subsample(a.recording.segment(k).points, budget.get(k, 0))
+        _draw_object(lg, pl, pl.scales, body=f"{paths.followed_segment(k)}/body",
+                     path=f"{paths.followed_segment(k)}/path", trail=paths.followed_trail(k),
+                     pts=pts, color=colors.get(k, (255, 255, 255)), label=k, frames=frames,
+                     cuts=cuts)
     return drawn
 
 
@@ -306,14 +486,106 @@ def _evidence(lg: _Logger, a: Analysis, paths: Paths, frames: Frames,
                                         markers="circle", marker_sizes=6.0))
 
 
+class _Column:
+    """An Arrow column as :func:`rerun.send_columns` takes it (its descriptor and array)."""
+
+    def __init__(self, descriptor: rr.ComponentDescriptor, array: pa.Array) -> None:
+        self.descriptor = descriptor
+        self.array = array
+
+    def component_descriptor(self) -> rr.ComponentDescriptor:
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Bars:
+    """Every bar chart of the report (the curves over the relative scale, their marks and
+    bands: hundreds of small static ``BarChart`` entities), converted to Arrow in one batch
+    and sent as one static chunk per entity (``send_columns`` without an index), instead
+    of one ``BarChart`` archetype built and logged per entity."""
+
+    def __init__(self) -> None:
+        self.paths: list[str] = []
+        self.x: list[F64] = []
+        self.y: list[F64] = []
+        self.widths: list[np.ndarray] = []
+        self.colors: list[int] = []
+
+    def add(self, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
+        ok = np.isfinite(x) & np.isfinite(y)
+        if not np.any(ok):
+            return False
+        n = int(ok.sum())
+        self.paths.append(path)
+        self.x.append(np.asarray(x[ok], dtype=np.float64))
+        self.y.append(np.asarray(y[ok], dtype=np.float64))
+        self.widths.append(np.full(n, width, dtype=np.float32))
+        r, g, b = color[0], color[1], color[2]
+        a = color[3] if len(color) > 3 else 255
+        self.colors.append((r << 24) | (g << 16) | (b << 8) | a)
+        return True
+
+    def send(self, lg: _Logger) -> None:
+        if not self.paths:
+            return
+        ref = {b.component_descriptor().component: b for b in rr.BarChart(
+            [0.0], abscissa=[0.0], widths=[1.0], color=[0, 0, 0, 0]).as_component_batches()}
+        desc = {name: b.component_descriptor() for name, b in ref.items()}
+        tensor = _TensorBuilder(ref["BarChart:values"].as_arrow_array().type)
+        unit = np.array([0, 1], dtype=np.int32)
+        colors = pa.array(np.asarray(self.colors, dtype=np.uint32), type=pa.uint32())
+        for i, path in enumerate(self.paths):
+            # one unsliced array per entity: the SDK's Arrow import takes a slice of a
+            # union as the union's start
+            n = np.array([0, self.y[i].shape[0]], dtype=np.int32)
+            cols = [
+                _Column(desc["BarChart:values"], pa.ListArray.from_arrays(
+                    unit, tensor.one(self.y[i]))),
+                _Column(desc["BarChart:abscissa"], pa.ListArray.from_arrays(
+                    unit, tensor.one(self.x[i]))),
+                _Column(desc["BarChart:widths"], pa.ListArray.from_arrays(
+                    n, pa.array(self.widths[i], type=pa.float32()))),
+                _Column(desc["BarChart:color"], pa.ListArray.from_arrays(
+                    unit, colors.take(pa.array([i])))),
+            ]
+            lg.rec.send_columns(path, indexes=[], columns=cast(list[rr.ComponentColumn], cols))
+            lg.entities.add(path)
+
+
+class _TensorBuilder:
+    """One-element ``TensorData`` Arrow arrays of 1-D float64 tensors (a ``BarChart``'s
+    values or abscissa), built straight from the buffers (the SDK's converter costs a
+    few milliseconds per tensor)."""
+
+    def __init__(self, tensor_type: pa.StructType) -> None:
+        self.type = tensor_type
+        self.fields = [tensor_type.field(i) for i in range(tensor_type.num_fields)]
+        self.union: pa.UnionType = self.fields[2].type
+        self.f64 = list(self.union.type_codes).index(11)
+        self.empty = [pa.array([], type=self.union.field(j).type)
+                      for j in range(self.union.num_fields)]
+        self.type_ids = pa.py_buffer(np.array([self.union.type_codes[self.f64]], np.int8))
+        self.offsets = pa.py_buffer(np.zeros(1, dtype=np.int32))
+        self.names = pa.nulls(1, type=self.fields[1].type)
+        self.unit = np.array([0, 1], dtype=np.int32)
+
+    def one(self, values: F64) -> pa.StructArray:
+        n = int(values.shape[0])
+        shape = pa.ListArray.from_arrays(self.unit, pa.array(np.array([n], np.uint64)),
+                                         type=self.fields[0].type)
+        children = list(self.empty)
+        children[self.f64] = pa.ListArray.from_arrays(
+            np.array([0, n], dtype=np.int32), pa.array(values, type=pa.float64()),
+            type=self.union.field(self.f64).type)
+        buffer = pa.Array.from_buffers(self.union, 1, [None, self.type_ids, self.offsets],
+                                       children=children)
+        return pa.StructArray.from_arrays([shape, self.names, buffer], fields=self.fields)
+
+
 def _bar(lg: _Logger, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
-    ok = np.isfinite(x) & np.isfinite(y)
-    if not np.any(ok):
-        return False
-    lg.static(path, rr.BarChart(y[ok].astype(np.float64), abscissa=x[ok].astype(np.float64),
-                                widths=np.full(int(ok.sum()), width, dtype=np.float32),
-                                color=color))
-    return True
+    return lg.bars.add(path, x, y, width=width, color=color)
 
 
 def _curve(lg: _Logger, path: str, curve: Curve, color: list[int]) -> float | None:
@@ -455,6 +727,30 @@ def hypotheses_in_order(a: Analysis) -> list[str]:
     return replayed(a, ordered)
 
 
+def handover_lines(spans: list[FollowedSpan], frames: Frames) -> tuple[str, ...]:
+    """One summary line per change of background in the followed replay: chained (and by
+    what) or a cut."""
+    origin = int(frames.stamps_ns[0]) if frames.count else 0
+    out = []
+    for prev, sp in itertools.pairwise(spans):
+        when = _clock(sp.start_ns - origin)
+        if sp.chained:
+            how = (f"its frame chained onto {prev.segment}'s by their similarity over "
+                   f"{sp.overlap_frames} common frames (scale {sp.scale:.3g})"
+                   if sp.overlap_frames else "the same segment, the same frame")
+            out.append(f"{when}: {prev.segment} -> {sp.segment}, {how}: the scene continues")
+        else:
+            out.append(f"{when}: {prev.segment} -> {sp.segment}: **a cut** (no overlap to chain "
+                       f"the two frames by); from here the replay is in {sp.segment}'s own "
+                       "frame, and the earlier background is not drawn")
+    return tuple(out)
+
+
+def _clock(ns: int) -> str:
+    s = ns / 1e9
+    return f"{int(s // 60)}:{s % 60:04.1f}" if s >= 60 else f"{s:.1f} s"
+
+
 def log_report(
     analysis: Analysis,
     rec: rr.RecordingStream,
@@ -508,9 +804,11 @@ def log_report(
         "(its relative scale is unobservable)"
         for k, ch in (a.scales.get(target, {}) if target else {}).items() if ch.m is None
     )
+    spans = followed_spans(a) if a.timeline is not None else []
     drawing = Drawing(frames=frames.count, stride=frames.stride, drawn_frames=drawn_frames,
                       points_total=sum(sizes.values()), points_drawn=sum(budget.values()),
-                      max_points=max_points, scale_fallbacks=fallbacks)
+                      max_points=max_points, scale_fallbacks=fallbacks,
+                      handovers=handover_lines(spans, frames))
     # what a person reads first goes first: a viewer shows the report while it streams in
     _properties(rec, a, name=recording_name)
     lg.doc(paths.summary, summary(a, frames, colors, drawing))
@@ -524,7 +822,11 @@ def log_report(
         lg.doc(paths.note(h), hypothesis_note(a, h))
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
                          view=hypothesis_view(a, h), budget=budget, segments=scored)
+    if spans:
+        drawn |= _followed_replay(lg, a, spans, paths=paths, frames=frames, colors=colors,
+                                  budget=budget, segments=scored)
     _curves(lg, a, paths, colors, set(hyps))
+    lg.bars.send(lg)
     src = camera_source(a) if camera_view and target is not None else None
     cam: CameraStats | None = None
     problems: list[str] = []
