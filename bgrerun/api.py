@@ -13,11 +13,13 @@ all go through it. Both are re-exported from :mod:`bgrerun` (imported on first u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bgrerun.analysis import Analysis
 from bgrerun.errors import ScoreOptionError, TooFewSegments
+from bgrerun.options import MIN_WINDOW_S
 from bgrerun.scorer import ScoreOptions
 from readers.records import ReadOptions, Recording
 
@@ -90,6 +92,12 @@ def analyze_recording(
 
     if score.min_common_frames < MIN_COMMON_FRAMES:
         raise ScoreOptionError("min_common_frames", f"must be at least {MIN_COMMON_FRAMES}")
+    if not (math.isfinite(score.window_s) and score.window_s >= MIN_WINDOW_S):
+        raise ScoreOptionError("window_s", f"must be a number of seconds of at least "
+                               f"{MIN_WINDOW_S:g}, not {score.window_s:g}")
+    if not (math.isfinite(score.switch_penalty) and score.switch_penalty >= 0):
+        raise ScoreOptionError("switch_penalty", "must be a finite number of at least 0, not "
+                               f"{score.switch_penalty:g}")
     rec = recording
     if len(rec.segments) < 2:
         found = ", ".join(f"{s.name} from {s.pose_topic}" for s in rec.segments)

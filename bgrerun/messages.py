@@ -24,6 +24,8 @@ FLAGS = {
     "min_common_frames": "--min-frames",
     "tolerance_ns": "--tolerance",
     "interpolate": "--interpolate",
+    "window_s": "--window-s",
+    "switch_penalty": "--switch-penalty",
 }
 
 

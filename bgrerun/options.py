@@ -16,6 +16,16 @@ if TYPE_CHECKING:
     from bgrerun.scorer import ScoreOptions
     from readers.records import ReadOptions
 
+# The background timeline's defaults (:mod:`bgrerun.timeline` says what they mean and how
+# they were set), here so that the command line's help needs no numpy.
+#: Window length of the timeline, seconds, and the shortest one accepted.
+WINDOW_S = 10.0
+MIN_WINDOW_S = 1.0
+#: A recording shorter than this many windows is judged as a whole (one window).
+MIN_WINDOWS = 4
+#: Log-odds cost of a change of background between two windows.
+SWITCH_PENALTY = 8.0
+
 
 @dataclass(frozen=True, slots=True)
 class AnalysisOptions:
@@ -42,6 +52,10 @@ class AnalysisOptions:
     max_inflate_ratio, max_inflate_bytes:
         As ``--max-inflate-ratio``, ``--max-inflate-size`` (``None``: the readers' defaults,
         :class:`readers.ReadOptions`).
+    window_s, switch_penalty:
+        As ``--window-s``, ``--switch-penalty``: the background timeline's window and cost
+        of a change of background (``None``: the scorer's defaults,
+        :class:`bgrerun.scorer.ScoreOptions`).
     """
 
     segments: tuple[str, ...] = ()
@@ -56,6 +70,8 @@ class AnalysisOptions:
     fps: float | None = None
     max_inflate_ratio: float | None = None
     max_inflate_bytes: int | None = None
+    window_s: float | None = None
+    switch_penalty: float | None = None
 
     def read_options(self) -> ReadOptions:
         """The readers' options: the mapping file first, the explicit values on top.
@@ -79,13 +95,15 @@ class AnalysisOptions:
             tolerance_ns=None if self.tolerance_ms is None else round(self.tolerance_ms * 1e6),
             interpolate=self.interpolate, min_common_frames=self.min_frames, seed=self.seed,
             evidence=evidence, jobs=jobs,
+            window_s=WINDOW_S if self.window_s is None else self.window_s,
+            switch_penalty=SWITCH_PENALTY if self.switch_penalty is None else self.switch_penalty,
         )
 
     def as_dict(self) -> dict[str, Any]:
         """The options as a JSON-ready dict (every field, so that the digest covers any
         option added later)."""
         doc = {**asdict(self), "segments": list(self.segments)}
-        for key in ("max_inflate_ratio", "max_inflate_bytes"):
+        for key in ("max_inflate_ratio", "max_inflate_bytes", "window_s", "switch_penalty"):
             if doc[key] is None:  # unset: digests of earlier batch indexes stay valid
                 del doc[key]
         return doc

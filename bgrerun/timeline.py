@@ -56,16 +56,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from bgrerun import options as _defaults
+
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 Bool = NDArray[np.bool_]
 
-#: Window length of the timeline, seconds.
-WINDOW_S = 10.0
+# The defaults the command line shows live in bgrerun.options (its help needs no numpy).
+#: Window length of the timeline, seconds (the default), and the shortest one accepted.
+WINDOW_S = _defaults.WINDOW_S
+MIN_WINDOW_S = _defaults.MIN_WINDOW_S
 #: A recording shorter than this many windows is judged as a whole (one window).
-MIN_WINDOWS = 4
-#: Log-odds cost of a change of background between two windows.
-SWITCH_PENALTY = 8.0
+MIN_WINDOWS = _defaults.MIN_WINDOWS
+#: Log-odds cost of a change of background between two windows (the default).
+SWITCH_PENALTY = _defaults.SWITCH_PENALTY
 #: Weight of a window's log probabilities in the chain: windows share evidence (a pair is
 #: scored once over its whole overlap, and that score counts in every window the two
 #: share), so a window counts as half an independent observation.

@@ -11,7 +11,7 @@ from typing import IO
 
 from bgrerun.errors import BgrerunError
 from bgrerun.messages import error_message
-from bgrerun.options import AnalysisOptions
+from bgrerun.options import MIN_WINDOW_S, MIN_WINDOWS, SWITCH_PENALTY, WINDOW_S, AnalysisOptions
 from bgrerun.outputs import atomic_output
 
 __all__ = [
@@ -173,6 +173,8 @@ def analysis_options(args: argparse.Namespace) -> AnalysisOptions:
     return dataclasses.replace(
         reader_options(args), tolerance_ms=args.tolerance_ms, interpolate=args.interpolate,
         min_frames=args.min_frames, seed=args.seed,
+        window_s=getattr(args, "window_s", None),
+        switch_penalty=getattr(args, "switch_penalty", None),
     )
 
 
@@ -205,6 +207,25 @@ def add_scorer_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=0,
         help="seed of the heading criterion's random sampling (default: 0)",
+    )
+    group.add_argument(
+        "--window-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="window of the background timeline of a long recording, seconds (default: "
+        f"{WINDOW_S:g}; at least {MIN_WINDOW_S:g}); a recording is judged as a timeline when "
+        f"it lasts {MIN_WINDOWS} windows and some segment is tracked over less than half "
+        "of it",
+    )
+    group.add_argument(
+        "--switch-penalty",
+        type=float,
+        default=None,
+        metavar="LOGODDS",
+        help="cost of a change of background between two windows of the timeline, in "
+        f"log-odds of the windows' evidence (default: {SWITCH_PENALTY:g}; 0 lets every "
+        "window choose for itself)",
     )
 
 

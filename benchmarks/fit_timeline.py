@@ -1,0 +1,237 @@
+"""Fit and check the timeline's chain on long scenes (development seeds only).
+
+    python benchmarks/fit_timeline.py collect --seeds 500000-500119 --cache DIR [--jobs 2]
+    python benchmarks/fit_timeline.py fit --cache DIR [--seeds A-B]
+
+``collect`` scores every long scene of :mod:`bgrerun.synth.long` in-process (as
+``bgrerun analyze`` does) and keeps, per scene, what the chain of :mod:`bgrerun.timeline`
+is built from: the windows, every hypothesis' life, its per-window combiner probability
+(before the still-camera rule), where the camera stands still in its frame, the cheap
+handovers, and the truth (which segments are static scene, and when). ``fit`` then
+re-chains those windows for other constants without scoring anything again: the chain's
+path depends only on the ratios ``switch / weight`` and ``handover / weight`` (Viterbi is
+invariant to a common scale of the log emissions and the costs), its posterior also on the
+evidence weight itself (the temperature of the window log probabilities). It prints, for
+a grid of constants, right / wrong / undecided per scene and the reliability of the spans'
+confidence, and the log loss of the per-window posterior of the truth that the weight is
+fitted by.
+
+Never run it on the seeds a figure is reported for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import pickle
+import sys
+import time
+from multiprocessing import Pool
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import bgrerun.timeline as tlm
+from bgrerun.scorer import ScoreOptions, analyze
+from bgrerun.synth.long import long_scene
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part:
+            a, b = part.split("-")
+            out += list(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def collect_one(job: tuple[int, str]) -> str:
+    """Score one long scene and pickle what its chain is built from."""
+    seed, cache = job
+    path = Path(cache) / f"{seed}.pkl"
+    if path.exists():
+        return f"{seed} cached"
+    ls = long_scene(seed, noise="realistic")
+    got: dict[str, Any] = {}
+    real_build = tlm.build_timeline
+    real_hand = tlm._handovers
+
+    def hand(hyps: Any, life: Any, mat: Any, may: Any) -> Any:
+        out = real_hand(hyps, life, mat, may)
+        got["handovers"] = out
+        return out
+
+    def build(hypotheses: Any, life: Any, judge: Any, **kw: Any) -> Any:
+        seen: dict[frozenset[str], Any] = {}
+
+        def spy(alive: frozenset[str]) -> Any:
+            seen[alive] = judge(alive)
+            return seen[alive]
+
+        tl = real_build(hypotheses, life, spy, **kw)
+        hyps = list(hypotheses)
+        raw = np.full((tl.starts_ns.size, len(hyps)), np.nan)
+        mat = np.stack([tl.alive[h] for h in hyps], axis=1)
+        for w in range(raw.shape[0]):
+            here = frozenset(h for h, j in zip(hyps, mat[w], strict=True) if j)
+            if here:
+                p = seen[here][0]
+                for j, h in enumerate(hyps):
+                    if h in p:
+                        raw[w, j] = p[h]
+        got.update(hyps=hyps, life=dict(life), starts=tl.starts_ns, ends=tl.ends_ns, mat=mat,
+                   still=tl.still, raw=raw)
+        return tl
+
+    tlm.build_timeline = build  # type: ignore[assignment]
+    tlm._handovers = hand  # type: ignore[assignment]
+    import bgrerun.scorer as sc
+    sc.build_timeline = build  # type: ignore[assignment]
+    try:
+        a = analyze(ls.recording, ScoreOptions(jobs=1))
+    finally:
+        tlm.build_timeline = real_build
+        tlm._handovers = real_hand
+        sc.build_timeline = real_build
+    kinds = dict(ls.truth.kinds)
+    seg_life = {s.name: (int(s.stamps_ns[0]), int(s.stamps_ns[-1]))
+                for s in ls.recording.segments}
+    got.update(seed=seed, description=ls.truth.description, camera=ls.camera_kind,
+               truth_spans=[(s.segment, s.start_ns, s.end_ns) for s in ls.spans],
+               static=sorted(ls.static_names), kinds=kinds, seg_life=seg_life,
+               members={g[0]: list(g) for g in a.bodies.groups},
+               shipped=[(s.segment, s.pick, s.start_ns, s.end_ns, s.confidence, s.windows)
+                        for s in a.spans], method=a.verdict.method)
+    path.write_bytes(pickle.dumps(got))
+    return f"{seed} {a.verdict.method} {[(s.segment, round(s.confidence, 2)) for s in a.spans]}"
+
+
+def rechain(d: dict[str, Any], *, weight: float, switch: float, handover: float,
+            still_rule: str = "best") -> tuple[list[tlm.Span], np.ndarray, np.ndarray]:
+    """The spans, the path and the posterior of a collected scene under other constants."""
+    raw, still = d["raw"], d["still"]
+    probs = raw.copy()
+    if still is not None and still_rule == "best":
+        for w in range(probs.shape[0]):
+            if still[w].any():
+                best = np.nanmax(raw[w])
+                probs[w, still[w]] = best
+                probs[w] = probs[w] / np.nansum(probs[w])
+    with np.errstate(divide="ignore"):
+        loge = weight * np.where(np.isfinite(probs),
+                                 np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)), -np.inf)
+    path, post = tlm.chain(loge, switch, handovers=d.get("handovers"),
+                           handover_penalty=handover)
+    spans = tlm._spans(path, post, d["hyps"], d["life"], starts=d["starts"], threshold=0.5)
+    return list(spans), path, post
+
+
+def outcome(d: dict[str, Any], spans: list[tlm.Span]) -> str:
+    """right / wrong / undecided, as ``bench_accuracy.py`` counts a long scene."""
+    static = set(d["static"])
+    v = [None if s.segment is None else s.segment in static for s in spans]
+    if any(x is False for x in v):
+        return "wrong"
+    if v and all(v):
+        return "right"
+    return "undecided"
+
+
+def truth_at(d: dict[str, Any]) -> np.ndarray:
+    """``(W, S)`` whether each hypothesis is static scene at each window's middle."""
+    static = set(d["static"])
+    mid = (d["starts"] + d["ends"]) // 2
+    out = np.zeros(d["mat"].shape, dtype=bool)
+    for j, h in enumerate(d["hyps"]):
+        if h in static:
+            lo, hi = d["seg_life"].get(h, d["life"][h])
+            out[:, j] = (mid >= lo) & (mid <= hi)
+    return out & d["mat"]
+
+
+def evaluate(data: list[dict[str, Any]], **kw: Any) -> dict[str, Any]:
+    """Right / wrong / undecided, the spans' reliability, the windows' log loss."""
+    res: dict[str, int] = {"right": 0, "wrong": 0, "undecided": 0}
+    spans_conf: list[tuple[float, bool]] = []
+    ll = 0.0
+    nw = 0
+    wrong_seeds = []
+    for d in data:
+        spans, _path, post = rechain(d, **kw)
+        o = outcome(d, spans)
+        res[o] += 1
+        if o == "wrong":
+            wrong_seeds.append(d["seed"])
+        static = set(d["static"])
+        for s in spans:
+            spans_conf.append((s.confidence, s.pick in static))
+        t = truth_at(d)
+        ok = t.any(axis=1)
+        if ok.any():
+            pt = np.clip(np.sum(post * t, axis=1)[ok], 1e-9, 1.0)
+            ll -= float(np.sum(np.log(pt)))
+            nw += int(ok.sum())
+    return {**res, "wrong_seeds": wrong_seeds, "spans": spans_conf,
+            "logloss": ll / max(nw, 1)}
+
+
+def reliability(spans: list[tuple[float, bool]],
+                edges: tuple[float, ...] = (0.0, 0.5, 0.7, 0.9, 1.0001)) -> list[str]:
+    """Markdown rows: spans per confidence bin and the share naming the truth."""
+    rows = []
+    for lo, hi in itertools.pairwise(edges):
+        sub = [ok for c, ok in spans if lo <= c < hi]
+        if sub:
+            rows.append(f"| [{lo:.1f}, {min(hi, 1.0):.1f}{']' if hi > 1 else ')'} | "
+                        f"{len(sub)} | {np.mean(sub):.3f} |")
+    return rows
+
+
+def load(cache: str, seeds: list[int] | None) -> list[dict[str, Any]]:
+    out = []
+    for p in sorted(Path(cache).glob("*.pkl")):
+        if seeds is not None and int(p.stem) not in seeds:
+            continue
+        d = pickle.loads(p.read_bytes())
+        if "raw" in d:
+            out.append(d)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("collect")
+    c.add_argument("--seeds", required=True)
+    c.add_argument("--cache", required=True)
+    c.add_argument("--jobs", type=int, default=2)
+    f = sub.add_parser("fit")
+    f.add_argument("--cache", required=True)
+    f.add_argument("--seeds")
+    args = ap.parse_args()
+    if args.cmd == "collect":
+        Path(args.cache).mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        jobs = [(s, args.cache) for s in _seeds(args.seeds)]
+        with Pool(args.jobs) as pool:
+            for line in pool.imap_unordered(collect_one, jobs):
+                print(line, flush=True)
+        print(f"{len(jobs)} scenes in {time.perf_counter() - t0:.0f} s")
+        return 0
+    data = load(args.cache, _seeds(args.seeds) if args.seeds else None)
+    print(f"{len(data)} timeline scenes")
+    base = {"weight": tlm.EVIDENCE_WEIGHT, "switch": tlm.SWITCH_PENALTY,
+            "handover": tlm.HANDOVER_PENALTY}
+    r = evaluate(data, **base)
+    print("shipped constants:", {k: r[k] for k in ("right", "wrong", "undecided", "logloss",
+                                                   "wrong_seeds")})
+    print("\n".join(reliability(r["spans"])))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
