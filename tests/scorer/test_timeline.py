@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -205,3 +206,43 @@ def test_short_scenes_are_judged_as_a_whole_as_before(seed: int) -> None:
     assert a.spans[0].confidence == pytest.approx(a.verdict.confidence)
     life = {t: (a.tracks[t].stamps_ns[0], a.tracks[t].stamps_ns[-1]) for t in a.tracks}
     assert not long_form(life, ScoreOptions())
+
+
+def test_warnings_stay_summaries_with_many_short_pairs() -> None:
+    """A long recording with 60 short-lived objects (a thousand pairs never tracked
+    together, or over too few common frames), a dozen segments too short to score and
+    several without points: each kind of warning is one line with counts and the worst
+    few, never the list."""
+    ls = long_scene(23, duration_s=300.0, rate_hz=10.0, objects=60, camera="vehicle",
+                    split=False)
+    segs = list(ls.recording.segments)
+    objects = [i for i, s in enumerate(segs) if s.name != "background"]
+    for i in objects[:12]:  # too short to score
+        s = segs[i]
+        segs[i] = replace(s, stamps_ns=s.stamps_ns[:12], quat_xyzw=s.quat_xyzw[:12],
+                          position=s.position[:12])
+    for i in objects[12:18]:  # no points
+        segs[i] = replace(segs[i], points=np.zeros((0, 3)))
+    rec = replace(ls.recording, segments=tuple(segs))
+    a = analyze(rec)
+    assert [sp.segment for sp in a.spans] == ["background"]
+    assert len(a.warnings) <= 6, a.warnings
+    assert all(len(w) < 400 for w in a.warnings), a.warnings
+    text = "\n".join(a.warnings)
+    # the pairs never tracked over 20 common frames: counted independently here
+    kept = [s for s in segs if s.frames >= 20]
+    never = sum(np.intersect1d(x.stamps_ns, y.stamps_ns).size < 20
+                for x, y in itertools.combinations(kept, 2))
+    assert never > 900
+    hyps = len(a.bodies.representatives)
+    total = hyps * (hyps - 1) // 2
+    skipped = [w for w in a.warnings if "were not compared" in w]
+    assert len(skipped) == 1
+    # co-moving segments are one hypothesis: the count is over the hypotheses' pairs
+    assert f"of {total} segment pairs are never tracked over 20 common frames" in skipped[0]
+    count = int(skipped[0].split(" of ")[0])
+    assert never - (len(kept) - hyps) * len(kept) <= count <= never
+    assert "12 segments have fewer than 20 frames and are left out (" in text
+    assert "and 9 more)" in text
+    assert "6 segments have no points: their frame origins stand in" in text
+    assert "and 3 more)" in text
