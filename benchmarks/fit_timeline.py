@@ -48,13 +48,13 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def collect_one(job: tuple[int, str]) -> str:
+def collect_one(job: tuple[int, str, str]) -> str:
     """Score one long scene and pickle what its chain is built from."""
-    seed, cache = job
+    seed, cache, noise = job
     path = Path(cache) / f"{seed}.pkl"
     if path.exists():
         return f"{seed} cached"
-    ls = long_scene(seed, noise="realistic")
+    ls = long_scene(seed, noise=noise)
     got: dict[str, Any] = {}
     real_build = tlm.build_timeline
     real_hand = tlm._handovers
@@ -99,7 +99,7 @@ def collect_one(job: tuple[int, str]) -> str:
     kinds = dict(ls.truth.kinds)
     seg_life = {s.name: (int(s.stamps_ns[0]), int(s.stamps_ns[-1]))
                 for s in ls.recording.segments}
-    got.update(seed=seed, description=ls.truth.description, camera=ls.camera_kind,
+    got.update(seed=seed, noise=noise, description=ls.truth.description, camera=ls.camera_kind,
                truth_spans=[(s.segment, s.start_ns, s.end_ns) for s in ls.spans],
                static=sorted(ls.static_names), kinds=kinds, seg_life=seg_life,
                members={g[0]: list(g) for g in a.bodies.groups},
@@ -109,17 +109,35 @@ def collect_one(job: tuple[int, str]) -> str:
     return f"{seed} {a.verdict.method} {[(s.segment, round(s.confidence, 2)) for s in a.spans]}"
 
 
+def still_emission(raw: np.ndarray, still: np.ndarray | None, rule: str) -> np.ndarray:
+    """The windows' probabilities with the still-camera rule applied: ``best`` (a
+    hypothesis whose frame the camera stands still in gets the window's best probability),
+    ``mean`` (it gets the mean over the hypotheses the window can judge, all of them
+    renormalised; a window judging none is flat), ``flat`` (a window with any such
+    hypothesis is flat), ``none``."""
+    probs = raw.copy()
+    if still is None or rule == "none":
+        return probs
+    for w in np.flatnonzero(still.any(axis=1)):
+        row, st = raw[w], still[w]
+        alive = np.isfinite(row)
+        judged = alive & ~st
+        if rule == "best":
+            probs[w, st & alive] = np.nanmax(row)
+        elif rule == "flat" or not judged.any():
+            probs[w, alive] = 1.0
+        else:  # mean
+            part = row[judged] / np.sum(row[judged])
+            probs[w, judged] = part
+            probs[w, st & alive] = float(np.mean(part))
+        probs[w] = probs[w] / np.nansum(probs[w])
+    return probs
+
+
 def rechain(d: dict[str, Any], *, weight: float, switch: float, handover: float,
             still_rule: str = "best") -> tuple[list[tlm.Span], np.ndarray, np.ndarray]:
     """The spans, the path and the posterior of a collected scene under other constants."""
-    raw, still = d["raw"], d["still"]
-    probs = raw.copy()
-    if still is not None and still_rule == "best":
-        for w in range(probs.shape[0]):
-            if still[w].any():
-                best = np.nanmax(raw[w])
-                probs[w, still[w]] = best
-                probs[w] = probs[w] / np.nansum(probs[w])
+    probs = still_emission(d["raw"], d["still"], still_rule)
     with np.errstate(divide="ignore"):
         loge = weight * np.where(np.isfinite(probs),
                                  np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)), -np.inf)
@@ -209,6 +227,8 @@ def main() -> int:
     c.add_argument("--seeds", required=True)
     c.add_argument("--cache", required=True)
     c.add_argument("--jobs", type=int, default=2)
+    c.add_argument("--noise", default="realistic", help="noise tier (default: realistic, "
+                   "as the long tier of bench_accuracy.py)")
     f = sub.add_parser("fit")
     f.add_argument("--cache", required=True)
     f.add_argument("--seeds")
@@ -216,7 +236,7 @@ def main() -> int:
     if args.cmd == "collect":
         Path(args.cache).mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        jobs = [(s, args.cache) for s in _seeds(args.seeds)]
+        jobs = [(s, args.cache, args.noise) for s in _seeds(args.seeds)]
         with Pool(args.jobs) as pool:
             for line in pool.imap_unordered(collect_one, jobs):
                 print(line, flush=True)

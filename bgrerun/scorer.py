@@ -34,7 +34,14 @@ from typing import cast
 import numpy as np
 
 from bgrerun.analysis import Analysis, Evidence, ScaleChoice, SegmentSummary
-from bgrerun.bodies import Bodies, find_bodies
+from bgrerun.bodies import (
+    CO_MOVING_ROTATION_DEG,
+    Bodies,
+    co_moving_limit,
+    find_bodies,
+    fit_similarity,
+    jitter,
+)
 from bgrerun.criteria import CRITERIA, heading, independence, planarity, rank, rotation
 from bgrerun.criteria.base import CriterionResult, PairScore
 from bgrerun.errors import ScoringError, TooFewCommonFrames, TooFewSegments
@@ -494,15 +501,26 @@ def _timeline(pairs: dict[str, dict[tuple[str, str], PairScore]], hypotheses: li
 
 def _restart_test(bodies: Bodies, tracks: dict[str, Track], opts: ScoreOptions
                   ) -> Callable[[str, str], bool]:
-    """Whether ``b`` may take over from ``a`` as a map restart: they moved rigidly together
-    over their overlap (chained), or overlap too little for the test."""
+    """Whether ``b`` may take over from ``a`` as a map restart: nothing over their overlap
+    says they move differently. They moved rigidly together (chained), overlap too little
+    for the test, or turn together while the camera's translation over the overlap is too
+    small to fix a scale (a restart while the camera stands still: the fitted scale is
+    noise, often negative, and the paths agree within their noise)."""
     chained = {frozenset((c.a, c.b)) for c in bodies.chained}
 
     def may(a: str, b: str) -> bool:
         if frozenset((a, b)) in chained:
             return True
         common = common_frames_bound(tracks[a].stamps_ns, tracks[b].stamps_ns)
-        return common < opts.min_common_frames
+        if common < opts.min_common_frames:
+            return True
+        sim = fit_similarity(tracks[a], tracks[b], min_frames=opts.min_common_frames,
+                             tolerance_ns=opts.tolerance_ns)
+        if sim is None:
+            return True
+        limit = co_moving_limit(jitter(tracks[a]), jitter(tracks[b]))
+        return bool(sim.rotation_dev_deg < CO_MOVING_ROTATION_DEG
+                    and not sim.residual_abs >= limit)
 
     return may
 

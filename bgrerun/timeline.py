@@ -36,14 +36,17 @@ the static scene, though, exists during the whole recording. So:
    for two minutes would be cheaper than the two restarts of the map it spans.
 
 A window where the camera does not translate in some alive segment's frame (a vehicle
-stopped at a light, a person standing; or a car ahead keeping its distance) says nothing:
-the relative scales, and with them every criterion but rotation, are unobservable there,
-and the combiner, fitted on moving cameras, is confidently wrong about them. Such a window
+stopped at a light, a person standing; or a car ahead keeping its distance, a person
+walking beside a hand-held camera) says nothing about that segment: the relative scales,
+and with them every criterion but rotation, are unobservable under it, and the combiner,
+fitted on moving cameras, is confidently wrong about it. Such a segment
 (:func:`still_windows`: over a quarter of the window or more, the camera's spread about
-its mean is within :data:`STILL_NOISE` times its own frame-to-frame noise) has a flat
-emission: the chain
-carries the background through it. The spread and the noise come from running sums of
-the positions and of their second differences, so each window costs O(1).
+its mean is within :data:`STILL_NOISE` times its own frame-to-frame noise) neither gains
+nor loses in that window (:func:`unjudged_neutral`: the window's probability is
+renormalised over the segments it can judge and the others get their mean), so the chain
+carries the background through a stop, and a segment that moves with the camera is never
+favoured for it. The spread and the noise come from running sums of the positions and of
+their second differences, so each window costs O(1).
 
 numpy only, no I/O.
 """
@@ -122,7 +125,8 @@ class Timeline:
     alive:
         Per hypothesis, ``(W,)`` whether it is a candidate in each window.
     probabilities:
-        Per hypothesis, ``(W,)`` the window's combiner probability (NaN where not alive).
+        Per hypothesis, ``(W,)`` the window's combiner probability (NaN where not alive;
+        where the camera stands still in its frame, :func:`unjudged_neutral`'s value).
     posterior:
         Per hypothesis, ``(W,)`` the chained (forward-backward) probability.
     path:
@@ -135,7 +139,7 @@ class Timeline:
         The log-odds cost of a change of background.
     still:
         ``(W, H)`` where the camera stands still in a hypothesis' frame (in hypothesis
-        order; such a hypothesis gets the window's best probability).
+        order; such a hypothesis gets the mean of the others, :func:`unjudged_neutral`).
     """
 
     starts_ns: I64
@@ -361,8 +365,9 @@ def build_timeline(
     criteria:
         The criteria names (for :attr:`Timeline.scores`).
     camera:
-        Per hypothesis, the camera's ``(stamps, positions)`` in its frame: windows where it
-        stands still in an alive hypothesis' frame get a flat emission.
+        Per hypothesis, the camera's ``(stamps, positions)`` in its frame: in windows where
+        it stands still in an alive hypothesis' frame, that hypothesis neither gains nor
+        loses (:func:`unjudged_neutral`).
     may_hand_over:
         ``may_hand_over(a, b)``: whether ``b`` beginning as ``a`` ends may be a map restart
         (the scorer says no for pairs whose overlap was compared and found not to move
@@ -393,19 +398,15 @@ def build_timeline(
         if here not in cache:
             cache[here] = judge(here)
         p, sc = cache[here]
-        best = max(p.values())
         for j, h in enumerate(hyps):
             if h in p:
-                # a hypothesis the window cannot judge loses nothing there
-                probs[w, j] = best if still[w, j] else p[h]
-        row = probs[w]
-        if still[w].any():
-            probs[w] = row / np.nansum(row)
+                probs[w, j] = p[h]
         for c, d in sc.items():
             if c in scores:
                 for h, v in d.items():
                     if h in scores[c]:
                         scores[c][h][w] = v
+    probs = unjudged_neutral(probs, still)
     with np.errstate(divide="ignore"):
         loge = EVIDENCE_WEIGHT * np.where(
             np.isfinite(probs), np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)), -np.inf)
@@ -419,6 +420,36 @@ def build_timeline(
         posterior={h: post[:, j] for j, h in enumerate(hyps)},
         path=path, spans=spans, scores=scores, switch_penalty=switch_penalty, still=still,
     )
+
+
+def unjudged_neutral(probs: F64, still: Bool) -> F64:
+    """``(W, H)`` window probabilities (NaN where not alive) where every hypothesis whose
+    frame the camera stands still in (``still``) neither gains nor loses: the window's
+    probability is renormalised over the hypotheses it can judge, and each one it cannot
+    gets the mean of those (a window that can judge none is flat).
+
+    Giving such a hypothesis the window's *best* probability instead favours whatever
+    moves with the camera: a person walking beside a hand-held camera has the camera still
+    in its frame window after window, and would tie the static scene in every one of them
+    (and win wherever the static scene is not the window's favourite).
+    """
+    out = probs.copy()
+    alive = np.isfinite(probs)
+    st = still & alive
+    rows = np.flatnonzero(st.any(axis=1))
+    if rows.size == 0:
+        return out
+    judged = alive[rows] & ~st[rows]
+    vals = np.where(judged, np.nan_to_num(probs[rows]), 0.0)
+    tot = vals.sum(axis=1)
+    n = judged.sum(axis=1)
+    ok = (n > 0) & (tot > 0)
+    part = np.where(ok[:, None], vals / np.where(ok, tot, 1.0)[:, None], 0.0)
+    mean = np.where(ok, 1.0 / np.maximum(n, 1), 1.0)
+    sub = np.where(judged & ok[:, None], part, np.where(alive[rows], mean[:, None], np.nan))
+    sub = sub / np.nansum(sub, axis=1, keepdims=True)
+    out[rows] = sub
+    return out
 
 
 def _handovers(hyps: list[str], life: Mapping[str, tuple[int, int]], mat: Bool,

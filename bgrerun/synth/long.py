@@ -369,6 +369,7 @@ def long_scene(
     objects: int | None = None,
     camera: str | None = None,
     split: bool | None = None,
+    companion: bool = False,
 ) -> LongScene:
     """A long scene for a seed (deterministic for its arguments).
 
@@ -388,6 +389,11 @@ def long_scene(
         ``vehicle`` or ``hand-held`` (default: a coin with 60 % vehicle).
     split:
         Whether the map restarts (background in 2-4 segments; default: a third of seeds).
+    companion:
+        Add a person (``companion``) walking beside the camera, 1-1.5 m to its side, over
+        the middle 70 % of the recording (through any map restart): the camera stands
+        still in its frame throughout. Drawn from a generator of its own, so the rest of
+        the scene is the same with or without it.
     """
     rng = np.random.default_rng([seed, 16])
     nm = NOISE_TIERS[noise] if isinstance(noise, str) else noise
@@ -481,6 +487,20 @@ def long_scene(
                 for sg, nm_ in zip(segments, scales, strict=True)]
     order = rng.permutation(len(segments))
     segs = tuple(segments[i] for i in order)
+    if companion:
+        crng = np.random.default_rng([seed, 16, 1])
+        sl = slice(int(0.15 * n), int(0.85 * n))
+        path = cam.position[sl] * np.array([1.0, 1.0, 0.0])
+        yaw = gaussian_filter1d(_yaw_of(path), max(1.0, 1.0 * hz))
+        side = crng.uniform(1.0, 1.5) * crng.choice([-1.0, 1.0])
+        beside = path + side * np.column_stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)])
+        beside[:, 2] = 0.9
+        body = BodyMotion("companion", "person", yaw_quat(yaw), beside, _person_points(crng),
+                          np.ones(beside.shape[0], bool), heading=True, planar=True)
+        s_c = float(np.exp(crng.uniform(lo, hi)))
+        segs = (*segs, _segment(crng, cam, body, sl, noise=nm, scale=s_c))
+        scales["companion"] = s_c
+        kinds["companion"] = "person"
     main = max(spans, key=lambda s: s.end_ns - s.start_ns).segment
     desc = (f"{cam_kind} camera, {dur / 60:.1f} min at {hz:g} Hz, {n_obj} objects"
             + (f", background in {pieces} segments" if pieces > 1 else ""))

@@ -21,6 +21,7 @@ from bgrerun.timeline import (
     common_frames_bound,
     overlapping_pairs,
     still_windows,
+    unjudged_neutral,
     windows,
 )
 
@@ -95,6 +96,24 @@ def test_still_windows_find_the_stop() -> None:
     starts, ends = windows(int(stamps[0]), int(stamps[-1]), 10.0)
     still = still_windows(stamps, pos, starts, ends)
     assert still.tolist() == [False, False, True, True, False, False]
+
+
+def test_a_segment_the_window_cannot_judge_neither_gains_nor_loses() -> None:
+    nan = np.nan
+    probs = np.array([[0.6, 0.3, 0.1], [0.2, 0.8, nan], [0.5, 0.5, 0.0], [0.7, 0.3, nan]])
+    still = np.array([[False, False, True], [False, False, False], [True, True, False],
+                      [True, True, True]])
+    out = unjudged_neutral(probs, still)
+    # the judged ones keep their ratio, the unjudged one gets their mean
+    assert out[0].tolist() == pytest.approx([4 / 9, 2 / 9, 3 / 9])
+    assert out[0, 2] < out[0, 0]
+    # nothing still: unchanged, not alive stays NaN
+    assert out[1, :2].tolist() == [0.2, 0.8]
+    assert np.isnan(out[1, 2])
+    # the only judged one has probability 0, or none is judged: flat over the alive ones
+    assert out[2].tolist() == pytest.approx([1 / 3] * 3)
+    assert out[3, :2].tolist() == pytest.approx([0.5, 0.5])
+    assert np.isnan(out[3, 2])
 
 
 # ------------------------------------------------------------------ whole scenes
@@ -246,3 +265,37 @@ def test_warnings_stay_summaries_with_many_short_pairs() -> None:
     assert "and 9 more)" in text
     assert "6 segments have no points: their frame origins stand in" in text
     assert "and 3 more)" in text
+
+
+def test_a_person_walking_beside_the_camera_is_never_favoured() -> None:
+    """A companion walks beside a hand-held camera through two map restarts: the camera
+    stands still in its frame in every window, so no window can judge it. It must get
+    what the windows give on average, not the best (the rule that gave a walking person
+    a span of a fresh scene)."""
+    ls = long_scene(11, duration_s=240.0, rate_hz=10.0, objects=16, camera="hand-held",
+                    split=True, companion=True)
+    a = analyze(ls.recording)
+    tl = a.timeline
+    assert tl is not None
+    assert [sp.segment for sp in a.spans] == [s.segment for s in ls.spans]
+    hyps = list(tl.alive)
+    j = hyps.index("companion")
+    assert tl.still is not None
+    alive = tl.alive["companion"]
+    assert alive.sum() >= 12
+    assert tl.still[alive, j].all()
+    bg = {s.segment for s in ls.spans}
+    beaten = 0
+    for w in np.flatnonzero(alive):
+        row = {h: tl.probabilities[h][w] for h in hyps if np.isfinite(tl.probabilities[h][w])}
+        judged = [h for h in row if not tl.still[w, hyps.index(h)]]
+        if not judged:
+            continue
+        assert row["companion"] == pytest.approx(1.0 / len(judged)
+                                                 * sum(row[h] for h in judged))
+        favourite = max(judged, key=lambda h: row[h])
+        if favourite in bg and row[favourite] > 1.5 / len(judged) * sum(row[h] for h in judged):
+            assert row["companion"] < row[favourite]
+            beaten += 1
+    assert beaten >= 3
+    assert max(tl.posterior["companion"]) < 0.05
