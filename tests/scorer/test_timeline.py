@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from bgrerun.analysis import Analysis
-from bgrerun.scorer import ScoreOptions, analyze, long_form
+from bgrerun.bodies import find_bodies
+from bgrerun.family import prepare_track
+from bgrerun.scorer import ScoreOptions, _restart_test, analyze, long_form
 from bgrerun.synth.generators import random_scene
 from bgrerun.synth.long import LongScene, long_scene
 from bgrerun.timeline import (
@@ -24,6 +26,7 @@ from bgrerun.timeline import (
     unjudged_neutral,
     windows,
 )
+from readers.records import SegmentTrack
 
 # ------------------------------------------------------------------ pieces
 
@@ -299,3 +302,50 @@ def test_a_person_walking_beside_the_camera_is_never_favoured() -> None:
             beaten += 1
     assert beaten >= 3
     assert max(tl.posterior["companion"]) < 0.05
+
+
+def _seg(name: str, stamps: np.ndarray, pos: np.ndarray, yaw: np.ndarray, *, scale: float,
+         rng: np.random.Generator) -> SegmentTrack:
+    """A segment from the camera's world path: its similarity (``scale``, a rotation about
+    z, an offset) and 1 cm of noise per axis."""
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    p = scale * (pos @ rot.T) + np.array([3.0, -2.0, 0.5]) + rng.normal(0, 0.01 * scale,
+                                                                        pos.shape)
+    half = (yaw + np.pi / 2) / 2
+    quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half),
+                            np.cos(half)])
+    pts = rng.normal(0, 5.0 * scale, (200, 3))
+    return SegmentTrack(name=name, pose_topic=f"/{name}", points_topic=None, frame_id=name,
+                        stamps_ns=stamps, quat_xyzw=quat, position=p, points=pts)
+
+
+def test_a_restart_while_the_camera_stands_still_is_a_handover() -> None:
+    """Two maps overlap by 3 s while the camera stands (and looks around): the scale fitted
+    over the overlap is noise (negative for some draws, and then the pair is not chained),
+    but nothing there says they move differently, so the second may always take over as a
+    restart; a car the camera drives away from during the overlap (turning as the camera
+    does, so only the translation tells) may not."""
+    t = np.arange(0.0, 60.0, 0.1)
+    stamps = np.round(t * 1e9).astype(np.int64)
+    x = np.where(t < 28, t, np.where(t < 34, 28.0, 28.0 + (t - 34)))
+    pos = np.column_stack([x, np.zeros_like(t), np.full_like(t, 1.6)])
+    yaw = 0.4 * np.sin(t / 2)
+    a = slice(0, 320)  # 0-32 s
+    b = slice(290, 600)  # 29-60 s: the overlap 29-32 s, the camera standing
+    car = pos.copy()
+    car[:, 0] -= 6.0 * np.clip(t - 29.0, 0.0, None)
+    unchained = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        segs = [_seg("map_a", stamps[a], pos[a], yaw[a], scale=1.0, rng=rng),
+                _seg("map_b", stamps[b], pos[b], yaw[b], scale=0.3, rng=rng),
+                _seg("car", stamps[b], car[b], yaw[b], scale=2.0, rng=rng)]
+        tracks = {s.name: prepare_track(s) for s in segs}
+        bodies = find_bodies({k: tracks[k] for k in ("map_a", "map_b")}, min_frames=20,
+                             together=True)
+        assert len(bodies.groups) == 2
+        unchained += not bodies.chained
+        may = _restart_test(bodies, tracks, ScoreOptions())
+        assert may("map_a", "map_b"), seed
+        assert not may("map_a", "car"), seed
+    assert unchained >= 2
