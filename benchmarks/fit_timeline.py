@@ -110,11 +110,10 @@ def collect_one(job: tuple[int, str, str]) -> str:
 
 
 def still_emission(raw: np.ndarray, still: np.ndarray | None, rule: str) -> np.ndarray:
-    """The windows' probabilities with the still-camera rule applied: ``best`` (a
-    hypothesis whose frame the camera stands still in gets the window's best probability),
-    ``mean`` (it gets the mean over the hypotheses the window can judge, all of them
-    renormalised; a window judging none is flat), ``flat`` (a window with any such
-    hypothesis is flat), ``none``."""
+    """The windows' probabilities with another still-camera rule, for comparison with the
+    shipped one (:func:`bgrerun.timeline.unjudged_neutral`, ``mean``): ``best`` (a
+    hypothesis whose frame the camera stands still in gets the window's best probability,
+    the rule before), ``flat`` (a window with any such hypothesis is flat), ``none``."""
     probs = raw.copy()
     if still is None or rule == "none":
         return probs
@@ -126,18 +125,16 @@ def still_emission(raw: np.ndarray, still: np.ndarray | None, rule: str) -> np.n
             probs[w, st & alive] = np.nanmax(row)
         elif rule == "flat" or not judged.any():
             probs[w, alive] = 1.0
-        else:  # mean
-            part = row[judged] / np.sum(row[judged])
-            probs[w, judged] = part
-            probs[w, st & alive] = float(np.mean(part))
         probs[w] = probs[w] / np.nansum(probs[w])
     return probs
 
 
 def rechain(d: dict[str, Any], *, weight: float, switch: float, handover: float,
-            still_rule: str = "best") -> tuple[list[tlm.Span], np.ndarray, np.ndarray]:
-    """The spans, the path and the posterior of a collected scene under other constants."""
-    probs = still_emission(d["raw"], d["still"], still_rule)
+            still_rule: str = "mean") -> tuple[list[tlm.Span], np.ndarray, np.ndarray]:
+    """The spans, the path and the posterior of a collected scene under other constants
+    (``still_rule``: as :func:`still_emission`; ``mean`` is the shipped one)."""
+    probs = (tlm.unjudged_neutral(d["raw"], d["still"]) if still_rule == "mean"
+             else still_emission(d["raw"], d["still"], still_rule))
     with np.errstate(divide="ignore"):
         loge = weight * np.where(np.isfinite(probs),
                                  np.log(np.clip(np.nan_to_num(probs), 1e-12, 1.0)), -np.inf)
@@ -242,15 +239,98 @@ def main() -> int:
                 print(line, flush=True)
         print(f"{len(jobs)} scenes in {time.perf_counter() - t0:.0f} s")
         return 0
-    data = load(args.cache, _seeds(args.seeds) if args.seeds else None)
+    data: list[dict[str, Any]] = []
+    for cache in args.cache.split(","):
+        data += load(cache, _seeds(args.seeds) if args.seeds else None)
     print(f"{len(data)} timeline scenes")
-    base = {"weight": tlm.EVIDENCE_WEIGHT, "switch": tlm.SWITCH_PENALTY,
-            "handover": tlm.HANDOVER_PENALTY}
-    r = evaluate(data, **base)
-    print("shipped constants:", {k: r[k] for k in ("right", "wrong", "undecided", "logloss",
-                                                   "wrong_seeds")})
+    tau, ll = window_temperature(data)
+    rho = autocorrelation(data)
+    iat = 1.0 + 2.0 * sum(itertools.takewhile(lambda r: r > 0, rho))
+    weight = tau / iat
+    print(f"window temperature (per-window log loss of the truth): {tau:.2f} "
+          f"(log loss {ll:.4f})")
+    print("autocorrelation of consecutive windows' evidence (lags 1-10): "
+          + ", ".join(f"{r:.3f}" for r in rho))
+    print(f"integrated autocorrelation time {iat:.2f}: chain weight {weight:.3f} "
+          f"(shipped {tlm.EVIDENCE_WEIGHT})")
+    ratio, hratio = (tlm.SWITCH_PENALTY / tlm.EVIDENCE_WEIGHT,
+                     tlm.HANDOVER_PENALTY / tlm.EVIDENCE_WEIGHT)
+    print("\n| chain weight | switch | handover | right | wrong | undecided | window log loss |"
+          " wrong seeds |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for w in sorted({tlm.EVIDENCE_WEIGHT, round(weight, 2), 0.25, 1.0}):
+        for k in (0.5, 1.0, 2.0):
+            r = evaluate(data, weight=w, switch=k * ratio * w, handover=hratio * w)
+            print(f"| {w:.2f} | {k * ratio * w:.2f} | {hratio * w:.2f} | {r['right']} | "
+                  f"{r['wrong']} | {r['undecided']} | {r['logloss']:.5f} | "
+                  f"{r['wrong_seeds']} |")
+    print("\nthe still-camera rule, shipped constants and half the switch penalty:")
+    for rule in ("mean", "best", "flat"):
+        for k in (0.5, 1.0):
+            r = evaluate(data, weight=tlm.EVIDENCE_WEIGHT, switch=k * tlm.SWITCH_PENALTY,
+                         handover=tlm.HANDOVER_PENALTY, still_rule=rule)
+            print(f"- {rule}, switch {k * tlm.SWITCH_PENALTY:g}: {r['right']} / {r['wrong']} / "
+                  f"{r['undecided']} {r['wrong_seeds']}")
+    r = evaluate(data, weight=tlm.EVIDENCE_WEIGHT, switch=tlm.SWITCH_PENALTY,
+                 handover=tlm.HANDOVER_PENALTY)
+    print("\nshipped constants, spans' reliability:\n\n| confidence | spans | names the truth |"
+          "\n| --- | --- | --- |")
     print("\n".join(reliability(r["spans"])))
     return 0
+
+
+def _window_rows(data: list[dict[str, Any]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per window with two candidates or more and a true one: their log probabilities (the
+    still-camera rule applied) and which are static scene."""
+    rows = []
+    for d in data:
+        probs = tlm.unjudged_neutral(d["raw"], d["still"])
+        t = truth_at(d)
+        for w in range(probs.shape[0]):
+            alive = np.isfinite(probs[w])
+            if alive.sum() >= 2 and t[w].any():
+                rows.append((np.log(np.clip(probs[w][alive], 1e-12, 1.0)), t[w][alive]))
+    return rows
+
+
+def window_temperature(data: list[dict[str, Any]]) -> tuple[float, float]:
+    """The temperature ``tau`` minimising the windows' log loss of the truth under
+    ``softmax(tau log p)``, and that loss."""
+    rows = _window_rows(data)
+
+    def loss(tau: float) -> float:
+        total = 0.0
+        for lp, truth in rows:
+            z = tau * lp
+            z = np.exp(z - z.max())
+            total -= float(np.log(z[truth].sum() / z.sum()))
+        return total / max(len(rows), 1)
+
+    grid = np.round(np.arange(0.1, 3.01, 0.05), 2)
+    losses = [loss(float(t)) for t in grid]
+    best = int(np.argmin(losses))
+    return float(grid[best]), float(losses[best])
+
+
+def autocorrelation(data: list[dict[str, Any]], lags: int = 10) -> list[float]:
+    """Pooled autocorrelation, lags ``1..lags``, of each window's evidence for the truth:
+    the log probability of the best true candidate minus that of the best other one."""
+    series = []
+    for d in data:
+        probs = tlm.unjudged_neutral(d["raw"], d["still"])
+        t = truth_at(d)
+        lp = np.log(np.clip(np.nan_to_num(probs, nan=0.0), 1e-12, 1.0))
+        alive = np.isfinite(probs)
+        good = np.where(alive & t, lp, -np.inf).max(axis=1)
+        bad = np.where(alive & ~t, lp, -np.inf).max(axis=1)
+        series.append(np.where(np.isfinite(good) & np.isfinite(bad), good - bad, np.nan))
+    allv = np.concatenate(series)
+    mu, var = np.nanmean(allv), np.nanvar(allv)
+    out = []
+    for k in range(1, lags + 1):
+        prods = [((x[:-k] - mu) * (x[k:] - mu)) for x in series if x.shape[0] > k]
+        v = np.concatenate(prods) if prods else np.zeros(0)
+        out.append(float(np.nanmean(v) / var) if np.isfinite(v).any() else 0.0)
+    return out
 
 
 if __name__ == "__main__":
