@@ -19,13 +19,15 @@ leave-one-log-out check is the figure for logs it has not seen.
 ``--long N`` adds the ``long`` tier (:mod:`bgrerun.synth.long`): N scenes of 5-20 minutes
 at 10-30 Hz with 20-200 objects that appear and leave (lifetimes 3-120 s), vehicle and
 hand-held cameras, the map restarting (background in 2-4 segments) in a third of them;
-seeds from ``--long-seed-base`` (600000; seeds below 1000 were used while developing the
-timeline, and the failure on 600035 was mended after measuring 600000-600039, so 700000
-and up are the fresh ones). A long scene is right when every span of ``background_spans``
-names a true background segment (or an object that did not move at all while tracked: a
-person standing throughout is static scene, one body with it), wrong when any decided span
-names another segment, undecided otherwise; its scale error is each object's under the
-background segment it overlaps most.
+seeds from ``--long-seed-base`` (900000). Seeds used while developing the timeline, never
+for a reported figure: below 1000, 500000-500062, 510000-510021 (hard noise,
+``fit_timeline.py``), 600000-600039, 700000-700039 and 800000-800039 (each measured, then a
+failure among them mended); 900000-900099 gave the README's figures. A long scene is
+right when every span of ``background_spans`` names a true background segment (or an
+object that did not move at all while tracked: a person standing throughout is static
+scene, one body with it), wrong when any decided span names another segment, undecided
+otherwise; its scale error is each object's under the background segment it overlaps
+most.
 
 Printed: right / wrong / undecided of the verdict per tier; the same per criterion (a
 criterion that is not informative counts as undecided); the median ``|log(m_est/m_true)|``
@@ -236,6 +238,8 @@ def run_long(job: tuple[str, int, int, str]) -> dict[str, Any]:
     row["background"] = ({"right": sorted(truth)[0], "undecided": None}.get(outcome)
                          if outcome != "wrong" else "<wrong span>")
     row["spans"] = [(sp["segment"], sp["pick"], sp["confidence"]) for sp in spans]
+    # whether each span's best guess is static scene (the spans' reliability table)
+    row["span_right"] = [sp["pick"] in static for sp in spans]
     row["truth_spans"] = len(ls.spans)
     row["time_right"] = right_ns / max(total_ns, 1)
     row["pick"] = doc.get("pick")
@@ -317,6 +321,21 @@ def scale_report(ok: list[dict[str, Any]], tiers: list[str]) -> list[str]:
     return lines
 
 
+def span_reliability(longs: list[dict[str, Any]]) -> list[str]:
+    """The long tier's spans by confidence: how many, and the share whose best guess is
+    static scene (a span below 0.5 is undecided and names nobody)."""
+    pairs = [(c, ok) for r in longs
+             for (_, _, c), ok in zip(r["spans"], r.get("span_right", []), strict=False)]
+    lines = ["", "Spans of the long tier by confidence (best guess names static scene):", "",
+             "| confidence | spans | right |", "| --- | --- | --- |"]
+    for lo, hi in ((0.0, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.0001)):
+        sub = [ok for c, ok in pairs if lo <= c < hi]
+        close = "]" if hi > 1 else ")"
+        lines.append(f"| [{lo:.1f}, {min(hi, 1.0):.1f}{close} | {len(sub)} | "
+                     + (f"{np.mean(sub):.3f}" if sub else "-") + " |")
+    return lines
+
+
 def report(rows: list[dict[str, Any]]) -> list[str]:
     """The tables, as lines of markdown."""
     ok = [r for r in rows if r["rc"] == 0]
@@ -374,6 +393,7 @@ def report(rows: list[dict[str, Any]]) -> list[str]:
         lines.append(f"- {k}: {len(by_recipe[k])} scenes, {right:.2f} / {wrong:.2f} / {und:.2f}")
     longs = [r for r in ok if r["tier"] == "long"]
     if longs:
+        lines += span_reliability(longs)
         lines += ["", "Long scenes (spans: segment / best guess / confidence):", ""]
         for r in sorted(longs, key=lambda r: r["seed"]):
             spans = "; ".join(f"{s or 'undecided'}" + (f" ({p})" if s is None else "")
@@ -404,7 +424,7 @@ def main() -> int:
     ap.add_argument("--long", type=int, default=0, metavar="N",
                     help="also run N long scenes (the long tier: 5-20 minutes, 20-200 "
                     "short-lived segments, map restarts)")
-    ap.add_argument("--long-seed-base", type=int, default=600000)
+    ap.add_argument("--long-seed-base", type=int, default=900000)
     ap.add_argument("--out", help="also write results.json and results.md into this folder")
     args = ap.parse_args()
     t0 = time.perf_counter()

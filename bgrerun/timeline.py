@@ -32,7 +32,12 @@ the static scene, though, exists during the whole recording. So:
    the best guess). A map restart is a *handover*, not a switch: a segment that begins
    within :data:`HANDOVER_S` of the current one's end (overlapping it, or after it by less
    than a second) takes over for :data:`HANDOVER_PENALTY` only, when the two move rigidly
-   together over their overlap or overlap too little to tell. Without this a car tracked
+   together over their overlap, overlap too little to tell, or turn together while the
+   camera's translation over the overlap is too small to fix a scale (the scorer's
+   ``may_hand_over``: nothing over the overlap says they move differently). The path
+   depends only on the ratios of the two costs to :data:`EVIDENCE_WEIGHT` (16 and 2): every
+   development scene is right from 8 to 32 (``benchmarks/fit_timeline.py``). Without this
+   a car tracked
    for two minutes would be cheaper than the two restarts of the map it spans.
 
 A window where the camera does not translate in some alive segment's frame (a vehicle
@@ -75,7 +80,10 @@ MIN_WINDOWS = _defaults.MIN_WINDOWS
 SWITCH_PENALTY = _defaults.SWITCH_PENALTY
 #: Weight of a window's log probabilities in the chain: windows share evidence (a pair is
 #: scored once over its whole overlap, and that score counts in every window the two
-#: share), so a window counts as half an independent observation.
+#: share), so a window counts as half an independent observation. Fitted on development
+#: seeds (``benchmarks/fit_timeline.py``): the windows' own temperature (1.40) over the
+#: integrated autocorrelation time of consecutive windows' evidence (2.5) is 0.56; 0.5 is
+#: the conservative end of that estimate.
 EVIDENCE_WEIGHT = 0.5
 #: Log-odds cost of a handover: a background segment ends and the next one begins within
 #: :data:`HANDOVER_S` (a map restart, with or without an overlap).
