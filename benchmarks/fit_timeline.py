@@ -199,9 +199,8 @@ def reliability(spans: list[tuple[float, bool]],
     rows = []
     for lo, hi in itertools.pairwise(edges):
         sub = [ok for c, ok in spans if lo <= c < hi]
-        if sub:
-            rows.append(f"| [{lo:.1f}, {min(hi, 1.0):.1f}{']' if hi > 1 else ')'} | "
-                        f"{len(sub)} | {np.mean(sub):.3f} |")
+        rows.append(f"| [{lo:.1f}, {min(hi, 1.0):.1f}{']' if hi > 1 else ')'} | "
+                    f"{len(sub)} | " + (f"{np.mean(sub):.3f}" if sub else "-") + " |")
     return rows
 
 
@@ -216,6 +215,38 @@ def load(cache: str, seeds: list[int] | None) -> list[dict[str, Any]]:
     return out
 
 
+def shipped_report(cache: str) -> list[str]:
+    """The collected scenes as the shipped code scored them (counted as
+    ``bench_accuracy.py`` counts a long scene), and their spans by confidence."""
+    docs = [pickle.loads(p.read_bytes()) for p in sorted(Path(cache).glob("*.pkl"))]
+    tally: dict[str, list[int]] = {"right": [], "wrong": [], "undecided": []}
+    split = {"right": 0, "all": 0}
+    spans: list[tuple[float, bool]] = []
+    lines = []
+    for d in docs:
+        static = set(d["static"])
+        got = [tlm.Span(segment=s[0], pick=s[1], start_ns=s[2], end_ns=s[3],
+                        confidence=s[4], windows=s[5]) for s in d["shipped"]]
+        o = outcome(d, got)
+        tally[o].append(d["seed"])
+        if len(d["truth_spans"]) > 1:
+            split["all"] += 1
+            split["right"] += o == "right"
+        spans += [(s.confidence, s.pick in static) for s in got]
+        if o != "right":
+            lines.append(f"- {d['seed']} {o}: {d['description']}; spans "
+                         + "; ".join(f"{s.segment or 'undecided'} ({s.pick}, {s.confidence:.2f})"
+                                     for s in got))
+    n = max(len(docs), 1)
+    return [f"{len(docs)} scenes (seeds {docs[0]['seed']}-{docs[-1]['seed']})" if docs
+            else "no scenes",
+            f"right {len(tally['right']) / n:.3f}, wrong {len(tally['wrong']) / n:.3f}, "
+            f"undecided {len(tally['undecided']) / n:.3f}; split backgrounds right "
+            f"{split['right']} of {split['all']}", *lines,
+            "", "| confidence | spans | names the true segment |", "| --- | --- | --- |",
+            *reliability(spans, (0.0, 0.5, 0.7, 0.9, 1.0001))]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -226,6 +257,9 @@ def main() -> int:
     c.add_argument("--jobs", type=int, default=2)
     c.add_argument("--noise", default="realistic", help="noise tier (default: realistic, "
                    "as the long tier of bench_accuracy.py)")
+    rp = sub.add_parser("report", help="right / wrong / undecided and the spans' reliability "
+                        "of the collected scenes as the shipped code scored them")
+    rp.add_argument("--cache", required=True)
     f = sub.add_parser("fit")
     f.add_argument("--cache", required=True)
     f.add_argument("--seeds")
@@ -238,6 +272,9 @@ def main() -> int:
             for line in pool.imap_unordered(collect_one, jobs):
                 print(line, flush=True)
         print(f"{len(jobs)} scenes in {time.perf_counter() - t0:.0f} s")
+        return 0
+    if args.cmd == "report":
+        print("\n".join(shipped_report(args.cache)))
         return 0
     data: list[dict[str, Any]] = []
     for cache in args.cache.split(","):
