@@ -4,7 +4,7 @@
     python benchmarks/fit_timeline.py fit --cache DIR [--seeds A-B]
 
 ``collect`` scores every long scene of :mod:`bgrerun.synth.long` in-process (as
-``bgrerun analyze`` does) and keeps, per scene, what the chain of :mod:`bgrerun.timeline`
+``bgrerun analyze`` does) and keeps, per scene, what the chain of :mod:`bgrerun.core.timeline`
 is built from: the windows, every hypothesis' life, its per-window combiner probability
 (before the still-camera rule), where the camera stands still in its frame, the cheap
 handovers, and the truth (which segments are static scene, and when). ``fit`` then
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-import bgrerun.timeline as tlm
-from bgrerun.scorer import ScoreOptions, analyze
+import bgrerun.core.timeline as tlm
+from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.long import long_scene
 
 
@@ -88,7 +88,7 @@ def collect_one(job: tuple[int, str, str]) -> str:
 
     tlm.build_timeline = build  # type: ignore[assignment]
     tlm._handovers = hand  # type: ignore[assignment]
-    import bgrerun.scorer as sc
+    import bgrerun.core.scorer as sc
     sc.build_timeline = build  # type: ignore[assignment]
     try:
         a = analyze(ls.recording, ScoreOptions(jobs=1))
@@ -111,7 +111,7 @@ def collect_one(job: tuple[int, str, str]) -> str:
 
 def still_emission(raw: np.ndarray, still: np.ndarray | None, rule: str) -> np.ndarray:
     """The windows' probabilities with another still-camera rule, for comparison with the
-    shipped one (:func:`bgrerun.timeline.unjudged_neutral`, ``mean``): ``best`` (a
+    shipped one (:func:`bgrerun.core.timeline.unjudged_neutral`, ``mean``): ``best`` (a
     hypothesis whose frame the camera stands still in gets the window's best probability,
     the rule before), ``flat`` (a window with any such hypothesis is flat), ``none``."""
     probs = raw.copy()

@@ -13,10 +13,10 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from bgrerun.scorer import ScoreOptions
+    from bgrerun.core.scorer import ScoreOptions
     from readers.records import ReadOptions
 
-# The background timeline's defaults (:mod:`bgrerun.timeline` says what they mean and how
+# The background timeline's defaults (:mod:`bgrerun.core.timeline` says what they mean and how
 # they were set), here so that the command line's help needs no numpy.
 #: Window length of the timeline, seconds, and the shortest one accepted.
 WINDOW_S = 10.0
@@ -55,7 +55,7 @@ class AnalysisOptions:
     window_s, switch_penalty:
         As ``--window-s``, ``--switch-penalty``: the background timeline's window and cost
         of a change of background (``None``: the scorer's defaults,
-        :class:`bgrerun.scorer.ScoreOptions`).
+        :class:`bgrerun.core.scorer.ScoreOptions`).
     """
 
     segments: tuple[str, ...] = ()
@@ -88,8 +88,8 @@ class AnalysisOptions:
 
     def score_options(self, *, evidence: bool = False, jobs: int = 0) -> ScoreOptions:
         """The scorer's options (``evidence``, ``jobs``: as
-        :class:`bgrerun.scorer.ScoreOptions`; a batch worker passes ``jobs=1``)."""
-        from bgrerun.scorer import ScoreOptions
+        :class:`bgrerun.core.scorer.ScoreOptions`; a batch worker passes ``jobs=1``)."""
+        from bgrerun.core.scorer import ScoreOptions
 
         return ScoreOptions(
             tolerance_ns=None if self.tolerance_ms is None else round(self.tolerance_ms * 1e6),

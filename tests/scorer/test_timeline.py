@@ -10,13 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bgrerun.analysis import Analysis
-from bgrerun.bodies import find_bodies
-from bgrerun.family import prepare_track
-from bgrerun.scorer import ScoreOptions, _restart_test, analyze, long_form
-from bgrerun.synth.generators import random_scene
-from bgrerun.synth.long import LongScene, long_scene
-from bgrerun.timeline import (
+from bgrerun.core.analysis import Analysis
+from bgrerun.core.bodies import find_bodies
+from bgrerun.core.family import prepare_track
+from bgrerun.core.scorer import ScoreOptions, _restart_test, analyze, long_form
+from bgrerun.core.timeline import (
     SWITCH_PENALTY,
     alive_in,
     chain,
@@ -26,6 +24,8 @@ from bgrerun.timeline import (
     unjudged_neutral,
     windows,
 )
+from bgrerun.synth.generators import random_scene
+from bgrerun.synth.long import LongScene, long_scene
 from readers.records import SegmentTrack
 
 # ------------------------------------------------------------------ pieces
