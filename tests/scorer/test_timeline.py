@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import itertools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from bgrerun.core.analysis import Analysis
-from bgrerun.core.scorer import ScoreOptions, analyze, long_form
+from bgrerun.core.bodies import find_bodies
+from bgrerun.core.family import prepare_track
+from bgrerun.core.scorer import ScoreOptions, _restart_test, analyze, long_form
 from bgrerun.core.timeline import (
     SWITCH_PENALTY,
     alive_in,
@@ -18,10 +21,12 @@ from bgrerun.core.timeline import (
     common_frames_bound,
     overlapping_pairs,
     still_windows,
+    unjudged_neutral,
     windows,
 )
 from bgrerun.synth.generators import random_scene
 from bgrerun.synth.long import LongScene, long_scene
+from readers.records import SegmentTrack
 
 # ------------------------------------------------------------------ pieces
 
@@ -94,6 +99,24 @@ def test_still_windows_find_the_stop() -> None:
     starts, ends = windows(int(stamps[0]), int(stamps[-1]), 10.0)
     still = still_windows(stamps, pos, starts, ends)
     assert still.tolist() == [False, False, True, True, False, False]
+
+
+def test_a_segment_the_window_cannot_judge_neither_gains_nor_loses() -> None:
+    nan = np.nan
+    probs = np.array([[0.6, 0.3, 0.1], [0.2, 0.8, nan], [0.5, 0.5, 0.0], [0.7, 0.3, nan]])
+    still = np.array([[False, False, True], [False, False, False], [True, True, False],
+                      [True, True, True]])
+    out = unjudged_neutral(probs, still)
+    # the judged ones keep their ratio, the unjudged one gets their mean
+    assert out[0].tolist() == pytest.approx([4 / 9, 2 / 9, 3 / 9])
+    assert out[0, 2] < out[0, 0]
+    # nothing still: unchanged, not alive stays NaN
+    assert out[1, :2].tolist() == [0.2, 0.8]
+    assert np.isnan(out[1, 2])
+    # the only judged one has probability 0, or none is judged: flat over the alive ones
+    assert out[2].tolist() == pytest.approx([1 / 3] * 3)
+    assert out[3, :2].tolist() == pytest.approx([0.5, 0.5])
+    assert np.isnan(out[3, 2])
 
 
 # ------------------------------------------------------------------ whole scenes
@@ -205,3 +228,124 @@ def test_short_scenes_are_judged_as_a_whole_as_before(seed: int) -> None:
     assert a.spans[0].confidence == pytest.approx(a.verdict.confidence)
     life = {t: (a.tracks[t].stamps_ns[0], a.tracks[t].stamps_ns[-1]) for t in a.tracks}
     assert not long_form(life, ScoreOptions())
+
+
+def test_warnings_stay_summaries_with_many_short_pairs() -> None:
+    """A long recording with 60 short-lived objects (a thousand pairs never tracked
+    together, or over too few common frames), a dozen segments too short to score and
+    several without points: each kind of warning is one line with counts and the worst
+    few, never the list."""
+    ls = long_scene(23, duration_s=300.0, rate_hz=10.0, objects=60, camera="vehicle",
+                    split=False)
+    segs = list(ls.recording.segments)
+    objects = [i for i, s in enumerate(segs) if s.name != "background"]
+    for i in objects[:12]:  # too short to score
+        s = segs[i]
+        segs[i] = replace(s, stamps_ns=s.stamps_ns[:12], quat_xyzw=s.quat_xyzw[:12],
+                          position=s.position[:12])
+    for i in objects[12:18]:  # no points
+        segs[i] = replace(segs[i], points=np.zeros((0, 3)))
+    rec = replace(ls.recording, segments=tuple(segs))
+    a = analyze(rec)
+    assert [sp.segment for sp in a.spans] == ["background"]
+    assert len(a.warnings) <= 6, a.warnings
+    assert all(len(w) < 400 for w in a.warnings), a.warnings
+    text = "\n".join(a.warnings)
+    # the pairs never tracked over 20 common frames: counted independently here
+    kept = [s for s in segs if s.frames >= 20]
+    never = sum(np.intersect1d(x.stamps_ns, y.stamps_ns).size < 20
+                for x, y in itertools.combinations(kept, 2))
+    assert never > 900
+    hyps = len(a.bodies.representatives)
+    total = hyps * (hyps - 1) // 2
+    skipped = [w for w in a.warnings if "were not compared" in w]
+    assert len(skipped) == 1
+    # co-moving segments are one hypothesis: the count is over the hypotheses' pairs
+    assert f"of {total} segment pairs are never tracked over 20 common frames" in skipped[0]
+    count = int(skipped[0].split(" of ")[0])
+    assert never - (len(kept) - hyps) * len(kept) <= count <= never
+    assert "12 segments have fewer than 20 frames and are left out (" in text
+    assert "and 9 more)" in text
+    assert "6 segments have no points: their frame origins stand in" in text
+    assert "and 3 more)" in text
+
+
+def test_a_person_walking_beside_the_camera_is_never_favoured() -> None:
+    """A companion walks beside a hand-held camera through two map restarts: the camera
+    stands still in its frame in every window, so no window can judge it. It must get
+    what the windows give on average, not the best (the rule that gave a walking person
+    a span of a fresh scene)."""
+    ls = long_scene(11, duration_s=240.0, rate_hz=10.0, objects=16, camera="hand-held",
+                    split=True, companion=True)
+    a = analyze(ls.recording)
+    tl = a.timeline
+    assert tl is not None
+    assert [sp.segment for sp in a.spans] == [s.segment for s in ls.spans]
+    hyps = list(tl.alive)
+    j = hyps.index("companion")
+    assert tl.still is not None
+    alive = tl.alive["companion"]
+    assert alive.sum() >= 12
+    assert tl.still[alive, j].all()
+    bg = {s.segment for s in ls.spans}
+    beaten = 0
+    for w in np.flatnonzero(alive):
+        row = {h: tl.probabilities[h][w] for h in hyps if np.isfinite(tl.probabilities[h][w])}
+        judged = [h for h in row if not tl.still[w, hyps.index(h)]]
+        if not judged:
+            continue
+        assert row["companion"] == pytest.approx(1.0 / len(judged)
+                                                 * sum(row[h] for h in judged))
+        favourite = max(judged, key=lambda h: row[h])
+        if favourite in bg and row[favourite] > 1.5 / len(judged) * sum(row[h] for h in judged):
+            assert row["companion"] < row[favourite]
+            beaten += 1
+    assert beaten >= 3
+    assert max(tl.posterior["companion"]) < 0.05
+
+
+def _seg(name: str, stamps: np.ndarray, pos: np.ndarray, yaw: np.ndarray, *, scale: float,
+         rng: np.random.Generator) -> SegmentTrack:
+    """A segment from the camera's world path: its similarity (``scale``, a rotation about
+    z, an offset) and 1 cm of noise per axis."""
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    p = scale * (pos @ rot.T) + np.array([3.0, -2.0, 0.5]) + rng.normal(0, 0.01 * scale,
+                                                                        pos.shape)
+    half = (yaw + np.pi / 2) / 2
+    quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half),
+                            np.cos(half)])
+    pts = rng.normal(0, 5.0 * scale, (200, 3))
+    return SegmentTrack(name=name, pose_topic=f"/{name}", points_topic=None, frame_id=name,
+                        stamps_ns=stamps, quat_xyzw=quat, position=p, points=pts)
+
+
+def test_a_restart_while_the_camera_stands_still_is_a_handover() -> None:
+    """Two maps overlap by 3 s while the camera stands (and looks around): the scale fitted
+    over the overlap is noise (negative for some draws, and then the pair is not chained),
+    but nothing there says they move differently, so the second may always take over as a
+    restart; a car the camera drives away from during the overlap (turning as the camera
+    does, so only the translation tells) may not."""
+    t = np.arange(0.0, 60.0, 0.1)
+    stamps = np.round(t * 1e9).astype(np.int64)
+    x = np.where(t < 28, t, np.where(t < 34, 28.0, 28.0 + (t - 34)))
+    pos = np.column_stack([x, np.zeros_like(t), np.full_like(t, 1.6)])
+    yaw = 0.4 * np.sin(t / 2)
+    a = slice(0, 320)  # 0-32 s
+    b = slice(290, 600)  # 29-60 s: the overlap 29-32 s, the camera standing
+    car = pos.copy()
+    car[:, 0] -= 6.0 * np.clip(t - 29.0, 0.0, None)
+    unchained = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        segs = [_seg("map_a", stamps[a], pos[a], yaw[a], scale=1.0, rng=rng),
+                _seg("map_b", stamps[b], pos[b], yaw[b], scale=0.3, rng=rng),
+                _seg("car", stamps[b], car[b], yaw[b], scale=2.0, rng=rng)]
+        tracks = {s.name: prepare_track(s) for s in segs}
+        bodies = find_bodies({k: tracks[k] for k in ("map_a", "map_b")}, min_frames=20,
+                             together=True)
+        assert len(bodies.groups) == 2
+        unchained += not bodies.chained
+        may = _restart_test(bodies, tracks, ScoreOptions())
+        assert may("map_a", "map_b"), seed
+        assert not may("map_a", "car"), seed
+    assert unchained >= 2
