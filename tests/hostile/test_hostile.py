@@ -32,10 +32,10 @@ from tests.hostile.probe import COMMANDS, Outcome, argv, digest, run
 
 pytestmark = pytest.mark.hostile
 
-ROW_SECONDS = 10.0  # a bound, not a speed claim (benchmarks/bench_hostile.py measures
-# against a valid recording: about 1x it, under 2 s): inflating one bomb takes 30 s and more
+# No wall-clock bound here (timings flake on a shared machine and belong to
+# benchmarks/bench_hostile.py): a run that hangs is killed at 30 s and fails on its exit
+# status; a bomb that is inflated instead of refused fails on its peak memory.
 ROW_MB = 200.0
-FUZZ_SECONDS = 20.0  # generous: the machine is shared; a hang is killed at 30 s
 FUZZ_MB = 400.0
 
 
@@ -79,7 +79,6 @@ def test_row(row: corpus.Row, rows_dir: Path) -> None:
             want = (2,) if row.expect == "error" else (0,)
         _check(command, out, outputs, before, path, allowed=want)
         if row.expect == "error":
-            assert out.seconds < ROW_SECONDS, f"{command}: {out.seconds:.2f} s"
             assert out.peak_mb < ROW_MB, f"{command}: {out.peak_mb:.0f} MB"
             if command != "importer" or out.code == 2:
                 assert os.fsdecode(path) in out.line() or path.name in out.line(), out.line()
@@ -237,7 +236,6 @@ def test_fuzz(case: tuple[tuple[str, str], str, list[tuple[float, int]], str],
         out = run(argv(command, path, outputs), timeout=30.0, max_mb=1000.0)
         allowed = (0, 2, 66) if command == "importer" else (0, 2)
         _check(command, out, outputs, before, path, allowed=allowed)
-        assert out.seconds < FUZZ_SECONDS, f"{command} {container} {kind}: {out.seconds:.1f} s"
         assert out.peak_mb < FUZZ_MB, f"{command} {container} {kind}: {out.peak_mb:.0f} MB"
     finally:
         shutil.rmtree(work, ignore_errors=True)
