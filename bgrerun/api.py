@@ -18,9 +18,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bgrerun.core.analysis import Analysis
+from bgrerun.core.defaults import MIN_WINDOW_S
 from bgrerun.core.scorer import ScoreOptions
 from bgrerun.errors import ScoreOptionError, TooFewSegments
-from bgrerun.options import MIN_WINDOW_S
 from readers.records import ReadOptions, Recording
 
 #: ``progress(stage, done, total)``, called as the scorer goes.

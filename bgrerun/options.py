@@ -12,19 +12,11 @@ import json
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
+from bgrerun.core.defaults import SWITCH_PENALTY, WINDOW_S  # numpy-free
+
 if TYPE_CHECKING:
     from bgrerun.core.scorer import ScoreOptions
     from readers.records import ReadOptions
-
-# The background timeline's defaults (:mod:`bgrerun.core.timeline` says what they mean and how
-# they were set), here so that the command line's help needs no numpy.
-#: Window length of the timeline, seconds, and the shortest one accepted.
-WINDOW_S = 10.0
-MIN_WINDOW_S = 1.0
-#: A recording shorter than this many windows is judged as a whole (one window).
-MIN_WINDOWS = 4
-#: Log-odds cost of a change of background between two windows.
-SWITCH_PENALTY = 8.0
 
 
 @dataclass(frozen=True, slots=True)

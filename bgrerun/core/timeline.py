@@ -64,13 +64,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bgrerun import options as _defaults
+from bgrerun.core import defaults as _defaults
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 Bool = NDArray[np.bool_]
 
-# The defaults the command line shows live in bgrerun.options (its help needs no numpy).
+# The defaults the command line shows live in bgrerun.core.defaults (its help needs no numpy).
 #: Window length of the timeline, seconds (the default), and the shortest one accepted.
 WINDOW_S = _defaults.WINDOW_S
 MIN_WINDOW_S = _defaults.MIN_WINDOW_S

@@ -9,9 +9,10 @@ import sys
 from collections.abc import Callable
 from typing import IO
 
+from bgrerun.core.defaults import MIN_WINDOW_S, MIN_WINDOWS, SWITCH_PENALTY, WINDOW_S
 from bgrerun.errors import BgrerunError
 from bgrerun.messages import error_message
-from bgrerun.options import MIN_WINDOW_S, MIN_WINDOWS, SWITCH_PENALTY, WINDOW_S, AnalysisOptions
+from bgrerun.options import AnalysisOptions
 from bgrerun.outputs import atomic_output
 
 __all__ = [
