@@ -60,6 +60,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from bgrerun.core.defaults import MIN_COMMON_FRAMES
+
 if TYPE_CHECKING:
     import rerun as rr
 
@@ -287,9 +289,9 @@ def log_trajectories(rec: rr.RecordingStream, recording: Recording, *, prefix: s
     return out
 
 
-#: ``ScoreOptions().min_common_frames``, here so that the check before the first bytes
-#: imports no scorer (a test holds the two equal).
-MIN_FRAMES = 20
+#: ``ScoreOptions().min_common_frames``, from the numpy-free defaults so that the check
+#: before the first bytes imports no scorer.
+MIN_FRAMES = MIN_COMMON_FRAMES
 
 
 def _score_options() -> Any:

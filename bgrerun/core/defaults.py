@@ -1,6 +1,8 @@
-"""The background timeline's defaults (:mod:`bgrerun.core.timeline` says what they mean and
-how they were set), in a module of their own that imports nothing: the command line's
-``--help`` (:mod:`bgrerun.options`) shows them without loading numpy."""
+"""Scorer defaults the layers above show or check before they load the scorer: the common
+frames a pair needs and the background timeline's constants (:mod:`bgrerun.core.timeline`
+says what they mean and how they were set). A module of its own that imports nothing, so
+that the command line's ``--help`` (:mod:`bgrerun.options`) and the Rerun importer's check
+before its first bytes need no numpy."""
 
 from __future__ import annotations
 
@@ -11,3 +13,5 @@ MIN_WINDOW_S = 1.0
 MIN_WINDOWS = 4
 #: Log-odds cost of a change of background between two windows.
 SWITCH_PENALTY = 8.0
+#: Fewest common frames for a pair to be compared (``ScoreOptions.min_common_frames``).
+MIN_COMMON_FRAMES = 20
