@@ -18,16 +18,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bgrerun.core.analysis import Analysis
-from bgrerun.core.defaults import MIN_WINDOW_S
+from bgrerun.core.defaults import MIN_COMMON_FRAMES, MIN_WINDOW_S
 from bgrerun.core.scorer import ScoreOptions
 from bgrerun.errors import ScoreOptionError, TooFewSegments
 from readers.records import ReadOptions, Recording
 
 #: ``progress(stage, done, total)``, called as the scorer goes.
 Progress = Callable[[str, int, int], None]
-
-#: Fewest common frames a pair may be asked to have (the velocities need three).
-MIN_COMMON_FRAMES = 3
 
 
 def analyze(

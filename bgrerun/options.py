@@ -12,7 +12,7 @@ import json
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
-from bgrerun.core.defaults import MIN_COMMON_FRAMES, SWITCH_PENALTY, WINDOW_S  # numpy-free
+from bgrerun.core.defaults import COMMON_FRAMES, SWITCH_PENALTY, WINDOW_S  # numpy-free
 
 if TYPE_CHECKING:
     from bgrerun.core.scorer import ScoreOptions
@@ -57,7 +57,7 @@ class AnalysisOptions:
     points_mode: str | None = None
     tolerance_ms: float | None = None
     interpolate: bool = False
-    min_frames: int = MIN_COMMON_FRAMES
+    min_frames: int = COMMON_FRAMES
     seed: int = 0
     fps: float | None = None
     max_inflate_ratio: float | None = None

@@ -60,7 +60,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bgrerun.core.defaults import MIN_COMMON_FRAMES
+from bgrerun.core.defaults import COMMON_FRAMES
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -291,7 +291,7 @@ def log_trajectories(rec: rr.RecordingStream, recording: Recording, *, prefix: s
 
 #: ``ScoreOptions().min_common_frames``, from the numpy-free defaults so that the check
 #: before the first bytes imports no scorer.
-MIN_FRAMES = MIN_COMMON_FRAMES
+MIN_FRAMES = COMMON_FRAMES
 
 
 def _score_options() -> Any:

@@ -13,5 +13,7 @@ MIN_WINDOW_S = 1.0
 MIN_WINDOWS = 4
 #: Log-odds cost of a change of background between two windows.
 SWITCH_PENALTY = 8.0
-#: Fewest common frames for a pair to be compared (``ScoreOptions.min_common_frames``).
-MIN_COMMON_FRAMES = 20
+#: Fewest common frames for a pair to be compared (``ScoreOptions.min_common_frames``), and
+#: the smallest value of that option accepted (the velocities need three).
+COMMON_FRAMES = 20
+MIN_COMMON_FRAMES = 3

@@ -44,7 +44,7 @@ from bgrerun.core.bodies import (
 )
 from bgrerun.core.criteria import heading, names, registry
 from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore, PrefixScoring
-from bgrerun.core.defaults import MIN_COMMON_FRAMES
+from bgrerun.core.defaults import COMMON_FRAMES
 from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.core.scale import choose_scale, scale_evidence
@@ -116,7 +116,7 @@ class ScoreOptions:
 
     tolerance_ns: int | None = None
     interpolate: bool = False
-    min_common_frames: int = MIN_COMMON_FRAMES
+    min_common_frames: int = COMMON_FRAMES
     grid_points: int = 161
     heading_grid_points: int = 61
     heading_samples: int = 400
