@@ -343,6 +343,9 @@ def _run(
             return INCOMPATIBLE
         import rerun as rr
 
+        from bgrerun.cli.arrow import skip_pandas_probe
+
+        skip_pandas_probe()  # 0.3-0.5 s before the first bytes otherwise
         base = (entity_path_prefix or "").strip("/")
         prefix = f"{base}/{PREFIX}" if base else PREFIX
         app = application_id or opened_application_id or PREFIX

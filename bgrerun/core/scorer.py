@@ -130,10 +130,20 @@ class ScoreOptions:
     switch_penalty: float = SWITCH_PENALTY
 
 
+def _pair_seeds(seed: int, h: str, k: str) -> np.random.SeedSequence:
+    return np.random.SeedSequence([seed, *[ord(ch) for ch in f"{h}\x00{k}"]])
+
+
+def _rng_of(seeds: np.random.SeedSequence) -> np.random.Generator:
+    """A fresh generator from ``seeds`` (what ``default_rng`` of its entropy gives, without
+    hashing the entropy again)."""
+    return np.random.Generator(np.random.PCG64(seeds))
+
+
 def _pair_rng(seed: int, h: str, k: str) -> np.random.Generator:
     # one generator per pair, so a pair's samples do not depend on the others (or on which
     # process scores it)
-    return np.random.default_rng([seed, *[ord(ch) for ch in f"{h}\x00{k}"]])
+    return _rng_of(_pair_seeds(seed, h, k))
 
 
 def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
@@ -164,15 +174,6 @@ def _select(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarr
         vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
         omega_ok=fam.omega_ok[omega],
     )
-
-
-def _subsample(fam: PairFamily, max_frames: int) -> PairFamily:
-    n = fam.frames
-    if n <= max_frames:
-        return fam
-    idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
-    # angular velocities are over OMEGA_LAG frames: keep them as computed on all frames
-    return _select(fam, idx, idx[idx < fam.omega_h.shape[0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,17 +208,19 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
                      ) -> list[dict[str, PairScore] | None]:
     """The quick scores of the pair on the frames up to every end stamp (``None`` where too
     few): from running sums for the criteria that offer it (every frame of the prefix,
-    exactly), else on a uniform subsample of :data:`EVIDENCE_FRAMES` of the prefix."""
+    exactly), else on a uniform subsample of :data:`EVIDENCE_FRAMES` of the prefix
+    (:func:`_prefix_part`, whose hypothesis-side quantities the hypothesis' pairs share)."""
     grid, grid_h = log_grid(81), log_grid(31)
     ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
     live = tuple(n for n in ns if n >= opts.min_common_frames)
     crits = registry()
-    ctx = PairContext(grid=grid, heading_grid=grid_h, rng=_pair_rng(opts.seed, fam.h, fam.k),
+    seeds = _pair_seeds(opts.seed, fam.h, fam.k)
+    ctx = PairContext(grid=grid, heading_grid=grid_h, rng=_rng_of(seeds),
                       heading_samples=0, quick=True)
     running = {c.name: dict(zip(live, c.score_prefixes(fam, live, ctx), strict=True))
                for c in crits if isinstance(c, PrefixScoring)}
     out: list[dict[str, PairScore] | None] = []
-    for end, n in zip(ends, ns, strict=True):
+    for n in ns:
         if n < opts.min_common_frames:
             out.append(None)
             continue
@@ -229,13 +232,30 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
                 continue
             if part is None:
                 # each prefix its own generator, drawn from in the registry's order
-                part = (_subsample(_truncate(fam, int(end)), EVIDENCE_FRAMES),
-                        PairContext(grid=grid, heading_grid=grid_h,
-                                    rng=_pair_rng(opts.seed, fam.h, fam.k), heading_samples=0,
-                                    quick=True))
+                part = (_prefix_part(fam, n, EVIDENCE_FRAMES),
+                        PairContext(grid=grid, heading_grid=grid_h, rng=_rng_of(seeds),
+                                    heading_samples=0, quick=True))
             scores[c.name] = c.score(*part)
         out.append(scores)
     return out
+
+
+def _prefix_part(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
+    """``fam`` on a uniform subsample of at most ``max_frames`` of its first ``n`` frames
+    (selected in one step), its angular velocities as computed on all frames.
+
+    The part's hypothesis-side memo (:meth:`PairFamily.shared`) is kept in ``fam``'s own
+    under ``n``: a family over all of its hypothesis' frames shares that with every such
+    family of the hypothesis, whose parts at ``n`` have the same frames, so the camera's own
+    heading and noise levels on a prefix are computed once per hypothesis, not per pair."""
+    lag_n = max(n - OMEGA_LAG, 0)
+    if n <= max_frames:
+        part = _select(fam, slice(None, n), slice(None, lag_n))
+    else:
+        idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
+        part = _select(fam, idx, idx[idx < lag_n])
+    object.__setattr__(part, "_shared", fam.shared(("evidence.prefix", n, max_frames), dict))
+    return part
 
 
 _FORKED: dict[str, object] = {}

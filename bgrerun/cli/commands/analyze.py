@@ -112,8 +112,10 @@ def run(
                     json.dump(doc, fh, indent=2, allow_nan=False)
                     fh.write("\n")
             if want_report:
+                from bgrerun.cli.arrow import skip_pandas_probe
                 from bgrerun.report import emit_report
 
+                skip_pandas_probe()
                 emit_report(analysis, rrd=rrd_tmp, spawn=spawn, connect=connect, atomic=False)
         if not quiet and json_out != "-":
             print("\n".join(analysis.summary_lines()))
