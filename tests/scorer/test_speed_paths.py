@@ -100,6 +100,12 @@ def test_a_replaced_family_shares_nothing() -> None:
         _same_score(got[c], want[c])
 
 
+#: Detail keys compared more loosely: planarity's SVD starting point (from a near-degenerate
+#: decomposition: running sums move it by up to a few 1e-9, seeds 400-411; the quick prefix
+#: scores do not refine from it).
+LOOSE = {"svd_init_m": 1e-7}
+
+
 def _close(p: PairScore, q: PairScore) -> None:
     np.testing.assert_allclose(p.value, q.value, rtol=1e-9, atol=1e-12)
     assert p.informative == q.informative
@@ -109,8 +115,8 @@ def _close(p: PairScore, q: PairScore) -> None:
     if p.detail is not None and q.detail is not None:
         for key, v in q.detail.to_json().items():
             np.testing.assert_allclose(np.asarray(p.detail.to_json()[key], dtype=float),
-                                       np.asarray(v, dtype=float), rtol=1e-9, atol=1e-12,
-                                       err_msg=key)
+                                       np.asarray(v, dtype=float),
+                                       rtol=LOOSE.get(key, 1e-9), atol=1e-12, err_msg=key)
     if p.curve is not None and q.curve is not None:
         np.testing.assert_allclose(p.curve.value, q.curve.value, rtol=1e-9, atol=1e-12)
 
@@ -135,3 +141,69 @@ def test_prefix_scores_from_running_sums_equal_rescoring(seed: int, partial: boo
             got = c.score_prefixes(fam, ns, ctx)
             for end, g in zip(ends, got, strict=True):
                 _close(g, c.score(_truncate(fam, int(end)), ctx))
+
+
+def _plain_prefix(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
+    """The first ``n`` frames of ``fam``, then a uniform subsample of at most
+    ``max_frames`` of them (angular velocities as computed on all frames), built from
+    copies: nothing shared with ``fam`` or any other family."""
+    lag_n = max(n - OMEGA_LAG, 0)
+    idx = np.arange(n)
+    if n > max_frames:
+        idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
+    om = idx[idx < lag_n]
+    return PairFamily(
+        h=fam.h, k=fam.k, stamps_ns=fam.stamps_ns[idx].copy(), t=fam.t[idx].copy(),
+        u=fam.u[idx].copy(), r_o=fam.r_o[idx].copy(), r_h=fam.r_h[idx].copy(),
+        a=fam.a[idx].copy(), b=fam.b[idx].copy(), vel_ok=fam.vel_ok[idx].copy(),
+        to_raw=fam.to_raw, omega_h=fam.omega_h[om].copy(), omega_o=fam.omega_o[om].copy(),
+        omega_ok=fam.omega_ok[om].copy(), window_s=fam.window_s)
+
+
+@pytest.mark.parametrize(("seed", "partial", "outliers"),
+                         [(76, False, False), (77, True, False), (78, False, True)])
+def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
+                                                       outliers: bool) -> None:
+    """The scorer's evidence over time (``_prefix_evidence``) of every pair of a hypothesis,
+    scored one after the other (sharing the hypothesis' side where the families cover all of
+    its frames), against the plain computation: the running-sum criteria re-scoring each
+    truncated family (within 1e-9), heading re-scoring a fresh subsample of
+    ``EVIDENCE_FRAMES`` of each prefix (exactly)."""
+    from bgrerun.core.criteria.base import PrefixScoring
+    from bgrerun.core.scorer import (
+        EVIDENCE_FRAMES,
+        ScoreOptions,
+        _evidence_ends,
+        _prefix_evidence,
+        _truncate,
+    )
+
+    segs = _scene(seed, partial=partial, frames=2500).recording.segments
+    tracks = {s.name: prepare_track(s, drop_outliers=outliers) for s in segs}
+    opts = ScoreOptions(evidence=True)
+    ends, _ = _evidence_ends(tracks, opts)
+    assert ends.size == opts.evidence_steps
+    ctx = PairContext(grid=log_grid(81), heading_grid=log_grid(31),
+                      rng=np.random.default_rng(0), heading_samples=0, quick=True)
+    h = segs[0].name
+    whole = 0
+    for other in segs[1:]:
+        fam = pair_family(tracks[h], tracks[other.name])
+        whole += fam.frames == tracks[h].frames
+        got = _prefix_evidence(fam, ends, opts)
+        ns = np.searchsorted(fam.stamps_ns, ends, side="right")
+        assert len(got) == ends.size
+        for end, n, g in zip(ends, ns, got, strict=True):
+            if n < opts.min_common_frames:
+                assert g is None
+                continue
+            assert g is not None
+            assert set(g) == {c.name for c in registry()}
+            for c in registry():
+                if isinstance(c, PrefixScoring):
+                    _close(g[c.name], c.score(_truncate(fam, int(end)), ctx))
+                else:
+                    _same_score(g[c.name], c.score(_plain_prefix(fam, int(n),
+                                                                 EVIDENCE_FRAMES), ctx))
+    # the shared path is exercised unless outliers were dropped (then no family is whole)
+    assert whole == (0 if outliers else len(segs) - 1) or partial
