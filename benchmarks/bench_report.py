@@ -4,7 +4,10 @@
 
 Each run is a fresh process that analyses ``FILE`` (with the evidence over time) and times
 ``write_rrd`` only; the two checkouts alternate (the other one imported through
-``PYTHONPATH``, with this environment's packages), medians printed with their ratio.
+``PYTHONPATH``, with this environment's packages), medians printed with their ratio. The
+time is what ``bgrerun analyze --rrd`` pays for its report: the first conversion of
+pyarrow in the process included (it imports pandas, where installed, unless the checkout's
+command line skips that probe: :mod:`bgrerun.cli.arrow`).
 Make ``FILE`` with ``bench_end_to_end.py``'s recording (8 segments x 25,000 frames).
 """
 
@@ -23,8 +26,12 @@ import bgrerun
 from bgrerun.api import analyze
 from bgrerun.options import AnalysisOptions
 import bgrerun.report as report
-import pyarrow as pa
-pa.array([1])  # pyarrow's first conversion imports pandas where installed: not the report's
+try:  # as the command line's processes do (a checkout without it pays pyarrow's probe)
+    from bgrerun.cli.arrow import skip_pandas_probe
+except ImportError:
+    pass
+else:
+    skip_pandas_probe()
 opts = AnalysisOptions()
 a = analyze(sys.argv[1], read=opts.read_options(), score=opts.score_options(evidence=True))
 with tempfile.TemporaryDirectory() as d:
