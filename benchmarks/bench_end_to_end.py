@@ -1,6 +1,7 @@
 """End to end: bgrerun against the viewer's own importer and a plain rosbags pass.
 
     python benchmarks/bench_end_to_end.py [--frames 25000] [--repeat 3] [--grow 100000] [--seed 0]
+                                          [--baseline-src DIR]
     python benchmarks/bench_end_to_end.py --long [--repeat 3] [--minutes 20] [--segments 100]
 
 Generates (seeded) a recording of 8 segments x ``--frames`` frames (8 x 25,000 = 200k
@@ -18,7 +19,10 @@ ROS 1 bag, then in one run, alternating, ``--repeat`` times each (medians printe
   flowing) and to the end of the stream (targets: first byte < 1 s, complete <= 4.0x
   ``rerun mcap convert`` of the MCAP).
 
-Every command is a fresh process. One line per figure, then the ratios. With ``--grow N``
+Every command is a fresh process. One line per figure, then the ratios. With
+``--baseline-src DIR`` (another checkout) also ``analyze --rrd`` and the importer of both
+checkouts, alternating, with the speedups and both profile splits (figures that a busy
+machine moves less than the absolute times). With ``--grow N``
 also ``analyze --json`` on an N-frame recording, for the growth with frames.
 
 ``--long``: instead, a long drive (:func:`bgrerun.synth.long.long_scene`, vehicle camera):
@@ -45,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+ROOT = Path(__file__).resolve().parent.parent
 SEGMENTS = 8
 POINTS = 2000
 
@@ -88,14 +93,14 @@ print(f"imports {t1 - t0:.2f} s, read {t2 - t1:.2f} s, score {t3 - t2:.2f} s, "
 """
 
 
-def profile_split(path: Path, repeat: int) -> str:
+def profile_split(path: Path, repeat: int, env: dict[str, str] | None = None) -> str:
     """``analyze --rrd``'s time by stage, in one fresh process (median of ``repeat``):
     imports, read, score (without evidence), evidence (scoring with it, minus without),
     report (``write_rrd``)."""
     runs = []
     for _ in range(repeat):
         proc = subprocess.run([sys.executable, "-c", PROFILE_SPLIT, str(path)],
-                              capture_output=True, text=True, check=True)
+                              capture_output=True, text=True, check=True, env=env)
         runs.append(proc.stdout.strip().splitlines()[-1])
     figures = [[float(x) for x in re.findall(r"[+]?(\d+\.\d+) s", line)] for line in runs]
     med = [statistics.median(col) for col in zip(*figures, strict=True)]
@@ -143,11 +148,12 @@ def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path
     return mcap, bag, decoded
 
 
-def measure(cmd: list[str]) -> tuple[float, float]:
+def measure(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
     """Wall seconds and peak RSS (MB) of one fresh process."""
     timer = shutil.which("time") or "/usr/bin/time"
     t0 = time.perf_counter()
-    proc = subprocess.run([timer, "-v", *cmd], capture_output=True, text=True, check=False)
+    proc = subprocess.run([timer, "-v", *cmd], capture_output=True, text=True, check=False,
+                          env=env)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         msg = f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}"
@@ -157,13 +163,14 @@ def measure(cmd: list[str]) -> tuple[float, float]:
     return wall, rss
 
 
-def measure_stream(cmd: list[str]) -> tuple[float, float, float, float]:
+def measure_stream(cmd: list[str], env: dict[str, str] | None = None
+                   ) -> tuple[float, float, float, float]:
     """Seconds to the first byte on stdout, to the first MB, to the end of the stream (the
     process gone), and the peak RSS (MB) of one fresh process whose stdout is a pipe."""
     timer = shutil.which("time") or "/usr/bin/time"
     t0 = time.perf_counter()
     proc = subprocess.Popen([timer, "-v", *cmd], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
+                            stderr=subprocess.PIPE, env=env)
     assert proc.stdout is not None
     assert proc.stderr is not None
     first: float | None = None
@@ -245,6 +252,44 @@ def run_long(minutes: float, segments: int, repeat: int) -> int:
     return 0
 
 
+def run_baseline(folder: Path, mcap: Path, bag: Path, baseline: Path, repeat: int) -> None:
+    """``analyze --rrd`` on the MCAP, the importer on the bag and ``rerun mcap convert``,
+    this checkout and ``baseline`` (another checkout, imported through ``PYTHONPATH`` with
+    this environment's packages) alternating, ``repeat`` times each; medians, the speedups
+    (baseline / this) and each checkout's profile split (a busy machine slows both alike)."""
+    py = sys.executable
+    trees = {"this": ROOT, "baseline": baseline.resolve()}
+    envs = {k: {**os.environ, "PYTHONPATH": str(v)} for k, v in trees.items()}
+    rrd = [py, "-m", "bgrerun.cli.main", "analyze", str(mcap), "--rrd", str(folder / "c.rrd"),
+           "--quiet"]
+    importer = [py, "-m", "bgrerun.cli.importer", str(bag)]
+    convert = [str(Path(py).with_name("rerun")), "mcap", "convert", str(mcap), "-o",
+               str(folder / "y.rrd")]
+    walls: dict[str, list[float]] = {k: [] for k in trees}
+    streams: dict[str, list[tuple[float, float, float, float]]] = {k: [] for k in trees}
+    conv: list[float] = []
+    for _ in range(repeat):
+        conv.append(measure(convert)[0])
+        for name, env in envs.items():
+            walls[name].append(measure(rrd, env)[0])
+            streams[name].append(measure_stream(importer, env))
+    load = os.getloadavg()[0]
+    c = statistics.median(conv)
+    print(f"against {baseline} ({repeat} alternating runs, load average {load:.1f}; "
+          f"rerun mcap convert {c:.2f} s):")
+    med: dict[str, tuple[float, float, float]] = {}
+    for name in trees:
+        w = statistics.median(walls[name])
+        first, done = (statistics.median(s[i] for s in streams[name]) for i in (0, 2))
+        med[name] = (w, first, done)
+        print(f"  {name:9s} analyze --rrd {w:6.2f} s ({w / c:.2f}x convert); importer first "
+              f"byte {first:.2f} s, complete {done:.2f} s ({done / c:.2f}x convert); split: "
+              f"{profile_split(mcap, 1, envs[name])}")
+    (w0, f0, d0), (w1, f1, d1) = med["baseline"], med["this"]
+    print(f"  speedups (baseline / this): analyze --rrd {w0 / w1:.2f}x, importer first byte "
+          f"{f0 / f1:.2f}x, importer complete {d0 / d1:.2f}x")
+
+
 def main() -> int:
     """Run and print."""
     ap = argparse.ArgumentParser(
@@ -264,6 +309,9 @@ def main() -> int:
                     help="the long-recording benchmark instead (see above)")
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--segments", type=int, default=100)
+    ap.add_argument("--baseline-src", type=Path, default=None, metavar="DIR",
+                    help="also time analyze --rrd and the importer of another checkout "
+                         "(e.g. git worktree add --detach /tmp/base main), alternating")
     args = ap.parse_args()
     if args.long:
         return run_long(args.minutes, args.segments, args.repeat)
@@ -388,6 +436,8 @@ def main() -> int:
                 f"for {args.grow / args.frames:.0f}x frames "
                 f"(target <= 4.4x); {SEGMENTS * (SEGMENTS - 1)} hypothesis x object pairs"
             )
+        if args.baseline_src is not None:
+            run_baseline(folder, mcap, bag, args.baseline_src, args.repeat)
     return 0
 
 
