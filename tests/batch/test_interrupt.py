@@ -19,7 +19,9 @@ from bgrerun.batch.index import read_index
 from bgrerun.batch.run import run_batch
 from tests.batch.helpers import ROOT, Fleet, alive, descendants, temporaries
 
-COPIES = 16
+#: Enough that a batch cannot finish the rest between the test seeing its first rows and the
+#: signal (it once did with 16 on a loaded machine).
+COPIES = 40
 
 
 @pytest.fixture
