@@ -182,6 +182,10 @@ class _PairResult:
     frames: int
     scores: dict[str, PairScore] | None
     evidence: list[dict[str, PairScore] | None]
+    #: The hypothesis' frames the pair's family holds (int32 indices), kept for drawing
+    #: (:meth:`Families.pairing`) when the evidence is computed (a report is wanted), else
+    #: ``None``.
+    common: np.ndarray | None = None
 
 
 def _family(tracks: dict[str, Track], h: str, k: str, opts: ScoreOptions, *,
@@ -201,7 +205,9 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
                            grid_h=log_grid(opts.heading_grid_points),
                            samples=opts.heading_samples)
     evidence = _prefix_evidence(fam, ends, opts) if ends.size else []
-    return _PairResult((h, k), fam.frames, scores, evidence)
+    common = (np.searchsorted(tracks[h].stamps_ns, fam.stamps_ns).astype(np.int32)
+              if opts.evidence and not opts.interpolate else None)
+    return _PairResult((h, k), fam.frames, scores, evidence, common)
 
 
 def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
@@ -306,7 +312,9 @@ class Families(Mapping[tuple[str, str], PairFamily]):
     """
 
     def __init__(self, keys: list[tuple[str, str]], tracks: dict[str, Track],
-                 opts: ScoreOptions, *, keep: int = 4) -> None:
+                 opts: ScoreOptions, *, keep: int = 4,
+                 common: Mapping[tuple[str, str], np.ndarray] | None = None) -> None:
+        self._common = dict(common or {})
         self._keys = list(keys)
         self._set = set(keys)
         self._tracks = tracks
@@ -335,6 +343,9 @@ class Families(Mapping[tuple[str, str], PairFamily]):
             raise KeyError(key)
         h, k = key
         th, tk = self._tracks[h], self._tracks[k]
+        held = self._common.get(key)
+        if held is not None:
+            return _held_pairing(th, tk, held.astype(np.int64))
         tol = self._opts.tolerance_ns
         if tol is None and not self._opts.interpolate:
             tol = tolerance_from_periods(self._period(h), self._period(k))
@@ -355,6 +366,22 @@ class Families(Mapping[tuple[str, str], PairFamily]):
 
     def __contains__(self, key: object) -> bool:
         return key in self._set
+
+
+def _held_pairing(th: Track, tk: Track, ia: np.ndarray) -> PairedFrames:
+    """The pairing of ``th``'s frames ``ia`` (those its family with ``tk`` holds) with
+    their nearest ``tk`` frames: what :func:`readers.pairing.pair_tracks` gave the family
+    (each kept match is the nearest stamp, as :func:`readers.pairing.match_stamps` picks
+    it), without matching every frame again."""
+    sb = tk.stamps_ns
+    a = th.stamps_ns[ia]
+    j = np.searchsorted(sb, a)
+    lo = np.clip(j - 1, 0, sb.shape[0] - 1)
+    hi = np.clip(j, 0, sb.shape[0] - 1)
+    ib = np.where(np.abs(sb[hi] - a) < np.abs(a - sb[lo]), hi, lo).astype(np.int64)
+    return PairedFrames(stamps_ns=a, index_a=ia, index_b=ib, quat_a=th.quat_xyzw[ia],
+                        pos_a=th.pos[ia], quat_b=tk.quat_xyzw[ib], pos_b=tk.pos[ib],
+                        interpolated=False)
 
 
 def _aggregate(
@@ -720,7 +747,8 @@ def analyze(
     for r in scored:
         for c, p in cast(dict[str, PairScore], r.scores).items():
             pairs[c][r.key] = p
-    families = Families([r.key for r in scored], tracks, opts, keep=len(hypotheses) + 1)
+    families = Families([r.key for r in scored], tracks, opts, keep=len(hypotheses) + 1,
+                        common={r.key: r.common for r in scored if r.common is not None})
     criteria = _aggregate(pairs, scored_h) if families else {}
     if len(hypotheses) == 1:
         only = hypotheses[0]

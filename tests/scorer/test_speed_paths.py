@@ -207,3 +207,41 @@ def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
                                                                  EVIDENCE_FRAMES), ctx))
     # the shared path is exercised unless outliers were dropped (then no family is whole)
     assert whole == (0 if outliers else len(segs) - 1) or partial
+
+
+@pytest.mark.parametrize(("seed", "partial", "tolerance_ns"),
+                         [(79, False, None), (80, True, None), (81, False, 20_000_000)])
+def test_held_pairing_equals_pairing_again(seed: int, partial: bool,
+                                           tolerance_ns: int | None) -> None:
+    """With the evidence (a report wanted), the analysis keeps each pair's common frames and
+    ``Families.pairing`` rebuilds the pairing from them; it equals pairing the two tracks
+    again with the family's tolerance (what it did before), and so do the poses drawn."""
+    from bgrerun.core.scorer import Families, ScoreOptions, analyze
+    from readers.pairing import pair_tracks
+
+    scene = _scene(seed, partial=partial, frames=1200)
+    a = analyze(scene.recording, ScoreOptions(evidence=True, tolerance_ns=tolerance_ns,
+                                              jobs=1))
+    fams = a.families
+    assert isinstance(fams, Families)
+    plain = Families(list(fams), dict(a.tracks), ScoreOptions(tolerance_ns=tolerance_ns))
+    assert len(fams) >= 6
+    held = 0
+    for key in fams:
+        got, want = fams.pairing(key), plain.pairing(key)
+        held += key in fams._common
+        for field in ("stamps_ns", "index_a", "index_b", "quat_a", "pos_a", "quat_b", "pos_b"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), field)
+        assert got.interpolated == want.interpolated
+        h, k = key
+        fam = pair_family(a.tracks[h], a.tracks[k], tolerance_ns=tolerance_ns)
+        ref = pair_tracks(a.tracks[h].as_segment(), a.tracks[k].as_segment(),
+                          tolerance_ns=tolerance_ns if tolerance_ns is not None else max(
+                              1_000, min(a.tracks[h].period_ns, a.tracks[k].period_ns) // 4))
+        np.testing.assert_array_equal(got.stamps_ns, fam.stamps_ns)
+        np.testing.assert_array_equal(got.index_b, ref.index_b)
+    assert held == len(fams)
+    # without the evidence nothing is kept: the pairing is matched again
+    b = analyze(scene.recording, ScoreOptions(tolerance_ns=tolerance_ns, jobs=1))
+    assert isinstance(b.families, Families)
+    assert not b.families._common
