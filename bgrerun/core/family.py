@@ -115,6 +115,10 @@ class Track:
         90th percentile of the camera's rotation from its mean orientation, degrees.
     quat_xyzw:
         ``(N, 4)`` the kept orientations as unit quaternions (the same as ``rot``).
+    body_points:
+        ``(P, 3)`` at most :data:`BODY_POINTS` of the segment's points, ``(x - centroid) /
+        scale`` (normalised like ``pos``; empty without points): the body's extent, which
+        bounds where on it the point that obeys heading can be (:mod:`bgrerun.core.scale`).
     """
 
     name: str
@@ -128,6 +132,7 @@ class Track:
     motion: float
     rotation_deg: float
     quat_xyzw: F64
+    body_points: F64 = field(default_factory=lambda: np.zeros((0, 3)))
     #: Quantities of this segment over all its frames that every pair with it as the
     #: hypothesis shares (:func:`pair_family`): computed once, on first use.
     memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -218,7 +223,18 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         motion=motion,
         rotation_deg=rotation_deg,
         quat_xyzw=q[keep],
+        body_points=_body_points(seg.points, centroid, scale) if has_points
+        else np.zeros((0, 3)),
     )
+
+
+#: Most points a :class:`Track` keeps for its body's extent (a uniform subsample).
+BODY_POINTS = 512
+
+
+def _body_points(points: F64, centroid: F64, scale: float) -> F64:
+    step = max(1, int(np.ceil(points.shape[0] / BODY_POINTS)))
+    return np.asarray((points[::step] - centroid) / scale, dtype=np.float64)
 
 
 #: Lag (frames) of the angular velocities.
@@ -482,6 +498,9 @@ class PairFamily:
         (``scale_h / scale_k``).
     window_s:
         The smoothing window (seconds) ``a`` and ``b`` were derived with.
+    body_points:
+        ``(P, 3)`` ``k``'s points in its own frame, normalised by ``k``'s scale
+        (:attr:`Track.body_points`; empty without points).
     """
 
     h: str
@@ -499,6 +518,7 @@ class PairFamily:
     omega_o: F64
     omega_ok: Bool
     window_s: float = 2.0
+    body_points: F64 = field(default_factory=lambda: np.zeros((0, 3)))
     #: Derived quantities of this family (not copied by :func:`dataclasses.replace`).
     _memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False,
                                   compare=False)
@@ -590,7 +610,7 @@ def pair_family(
             h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
             a=zeros[:, :3], b=zeros[:, 3:], vel_ok=np.zeros(stamps.shape[0], dtype=bool),
             to_raw=to_raw, omega_h=none, omega_o=none,
-            omega_ok=np.zeros(0, dtype=bool),
+            omega_ok=np.zeros(0, dtype=bool), body_points=tk.body_points,
         )
     if whole:
         side = _hypothesis_side(th, window_s)
@@ -600,6 +620,7 @@ def pair_family(
             h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
             a=side.a, b=b, vel_ok=side.plan.valid, to_raw=to_raw,
             omega_h=side.omega, omega_o=omega_o, omega_ok=side.steps[1], window_s=window_s,
+            body_points=tk.body_points,
         )
         object.__setattr__(fam, "_shared", side.memo)
         return fam
@@ -611,6 +632,7 @@ def pair_family(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
+        body_points=tk.body_points,
     )
 
 

@@ -40,7 +40,7 @@ wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,6 +50,8 @@ from bgrerun.core.criteria.heading import (
     MIN_TURN_DEG,
     HeadingCamera,
     HeadingDetail,
+    body_rates,
+    lever_bounds,
     velocity_noise,
 )
 from bgrerun.core.family import LOG_M_RANGE, PairFamily, jitter_var
@@ -82,16 +84,19 @@ QUANTILES = (0.05, 0.95)
 #: seeds 300000-300059 of every tier, Argoverse 2 seeds 0-2, checked log by log), never on
 #: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's and planarity's minima
 #: widths add nothing there (``k`` 0); independence's do.
-SPREAD = {"heading": (1.7, 0.0), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
+SPREAD = {"heading": (1.2, 0.5), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
-#: Apply the heading lever arm's correction (:func:`bgrerun.core.criteria.heading.lever_arm_fit`)
-#: to the heading estimate. Off: on development scenes the noise-corrected residual's own
-#: minimum was closer to the truth without it at every noise level (median error 0.019
-#: against 0.025 realistic, 0.050 against 0.053 hard, 0.038 against 0.046 on Argoverse 2
-#: motion) and the same on clean scenes (0.010 against 0.009).
-LEVER_SHIFT = False
+#: Fit where along the heading the point that obeys it lies (:func:`heading_interval`):
+#: a lever arm bounded by the body's extent, profiled out of heading's curve.
+LEVER = True
+#: Lever arms on the grid across the body's extent.
+LEVER_STEPS = 13
+#: Take heading's estimate from the joint fit (the profile's minimum); off, the estimate is
+#: the centroid's (``alpha = 0``) and the profile only widens its interval to every ``m``
+#: an admissible lever arm allows (:func:`_cover_lever`).
+LEVER_ESTIMATE = False
 #: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
 MAX_LOG_WIDTH = 1.4
@@ -119,7 +124,9 @@ class Interval:
     the curve is flat on that side), ``misfit`` the half-width of the curve's minimum at
     the level of the minimum itself (see :func:`_interval`), ``flat`` the share of
     replicates whose minimum fell on the edge of the local grid, ``blocks`` how many blocks
-    of frames were resampled.
+    of frames were resampled; for heading, ``lever`` the estimate's offset of the heading
+    point from the centroid along the heading and ``lever_range`` the admissible ones
+    (segment-normalised units, :func:`heading_interval`).
     """
 
     log_m: float
@@ -128,6 +135,8 @@ class Interval:
     misfit: float
     flat: float
     blocks: int
+    lever: float = 0.0
+    lever_range: tuple[float, float] = (0.0, 0.0)
 
     def bounds(self, spread: tuple[float, float]) -> tuple[float, float]:
         """The 90 % interval ``(lo, hi)`` in ``log m`` for a criterion's ``(f, k)`` of
@@ -265,9 +274,75 @@ def _block_frames(fam: PairFamily, idx: np.ndarray) -> int:
     return max(2, round(fam.window_s / max(dt, 1e-9)))
 
 
+def _profile(curves: F64) -> tuple[F64, F64]:
+    """The minimum over the last axis of ``curves`` ``(..., L)`` (a grid of lever arms of
+    spacing ``step``), refined by a parabola through the neighbours of the smallest, and
+    where it lies (in grid steps from the first)."""
+    v = np.where(np.isfinite(curves), curves, np.inf)
+    n = v.shape[-1]
+    j = np.argmin(v, axis=-1)
+    best = np.take_along_axis(v, j[..., None], axis=-1)[..., 0]
+    if n < 3:
+        return best, j.astype(np.float64)
+    jc = np.clip(j, 1, n - 2)
+    y0 = np.take_along_axis(v, (jc - 1)[..., None], axis=-1)[..., 0]
+    y1 = np.take_along_axis(v, jc[..., None], axis=-1)[..., 0]
+    y2 = np.take_along_axis(v, (jc + 1)[..., None], axis=-1)[..., 0]
+    den = y0 - 2.0 * y1 + y2
+    inner = (j == jc) & (den > 0) & np.isfinite(den)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(inner, np.clip(0.5 * (y0 - y2) / np.where(inner, den, 1.0), -1, 1), 0.0)
+        low = np.where(inner, y1 + 0.5 * shift * (y2 - y0) + 0.5 * shift * shift * den, best)
+    return np.minimum(low, best), j + shift
+
+
+def _lever_grid(fam: PairFamily, f: F64) -> F64:
+    """The admissible offsets ``alpha`` of the heading point along ``f`` (segment-normalised
+    units, :func:`bgrerun.core.criteria.heading.lever_bounds`), :data:`LEVER_STEPS` of them;
+    ``[0]`` without the body's extent."""
+    lo, hi = lever_bounds(fam.body_points, f)
+    if hi - lo <= 0.0:
+        return np.zeros(1)
+    return np.linspace(lo, hi, LEVER_STEPS)
+
+
+def _cover_lever(at_centroid: Interval, joint: Interval) -> Interval:
+    """The centroid's estimate (``alpha = 0``) with an interval that also covers the joint
+    fit's: each side's bootstrap distance reaches the joint fit's replicates' quantile
+    measured from the centroid's estimate, and the minimum's width is the wider one."""
+    d = joint.log_m - at_centroid.log_m
+    return replace(at_centroid, q_lo=max(at_centroid.q_lo, joint.q_lo - d),
+                   q_hi=max(at_centroid.q_hi, joint.q_hi + d),
+                   misfit=max(at_centroid.misfit, joint.misfit), flat=max(
+                       at_centroid.flat, joint.flat),
+                   lever=joint.lever, lever_range=joint.lever_range)
+
+
 def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
                      *, misfit: float = 0.0, replicates: int = REPLICATES) -> Interval | None:
-    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised).
+    """Heading's estimate and interval (:func:`joint_heading_interval`): with
+    :data:`LEVER_ESTIMATE` the joint fit's, else the centroid's widened to the joint
+    fit's (:func:`_cover_lever`), with :data:`LEVER` off the centroid's alone."""
+    if not LEVER:
+        return joint_heading_interval(fam, log_m, rng, misfit=misfit, replicates=replicates,
+                                      lever=False)
+    state = rng.bit_generator.state
+    joint = joint_heading_interval(fam, log_m, rng, misfit=misfit, replicates=replicates)
+    if joint is None or LEVER_ESTIMATE or joint.lever_range == (0.0, 0.0):
+        return joint
+    # the same bootstrap draws for both (the spread of one estimate, not two samplings)
+    rng.bit_generator.state = state
+    at_centroid = joint_heading_interval(fam, log_m, rng, misfit=misfit,
+                                         replicates=replicates, lever=False)
+    assert at_centroid is not None
+    return _cover_lever(at_centroid, joint)
+
+
+def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
+                           *, misfit: float = 0.0, replicates: int = REPLICATES,
+                           lever: bool = True) -> Interval | None:
+    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
+    with where along the heading the point that obeys it lies.
 
     The objective is heading's residual weighted by what each frame's direction is worth:
     the component of the body-frame velocity ``w = A - m B`` across the heading ``f``
@@ -281,6 +356,18 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     fit of a constant heading (slow frames say as much as fast ones about ``m``); where
     the misfit dominates it is heading's own residual of unit directions (noise-free
     scenes). The plain speed-weighted residual weighs frames the same whatever the noise.
+
+    The point that obeys heading is not the centroid (a car's rear axle) but lies on the
+    body along its heading, ``alpha`` from the centroid (segment units; ``m alpha`` in the
+    hypothesis'): its velocity is ``w + m alpha (omega_b x f)``, which only a turn tells
+    apart from ``w``. The curve is computed on a grid of ``(log m, alpha)``, ``alpha`` over
+    the body's extent along ``f`` (:func:`_lever_grid`), and profiled over ``alpha`` (its
+    minimum for each ``m``), in the estimate and in every replicate: where the data cannot
+    separate the lever arm from ``m`` (a car that barely turns) the profile is flat and the
+    replicates spread along it, so the interval covers every ``m`` an admissible lever arm
+    allows instead of sitting tightly on the biased ``alpha = 0`` minimum. The scatter is
+    quadratic in ``(m, beta = m alpha)``, so each replicate needs the weighted second
+    moments of ``(A, B, omega_b x f)`` only: one matrix product.
     """
     idx = _frames(fam.vel_ok)
     block = _block_frames(fam, idx)
@@ -291,8 +378,6 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
     grid = _local_grid(log_m)
-    m = np.exp(grid)[:, None, None]
-    w = a_body[None] - m * b_body[None]  # (G, n, 3)
     var_a, var_b = velocity_noise(fam) if DEBIAS else (0.0, 0.0)
     var = var_a + np.exp(2.0 * grid) * var_b  # (G,)
     # each frame's weight, at the starting estimate (weights that moved with m would move
@@ -301,17 +386,39 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     w0 = a_body - m0 * b_body
     g = 1.0 / np.maximum(var_a + m0 * m0 * var_b + max(misfit, MIN_MISFIT)
                          * (w0 * w0).sum(axis=1), 1e-300)  # (n,)
-    iu, ju = _UPPER
-    outer = w[:, :, iu] * w[:, :, ju] * g[None, :, None]  # (G, n, 6): the scatter's terms
+    # the heading at the start (the lever arm moves w across it only) and the body's turn
+    f = np.linalg.eigh((w0 * g[:, None]).T @ w0)[1][:, -1]
+    f = f if float(np.sum(g * (w0 @ f))) >= 0.0 else -f  # forward: alpha > 0 ahead
+    omega = fam.cached("scale.body_rates", lambda: body_rates(
+        fam.r_o, fam.stamps_ns.astype(np.float64)))[idx]
+    c = np.cross(omega, f)
+    alphas = _lever_grid(fam, f) if lever else np.zeros(1)
+    x = np.concatenate([a_body, b_body, c], axis=1)  # (n, 9)
+    outer = (x[:, :, None] * x[:, None, :] * g[:, None, None]).reshape(idx.size, 81)
     wts = _weights(idx.size, block, replicates, rng)
-    n = idx.size
-    six = (wts @ outer.transpose(1, 0, 2).reshape(n, grid.size * 6)).reshape(-1, grid.size, 6)
-    ev = sym3_eigvalsh(_symmetric(six))
-    tot = np.maximum(wts @ g, 1e-300)[:, None]  # (B + 1, 1): the rows' total weights
-    perp = (ev[..., 0] + ev[..., 1]) / tot - 2.0 * var[None, :]
-    whole = np.maximum(ev.sum(axis=-1) / tot - 3.0 * var[None, :], 1e-300)
-    curves = perp / whole
-    return _interval(curves, grid, blocks)
+    mom = (wts @ outer).reshape(-1, 1, 1, 9, 9)  # (B + 1, 1, 1, 9, 9)
+    saa, sbb, scc = mom[..., :3, :3], mom[..., 3:6, 3:6], mom[..., 6:, 6:]
+    sab, sac, sbc = mom[..., :3, 3:6], mom[..., :3, 6:], mom[..., 3:6, 6:]
+
+    def sym(z: F64) -> F64:
+        return np.asarray(z + np.swapaxes(z, -1, -2), dtype=np.float64)
+
+    m = np.exp(grid)[:, None, None, None]  # (G, 1, 1, 1)
+    beta = m * alphas[None, :, None, None]  # (G, L, 1, 1)
+    # the scatter of w + beta c = A - m B + beta C, on the (G, L) grid
+    scatter = (saa - m * sym(sab) + m * m * sbb + beta * sym(sac) - m * beta * sym(sbc)
+               + beta * beta * scc)  # (B + 1, G, L, 3, 3)
+    ev = sym3_eigvalsh(scatter)
+    tot = np.maximum(wts @ g, 1e-300)[:, None, None]  # (B + 1, 1, 1): the rows' total weights
+    v = var[None, :, None]
+    perp = (ev[..., 0] + ev[..., 1]) / tot - 2.0 * v
+    whole = np.maximum(ev.sum(axis=-1) / tot - 3.0 * v, 1e-300)
+    step = float(alphas[1] - alphas[0]) if alphas.size > 1 else 0.0
+    curves, where = _profile(perp / whole)  # (B + 1, G)
+    iv = _interval(curves, grid, blocks)
+    i = int(np.argmin(np.where(np.isfinite(curves[0]), curves[0], np.inf)))
+    at = float(alphas[0] + where[0, i] * step) if alphas.size > 1 else 0.0
+    return replace(iv, lever=at, lever_range=(float(alphas[0]), float(alphas[-1])))
 
 
 def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
@@ -378,17 +485,12 @@ def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generato
     return _interval(curves, grid, idx.size // block)
 
 
-def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str, *,
-            shift: float = 0.0) -> None:
-    """Put ``iv`` (plus a systematic ``shift`` of the estimate, whose start is kept in the
-    interval) into ``p.scale``, its 90 % interval from ``name``'s :data:`SPREAD`."""
+def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str) -> None:
+    """Put ``iv`` into ``p.scale``, its 90 % interval from ``name``'s :data:`SPREAD`."""
     if iv is None:
         return
-    est = iv.log_m + shift
-    lo0, hi0 = iv.bounds(SPREAD[name])
-    lo = min(lo0 + shift, lo0)
-    hi = max(hi0 + shift, hi0)
-    p.scale = ScaleEvidence(scale_m=float(np.exp(est) * to_raw),
+    lo, hi = iv.bounds(SPREAD[name])
+    p.scale = ScaleEvidence(scale_m=float(np.exp(iv.log_m) * to_raw),
                             m_interval=(float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)),
                             flat=iv.flat, blocks=iv.blocks,
                             spread=(iv.q_lo, iv.q_hi, iv.misfit))
@@ -412,13 +514,13 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
     if _heading_counts(hd):
         assert hd is not None
         assert hd.m is not None
+        # the local grid around the residual's own minimiser (the joint fit with the lever
+        # arm is heading_interval's)
         base = (hd.detail.m_no_lever_arm if isinstance(hd.detail, HeadingDetail)
                 else None) or hd.m
         lm = float(np.log(base / fam.to_raw))
-        # the lever arm moves the estimate (a systematic correction, kept with its start)
-        shift = float(np.log(hd.m / base)) if LEVER_SHIFT else 0.0
         _attach(hd, heading_interval(fam, lm, rng, misfit=float(hd.value)), fam.to_raw,
-                "heading", shift=shift)
+                "heading")
     pl = scores.get("planarity")
     if _planarity_counts(pl):
         assert pl is not None

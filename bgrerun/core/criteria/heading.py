@@ -71,7 +71,8 @@ MAX_FRAMES = 1200
 AUX_FRAMES = 600
 BIN_WIDTH = 0.05
 PEAK_HALF_WIDTH = 0.1
-#: Fit the heading point's offset from the centroid (see :func:`lever_arm_fit`).
+#: Fit the heading point's offset from the centroid along the heading, bounded by the
+#: body's extent (see :func:`lever_arm_fit`); :mod:`bgrerun.core.scale` profiles it.
 LEVER_ARM = True
 #: The camera obeys heading in a hypothesis' frame when its own residual there is below
 #: this (the combiner's scene context, :mod:`bgrerun.core.verdict`).
@@ -264,33 +265,75 @@ def _skew(w: F64) -> F64:
                      np.stack([-w[:, 1], w[:, 0], z], 1)], 1)
 
 
-def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
-                  *, iterations: int = 4) -> tuple[float, F64]:
-    """Heading with a lever arm: the point that obeys heading (a car's rear axle) is not the
-    centroid but ``r`` away from it in the body frame, so the centroid's body-frame
-    velocity is ``s(i) f + omega_b(i) x r``. Alternates the heading direction ``f`` (the
-    principal direction) and the linear least squares for ``(m, r)`` perpendicular to it.
+#: Quantiles of the body's points projected on its heading that bound where along it the
+#: point obeying heading may lie (:func:`lever_bounds`): the point is on the body.
+EXTENT_QUANTILES = (0.02, 0.98)
+#: Fewest points for a body's extent (fewer: no lever arm).
+MIN_BODY_POINTS = 8
 
-    Returns ``(log m, r (3,))``; ``r`` is in the hypothesis' normalised units.
+
+def lever_bounds(body_points: F64, f: F64) -> tuple[float, float]:
+    """Where along the heading ``f`` (body frame, unit) the point that obeys heading may lie,
+    as offsets from the centroid in the segment's own normalised units: the
+    :data:`EXTENT_QUANTILES` of the body's points (``body_points``, centroid-relative)
+    projected on ``f``, widened to include 0. ``(0, 0)`` without enough points."""
+    if body_points.shape[0] < MIN_BODY_POINTS:
+        return 0.0, 0.0
+    proj = body_points @ f
+    lo, hi = np.quantile(proj, EXTENT_QUANTILES)
+    return min(float(lo), 0.0), max(float(hi), 0.0)
+
+
+def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
+                  body_points: F64, *, iterations: int = 4) -> tuple[float, float, F64]:
+    """Heading with a lever arm along the heading, bounded by the body.
+
+    The point that obeys heading (a car's rear axle) is not the centroid but lies on the
+    body somewhere along its heading ``f``, ``alpha`` from the centroid in the segment's own
+    normalised units (``m alpha`` in the hypothesis'), so its body-frame velocity is
+    ``A - m B + m alpha (omega_b x f)``. Only an offset along ``f`` changes the lateral
+    velocity of a yawing body (one across it changes the speed, one along the yaw axis
+    nothing): the component of that velocity across ``f`` vanishes, linear in
+    ``(m, beta = m alpha)``. Alternates ``f`` (the principal direction) and that least
+    squares, ``alpha`` clipped to the body's extent (:func:`lever_bounds`; 0 without
+    points), ``m`` refitted when clipped.
+
+    Returns ``(log m, alpha, r (3,))``; ``r = m alpha f`` is the lever arm in the
+    hypothesis' normalised units.
     """
     m = float(np.exp(log_m0))
-    r = np.zeros(3)
-    om = _skew(omega)  # (n, 3, 3): om @ r = omega x r
+    alpha = 0.0
+    c = np.zeros_like(a_body)
+    f = np.zeros(3)
     for _ in range(iterations):
-        f, speed = _principal(a_body - m * b_body - om @ r)
+        f_new, speed = _principal(a_body - m * b_body + m * alpha * c)
+        if not np.all(np.isfinite(f_new)):
+            break
+        f = f_new
+        c = np.cross(omega, f)
+        lo, hi = lever_bounds(body_points, f)
         p = np.eye(3) - np.outer(f, f)
-        # p (A - m B - om r) = 0  ->  [p B, p om] [m, r] = p A
-        pa = a_body @ p.T
-        pb = b_body @ p.T
-        pom = p @ om
-        design = np.concatenate([pb[:, :, None], pom], axis=2).reshape(-1, 4)
-        rhs = pa.reshape(-1)
+        pa, pb, pc = a_body @ p.T, b_body @ p.T, c @ p.T
         weight = np.repeat(1.0 / np.maximum(speed, 1e-9 * max(float(speed.max()), 1e-300)), 3)
-        sol, *_ = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)
+        # p (A - m B + beta C) = 0  ->  [p B, -p C] [m, beta] = p A
+        design = np.stack([pb.reshape(-1), -pc.reshape(-1)], axis=1) * weight[:, None]
+        rhs = pa.reshape(-1) * weight
+        sol, *_ = np.linalg.lstsq(design, rhs, rcond=None)
         if not np.all(np.isfinite(sol)) or sol[0] <= 0:
             break
-        m, r = float(sol[0]), np.asarray(sol[1:], dtype=np.float64)
-    return float(np.log(m)), r
+        m_new, a_new = float(sol[0]), float(sol[1] / sol[0])
+        if not lo <= a_new <= hi:
+            # on the body's edge: m alone with the lever arm held there
+            a_new = float(np.clip(a_new, lo, hi))
+            col = (pb - a_new * pc).reshape(-1) * weight
+            den = float(col @ col)
+            if den <= 0:
+                break
+            m_new = float(col @ rhs) / den
+            if m_new <= 0:
+                break
+        m, alpha = m_new, a_new
+    return float(np.log(m)), alpha, np.asarray(m * alpha * f, dtype=np.float64)
 
 
 def camera_heading(cam_body: F64, omega: F64, *, iterations: int = 3) -> tuple[float, F64]:
@@ -524,9 +567,10 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     if LEVER_ARM and turn >= MIN_TURN_DEG:
         sub = slice(None, None, max(1, idx.size // AUX_FRAMES))
         omega = body_rates(rot[sub], fam.stamps_ns[idx][sub].astype(np.float64))
-        lm2, arm = lever_arm_fit(a_body[sub], b_body[sub], omega, lm)
+        lm2, _, arm = lever_arm_fit(a_body[sub], b_body[sub], omega, lm, fam.body_points)
         if LOG_M_RANGE[0] < lm2 < LOG_M_RANGE[1] and abs(lm2 - lm) < 1.0:
-            a_fix = a_body[sub] - _skew(omega) @ arm
+            # the heading point's velocity: the centroid's plus omega x r
+            a_fix = a_body[sub] + np.cross(omega, arm)
             if (float(residual(a_fix, b_body[sub], np.array([lm2]))[0])
                     < float(residual(a_body[sub], b_body[sub], np.array([lm]))[0])):
                 lm_scale, lever = lm2, arm
