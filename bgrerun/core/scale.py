@@ -40,6 +40,7 @@ wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,8 +55,8 @@ from bgrerun.core.criteria.heading import (
     lever_bounds,
     velocity_noise,
 )
-from bgrerun.core.family import LOG_M_RANGE, PairFamily, jitter_var
-from bgrerun.core.numerics import blas_one_thread
+from bgrerun.core.family import LOG_M_RANGE, SG_ORDER, PairFamily, jitter_var
+from bgrerun.core.numerics import blas_one_thread, convolve_nearest, savgol_derivative_kernel
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -93,10 +94,28 @@ DEBIAS = True
 LEVER = True
 #: Lever arms on the grid across the body's extent.
 LEVER_STEPS = 13
-#: Take heading's estimate from the joint fit (the profile's minimum); off, the estimate is
+#: Take heading's estimate from the joint fit (the profile's minimum). Off, the estimate is
 #: the centroid's (``alpha = 0``) and the profile only widens its interval to every ``m``
-#: an admissible lever arm allows (:func:`_cover_lever`).
+#: an admissible lever arm allows (:func:`_cover_lever`). Off: on the development scenes
+#: the joint fit (with :data:`SCALE_SG_ORDER` 4) took the simulated tiers' median errors
+#: from 0.014 / 0.022 / 0.046 to 0.003 / 0.019 / 0.039 (clean / realistic / hard) but
+#: Argoverse 2's from 0.038 / 0.055 to 0.052 / 0.064: the annotated tracks' motion across
+#: their heading is not a lever arm (fitted per track from the annotations alone, the
+#: offset scatters from -3 to +2.5 m and explains little of it: yaw errors). Nor does the
+#: residual tell the two apart: a lever arm lowers it several-fold for a body whose
+#: centroid obeys heading too, as it absorbs the filter's misfit.
 LEVER_ESTIMATE = False
+#: A second Savitzky-Golay order heading's scale may be fitted under (:func:`heading_interval`
+#: takes the filter under which the body obeys heading best; the scorer's velocities,
+#: :data:`bgrerun.core.family.SG_ORDER`, are order 2). Over the velocity window a turning
+#: body's velocity is not a straight line: an order-2 filter (exact for quadratic paths)
+#: leaves an error across the path that grows with the yaw acceleration and biases ``m`` as
+#: a lever arm does, noise-free scenes included (``tests/scorer/test_lever_arm.py``); order
+#: 4 removes it at a larger noise gain (accounted for). 2, i.e. the scorer's alone: on the
+#: development scenes order 4 helped the simulated tiers only together with the lever
+#: arm's estimate (:data:`LEVER_ESTIMATE`) and made Argoverse 2's medians worse (0.038 /
+#: 0.055 to 0.051 / 0.057), its annotated tracks being no smoother than a quadratic.
+SCALE_SG_ORDER = 2
 #: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
 MAX_LOG_WIDTH = 1.4
@@ -137,6 +156,7 @@ class Interval:
     blocks: int
     lever: float = 0.0
     lever_range: tuple[float, float] = (0.0, 0.0)
+    level: float = 0.0
 
     def bounds(self, spread: tuple[float, float]) -> tuple[float, float]:
         """The 90 % interval ``(lo, hi)`` in ``log m`` for a criterion's ``(f, k)`` of
@@ -249,7 +269,7 @@ def _interval(curves: F64, grid: F64, blocks: int) -> Interval:
     level = max(float(row[i]), 0.0)
     misfit = (float(np.sqrt(2.0 * level / curv)) if curv > 0 and np.isfinite(curv)
               else LOCAL_HALF_WIDTH)
-    return Interval(log_m=est, q_lo=float(d_lo), q_hi=float(d_hi),
+    return Interval(log_m=est, q_lo=float(d_lo), q_hi=float(d_hi), level=level,
                     misfit=min(misfit, LOCAL_HALF_WIDTH), flat=float(edge[1:].mean()),
                     blocks=blocks)
 
@@ -296,6 +316,35 @@ def _profile(curves: F64) -> tuple[F64, F64]:
     return np.minimum(low, best), j + shift
 
 
+def _scale_velocities(fam: PairFamily, order: int) -> tuple[F64, F64, float]:
+    """``a`` and ``b`` of ``fam`` from a Savitzky-Golay derivative of ``order`` over the
+    same window (runs split at gaps as the scorer's are; valid where the scorer's are), and
+    the ratio of its noise gain to the scorer's."""
+    def make() -> tuple[F64, F64, float]:
+        m = fam.frames
+        if order == SG_ORDER or m < 5:
+            return fam.a, fam.b, 1.0
+        dt = np.diff(fam.stamps_ns)
+        period = max(int(np.median(dt)), 1)
+        window = max(5, round(fam.window_s / (period * 1e-9)) | 1)
+        cuts = np.concatenate([[0], np.flatnonzero(dt > 5 * period) + 1, [m]])
+        x = np.concatenate([fam.t, fam.u], axis=1)
+        out = np.zeros_like(x)
+        gains = []
+        for s, e in itertools.pairwise(cuts):
+            n = int(e - s)
+            w = min(window, n if n % 2 == 1 else n - 1)
+            if w < 5:
+                continue
+            sharp = savgol_derivative_kernel(w, min(order, w - 2), period * 1e-9)
+            plain = savgol_derivative_kernel(w, min(SG_ORDER, w - 2), period * 1e-9)
+            out[s:e] = convolve_nearest(x[s:e], sharp)
+            gains.append(float(np.sum(sharp ** 2) / max(np.sum(plain ** 2), 1e-300)))
+        return out[:, :3], out[:, 3:], max(gains) if gains else 1.0
+
+    return fam.cached(("scale.velocities", order), make)
+
+
 def _lever_grid(fam: PairFamily, f: F64) -> F64:
     """The admissible offsets ``alpha`` of the heading point along ``f`` (segment-normalised
     units, :func:`bgrerun.core.criteria.heading.lever_bounds`), :data:`LEVER_STEPS` of them;
@@ -320,27 +369,48 @@ def _cover_lever(at_centroid: Interval, joint: Interval) -> Interval:
 
 def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
                      *, misfit: float = 0.0, replicates: int = REPLICATES) -> Interval | None:
-    """Heading's estimate and interval (:func:`joint_heading_interval`): with
-    :data:`LEVER_ESTIMATE` the joint fit's, else the centroid's widened to the joint
-    fit's (:func:`_cover_lever`), with :data:`LEVER` off the centroid's alone."""
+    """Heading's estimate and interval, the model chosen by what the data support.
+
+    Under each velocity filter (the scorer's, order :data:`bgrerun.core.family.SG_ORDER`,
+    and :data:`SCALE_SG_ORDER`) heading is fitted at the centroid and jointly with a lever
+    arm (:func:`joint_heading_interval`); the filter is the one under which the body obeys
+    heading best (the smaller noise-corrected residual of the joint fit: a sharper filter
+    removes the smoothing misfit of a turning body and passes more of the noise). The
+    estimate is the centroid's, with an interval widened to cover the joint fit's too
+    (:func:`_cover_lever`): where the data cannot tell the lever arm from ``m``, or what
+    they show across the heading is no lever arm (annotated tracks' yaw errors), either
+    may be right; with :data:`LEVER_ESTIMATE` the joint fit's. With :data:`LEVER` off: the
+    centroid's, under the scorer's filter.
+    """
     if not LEVER:
         return joint_heading_interval(fam, log_m, rng, misfit=misfit, replicates=replicates,
                                       lever=False)
     state = rng.bit_generator.state
-    joint = joint_heading_interval(fam, log_m, rng, misfit=misfit, replicates=replicates)
-    if joint is None or LEVER_ESTIMATE or joint.lever_range == (0.0, 0.0):
+    best: tuple[Interval, Interval | None] | None = None
+    for order in dict.fromkeys((SG_ORDER, SCALE_SG_ORDER)):
+        # the same bootstrap draws for every fit (the spread of one estimate)
+        rng.bit_generator.state = state
+        joint = joint_heading_interval(fam, log_m, rng, misfit=misfit,
+                                       replicates=replicates, order=order)
+        if joint is None:
+            return None
+        centroid = None
+        if joint.lever_range != (0.0, 0.0):
+            rng.bit_generator.state = state
+            centroid = joint_heading_interval(fam, log_m, rng, misfit=misfit,
+                                              replicates=replicates, lever=False, order=order)
+        if best is None or joint.level < best[0].level:
+            best = (joint, centroid)
+    assert best is not None
+    joint, centroid = best
+    if centroid is None or LEVER_ESTIMATE:
         return joint
-    # the same bootstrap draws for both (the spread of one estimate, not two samplings)
-    rng.bit_generator.state = state
-    at_centroid = joint_heading_interval(fam, log_m, rng, misfit=misfit,
-                                         replicates=replicates, lever=False)
-    assert at_centroid is not None
-    return _cover_lever(at_centroid, joint)
+    return _cover_lever(centroid, joint)
 
 
 def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
                            *, misfit: float = 0.0, replicates: int = REPLICATES,
-                           lever: bool = True) -> Interval | None:
+                           lever: bool = True, order: int = SG_ORDER) -> Interval | None:
     """The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
     with where along the heading the point that obeys it lies.
 
@@ -375,10 +445,12 @@ def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generat
     if idx.size < 10:
         return None
     rot = fam.r_o[idx]
-    a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
-    b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
+    vel_a, vel_b, gain = _scale_velocities(fam, order)
+    a_body = (rot.transpose(0, 2, 1) @ vel_a[idx][:, :, None])[:, :, 0]
+    b_body = (rot.transpose(0, 2, 1) @ vel_b[idx][:, :, None])[:, :, 0]
     grid = _local_grid(log_m)
     var_a, var_b = velocity_noise(fam) if DEBIAS else (0.0, 0.0)
+    var_a, var_b = var_a * gain, var_b * gain
     var = var_a + np.exp(2.0 * grid) * var_b  # (G,)
     # each frame's weight, at the starting estimate (weights that moved with m would move
     # the minimum: iteratively reweighted, not a likelihood of m)

@@ -306,10 +306,12 @@ def lever_arm_fit(a_body: F64, b_body: F64, omega: F64, log_m0: float,
     c = np.zeros_like(a_body)
     f = np.zeros(3)
     for _ in range(iterations):
-        f_new, speed = _principal(a_body - m * b_body + m * alpha * c)
+        w = a_body - m * b_body + m * alpha * c
+        f_new, speed = _principal(w)
         if not np.all(np.isfinite(f_new)):
             break
-        f = f_new
+        # forward (alpha > 0 ahead of the centroid)
+        f = f_new if float(np.sum(w @ f_new)) >= 0.0 else -f_new
         c = np.cross(omega, f)
         lo, hi = lever_bounds(body_points, f)
         p = np.eye(3) - np.outer(f, f)
