@@ -2,6 +2,7 @@
 
     python benchmarks/fit_scale_intervals.py [--seeds 300000-300059] [--av2-seeds 0,1,2]
                                              [--jobs 2] [--cache FILE] [--objects]
+                                             [--no-lever] [--lever-estimate] [--sg-order N]
 
 The defaults are the development scenes :data:`bgrerun.core.scale.SPREAD` was fitted on (never
 the seeds ``bench_accuracy.py`` reports: simulated 200000 and up, Argoverse 2 seeds 10-12).
@@ -24,7 +25,11 @@ per object: per tier the share marked unobservable, the coverage, the median err
 the observable objects, by source; ``--objects`` lists every object (which criteria gave
 the scale, each one's estimate and interval, how far the object and the camera turn).
 ``--cache`` keeps the scored pairs (a pickle this script wrote: a few hundred MB at most),
-so that the fit and the check can be repeated without scoring again.
+so that the fit and the check can be repeated without scoring again (the heading lever
+arm's options below act after the scoring, so the cache serves them too: ``--no-lever``
+heading at the centroid alone, ``--lever-estimate`` the joint fit's estimate,
+``--sg-order 4`` heading also fitted under an order-4 velocity filter; see
+:mod:`bgrerun.core.scale`; ``--use-fit`` checks with the constants just fitted).
 """
 
 from __future__ import annotations
@@ -243,11 +248,14 @@ def fit_spread(rows: list[Bare]) -> tuple[float, float]:
     return (best[1], best[2]) if np.isfinite(best[0]) else (closest[1], closest[2])
 
 
-def report_fit(bare: dict[str, list[Bare]]) -> None:
-    """Print the fitted ``(f, s)`` per criterion, coverage per tier, leave-one-log-out."""
+def report_fit(bare: dict[str, list[Bare]]) -> dict[str, tuple[float, float]]:
+    """Print the fitted ``(f, s)`` per criterion, coverage per tier, leave-one-log-out;
+    return the fitted constants."""
     print("Fitted spread per criterion: interval side = sqrt((f q)^2 + (k misfit)^2)\n")
+    fitted = {}
     for c, rows in bare.items():
         f, s = fit_spread(rows)
+        fitted[c] = (f, s)
         cov, width = _covered(rows, f, s)
         tiers = np.array([r.tier for r in rows])
         kept = width <= scale.MAX_LOG_WIDTH
@@ -270,6 +278,7 @@ def report_fit(bare: dict[str, list[Bare]]) -> None:
                 continue
             print(f"    without log {lg.split(':')[-1][:8]}: f={f2:.1f} k={s2:.2f}, coverage on "
                   f"it {c2.mean():.2f} ({c2.size} estimates narrow enough)")
+    return fitted
 
 
 def check(pairs: list[Pair], *, objects: bool) -> None:
@@ -353,11 +362,24 @@ def main() -> int:
     ap.add_argument("--cache", help="pickle of the scored pairs (read if present, else written)")
     ap.add_argument("--objects", action="store_true", help="list every object")
     ap.add_argument("--no-fit", action="store_true", help="only check the shipped constants")
+    ap.add_argument("--use-fit", action="store_true",
+                    help="check with the constants just fitted, not the shipped ones")
+    ap.add_argument("--no-lever", action="store_true",
+                    help="heading at the centroid alone (scale.LEVER off)")
+    ap.add_argument("--lever-estimate", action="store_true",
+                    help="heading's estimate from the joint fit with the lever arm")
+    ap.add_argument("--sg-order", type=int, default=scale.SCALE_SG_ORDER,
+                    help="a second velocity filter order heading may be fitted under")
     args = ap.parse_args()
+    scale.LEVER = not args.no_lever
+    scale.LEVER_ESTIMATE = bool(args.lever_estimate)
+    scale.SCALE_SG_ORDER = int(args.sg_order)
     pairs = collect(args)
     print(f"{len(pairs)} objects")
     if not args.no_fit:
-        report_fit(bare_intervals(pairs))
+        fitted = report_fit(bare_intervals(pairs))
+        if args.use_fit:
+            scale.SPREAD.update(fitted)
     check(pairs, objects=args.objects)
     return 0
 

@@ -76,15 +76,16 @@ QUANTILES = (0.05, 0.95)
 #: Per criterion ``(f, k)``: each side of the 90 % interval is ``sqrt((f q)^2 + (k w)^2)``
 #: (at least :data:`MIN_HALF_WIDTH`), ``q`` the distance from the estimate to the
 #: replicates' 5 % (95 %) quantile, ``w`` the width of the curve's minimum at its own level
-#: (:func:`_interval`). The replicates share the estimate's systematic misfit (a lever
-#: arm, a road that is not quite a plane, motion that is not quite independent), so their
-#: spread is narrower than the error: the bare 5-95 % range covered the truth for only
-#: 55-65 % of objects. Fitted by ``benchmarks/fit_scale_intervals.py`` (the narrowest
+#: (:func:`_interval`). The replicates share the estimate's systematic misfit (a road that
+#: is not quite a plane, motion that is not quite independent, a track's yaw errors), so
+#: their spread is narrower than the error: the bare 5-95 % range covered the truth for
+#: only 55-65 % of objects. Fitted by ``benchmarks/fit_scale_intervals.py`` (the narrowest
 #: intervals that cover the truth for 85-96 % of the objects whose interval is narrow
 #: enough to give a scale, in every tier at once) on development scenes only (simulated
 #: seeds 300000-300059 of every tier, Argoverse 2 seeds 0-2, checked log by log), never on
-#: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's and planarity's minima
-#: widths add nothing there (``k`` 0); independence's do.
+#: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's (with the interval that
+#: covers the admissible lever arms, :func:`heading_interval`) was 1.7 and 0 at the
+#: centroid alone; planarity's minimum width adds nothing (``k`` 0).
 SPREAD = {"heading": (1.2, 0.5), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
@@ -97,13 +98,13 @@ LEVER_STEPS = 13
 #: Take heading's estimate from the joint fit (the profile's minimum). Off, the estimate is
 #: the centroid's (``alpha = 0``) and the profile only widens its interval to every ``m``
 #: an admissible lever arm allows (:func:`_cover_lever`). Off: on the development scenes
-#: the joint fit (with :data:`SCALE_SG_ORDER` 4) took the simulated tiers' median errors
-#: from 0.014 / 0.022 / 0.046 to 0.003 / 0.019 / 0.039 (clean / realistic / hard) but
-#: Argoverse 2's from 0.038 / 0.055 to 0.052 / 0.064: the annotated tracks' motion across
-#: their heading is not a lever arm (fitted per track from the annotations alone, the
-#: offset scatters from -3 to +2.5 m and explains little of it: yaw errors). Nor does the
-#: residual tell the two apart: a lever arm lowers it several-fold for a body whose
-#: centroid obeys heading too, as it absorbs the filter's misfit.
+#: (``fit_scale_intervals.py --lever-estimate --sg-order 4 --use-fit``) the joint fit took
+#: the simulated tiers' median errors from 0.014 / 0.022 / 0.046 to 0.005 / 0.019 / 0.042
+#: (clean / realistic / hard) but Argoverse 2's from 0.038 / 0.055 to 0.051 / 0.064: the
+#: annotated tracks' motion across their heading is not a lever arm (fitted per track from
+#: the annotations alone, the offset scatters from -3 to +2.5 m and explains little of it:
+#: yaw errors). Nor does the residual tell the two apart: a lever arm lowers it several-fold
+#: for a body whose centroid obeys heading too, as it absorbs the filter's misfit.
 LEVER_ESTIMATE = False
 #: A second Savitzky-Golay order heading's scale may be fitted under (:func:`heading_interval`
 #: takes the filter under which the body obeys heading best; the scorer's velocities,
@@ -112,9 +113,11 @@ LEVER_ESTIMATE = False
 #: leaves an error across the path that grows with the yaw acceleration and biases ``m`` as
 #: a lever arm does, noise-free scenes included (``tests/scorer/test_lever_arm.py``); order
 #: 4 removes it at a larger noise gain (accounted for). 2, i.e. the scorer's alone: on the
-#: development scenes order 4 helped the simulated tiers only together with the lever
-#: arm's estimate (:data:`LEVER_ESTIMATE`) and made Argoverse 2's medians worse (0.038 /
-#: 0.055 to 0.051 / 0.057), its annotated tracks being no smoother than a quadratic.
+#: development scenes (``fit_scale_intervals.py --sg-order 4 --use-fit``) order 4 took the
+#: median errors (clean / realistic / hard / Argoverse 2 / Argoverse 2 hard) from 0.014 /
+#: 0.022 / 0.046 / 0.038 / 0.055 to 0.012 / 0.021 / 0.056 / 0.051 / 0.056; it pays only
+#: together with the joint estimate (:data:`LEVER_ESTIMATE`), and there on simulated
+#: motion alone.
 SCALE_SG_ORDER = 2
 #: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
