@@ -211,6 +211,22 @@ def sym3_eigvalsh(s: F64) -> F64:
 _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 
 
+def _sym_top_eig(six: F64) -> F64:
+    """The largest eigenvalue ``(...)`` of symmetric 3x3 matrices given by their upper
+    triangles ``(6, ...)`` (``00 01 02 11 12 22``), in closed form (as
+    :func:`sym3_eigvalsh`)."""
+    a00, a01, a02, a11, a12, a22 = six
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+           + a02 * (a01 * a12 - b11 * a02))
+    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
+    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r) / 3.0), dtype=np.float64)
+
+
 def _symmetric(six: F64) -> F64:
     """Symmetric 3x3 matrices ``(..., 3, 3)`` from their upper triangles ``(..., 6)``."""
     out = np.empty((*six.shape[:-1], 3, 3))
@@ -469,25 +485,34 @@ def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generat
     c = np.cross(omega, f)
     alphas = _lever_grid(fam, f) if lever else np.zeros(1)
     x = np.concatenate([a_body, b_body, c], axis=1)  # (n, 9)
-    outer = (x[:, :, None] * x[:, None, :] * g[:, None, None]).reshape(idx.size, 81)
+    # per replicate, the six distinct entries of each block of the weighted second moments
+    # of (A, B, C) that the scatter of A - m B + beta C combines: AA, AB + BA, BB, AC + CA,
+    # BC + CB, CC
+    iu, ju = _UPPER
+    blocks6 = []
+    for p, q in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)):
+        xp, xq = x[:, 3 * p:3 * p + 3], x[:, 3 * q:3 * q + 3]
+        term = xp[:, iu] * xq[:, ju]
+        if p != q:
+            term = term + xp[:, ju] * xq[:, iu]
+        blocks6.append(term * g[:, None])
+    outer = np.concatenate(blocks6, axis=1)  # (n, 36): term-major
     wts = _weights(idx.size, block, replicates, rng)
-    mom = (wts @ outer).reshape(-1, 1, 1, 9, 9)  # (B + 1, 1, 1, 9, 9)
-    saa, sbb, scc = mom[..., :3, :3], mom[..., 3:6, 3:6], mom[..., 6:, 6:]
-    sab, sac, sbc = mom[..., :3, 3:6], mom[..., :3, 6:], mom[..., 3:6, 6:]
-
-    def sym(z: F64) -> F64:
-        return np.asarray(z + np.swapaxes(z, -1, -2), dtype=np.float64)
-
-    m = np.exp(grid)[:, None, None, None]  # (G, 1, 1, 1)
-    beta = m * alphas[None, :, None, None]  # (G, L, 1, 1)
-    # the scatter of w + beta c = A - m B + beta C, on the (G, L) grid
-    scatter = (saa - m * sym(sab) + m * m * sbb + beta * sym(sac) - m * beta * sym(sbc)
-               + beta * beta * scc)  # (B + 1, G, L, 3, 3)
-    ev = sym3_eigvalsh(scatter)
+    mom = (wts @ outer).reshape(-1, 6, 6)  # (B + 1, term, entry)
+    m = np.exp(grid)[:, None]  # (G, 1)
+    beta = m * alphas[None, :]  # (G, L)
+    ones = np.ones_like(beta)
+    # each term's coefficient on the (G, L) grid: 1, -m, m^2, beta, -m beta, beta^2
+    coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
+    # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
+    s6 = (mom.transpose(2, 0, 1).reshape(-1, 6) @ coef.reshape(6, -1)).reshape(
+        6, mom.shape[0], *beta.shape)
+    trace = s6[0] + s6[3] + s6[5]
+    top = _sym_top_eig(s6)
     tot = np.maximum(wts @ g, 1e-300)[:, None, None]  # (B + 1, 1, 1): the rows' total weights
     v = var[None, :, None]
-    perp = (ev[..., 0] + ev[..., 1]) / tot - 2.0 * v
-    whole = np.maximum(ev.sum(axis=-1) / tot - 3.0 * v, 1e-300)
+    perp = (trace - top) / tot - 2.0 * v
+    whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
     step = float(alphas[1] - alphas[0]) if alphas.size > 1 else 0.0
     curves, where = _profile(perp / whole)  # (B + 1, G)
     iv = _interval(curves, grid, blocks)
