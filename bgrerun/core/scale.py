@@ -20,6 +20,10 @@ Replicates whose minimum falls on the edge of the local grid say the curve is fl
 - ``heading``: the scatter of the body-frame velocities ``A - m B``, each frame weighted by
   what its direction is worth (pose noise and the body's own misfit,
   :func:`heading_interval`); the residual is the share of that scatter across the heading.
+  The point that obeys heading (a car's rear axle) lies on the body along its heading, not
+  at the centroid: the curve is profiled over that offset within the body's extent
+  (:func:`joint_heading_interval`), and heading's interval covers the centroid's estimate
+  and the joint fit's alike.
 - ``planarity``: the scatter of ``t - m u`` (weighted moments of ``t`` and ``u``).
 - ``independence``: the RV coefficient of the velocity covariances.
 

@@ -134,9 +134,11 @@ class HeadingDetail(HeadingCamera):
     spin_deg_s:
         RMS rate of the object's rotation in the hypothesis' frame.
     lever_arm:
-        Length of the fitted lever arm (normalised units; 0 when not used).
+        Length of the fitted lever arm along the heading, within the body
+        (:func:`lever_arm_fit`; the hypothesis' normalised units; 0 when not used).
     m_no_lever_arm:
-        The residual's own minimiser (recording units), before the lever arm.
+        The residual's own minimiser (recording units), before the lever arm (where
+        :mod:`bgrerun.core.scale` starts heading's scale and interval).
     """
 
     residual: float
@@ -563,7 +565,8 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                                   float(grid[min(i + 1, grid.size - 1)]), xatol=1e-4)
         lm, val = (x2, f2) if f2 < val2 else (lm2, val2)
     # the score stays the plain residual (a lever arm would let wrong hypotheses fit
-    # too); the lever arm only sharpens the relative scale
+    # too); the pair's m is the lever arm's fit where it lowers the residual (the scale
+    # reported per object is bgrerun.core.scale's, which starts from m_no_lever_arm)
     lever = np.zeros(3)
     lm_scale = lm
     if LEVER_ARM and turn >= MIN_TURN_DEG:
