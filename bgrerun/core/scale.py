@@ -20,6 +20,10 @@ Replicates whose minimum falls on the edge of the local grid say the curve is fl
 - ``heading``: the scatter of the body-frame velocities ``A - m B``, each frame weighted by
   what its direction is worth (pose noise and the body's own misfit,
   :func:`heading_interval`); the residual is the share of that scatter across the heading.
+  The point that obeys heading (a car's rear axle) lies on the body along its heading, not
+  at the centroid: the curve is profiled over that offset within the body's extent
+  (:func:`joint_heading_interval`), and heading's interval covers the centroid's estimate
+  and the joint fit's alike.
 - ``planarity``: the scatter of ``t - m u`` (weighted moments of ``t`` and ``u``).
 - ``independence``: the RV coefficient of the velocity covariances.
 
@@ -40,7 +44,8 @@ wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,10 +55,12 @@ from bgrerun.core.criteria.heading import (
     MIN_TURN_DEG,
     HeadingCamera,
     HeadingDetail,
+    body_rates,
+    lever_bounds,
     velocity_noise,
 )
-from bgrerun.core.family import LOG_M_RANGE, PairFamily, jitter_var
-from bgrerun.core.numerics import blas_one_thread
+from bgrerun.core.family import LOG_M_RANGE, SG_ORDER, PairFamily, jitter_var
+from bgrerun.core.numerics import blas_one_thread, convolve_nearest, savgol_derivative_kernel
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -73,25 +80,49 @@ QUANTILES = (0.05, 0.95)
 #: Per criterion ``(f, k)``: each side of the 90 % interval is ``sqrt((f q)^2 + (k w)^2)``
 #: (at least :data:`MIN_HALF_WIDTH`), ``q`` the distance from the estimate to the
 #: replicates' 5 % (95 %) quantile, ``w`` the width of the curve's minimum at its own level
-#: (:func:`_interval`). The replicates share the estimate's systematic misfit (a lever
-#: arm, a road that is not quite a plane, motion that is not quite independent), so their
-#: spread is narrower than the error: the bare 5-95 % range covered the truth for only
-#: 55-65 % of objects. Fitted by ``benchmarks/fit_scale_intervals.py`` (the narrowest
+#: (:func:`_interval`). The replicates share the estimate's systematic misfit (a road that
+#: is not quite a plane, motion that is not quite independent, a track's yaw errors), so
+#: their spread is narrower than the error: the bare 5-95 % range covered the truth for
+#: only 55-65 % of objects. Fitted by ``benchmarks/fit_scale_intervals.py`` (the narrowest
 #: intervals that cover the truth for 85-96 % of the objects whose interval is narrow
 #: enough to give a scale, in every tier at once) on development scenes only (simulated
 #: seeds 300000-300059 of every tier, Argoverse 2 seeds 0-2, checked log by log), never on
-#: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's and planarity's minima
-#: widths add nothing there (``k`` 0); independence's do.
-SPREAD = {"heading": (1.7, 0.0), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
+#: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's (with the interval that
+#: covers the admissible lever arms, :func:`heading_interval`) was 1.7 and 0 at the
+#: centroid alone; planarity's minimum width adds nothing (``k`` 0).
+SPREAD = {"heading": (1.2, 0.5), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
-#: Apply the heading lever arm's correction (:func:`bgrerun.core.criteria.heading.lever_arm_fit`)
-#: to the heading estimate. Off: on development scenes the noise-corrected residual's own
-#: minimum was closer to the truth without it at every noise level (median error 0.019
-#: against 0.025 realistic, 0.050 against 0.053 hard, 0.038 against 0.046 on Argoverse 2
-#: motion) and the same on clean scenes (0.010 against 0.009).
-LEVER_SHIFT = False
+#: Fit where along the heading the point that obeys it lies (:func:`heading_interval`):
+#: a lever arm bounded by the body's extent, profiled out of heading's curve.
+LEVER = True
+#: Lever arms on the grid across the body's extent.
+LEVER_STEPS = 13
+#: Take heading's estimate from the joint fit (the profile's minimum). Off, the estimate is
+#: the centroid's (``alpha = 0``) and the profile only widens its interval to every ``m``
+#: an admissible lever arm allows (:func:`_cover_lever`). Off: on the development scenes
+#: (``fit_scale_intervals.py --lever-estimate --sg-order 4 --use-fit``) the joint fit took
+#: the simulated tiers' median errors from 0.014 / 0.022 / 0.046 to 0.005 / 0.019 / 0.042
+#: (clean / realistic / hard) but Argoverse 2's from 0.038 / 0.055 to 0.051 / 0.064: the
+#: annotated tracks' motion across their heading is not a lever arm (fitted per track from
+#: the annotations alone, the offset scatters from -3 to +2.5 m and explains little of it:
+#: yaw errors). Nor does the residual tell the two apart: a lever arm lowers it several-fold
+#: for a body whose centroid obeys heading too, as it absorbs the filter's misfit.
+LEVER_ESTIMATE = False
+#: A second Savitzky-Golay order heading's scale may be fitted under (:func:`heading_interval`
+#: takes the filter under which the body obeys heading best; the scorer's velocities,
+#: :data:`bgrerun.core.family.SG_ORDER`, are order 2). Over the velocity window a turning
+#: body's velocity is not a straight line: an order-2 filter (exact for quadratic paths)
+#: leaves an error across the path that grows with the yaw acceleration and biases ``m`` as
+#: a lever arm does, noise-free scenes included (``tests/scorer/test_lever_arm.py``); order
+#: 4 removes it at a larger noise gain (accounted for). 2, i.e. the scorer's alone: on the
+#: development scenes (``fit_scale_intervals.py --sg-order 4 --use-fit``) order 4 took the
+#: median errors (clean / realistic / hard / Argoverse 2 / Argoverse 2 hard) from 0.014 /
+#: 0.022 / 0.046 / 0.038 / 0.055 to 0.012 / 0.021 / 0.056 / 0.051 / 0.056; it pays only
+#: together with the joint estimate (:data:`LEVER_ESTIMATE`), and there on simulated
+#: motion alone.
+SCALE_SG_ORDER = 2
 #: A scale whose 90 % interval spans more than this in ``log m`` (a factor of e^1.4 = 4)
 #: is reported as unobservable.
 MAX_LOG_WIDTH = 1.4
@@ -119,7 +150,9 @@ class Interval:
     the curve is flat on that side), ``misfit`` the half-width of the curve's minimum at
     the level of the minimum itself (see :func:`_interval`), ``flat`` the share of
     replicates whose minimum fell on the edge of the local grid, ``blocks`` how many blocks
-    of frames were resampled.
+    of frames were resampled; for heading, ``lever`` the estimate's offset of the heading
+    point from the centroid along the heading and ``lever_range`` the admissible ones
+    (segment-normalised units, :func:`heading_interval`).
     """
 
     log_m: float
@@ -128,6 +161,9 @@ class Interval:
     misfit: float
     flat: float
     blocks: int
+    lever: float = 0.0
+    lever_range: tuple[float, float] = (0.0, 0.0)
+    level: float = 0.0
 
     def bounds(self, spread: tuple[float, float]) -> tuple[float, float]:
         """The 90 % interval ``(lo, hi)`` in ``log m`` for a criterion's ``(f, k)`` of
@@ -177,6 +213,22 @@ def sym3_eigvalsh(s: F64) -> F64:
 
 
 _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
+
+
+def _sym_top_eig(six: F64) -> F64:
+    """The largest eigenvalue ``(...)`` of symmetric 3x3 matrices given by their upper
+    triangles ``(6, ...)`` (``00 01 02 11 12 22``), in closed form (as
+    :func:`sym3_eigvalsh`)."""
+    a00, a01, a02, a11, a12, a22 = six
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+           + a02 * (a01 * a12 - b11 * a02))
+    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
+    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r) / 3.0), dtype=np.float64)
 
 
 def _symmetric(six: F64) -> F64:
@@ -240,7 +292,7 @@ def _interval(curves: F64, grid: F64, blocks: int) -> Interval:
     level = max(float(row[i]), 0.0)
     misfit = (float(np.sqrt(2.0 * level / curv)) if curv > 0 and np.isfinite(curv)
               else LOCAL_HALF_WIDTH)
-    return Interval(log_m=est, q_lo=float(d_lo), q_hi=float(d_hi),
+    return Interval(log_m=est, q_lo=float(d_lo), q_hi=float(d_hi), level=level,
                     misfit=min(misfit, LOCAL_HALF_WIDTH), flat=float(edge[1:].mean()),
                     blocks=blocks)
 
@@ -265,9 +317,125 @@ def _block_frames(fam: PairFamily, idx: np.ndarray) -> int:
     return max(2, round(fam.window_s / max(dt, 1e-9)))
 
 
+def _profile(curves: F64) -> tuple[F64, F64]:
+    """The minimum over the last axis of ``curves`` ``(..., L)`` (a grid of lever arms of
+    spacing ``step``), refined by a parabola through the neighbours of the smallest, and
+    where it lies (in grid steps from the first)."""
+    v = np.where(np.isfinite(curves), curves, np.inf)
+    n = v.shape[-1]
+    j = np.argmin(v, axis=-1)
+    best = np.take_along_axis(v, j[..., None], axis=-1)[..., 0]
+    if n < 3:
+        return best, j.astype(np.float64)
+    jc = np.clip(j, 1, n - 2)
+    y0 = np.take_along_axis(v, (jc - 1)[..., None], axis=-1)[..., 0]
+    y1 = np.take_along_axis(v, jc[..., None], axis=-1)[..., 0]
+    y2 = np.take_along_axis(v, (jc + 1)[..., None], axis=-1)[..., 0]
+    den = y0 - 2.0 * y1 + y2
+    inner = (j == jc) & (den > 0) & np.isfinite(den)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(inner, np.clip(0.5 * (y0 - y2) / np.where(inner, den, 1.0), -1, 1), 0.0)
+        low = np.where(inner, y1 + 0.5 * shift * (y2 - y0) + 0.5 * shift * shift * den, best)
+    return np.minimum(low, best), j + shift
+
+
+def _scale_velocities(fam: PairFamily, order: int) -> tuple[F64, F64, float]:
+    """``a`` and ``b`` of ``fam`` from a Savitzky-Golay derivative of ``order`` over the
+    same window (runs split at gaps as the scorer's are; valid where the scorer's are), and
+    the ratio of its noise gain to the scorer's."""
+    def make() -> tuple[F64, F64, float]:
+        m = fam.frames
+        if order == SG_ORDER or m < 5:
+            return fam.a, fam.b, 1.0
+        dt = np.diff(fam.stamps_ns)
+        period = max(int(np.median(dt)), 1)
+        window = max(5, round(fam.window_s / (period * 1e-9)) | 1)
+        cuts = np.concatenate([[0], np.flatnonzero(dt > 5 * period) + 1, [m]])
+        x = np.concatenate([fam.t, fam.u], axis=1)
+        out = np.zeros_like(x)
+        gains = []
+        for s, e in itertools.pairwise(cuts):
+            n = int(e - s)
+            w = min(window, n if n % 2 == 1 else n - 1)
+            if w < 5:
+                continue
+            sharp = savgol_derivative_kernel(w, min(order, w - 2), period * 1e-9)
+            plain = savgol_derivative_kernel(w, min(SG_ORDER, w - 2), period * 1e-9)
+            out[s:e] = convolve_nearest(x[s:e], sharp)
+            gains.append(float(np.sum(sharp ** 2) / max(np.sum(plain ** 2), 1e-300)))
+        return out[:, :3], out[:, 3:], max(gains) if gains else 1.0
+
+    return fam.cached(("scale.velocities", order), make)
+
+
+def _lever_grid(fam: PairFamily, f: F64) -> F64:
+    """The admissible offsets ``alpha`` of the heading point along ``f`` (segment-normalised
+    units, :func:`bgrerun.core.criteria.heading.lever_bounds`), :data:`LEVER_STEPS` of them;
+    ``[0]`` without the body's extent."""
+    lo, hi = lever_bounds(fam.body_points, f)
+    if hi - lo <= 0.0:
+        return np.zeros(1)
+    return np.linspace(lo, hi, LEVER_STEPS)
+
+
+def _cover_lever(at_centroid: Interval, joint: Interval) -> Interval:
+    """The centroid's estimate (``alpha = 0``) with an interval that also covers the joint
+    fit's: each side's bootstrap distance reaches the joint fit's replicates' quantile
+    measured from the centroid's estimate, and the minimum's width is the wider one."""
+    d = joint.log_m - at_centroid.log_m
+    return replace(at_centroid, q_lo=max(at_centroid.q_lo, joint.q_lo - d),
+                   q_hi=max(at_centroid.q_hi, joint.q_hi + d),
+                   misfit=max(at_centroid.misfit, joint.misfit), flat=max(
+                       at_centroid.flat, joint.flat),
+                   lever=joint.lever, lever_range=joint.lever_range)
+
+
 def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
                      *, misfit: float = 0.0, replicates: int = REPLICATES) -> Interval | None:
-    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised).
+    """Heading's estimate and interval, the model chosen by what the data support.
+
+    Under each velocity filter (the scorer's, order :data:`bgrerun.core.family.SG_ORDER`,
+    and :data:`SCALE_SG_ORDER`) heading is fitted at the centroid and jointly with a lever
+    arm (:func:`joint_heading_interval`); the filter is the one under which the body obeys
+    heading best (the smaller noise-corrected residual of the joint fit: a sharper filter
+    removes the smoothing misfit of a turning body and passes more of the noise). The
+    estimate is the centroid's, with an interval widened to cover the joint fit's too
+    (:func:`_cover_lever`): where the data cannot tell the lever arm from ``m``, or what
+    they show across the heading is no lever arm (annotated tracks' yaw errors), either
+    may be right; with :data:`LEVER_ESTIMATE` the joint fit's. With :data:`LEVER` off: the
+    centroid's, under the scorer's filter.
+    """
+    if not LEVER:
+        return joint_heading_interval(fam, log_m, rng, misfit=misfit, replicates=replicates,
+                                      lever=False)
+    state = rng.bit_generator.state
+    best: tuple[Interval, Interval | None] | None = None
+    for order in dict.fromkeys((SG_ORDER, SCALE_SG_ORDER)):
+        # the same bootstrap draws for every fit (the spread of one estimate)
+        rng.bit_generator.state = state
+        joint = joint_heading_interval(fam, log_m, rng, misfit=misfit,
+                                       replicates=replicates, order=order)
+        if joint is None:
+            return None
+        centroid = None
+        if joint.lever_range != (0.0, 0.0):
+            rng.bit_generator.state = state
+            centroid = joint_heading_interval(fam, log_m, rng, misfit=misfit,
+                                              replicates=replicates, lever=False, order=order)
+        if best is None or joint.level < best[0].level:
+            best = (joint, centroid)
+    assert best is not None
+    joint, centroid = best
+    if centroid is None or LEVER_ESTIMATE:
+        return joint
+    return _cover_lever(centroid, joint)
+
+
+def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
+                           *, misfit: float = 0.0, replicates: int = REPLICATES,
+                           lever: bool = True, order: int = SG_ORDER) -> Interval | None:
+    """The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
+    with where along the heading the point that obeys it lies.
 
     The objective is heading's residual weighted by what each frame's direction is worth:
     the component of the body-frame velocity ``w = A - m B`` across the heading ``f``
@@ -281,6 +449,18 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     fit of a constant heading (slow frames say as much as fast ones about ``m``); where
     the misfit dominates it is heading's own residual of unit directions (noise-free
     scenes). The plain speed-weighted residual weighs frames the same whatever the noise.
+
+    The point that obeys heading is not the centroid (a car's rear axle) but lies on the
+    body along its heading, ``alpha`` from the centroid (segment units; ``m alpha`` in the
+    hypothesis'): its velocity is ``w + m alpha (omega_b x f)``, which only a turn tells
+    apart from ``w``. The curve is computed on a grid of ``(log m, alpha)``, ``alpha`` over
+    the body's extent along ``f`` (:func:`_lever_grid`), and profiled over ``alpha`` (its
+    minimum for each ``m``), in the estimate and in every replicate: where the data cannot
+    separate the lever arm from ``m`` (a car that barely turns) the profile is flat and the
+    replicates spread along it, so the interval covers every ``m`` an admissible lever arm
+    allows instead of sitting tightly on the biased ``alpha = 0`` minimum. The scatter is
+    quadratic in ``(m, beta = m alpha)``, so each replicate needs the weighted second
+    moments of ``(A, B, omega_b x f)`` only: one matrix product.
     """
     idx = _frames(fam.vel_ok)
     block = _block_frames(fam, idx)
@@ -288,12 +468,12 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     if idx.size < 10:
         return None
     rot = fam.r_o[idx]
-    a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
-    b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
+    vel_a, vel_b, gain = _scale_velocities(fam, order)
+    a_body = (rot.transpose(0, 2, 1) @ vel_a[idx][:, :, None])[:, :, 0]
+    b_body = (rot.transpose(0, 2, 1) @ vel_b[idx][:, :, None])[:, :, 0]
     grid = _local_grid(log_m)
-    m = np.exp(grid)[:, None, None]
-    w = a_body[None] - m * b_body[None]  # (G, n, 3)
     var_a, var_b = velocity_noise(fam) if DEBIAS else (0.0, 0.0)
+    var_a, var_b = var_a * gain, var_b * gain
     var = var_a + np.exp(2.0 * grid) * var_b  # (G,)
     # each frame's weight, at the starting estimate (weights that moved with m would move
     # the minimum: iteratively reweighted, not a likelihood of m)
@@ -301,17 +481,48 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     w0 = a_body - m0 * b_body
     g = 1.0 / np.maximum(var_a + m0 * m0 * var_b + max(misfit, MIN_MISFIT)
                          * (w0 * w0).sum(axis=1), 1e-300)  # (n,)
+    # the heading at the start (the lever arm moves w across it only) and the body's turn
+    f = np.linalg.eigh((w0 * g[:, None]).T @ w0)[1][:, -1]
+    f = f if float(np.sum(g * (w0 @ f))) >= 0.0 else -f  # forward: alpha > 0 ahead
+    omega = fam.cached("scale.body_rates", lambda: body_rates(
+        fam.r_o, fam.stamps_ns.astype(np.float64)))[idx]
+    c = np.cross(omega, f)
+    alphas = _lever_grid(fam, f) if lever else np.zeros(1)
+    x = np.concatenate([a_body, b_body, c], axis=1)  # (n, 9)
+    # per replicate, the six distinct entries of each block of the weighted second moments
+    # of (A, B, C) that the scatter of A - m B + beta C combines: AA, AB + BA, BB, AC + CA,
+    # BC + CB, CC
     iu, ju = _UPPER
-    outer = w[:, :, iu] * w[:, :, ju] * g[None, :, None]  # (G, n, 6): the scatter's terms
+    blocks6 = []
+    for p, q in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)):
+        xp, xq = x[:, 3 * p:3 * p + 3], x[:, 3 * q:3 * q + 3]
+        term = xp[:, iu] * xq[:, ju]
+        if p != q:
+            term = term + xp[:, ju] * xq[:, iu]
+        blocks6.append(term * g[:, None])
+    outer = np.concatenate(blocks6, axis=1)  # (n, 36): term-major
     wts = _weights(idx.size, block, replicates, rng)
-    n = idx.size
-    six = (wts @ outer.transpose(1, 0, 2).reshape(n, grid.size * 6)).reshape(-1, grid.size, 6)
-    ev = sym3_eigvalsh(_symmetric(six))
-    tot = np.maximum(wts @ g, 1e-300)[:, None]  # (B + 1, 1): the rows' total weights
-    perp = (ev[..., 0] + ev[..., 1]) / tot - 2.0 * var[None, :]
-    whole = np.maximum(ev.sum(axis=-1) / tot - 3.0 * var[None, :], 1e-300)
-    curves = perp / whole
-    return _interval(curves, grid, blocks)
+    mom = (wts @ outer).reshape(-1, 6, 6)  # (B + 1, term, entry)
+    m = np.exp(grid)[:, None]  # (G, 1)
+    beta = m * alphas[None, :]  # (G, L)
+    ones = np.ones_like(beta)
+    # each term's coefficient on the (G, L) grid: 1, -m, m^2, beta, -m beta, beta^2
+    coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
+    # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
+    s6 = (mom.transpose(2, 0, 1).reshape(-1, 6) @ coef.reshape(6, -1)).reshape(
+        6, mom.shape[0], *beta.shape)
+    trace = s6[0] + s6[3] + s6[5]
+    top = _sym_top_eig(s6)
+    tot = np.maximum(wts @ g, 1e-300)[:, None, None]  # (B + 1, 1, 1): the rows' total weights
+    v = var[None, :, None]
+    perp = (trace - top) / tot - 2.0 * v
+    whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
+    step = float(alphas[1] - alphas[0]) if alphas.size > 1 else 0.0
+    curves, where = _profile(perp / whole)  # (B + 1, G)
+    iv = _interval(curves, grid, blocks)
+    i = int(np.argmin(np.where(np.isfinite(curves[0]), curves[0], np.inf)))
+    at = float(alphas[0] + where[0, i] * step) if alphas.size > 1 else 0.0
+    return replace(iv, lever=at, lever_range=(float(alphas[0]), float(alphas[-1])))
 
 
 def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
@@ -378,17 +589,12 @@ def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generato
     return _interval(curves, grid, idx.size // block)
 
 
-def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str, *,
-            shift: float = 0.0) -> None:
-    """Put ``iv`` (plus a systematic ``shift`` of the estimate, whose start is kept in the
-    interval) into ``p.scale``, its 90 % interval from ``name``'s :data:`SPREAD`."""
+def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str) -> None:
+    """Put ``iv`` into ``p.scale``, its 90 % interval from ``name``'s :data:`SPREAD`."""
     if iv is None:
         return
-    est = iv.log_m + shift
-    lo0, hi0 = iv.bounds(SPREAD[name])
-    lo = min(lo0 + shift, lo0)
-    hi = max(hi0 + shift, hi0)
-    p.scale = ScaleEvidence(scale_m=float(np.exp(est) * to_raw),
+    lo, hi = iv.bounds(SPREAD[name])
+    p.scale = ScaleEvidence(scale_m=float(np.exp(iv.log_m) * to_raw),
                             m_interval=(float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)),
                             flat=iv.flat, blocks=iv.blocks,
                             spread=(iv.q_lo, iv.q_hi, iv.misfit))
@@ -412,13 +618,13 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
     if _heading_counts(hd):
         assert hd is not None
         assert hd.m is not None
+        # the local grid around the residual's own minimiser (the joint fit with the lever
+        # arm is heading_interval's)
         base = (hd.detail.m_no_lever_arm if isinstance(hd.detail, HeadingDetail)
                 else None) or hd.m
         lm = float(np.log(base / fam.to_raw))
-        # the lever arm moves the estimate (a systematic correction, kept with its start)
-        shift = float(np.log(hd.m / base)) if LEVER_SHIFT else 0.0
         _attach(hd, heading_interval(fam, lm, rng, misfit=float(hd.value)), fam.to_raw,
-                "heading", shift=shift)
+                "heading")
     pl = scores.get("planarity")
     if _planarity_counts(pl):
         assert pl is not None
