@@ -87,6 +87,10 @@ def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty.copy()
     j = np.searchsorted(b, a)
+    if j[-1] < b.shape[0] and np.array_equal(b[np.minimum(j, b.shape[0] - 1)], a):
+        # fast path: every stamp of a is one of b's (the same clock, b a superset): the
+        # nearest match is the exact one, and stamps increase strictly, so it is one-to-one
+        return np.arange(a.shape[0], dtype=np.int64), j.astype(np.int64)
     lo = np.clip(j - 1, 0, b.shape[0] - 1)
     hi = np.clip(j, 0, b.shape[0] - 1)
     d_lo = np.abs(a - b[lo])
@@ -97,8 +101,9 @@ def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
     ia = np.flatnonzero(ok).astype(np.int64)
     ib = pick[ok].astype(np.int64)
     dist = dist[ok]
-    if ib.shape[0] > 1:
-        # one-to-one: for each b index keep the a with the smallest distance
+    if ib.shape[0] > 1 and not bool(np.all(ib[1:] > ib[:-1])):
+        # one-to-one: for each b index keep the a with the smallest distance (nothing to do
+        # when no b index is taken twice, the common case of one clock)
         order = np.lexsort((dist, ib))
         first = np.ones(order.shape[0], dtype=bool)
         first[1:] = ib[order][1:] != ib[order][:-1]

@@ -19,7 +19,7 @@ import numpy as np
 
 from bgrerun.core.family import F64, Track, jitter_var, rotation_log
 from bgrerun.core.timeline import common_frames_bound
-from readers.pairing import pair_tracks
+from readers.pairing import match_stamps, tolerance_from_periods
 
 #: Largest deviation (degrees, 90th percentile) of ``R_a R_b^T`` from its mean for one body.
 CO_MOVING_ROTATION_DEG = 4.0
@@ -95,12 +95,17 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
                    tolerance_ns: int | None = None) -> Similarity | None:
     """The similarity taking ``b``'s camera path onto ``a``'s, or ``None`` without enough
     common frames."""
-    paired = pair_tracks(a.as_segment(), b.as_segment(), tolerance_ns=tolerance_ns)
-    if paired.frames < min_frames:
+    # the pairing's matching (its default tolerance from the periods each track keeps),
+    # indices only: no poses are gathered that the fit does not use
+    tol = (tolerance_from_periods(a.period_ns, b.period_ns) if tolerance_ns is None
+           else int(tolerance_ns))
+    ia_all, ib_all = match_stamps(a.stamps_ns, b.stamps_ns, tol)
+    frames = int(ia_all.shape[0])
+    if frames < min_frames:
         return None
     # a uniform subsample is plenty for one similarity
-    step = max(1, paired.frames // 3000)
-    ia, ib = paired.index_a[::step], paired.index_b[::step]
+    step = max(1, frames // 3000)
+    ia, ib = ia_all[::step], ib_all[::step]
     ra, rb = a.rot[ia], b.rot[ib]
     ta, tb = a.pos[ia], b.pos[ib]
     rel = ra @ rb.transpose(0, 2, 1)
@@ -113,7 +118,7 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     spread = float(np.sqrt(np.mean(np.sum(ac * ac, axis=1))))
     if den < 1e-18 or spread < 1e-12:
         return Similarity(a.name, b.name, float("nan"), float("nan"),
-                          float(np.percentile(dev, 90)), float("inf"), paired.frames)
+                          float(np.percentile(dev, 90)), float("inf"), frames)
     s = float(np.sum(ac * bc)) / den
     rms = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1))))
     # the same fit the other way round (``a`` onto ``b``, in ``b``'s units): a body that
@@ -124,7 +129,7 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     return Similarity(
         a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
         rotation_dev_deg=float(np.percentile(dev, 90)), residual=rms / spread,
-        frames=paired.frames, residual_abs=max(rms, rms_back),
+        frames=frames, residual_abs=max(rms, rms_back),
     )
 
 

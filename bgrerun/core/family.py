@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from bgrerun.errors import ScoringError
-from readers.pairing import median_period_ns, pair_tracks
+from readers.pairing import match_stamps, median_period_ns, pair_tracks
 from readers.records import SegmentTrack
 
 F64 = NDArray[np.float64]
@@ -84,6 +84,46 @@ def rotation_log(r: F64) -> F64:
         ax[:, 2] *= np.where(rp[:, 0, 2] + rp[:, 2, 0] >= 0, 1.0, -1.0)
         out[near_pi] = ax * ang[near_pi, None]
     return out
+
+
+def quat_mul(p: F64, q: F64) -> F64:
+    """Hamilton products ``p q`` row-wise of quaternions ``(N, 4)`` ``x, y, z, w``:
+    ``R(p q) = R(p) R(q)``."""
+    x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((p.shape[0], 4))
+    out[:, 0] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[:, 1] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[:, 2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    out[:, 3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    return out
+
+
+def quat_conj(q: F64) -> F64:
+    """Conjugates ``(N, 4)`` (the inverse rotations of unit quaternions)."""
+    out = q.copy()
+    out[:, :3] *= -1.0
+    return out
+
+
+def quat_log(q: F64) -> F64:
+    """Rotation vectors ``(N, 3)`` of unit quaternions ``(N, 4)`` (angle in ``[0, pi]``,
+    as :func:`rotation_log` of their matrices; well conditioned at every angle)."""
+    v = q[:, :3]
+    w = q[:, 3]
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    # q and -q are one rotation: take the half-angle in [0, pi/2]
+    sign = np.where(w < 0.0, -1.0, 1.0)
+    ang = 2.0 * np.arctan2(s, np.abs(w))
+    small = s < 1e-12
+    factor = np.where(small, 2.0 / np.maximum(np.abs(w), 1e-300),
+                      ang / np.where(small, 1.0, s)) * sign
+    return np.asarray(v * factor[:, None], dtype=np.float64)
+
+
+def rotate(r: F64, x: F64) -> F64:
+    """``r_i x_i`` row-wise: rotations ``(N, 3, 3)`` applied to vectors ``(N, 3)``."""
+    return np.asarray(np.einsum("nij,nj->ni", r, x), dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,6 +282,25 @@ def _angular_velocity(rot: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F64,
     return w, ok
 
 
+def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F64, Bool]:
+    """:func:`_angular_velocity` from unit quaternions ``(M, 4)`` (the same rotation
+    vectors of ``R(i + lag) R(i)^T``, without 3x3 products)."""
+    if quat.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    dt, ok = steps
+    d = quat_mul(quat[lag:], quat_conj(quat[:-lag]))
+    w = quat_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
+def angular_velocity_q(quat: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
+    """:func:`angular_velocity` of the rotations of unit quaternions ``(M, 4)``: what
+    :func:`pair_family` computes (equal within rounding, ``tests/scorer/test_family.py``)."""
+    if quat.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    return _angular_velocity_q(quat, lag, _lag_steps(stamps_ns, lag))
+
+
 def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
     """Spatial angular velocities ``(M - lag, 3)`` (rad/s) of rotations ``(M, 3, 3)`` over
     ``lag`` frames, and where they are valid (the lag spans no gap)."""
@@ -274,10 +333,25 @@ def derivative_noise_gain(stamps_ns: I64, *, window_s: float = 2.0) -> float:
     """How :func:`derivative` passes white position noise on: per axis, noise of variance
     ``s^2`` becomes velocity noise of variance ``s^2`` times this (1/s^2, the squared norm
     of its Savitzky-Golay kernel for these stamps)."""
-    period = _period_ns(np.diff(stamps_ns))
-    window = _window_frames(period, window_s)
-    kernel = _sg_kernel(window, period, min(SG_ORDER, window - 2))
+    return _noise_gain(_period_ns(np.diff(stamps_ns)), window_s)
+
+
+def _noise_gain(period_ns: int, window_s: float) -> float:
+    window = _window_frames(period_ns, window_s)
+    kernel = _sg_kernel(window, period_ns, min(SG_ORDER, window - 2))
     return float(np.sum(kernel * kernel))
+
+
+#: The key of :func:`noise_gain` in a family's memo.
+_GAIN = "derivative_noise_gain"
+
+
+def noise_gain(fam: PairFamily) -> float:
+    """:func:`derivative_noise_gain` of the family's stamps and window: seeded by
+    :func:`pair_family` from the period its derivative was planned with (no second median
+    of the stamps' differences), else computed once."""
+    return fam.cached(_GAIN, lambda: derivative_noise_gain(fam.stamps_ns,
+                                                           window_s=fam.window_s))
 
 
 def jitter_var(x: F64) -> F64:
@@ -299,6 +373,8 @@ class _DerivativePlan:
 
     runs: tuple[tuple[int, int, F64], ...]
     valid: Bool
+    #: The median frame period the kernels are for (0 for fewer than 5 frames).
+    period_ns: int = 0
 
 
 def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
@@ -324,7 +400,7 @@ def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
         # within half a window of a run's end the padding biases the fit
         valid[s : s + w // 2] = False
         valid[e - w // 2 : e] = False
-    return _DerivativePlan(tuple(runs), valid)
+    return _DerivativePlan(tuple(runs), valid, period)
 
 
 def _apply_plan(x: F64, plan: _DerivativePlan) -> F64:
@@ -367,7 +443,7 @@ def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
         a = (_apply_plan(th.pos, plan) if th.pos.shape[0] >= 5 else np.zeros_like(th.pos))
         steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
                  else (np.zeros(0), np.zeros(0, dtype=bool)))
-        omega, _ = _angular_velocity(th.rot, OMEGA_LAG, steps)
+        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
         return _HypothesisSide(plan=plan, a=a, steps=steps, omega=omega, memo={})
 
     return _memo(th.memo, ("side", float(window_s)), make)
@@ -566,22 +642,27 @@ def pair_family(
         # each track computes once
         periods = [p for p in (th.period_ns, tk.period_ns) if p > 0]
         tol = max(1_000, min(periods) // 4) if periods else 1_000
-    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
-                         interpolate=interpolate)
-    ia = paired.index_a
+    if interpolate:
+        paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
+                             interpolate=True)
+        ia = paired.index_a
+        q_k = paired.quat_b
+        t_k = paired.pos_b
+    else:
+        # the indices alone (no poses gathered that the family does not use)
+        ia, ib = match_stamps(th.stamps_ns, tk.stamps_ns, int(cast(int, tol)))
+        q_k = tk.quat_xyzw[ib]
+        t_k = tk.pos[ib]
     # the common frames are all of h's (indices increase strictly): share h's side
     whole = ia.shape[0] == th.frames
     r_h = th.rot if whole else th.rot[ia]
     t = th.pos if whole else th.pos[ia]
-    if interpolate:
-        r_k = quat_to_matrix(paired.quat_b)
-        t_k = paired.pos_b
-    else:
-        r_k = tk.rot[paired.index_b]
-        t_k = tk.pos[paired.index_b]
-    r_o = r_h @ r_k.transpose(0, 2, 1)
-    u = (r_o @ t_k[:, :, None])[:, :, 0]
-    stamps = th.stamps_ns if whole else paired.stamps_ns
+    q_h = th.quat_xyzw if whole else th.quat_xyzw[ia]
+    # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
+    q_o = quat_mul(q_h, quat_conj(q_k))
+    r_o = quat_to_matrix(q_o)
+    u = rotate(r_o, t_k)
+    stamps = th.stamps_ns if whole else th.stamps_ns[ia]
     to_raw = th.scale / tk.scale
     if geometry_only:
         zeros = np.zeros((stamps.shape[0], 6))
@@ -595,23 +676,39 @@ def pair_family(
     if whole:
         side = _hypothesis_side(th, window_s)
         b = (_apply_plan(u, side.plan) if u.shape[0] >= 5 else np.zeros_like(u))
-        omega_o, _ = _angular_velocity(r_o, OMEGA_LAG, side.steps)
+        omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, side.steps)
         fam = PairFamily(
             h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
             a=side.a, b=b, vel_ok=side.plan.valid, to_raw=to_raw,
             omega_h=side.omega, omega_o=omega_o, omega_ok=side.steps[1], window_s=window_s,
         )
         object.__setattr__(fam, "_shared", side.memo)
+        if side.plan.period_ns > 0:
+            fam._memo[_GAIN] = _noise_gain(side.plan.period_ns, window_s)
         return fam
-    both = np.concatenate([t, u], axis=1)
-    d, ok = derivative(both, stamps, window_s=window_s)
-    omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)
-    omega_o, _ = angular_velocity(r_o, stamps, OMEGA_LAG)
-    return PairFamily(
+    plan: _DerivativePlan | None = None
+    if stamps.shape[0] >= 5:
+        plan = _derivative_plan(stamps, window_s)
+        d = _apply_plan(np.concatenate([t, u], axis=1), plan)
+        ok = plan.valid
+    else:
+        d, ok = np.zeros((stamps.shape[0], 6)), np.zeros(stamps.shape[0], dtype=bool)
+    if stamps.shape[0] > OMEGA_LAG:
+        # one set of lag steps for both angular velocities (the same stamps)
+        steps = _lag_steps(stamps, OMEGA_LAG)
+        omega_h, omega_ok = _angular_velocity_q(q_h, OMEGA_LAG, steps)
+        omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, steps)
+    else:
+        omega_h = omega_o = np.zeros((0, 3))
+        omega_ok = np.zeros(0, dtype=bool)
+    fam = PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
     )
+    if plan is not None and plan.period_ns > 0:
+        fam._memo[_GAIN] = _noise_gain(plan.period_ns, window_s)
+    return fam
 
 
 def log_grid(points: int = 241) -> F64:

@@ -73,3 +73,46 @@ def test_slerp_takes_the_short_way_round() -> None:
     q1 = -Rotation.from_rotvec([[0.0, 0.0, 0.2]]).as_quat()  # the same rotation, other sign
     mid = slerp(q0, q1, np.array([0.5]))
     assert abs(Rotation.from_quat(mid).magnitude()[0] - 0.1) < 1e-12
+
+
+def _general_match(a: np.ndarray, b: np.ndarray, tol: int) -> tuple[np.ndarray, np.ndarray]:
+    """The matching with no shortcut: nearest within ``tol``, then one-to-one by sorting."""
+    j = np.searchsorted(b, a)
+    lo = np.clip(j - 1, 0, b.shape[0] - 1)
+    hi = np.clip(j, 0, b.shape[0] - 1)
+    d_lo, d_hi = np.abs(a - b[lo]), np.abs(b[hi] - a)
+    pick = np.where(d_hi < d_lo, hi, lo)
+    dist = np.minimum(d_lo, d_hi)
+    ok = dist <= tol
+    ia, ib, dist = np.flatnonzero(ok), pick[ok], dist[ok]
+    order = np.lexsort((dist, ib))
+    first = np.ones(order.shape[0], dtype=bool)
+    first[1:] = ib[order][1:] != ib[order][:-1]
+    keep = np.sort(order[first])
+    return ia[keep], ib[keep]
+
+
+def test_fast_matching_paths_equal_the_general_matching() -> None:
+    rng = np.random.default_rng(3)
+    base = np.arange(0, 20_000) * 50_000_000 + rng.integers(-2_000_000, 2_000_000, 20_000)
+    base = np.unique(base).astype(np.int64)
+    drop_a = rng.random(base.shape[0]) < 0.01
+    drop_b = rng.random(base.shape[0]) < 0.02
+    cases = {
+        "same stamps": (base, base.copy()),
+        "a a subset of b": (base[~drop_a], base),
+        "b a subset of a": (base, base[~drop_b]),
+        "each drops its own": (base[~drop_a], base[~drop_b]),
+        "another clock, 3 ms off": (base, base[::2] + 3_000_000),
+        "a starts late": (base[5000:], base[:-300]),
+    }
+    for name, (a, b) in cases.items():
+        for tol in (1_000, 12_500_000, 60_000_000):
+            got = match_stamps(a, b, tol)
+            want = _general_match(a, b, tol)
+            np.testing.assert_array_equal(got[0], want[0], err_msg=f"{name}, {tol}")
+            np.testing.assert_array_equal(got[1], want[1], err_msg=f"{name}, {tol}")
+    # the shortcut of one clock is taken where it applies and gives every frame of a
+    ia, ib = match_stamps(base[~drop_a], base, 12_500_000)
+    np.testing.assert_array_equal(base[ib], base[~drop_a][ia])
+    assert ia.shape[0] == int((~drop_a).sum())

@@ -8,10 +8,15 @@ from scipy.spatial.transform import Rotation
 
 from bgrerun.core.family import (
     angular_velocity,
+    angular_velocity_q,
     derivative,
     pair_family,
     prepare_track,
+    quat_conj,
+    quat_log,
+    quat_mul,
     quat_to_matrix,
+    rotate,
     rotation_log,
 )
 from bgrerun.synth.generators import RECIPES, make_scene
@@ -74,6 +79,39 @@ def test_angular_velocity_of_a_steady_turn() -> None:
     w, ok = angular_velocity(rot, stamps, 3)
     assert ok.all()
     np.testing.assert_allclose(w, np.tile([0, 0, 0.3], (97, 1)), atol=1e-9)
+
+
+def test_angular_velocity_from_quaternions_equals_the_matrix_one() -> None:
+    # a rough hand-held rotation track with a gap, angles up to near pi per lag
+    rng = np.random.default_rng(11)
+    n = 2000
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.08, (n, 3)), axis=0))
+    steps = rng.choice([50_000_000, 50_000_000, 50_000_000, 400_000_000], size=n)
+    stamps = np.cumsum(steps).astype(np.int64)
+    q = rot.as_quat()
+    q[::3] *= -1.0  # q and -q are one rotation
+    for lag in (1, 3):
+        w_m, ok_m = angular_velocity(quat_to_matrix(q), stamps, lag)
+        w_q, ok_q = angular_velocity_q(q, stamps, lag)
+        np.testing.assert_array_equal(ok_q, ok_m)
+        np.testing.assert_allclose(w_q, w_m, rtol=1e-9, atol=1e-9)
+    # near a half turn per lag the matrix log falls back to its diagonal: still the same
+    big = Rotation.from_euler("z", np.arange(50)[:, None] * (np.pi - 1e-3)).as_quat()
+    st = np.arange(50, dtype=np.int64) * 50_000_000
+    np.testing.assert_allclose(np.abs(angular_velocity_q(big, st, 1)[0]),
+                               np.abs(angular_velocity(quat_to_matrix(big), st, 1)[0]),
+                               atol=1e-6)
+
+
+def test_quaternion_products_are_rotation_products() -> None:
+    rng = np.random.default_rng(12)
+    a, b = Rotation.random(500, random_state=rng), Rotation.random(500, random_state=rng)
+    qa, qb = a.as_quat(), b.as_quat()
+    np.testing.assert_allclose(quat_to_matrix(quat_mul(qa, quat_conj(qb))),
+                               a.as_matrix() @ b.as_matrix().transpose(0, 2, 1), atol=1e-12)
+    np.testing.assert_allclose(quat_log(qa), a.as_rotvec(), atol=1e-10)
+    x = rng.normal(size=(500, 3))
+    np.testing.assert_allclose(rotate(a.as_matrix(), x), a.apply(x), atol=1e-12)
 
 
 def test_prepare_track_normalises_and_drops_outliers() -> None:

@@ -18,11 +18,13 @@ from bgrerun.core.criteria.base import PairContext, PairScore
 from bgrerun.core.family import (
     OMEGA_LAG,
     PairFamily,
-    angular_velocity,
+    angular_velocity_q,
     derivative,
     log_grid,
     pair_family,
     prepare_track,
+    quat_conj,
+    quat_mul,
 )
 from bgrerun.synth.generators import Recipe, make_scene
 
@@ -69,8 +71,10 @@ def test_shared_hypothesis_side_changes_nothing(seed: int) -> None:
         np.testing.assert_array_equal(fam.a, d[:, :3])
         np.testing.assert_array_equal(fam.b, d[:, 3:])
         np.testing.assert_array_equal(fam.vel_ok, ok)
-        w_h, w_ok = angular_velocity(ref.r_h, ref.stamps_ns, OMEGA_LAG)
-        w_o, _ = angular_velocity(ref.r_o, ref.stamps_ns, OMEGA_LAG)
+        w_h, w_ok = angular_velocity_q(shared[h].quat_xyzw, ref.stamps_ns, OMEGA_LAG)
+        w_o, _ = angular_velocity_q(
+            quat_mul(shared[h].quat_xyzw, quat_conj(shared[other.name].quat_xyzw)),
+            ref.stamps_ns, OMEGA_LAG)
         np.testing.assert_array_equal(fam.omega_h, w_h)
         np.testing.assert_array_equal(fam.omega_o, w_o)
         np.testing.assert_array_equal(fam.omega_ok, w_ok)

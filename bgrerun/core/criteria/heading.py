@@ -45,8 +45,8 @@ from bgrerun.core.criteria.base import (
 from bgrerun.core.family import (
     LOG_M_RANGE,
     PairFamily,
-    derivative_noise_gain,
     jitter_var,
+    noise_gain,
     rotation_log,
 )
 from bgrerun.core.numerics import minimize_bounded
@@ -350,15 +350,14 @@ def beyond_noise(raw: float, noise: float) -> float:
 def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
     jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.jitter_var`) passed through the
-    derivative (:func:`bgrerun.core.family.derivative_noise_gain`). The velocity ``a - m b``
+    derivative (:func:`bgrerun.core.family.noise_gain`). The velocity ``a - m b``
     has ``var_a + m^2 var_b``."""
     if fam.t.shape[0] < 5:
         return 0.0, 0.0
-    # the camera's side is the hypothesis' alone: shared by its families
-    var_a = fam.shared("heading.var_a", lambda: derivative_noise_gain(
-        fam.stamps_ns, window_s=fam.window_s) * float(np.mean(jitter_var(fam.t))))
-    gain = fam.shared("heading.gain", lambda: derivative_noise_gain(
-        fam.stamps_ns, window_s=fam.window_s))
+    # the gain from the period the family's derivative was planned with; the camera's side
+    # is the hypothesis' alone: shared by its families
+    gain = noise_gain(fam)
+    var_a = fam.shared("heading.var_a", lambda: gain * float(np.mean(jitter_var(fam.t))))
     return var_a, fam.cached("heading.var_b", lambda: gain * float(np.mean(jitter_var(fam.u))))
 
 

@@ -32,7 +32,6 @@ from bgrerun.core.criteria.base import (
     PairContext,
     PairScore,
     bounded_refine,
-    centred_cov,
     margin_of,
     own_scores,
     rv_coefficient,
@@ -170,25 +169,11 @@ def score_cov(saa: F64, sab: F64, sbb: F64, ctt: F64, ctu: F64, *, cuu: F64, cou
 
 
 def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
-    """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``."""
-    ok = fam.vel_ok
-    if int(ok.sum()) < 10:
-        return _too_few()
-    a, b = fam.a[ok], fam.b[ok]
-    if CENTRED:
-        saa = fam.shared("independence.saa", lambda: centred_cov(a, a))
-        sab, sbb = centred_cov(a, b), centred_cov(b, b)
-    else:
-        n = a.shape[0]
-        saa, sab, sbb = a.T @ a / n, a.T @ b / n, b.T @ b / n
-    tc = fam.t - fam.t.mean(axis=0)
-    uc = fam.u - fam.u.mean(axis=0)
-    n = max(fam.frames, 1)
-    ctt = (tc * tc).sum(axis=0) / n
-    ctu = (tc * uc).sum(axis=0) / n
-    cuu = (uc * uc).sum(axis=0) / n
-    return score_cov(saa, sab, sbb, ctt, ctu, cuu=cuu, count=int(ok.sum()), grid=grid,
-                     to_raw=fam.to_raw, refine=refine)
+    """Independence of ``fam.k`` from the camera under hypothesis ``fam.h``: from the
+    family's sufficient statistics over all its frames (:meth:`PairFamily.moments`, shared
+    with planarity, rank and rotation)."""
+    mo = fam.moments()
+    return score_moments(mo.vel[0], mo.pos[0], grid, fam.to_raw, refine=refine)
 
 
 def score_prefixes(fam: PairFamily, ns: tuple[int, ...], grid: F64) -> list[PairScore]:

@@ -108,15 +108,10 @@ def _nonplanarity(s: F64) -> tuple[F64, F64]:
 
 
 def covariances(fam: PairFamily) -> tuple[F64, F64, F64]:
-    """Centred ``S_tt``, ``S_tu``, ``S_uu`` of the pair (``3x3`` each), computed once per
-    family (planarity and rank share them)."""
-    def make() -> tuple[F64, F64, F64]:
-        tc = fam.t - fam.t.mean(axis=0)
-        uc = fam.u - fam.u.mean(axis=0)
-        n = max(fam.frames, 1)
-        return tc.T @ tc / n, tc.T @ uc / n, uc.T @ uc / n
-
-    return fam.cached("covariances", make)
+    """Centred ``S_tt``, ``S_tu``, ``S_uu`` of the pair (``3x3`` each), from the family's
+    moments over all its frames (computed once per family, shared with rank and the
+    velocity criteria)."""
+    return split_cov(fam.moments().pos[0])
 
 
 def split_cov(pos: Moments) -> tuple[F64, F64, F64]:

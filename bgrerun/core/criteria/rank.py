@@ -29,7 +29,7 @@ from bgrerun.core.criteria.base import (
     margin_of,
     own_scores,
 )
-from bgrerun.core.criteria.planarity import covariances, scatter, split_cov
+from bgrerun.core.criteria.planarity import scatter, split_cov
 from bgrerun.core.family import Moments, PairFamily
 
 NAME = "rank"
@@ -99,14 +99,10 @@ def score_cov(ctt: F64, ctu: F64, cuu: F64, *, count: int, s_oo: F64, rate: floa
 
 
 def score_pair(fam: PairFamily, grid: F64, *, refine: bool = True) -> PairScore:
-    """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h``."""
-    if fam.frames < 8:
-        return PairScore(value=float("nan"), informative=False, reasons=("too few frames",))
-    wo = fam.omega_o[fam.omega_ok]
-    rate = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1))))) if wo.size else 0.0
-    s_oo = wo.T @ wo / max(wo.shape[0], 1)
-    return score_cov(*covariances(fam), count=wo.shape[0], s_oo=s_oo, rate=rate, grid=grid,
-                     to_raw=fam.to_raw, refine=refine)
+    """Effective rank of ``fam.k``'s path and rotation under hypothesis ``fam.h`` (from the
+    family's moments over all its frames, :meth:`PairFamily.moments`)."""
+    mo = fam.moments()
+    return score_moments(mo.pos[0], mo.rot[0], fam.frames, grid, fam.to_raw, refine=refine)
 
 
 def score_prefixes(fam: PairFamily, ns: tuple[int, ...], grid: F64) -> list[PairScore]:

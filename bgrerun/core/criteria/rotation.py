@@ -29,7 +29,6 @@ from bgrerun.core.criteria.base import (
     JsonValue,
     PairContext,
     PairScore,
-    centred_cov,
     margin_of,
     own_scores,
     rv_coefficient,
@@ -112,17 +111,10 @@ def score_cov(s_co: F64, s_cc: F64, s_oo: F64, rate_o: float, rate_c: float) -> 
 
 
 def score_pair(fam: PairFamily) -> PairScore:
-    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``."""
-    wc, okc, wo = fam.omega_h, fam.omega_ok, fam.omega_o
-    if int(okc.sum()) < 10:
-        return _too_few()
-    wc, wo = wc[okc], wo[okc]
-    s_cc = fam.shared("rotation.s_cc", lambda: centred_cov(wc, wc))
-    s_co, s_oo = centred_cov(wc, wo), centred_cov(wo, wo)
-    rate_o = float(np.rad2deg(np.sqrt(np.mean(np.sum(wo * wo, axis=1)))))
-    rate_c = fam.shared("rotation.rate_c", lambda: float(np.rad2deg(np.sqrt(np.mean(np.sum(
-        wc * wc, axis=1))))))
-    return score_cov(s_co, s_cc, s_oo, rate_o, rate_c)
+    """Coupling of the camera's and ``fam.k``'s rotations under hypothesis ``fam.h``: from
+    the moments of ``[omega_h, omega_o]`` over the valid angular velocities
+    (:meth:`PairFamily.moments`, shared with the other criteria)."""
+    return score_moments(fam.moments().rot[0])
 
 
 def score_prefixes(fam: PairFamily, ns: tuple[int, ...]) -> list[PairScore]:
