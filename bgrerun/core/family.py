@@ -361,9 +361,24 @@ def jitter_var(x: F64) -> F64:
     than 5 frames."""
     if x.shape[0] < 5:
         return np.zeros(x.shape[1])
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    # per axis, as contiguous rows partitioned in place (what np.median(axis=0) gives,
+    # without its copies)
+    d2 = np.ascontiguousarray((x[2:] - 2.0 * x[1:-1] + x[:-2]).T)
+    dev = np.abs(d2 - _median_rows(d2)[:, None])
+    mad = _median_rows(dev) * (1.4826 / np.sqrt(6.0))
     return np.asarray(mad * mad, dtype=np.float64)
+
+
+def _median_rows(x: F64) -> F64:
+    """``np.median(x, axis=1)`` of a C-contiguous ``(D, n)`` array (``n >= 1``) of finite
+    values, reordering each row in place."""
+    n = x.shape[1]
+    k = n // 2
+    if n % 2 == 1:
+        x.partition(k, axis=1)
+        return np.asarray(x[:, k].copy(), dtype=np.float64)
+    x.partition([k - 1, k], axis=1)
+    return np.asarray((x[:, k - 1] + x[:, k]) / 2.0, dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,7 +508,8 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
     for n in ns:
         if n > prev:
             blk = z[prev:n] if mask is None else z[prev:n][mask[prev:n]]
-            blk = blk - ref
+            if np.any(ref):
+                blk = blk - ref
             cnt += blk.shape[0]
             s1 = s1 + blk.sum(axis=0)
             s2 = s2 + blk.T @ blk
@@ -501,6 +517,19 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
         c = max(cnt, 1)
         out.append(Moments(count=cnt, ref=ref, s1=s1 / c, s2=s2 / c))
     return out
+
+
+def centred_moments(z: F64, mask: Bool | None) -> Moments:
+    """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
+    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite)."""
+    rows = z if mask is None else z[mask]
+    n = rows.shape[0]
+    if n == 0:
+        return Moments(count=0, ref=np.zeros(z.shape[1]), s1=np.zeros(z.shape[1]),
+                       s2=np.zeros((z.shape[1], z.shape[1])))
+    ref = rows.mean(axis=0)
+    c = rows - ref
+    return Moments(count=n, ref=ref, s1=np.zeros(z.shape[1]), s2=(c.T @ c) / n)
 
 
 @dataclass(frozen=True, slots=True)
@@ -607,6 +636,12 @@ class PairFamily:
             pos = np.concatenate([self.t, self.u], axis=1)
             vel = np.concatenate([self.a, self.b], axis=1)
             rot = np.concatenate([self.omega_h, self.omega_o], axis=1)
+            if key == (self.frames,):
+                # all frames (what the criteria score): the Gram matrices of the centred
+                # rows, positive semi-definite however degenerate (a static camera)
+                return FamilyMoments(frames=key, pos=[centred_moments(pos, None)],
+                                     vel=[centred_moments(vel, self.vel_ok)],
+                                     rot=[centred_moments(rot, self.omega_ok)])
             ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)
             zero = np.zeros(6)
             omega_ns = tuple(max(n - OMEGA_LAG, 0) for n in key)

@@ -143,3 +143,15 @@ def test_scenes_write_in_every_layout(tmp_path) -> None:  # type: ignore[no-unty
             got = rec.segment(seg.name)
             np.testing.assert_array_equal(got.stamps_ns, seg.stamps_ns)
             np.testing.assert_allclose(got.position, seg.position, atol=1e-9)
+
+
+def test_jitter_var_equals_the_plain_medians() -> None:
+    from bgrerun.core.family import jitter_var
+
+    rng = np.random.default_rng(13)
+    for n in (5, 6, 1001, 1002):
+        x = np.cumsum(rng.normal(size=(n, 3)), axis=0) + rng.normal(0, 0.01, (n, 3))
+        d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+        mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+        np.testing.assert_array_equal(jitter_var(x), mad * mad)
+        np.testing.assert_array_equal(jitter_var(x[::2]), jitter_var(np.array(x[::2])))

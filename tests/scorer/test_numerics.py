@@ -46,3 +46,14 @@ def test_bounded_minimiser_matches_scipy(shift: float) -> None:
     ref = minimize_scalar(f, bounds=(-2.0, 3.0), method="bounded", options={"xatol": 1e-6})
     assert abs(x - ref.x) < 1e-4
     assert abs(fx - ref.fun) < 1e-8
+
+
+@pytest.mark.parametrize("size", [1, 3, 5, 7, 9, 11])
+def test_rolling_median_of_every_window_size_matches_scipy(size: int) -> None:
+    # the sorting network (up to 9) and the general median (above), with ties and short
+    # inputs (shorter than the window)
+    rng = np.random.default_rng(size)
+    for n in (3, 40, 501):
+        x = np.round(rng.normal(size=(n, 3)), 1)
+        np.testing.assert_array_equal(rolling_median(x, size),
+                                      median_filter(x, size=(size, 1), mode="nearest"))
