@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from readers.records import F64, I64, SegmentTrack
 
@@ -60,7 +61,23 @@ def median_period_ns(stamps_ns: I64) -> int:
     """Median difference between consecutive stamps (0 for fewer than two stamps)."""
     if stamps_ns.shape[0] < 2:
         return 0
-    return int(np.median(np.diff(stamps_ns)))
+    return int(median_of(np.diff(stamps_ns)))
+
+
+def median_of(x: NDArray[np.float64] | NDArray[np.int64]) -> float:
+    """``np.median(x)`` of a non-empty 1-D array without NaNs. Where the middle value is
+    repeated (the steps of a regular clock) two counting passes prove it the median, with no
+    partition; else the plain median."""
+    n = x.shape[0]
+    k = n // 2
+    c = x[k]
+    below = int(np.count_nonzero(x < c))
+    above = int(np.count_nonzero(x > c))
+    # the sorted k-th value (odd n), or both the (k-1)-th and k-th (even n), are c
+    top = k if n % 2 == 1 else k - 1
+    if below <= top and above <= top:
+        return float(c)
+    return float(np.median(x))
 
 
 def default_tolerance_ns(a: I64, b: I64) -> int:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from bgrerun.errors import ScoringError
-from readers.pairing import match_stamps, median_period_ns, pair_tracks
+from readers.pairing import match_stamps, median_of, median_period_ns, pair_tracks
 from readers.records import SegmentTrack
 
 F64 = NDArray[np.float64]
@@ -268,7 +268,7 @@ OMEGA_LAG = 3
 def _lag_steps(stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
     """Seconds spanned by every ``lag`` frames ``(M - lag,)``, and where that spans no gap."""
     dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
-    period = float(np.median(dt)) if dt.size else 1.0
+    period = median_of(dt) if dt.size else 1.0
     ok = (dt > 0) & (dt <= 2.0 * period)
     return dt, ok
 
@@ -321,7 +321,7 @@ def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
 
 def _period_ns(dt_all: I64) -> int:
     """The median frame period of stamp differences (at least 1 ns)."""
-    return max(int(np.median(dt_all)) if dt_all.size else 1, 1)
+    return max(int(median_of(dt_all)) if dt_all.size else 1, 1)
 
 
 def _window_frames(period_ns: int, window_s: float) -> int:

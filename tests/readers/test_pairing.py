@@ -116,3 +116,17 @@ def test_fast_matching_paths_equal_the_general_matching() -> None:
     ia, ib = match_stamps(base[~drop_a], base, 12_500_000)
     np.testing.assert_array_equal(base[ib], base[~drop_a][ia])
     assert ia.shape[0] == int((~drop_a).sum())
+
+
+def test_median_of_equals_numpy_median() -> None:
+    from readers.pairing import median_of
+
+    rng = np.random.default_rng(4)
+    cases = [np.full(7, 5), np.full(8, 5), np.array([1, 2]), np.array([3]),
+             np.array([5, 5, 5, 9, 9, 9]), np.array([5, 5, 9, 9, 9, 9, 1]),
+             np.array([1, 5, 5, 9]), np.array([1, 1, 5, 9])]
+    for n in (1, 2, 3, 10, 11, 1000, 1001):
+        steps = rng.choice([50, 50, 50, 49, 51, 100], size=n)
+        cases += [steps, steps * 1e-9, rng.normal(size=n), np.sort(steps)[::-1].copy()]
+    for x in cases:
+        assert median_of(x) == float(np.median(x)), x

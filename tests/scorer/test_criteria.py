@@ -213,3 +213,21 @@ def test_a_residual_that_noise_explains_shows_no_compliance() -> None:
     # ... but a residual the noise explains entirely is not "obeys heading exactly"
     assert beyond_noise(0.033, 0.034) == pytest.approx(NOISE_RESOLUTION * 0.034)
     assert beyond_noise(0.0, 0.0) == 0.0
+
+
+def test_heading_residual_equals_the_plain_scatter() -> None:
+    from bgrerun.core.criteria.heading import residual
+
+    rng = np.random.default_rng(21)
+    a = rng.normal(size=(300, 3)) + np.array([2.0, 0.0, 0.0])
+    b = rng.normal(size=(300, 3))
+    grid = np.linspace(-3.0, 3.0, 13)
+    want = []
+    for lm in grid:
+        w = a - np.exp(lm) * b
+        speed = np.linalg.norm(w, axis=1)
+        s = (w / speed[:, None]).T @ w / speed.sum()
+        want.append(1.0 - np.linalg.eigvalsh(s)[-1])
+    np.testing.assert_allclose(residual(a, b, grid), want, rtol=1e-12, atol=1e-14)
+    # one velocity alone has one direction: no residual
+    np.testing.assert_allclose(residual(a[:1], b[:1], grid), 0.0, atol=1e-14)

@@ -225,11 +225,18 @@ def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
 
     With ``w = A - m B`` the scatter is ``sum_n w w^T / |w| / sum_n |w|``.
     """
-    m = np.exp(log_m)[:, None, None]
-    w = a_body[None] - m * b_body[None]  # (G, n, 3)
-    speed = np.sqrt((w * w).sum(axis=2))
-    scaled = w / np.sqrt(np.maximum(speed, 1e-300))[:, :, None]
-    s = np.matmul(scaled.transpose(0, 2, 1), scaled)
+    m = np.exp(log_m)
+    # axis-major (3, G, n): the six distinct entries of every scatter as dot products of
+    # contiguous rows (a batched 3 x n by n x 3 product is slower)
+    at, bt = np.ascontiguousarray(a_body.T), np.ascontiguousarray(b_body.T)
+    w = at[:, None, :] - m[None, :, None] * bt[:, None, :]
+    speed = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])  # (G, n)
+    inv = 1.0 / np.maximum(speed, 1e-300)
+    s = np.empty((m.shape[0], 3, 3))
+    for i in range(3):
+        wi = w[i] * inv
+        for j in range(i, 3):
+            s[:, i, j] = s[:, j, i] = np.einsum("gn,gn->g", wi, w[j])
     s /= np.maximum(speed.sum(axis=1), 1e-300)[:, None, None]
     lam = np.linalg.eigvalsh(s)[:, -1]
     return np.asarray(1.0 - lam, dtype=np.float64)
