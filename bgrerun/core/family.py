@@ -99,6 +99,19 @@ def quat_mul(p: F64, q: F64) -> F64:
     return out
 
 
+def quat_mul_conj(p: F64, q: F64) -> F64:
+    """``p q^*`` row-wise (``R(p) R(q)^T``), without forming the conjugate: the products of
+    :func:`quat_mul` with ``q``'s vector part negated."""
+    x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((p.shape[0], 4))
+    out[:, 0] = x1 * w2 - w1 * x2 - y1 * z2 + z1 * y2
+    out[:, 1] = y1 * w2 - w1 * y2 + x1 * z2 - z1 * x2
+    out[:, 2] = z1 * w2 - w1 * z2 - x1 * y2 + y1 * x2
+    out[:, 3] = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    return out
+
+
 def quat_conj(q: F64) -> F64:
     """Conjugates ``(N, 4)`` (the inverse rotations of unit quaternions)."""
     out = q.copy()
@@ -213,7 +226,9 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
     motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
-    ang = np.linalg.norm(rotation_log(mean.T @ rot), axis=1)
+    # the angles of mean^T R alone, from their traces (one product, no logarithms)
+    tr = rot.reshape(-1, 9) @ mean.reshape(9)
+    ang = np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
     return motion, float(np.rad2deg(np.percentile(ang, 90)))
 
 
@@ -288,7 +303,7 @@ def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F
     if quat.shape[0] <= lag:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     dt, ok = steps
-    d = quat_mul(quat[lag:], quat_conj(quat[:-lag]))
+    d = quat_mul_conj(quat[lag:], quat[:-lag])
     w = quat_log(d) / np.maximum(dt, 1e-12)[:, None]
     return w, ok
 
@@ -694,7 +709,7 @@ def pair_family(
     t = th.pos if whole else th.pos[ia]
     q_h = th.quat_xyzw if whole else th.quat_xyzw[ia]
     # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
-    q_o = quat_mul(q_h, quat_conj(q_k))
+    q_o = quat_mul_conj(q_h, q_k)
     r_o = quat_to_matrix(q_o)
     u = rotate(r_o, t_k)
     stamps = th.stamps_ns if whole else th.stamps_ns[ia]

@@ -15,6 +15,7 @@ from bgrerun.core.family import (
     quat_conj,
     quat_log,
     quat_mul,
+    quat_mul_conj,
     quat_to_matrix,
     rotate,
     rotation_log,
@@ -109,6 +110,7 @@ def test_quaternion_products_are_rotation_products() -> None:
     qa, qb = a.as_quat(), b.as_quat()
     np.testing.assert_allclose(quat_to_matrix(quat_mul(qa, quat_conj(qb))),
                                a.as_matrix() @ b.as_matrix().transpose(0, 2, 1), atol=1e-12)
+    np.testing.assert_allclose(quat_mul_conj(qa, qb), quat_mul(qa, quat_conj(qb)), atol=1e-15)
     np.testing.assert_allclose(quat_log(qa), a.as_rotvec(), atol=1e-10)
     x = rng.normal(size=(500, 3))
     np.testing.assert_allclose(rotate(a.as_matrix(), x), a.apply(x), atol=1e-12)

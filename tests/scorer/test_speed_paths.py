@@ -18,13 +18,13 @@ from bgrerun.core.criteria.base import PairContext, PairScore
 from bgrerun.core.family import (
     OMEGA_LAG,
     PairFamily,
+    angular_velocity,
     angular_velocity_q,
     derivative,
     log_grid,
     pair_family,
     prepare_track,
-    quat_conj,
-    quat_mul,
+    quat_mul_conj,
 )
 from bgrerun.synth.generators import Recipe, make_scene
 
@@ -73,7 +73,7 @@ def test_shared_hypothesis_side_changes_nothing(seed: int) -> None:
         np.testing.assert_array_equal(fam.vel_ok, ok)
         w_h, w_ok = angular_velocity_q(shared[h].quat_xyzw, ref.stamps_ns, OMEGA_LAG)
         w_o, _ = angular_velocity_q(
-            quat_mul(shared[h].quat_xyzw, quat_conj(shared[other.name].quat_xyzw)),
+            quat_mul_conj(shared[h].quat_xyzw, shared[other.name].quat_xyzw),
             ref.stamps_ns, OMEGA_LAG)
         np.testing.assert_array_equal(fam.omega_h, w_h)
         np.testing.assert_array_equal(fam.omega_o, w_o)
@@ -139,3 +139,34 @@ def test_prefix_scores_from_running_sums_equal_rescoring(seed: int, partial: boo
             got = c.score_prefixes(fam, ns, ctx)
             for end, g in zip(ends, got, strict=True):
                 _close(g, c.score(_truncate(fam, int(end)), ctx))
+
+
+def test_a_family_over_part_of_its_hypothesis_equals_the_plain_computation() -> None:
+    # outliers dropped and a partial overlap: the pair computes everything on its own
+    # frames; what it computes equals the plain matrix formulas on the paired poses
+    from bgrerun.core.family import quat_to_matrix
+    from readers.pairing import pair_tracks
+
+    segs = _scene(76, partial=True).recording.segments
+    tracks = {s.name: prepare_track(s) for s in segs}
+    th = tracks[segs[0].name]
+    for other in segs[1:]:
+        tk = tracks[other.name]
+        fam = pair_family(th, tk)
+        assert fam.frames < th.frames
+        paired = pair_tracks(th.as_segment(), tk.as_segment())
+        np.testing.assert_array_equal(fam.stamps_ns, paired.stamps_ns)
+        r_h, r_k = quat_to_matrix(paired.quat_a), quat_to_matrix(paired.quat_b)
+        r_o = r_h @ r_k.transpose(0, 2, 1)
+        u = (r_o @ paired.pos_b[:, :, None])[:, :, 0]
+        np.testing.assert_allclose(fam.r_o, r_o, atol=1e-12)
+        np.testing.assert_allclose(fam.u, u, atol=1e-12)
+        d, ok = derivative(np.concatenate([paired.pos_a, u], axis=1), paired.stamps_ns)
+        np.testing.assert_array_equal(fam.vel_ok, ok)
+        np.testing.assert_allclose(fam.a, d[:, :3], atol=1e-10)
+        np.testing.assert_allclose(fam.b, d[:, 3:], atol=1e-10)
+        w_h, w_ok = angular_velocity(r_h, paired.stamps_ns, OMEGA_LAG)
+        w_o, _ = angular_velocity(r_o, paired.stamps_ns, OMEGA_LAG)
+        np.testing.assert_array_equal(fam.omega_ok, w_ok)
+        np.testing.assert_allclose(fam.omega_h, w_h, atol=1e-8)
+        np.testing.assert_allclose(fam.omega_o, w_o, atol=1e-8)
