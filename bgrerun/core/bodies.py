@@ -106,8 +106,8 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     # a uniform subsample is plenty for one similarity
     step = max(1, frames // 3000)
     ia, ib = ia_all[::step], ib_all[::step]
-    ra, rb = a.rot[ia], b.rot[ib]
-    ta, tb = a.pos[ia], b.pos[ib]
+    ra, rb = np.take(a.rot, ia, axis=0), np.take(b.rot, ib, axis=0)
+    ta, tb = np.take(a.pos, ia, axis=0), np.take(b.pos, ib, axis=0)
     rel = ra @ rb.transpose(0, 2, 1)
     q = mean_rotation(rel)
     dev = np.rad2deg(np.linalg.norm(rotation_log(q.T @ rel), axis=1))

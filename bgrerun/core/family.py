@@ -537,12 +537,13 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
 def centred_moments(z: F64, mask: Bool | None) -> Moments:
     """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
     ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite)."""
-    rows = z if mask is None else z[mask]
+    rows = z if mask is None else np.compress(mask, z, axis=0)
     n = rows.shape[0]
     if n == 0:
         return Moments(count=0, ref=np.zeros(z.shape[1]), s1=np.zeros(z.shape[1]),
                        s2=np.zeros((z.shape[1], z.shape[1])))
-    ref = rows.mean(axis=0)
+    # the mean as a product with ones (numpy's mean over the rows is several times slower)
+    ref = (np.ones(n) @ rows) / n
     c = rows - ref
     return Moments(count=n, ref=ref, s1=np.zeros(z.shape[1]), s2=(c.T @ c) / n)
 
@@ -701,18 +702,19 @@ def pair_family(
     else:
         # the indices alone (no poses gathered that the family does not use)
         ia, ib = match_stamps(th.stamps_ns, tk.stamps_ns, int(cast(int, tol)))
-        q_k = tk.quat_xyzw[ib]
-        t_k = tk.pos[ib]
+        # np.take: several times faster than fancy indexing of rows
+        q_k = np.take(tk.quat_xyzw, ib, axis=0)
+        t_k = np.take(tk.pos, ib, axis=0)
     # the common frames are all of h's (indices increase strictly): share h's side
     whole = ia.shape[0] == th.frames
-    r_h = th.rot if whole else th.rot[ia]
-    t = th.pos if whole else th.pos[ia]
-    q_h = th.quat_xyzw if whole else th.quat_xyzw[ia]
+    r_h = th.rot if whole else np.take(th.rot, ia, axis=0)
+    t = th.pos if whole else np.take(th.pos, ia, axis=0)
+    q_h = th.quat_xyzw if whole else np.take(th.quat_xyzw, ia, axis=0)
     # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
     q_o = quat_mul_conj(q_h, q_k)
     r_o = quat_to_matrix(q_o)
     u = rotate(r_o, t_k)
-    stamps = th.stamps_ns if whole else th.stamps_ns[ia]
+    stamps = th.stamps_ns if whole else np.take(th.stamps_ns, ia)
     to_raw = th.scale / tk.scale
     if geometry_only:
         zeros = np.zeros((stamps.shape[0], 6))

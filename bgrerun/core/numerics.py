@@ -53,10 +53,16 @@ def convolve_nearest(x: F64, kernel: F64) -> F64:
     """Convolve every column of ``x`` ``(M, D)`` with ``kernel`` (odd length), padding the
     ends with the edge values (SciPy's ``mode="nearest"``)."""
     half = kernel.shape[0] // 2
-    padded = np.pad(x, ((half, half), (0, 0)), mode="edge")
-    out = np.empty_like(x, dtype=np.float64)
-    for j in range(x.shape[1]):
-        out[:, j] = np.convolve(padded[:, j], kernel, mode="valid")
+    m, d = x.shape
+    # every column as a contiguous row, its edge values repeated (np.pad is far slower)
+    padded = np.empty((d, m + 2 * half))
+    padded[:, half : half + m] = x.T
+    if m:
+        padded[:, :half] = x[:1].T
+        padded[:, half + m :] = x[-1:].T
+    out = np.empty((m, d))
+    for j in range(d):
+        out[:, j] = np.convolve(padded[j], kernel, mode="valid")
     return out
 
 

@@ -57,3 +57,12 @@ def test_rolling_median_of_every_window_size_matches_scipy(size: int) -> None:
         x = np.round(rng.normal(size=(n, 3)), 1)
         np.testing.assert_array_equal(rolling_median(x, size),
                                       median_filter(x, size=(size, 1), mode="nearest"))
+
+
+@pytest.mark.parametrize(("rows", "window"), [(1, 5), (4, 5), (300, 11), (301, 41)])
+def test_convolution_with_edge_padding_matches_scipy(rows: int, window: int) -> None:
+    rng = np.random.default_rng(rows)
+    x = rng.normal(size=(rows, 4))
+    k = savgol_derivative_kernel(window, 2, 0.05)
+    np.testing.assert_allclose(convolve_nearest(x, k), convolve1d(x, k, axis=0, mode="nearest"),
+                               atol=1e-9)
