@@ -386,14 +386,37 @@ def jitter_var(x: F64) -> F64:
 
 def _median_rows(x: F64) -> F64:
     """``np.median(x, axis=1)`` of a C-contiguous ``(D, n)`` array (``n >= 1``) of finite
-    values, reordering each row in place."""
-    n = x.shape[1]
+    values (exact; may reorder the rows)."""
+    return np.asarray([_median_1d(row) for row in x], dtype=np.float64)
+
+
+#: Rows from which :func:`_median_1d` selects among candidates near a sample's median.
+_SELECT_ROWS = 4096
+
+
+def _median_1d(row: F64) -> float:
+    """``np.median(row)`` of finite values, exactly: the order statistics are selected
+    among the values between two quantiles of a strided sample (a few percent of them),
+    after counting those below; the whole row is partitioned only when the sample's
+    bracket misses them (then in place)."""
+    n = row.shape[0]
     k = n // 2
-    if n % 2 == 1:
-        x.partition(k, axis=1)
-        return np.asarray(x[:, k].copy(), dtype=np.float64)
-    x.partition([k - 1, k], axis=1)
-    return np.asarray((x[:, k - 1] + x[:, k]) / 2.0, dtype=np.float64)
+    ks = [k] if n % 2 == 1 else [k - 1, k]
+    if n >= _SELECT_ROWS:
+        sample = np.sort(row[:: max(1, n // 512)])
+        ns = sample.shape[0]
+        half = int(3.0 * np.sqrt(ns) / 2.0) + 2
+        lo = sample[max(ns // 2 - half, 0)]
+        hi = sample[min(ns // 2 + half, ns - 1)]
+        below = int(np.count_nonzero(row < lo))
+        cand = row[(row >= lo) & (row <= hi)]
+        if below <= ks[0] and ks[-1] < below + cand.shape[0]:
+            idx = [j - below for j in ks]
+            cand.partition(idx)
+            return float(cand[idx[0]]) if len(idx) == 1 else float(
+                (cand[idx[0]] + cand[idx[1]]) / 2.0)
+    row.partition(ks)
+    return float(row[k]) if len(ks) == 1 else float((row[k - 1] + row[k]) / 2.0)
 
 
 @dataclass(frozen=True, eq=False)

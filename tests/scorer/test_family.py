@@ -157,3 +157,14 @@ def test_jitter_var_equals_the_plain_medians() -> None:
         mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
         np.testing.assert_array_equal(jitter_var(x), mad * mad)
         np.testing.assert_array_equal(jitter_var(x[::2]), jitter_var(np.array(x[::2])))
+
+
+def test_the_selecting_median_equals_numpy_median() -> None:
+    from bgrerun.core.family import _median_1d
+
+    rng = np.random.default_rng(14)
+    for n in (1, 2, 3, 4095, 4096, 4097, 25_000, 25_001):
+        for x in (rng.normal(size=n), rng.standard_cauchy(size=n),
+                  np.round(rng.normal(size=n), 1), np.sort(rng.normal(size=n)),
+                  np.full(n, 0.25), np.r_[np.zeros(n // 2), np.ones(n - n // 2)]):
+            assert _median_1d(x.copy()) == float(np.median(x)), (n, x[:5])
