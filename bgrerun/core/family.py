@@ -212,7 +212,7 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
         return np.zeros(n, dtype=bool)
     med = rolling_median(pos, window)
     r = np.linalg.norm(pos - med, axis=1)
-    mad = float(np.median(r))
+    mad = _median_1d(r.copy())
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
 
@@ -251,7 +251,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
     centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
     rel = seg.position - centroid
-    scale = float(np.median(np.linalg.norm(rel, axis=1))) if seg.frames else 1.0
+    scale = _median_1d(np.linalg.norm(rel, axis=1)) if seg.frames else 1.0
     if not np.isfinite(scale) or scale <= 1e-12:
         # a camera sitting on the centroid (or no usable samples): fall back to the spread
         spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))

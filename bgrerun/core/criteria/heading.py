@@ -403,8 +403,9 @@ def candidates(
     tries = samples * 4
     p = rng.integers(0, n, size=tries)
     q = rng.integers(0, n, size=tries)
-    rel = rot[p].transpose(0, 2, 1) @ rot[q]
-    ang = np.rad2deg(np.linalg.norm(rotation_log(rel), axis=1))
+    # the angle of R_p^T R_q from its trace alone (what the norm of its logarithm gives)
+    tr = np.einsum("nij,nij->n", np.take(rot, p, axis=0), np.take(rot, q, axis=0))
+    ang = np.rad2deg(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
     keep = ang >= MIN_PAIR_ANGLE_DEG
     p, q = p[keep][:samples], q[keep][:samples]
     if p.size == 0:
