@@ -2,13 +2,15 @@
 frames at 20 Hz), with and without the evidence over time.
 
     python benchmarks/bench_scorer.py [--segments 8] [--frames 25000] [--repeat 3]
-                                      [--jobs 1] [--baseline-src DIR]
+                                      [--jobs 1] [--seed 0] [--baseline-src DIR]
+                                      [--score-only]
 
 Every measurement is a fresh process that builds the seeded scene, then times
 ``analyze`` (medians of ``--repeat`` runs in that process, wall and CPU time; scene
 making and imports not counted). Printed: the whole-recording scoring (``evidence=False``,
 what ``analyze --json`` runs) and the added cost of the evidence over time
-(``evidence=True``, what a report runs), and the per-pair cost.
+(``evidence=True``, what a report runs; skipped with ``--score-only``), and the per-pair
+cost.
 
 Baselines named in the same run:
 
@@ -34,14 +36,14 @@ import json, statistics, sys, time
 import numpy as np
 from bgrerun.core.scorer import ScoreOptions, analyze
 from bgrerun.synth.generators import Recipe, make_scene
-segments, frames, repeat, jobs, seed = (int(x) for x in sys.argv[1:6])
+segments, frames, repeat, jobs, seed, score_only = (int(x) for x in sys.argv[1:7])
 kinds = ("car", "person", "stairs", "ball", "drone", "car", "person")
 bodies = tuple(kinds[i % len(kinds)] for i in range(segments - 1))
 recipe = Recipe("bench", "hand-held", bodies, f"benchmark scene, {segments} segments")
 scene = make_scene(recipe, rng=np.random.default_rng(seed), noise="realistic", frames=frames,
                    rate_hz=20.0, partial=False)
 out = {}
-for ev in (False, True):
+for ev in ((False,) if score_only else (False, True)):
     times, cpu = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -50,18 +52,21 @@ for ev in (False, True):
         cpu.append(time.process_time() - c0)
     out["evidence" if ev else "score"] = statistics.median(times)
     out["evidence_cpu" if ev else "score_cpu"] = statistics.median(cpu)
+if score_only:
+    out["evidence"], out["evidence_cpu"] = out["score"], out["score_cpu"]
 out["pick"] = res.verdict.pick
 print(json.dumps(out))
 """
 
 
-def run(src: Path, segments: int, frames: int, *, repeat: int, jobs: int, seed: int
-        ) -> dict[str, float]:
+def run(src: Path, segments: int, frames: int, *, repeat: int, jobs: int, seed: int,
+        score_only: bool = False) -> dict[str, float]:
     """One fresh process timing the scorer of the source tree ``src``."""
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1")
     proc = subprocess.run(
         [sys.executable, "-c", CHILD, str(segments), str(frames), str(repeat), str(jobs),
-         str(seed)], capture_output=True, text=True, check=True, env=env, cwd=src)
+         str(seed), str(int(score_only))],
+        capture_output=True, text=True, check=True, env=env, cwd=src)
     return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
@@ -76,6 +81,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--baseline-src", type=Path, default=None,
                     help="another revision's source tree to compare with")
+    ap.add_argument("--score-only", action="store_true",
+                    help="time the scoring alone (no evidence over time)")
     args = ap.parse_args()
     trees = {"this": ROOT}
     if args.baseline_src is not None:
@@ -85,31 +92,38 @@ def main() -> int:
     for frames in (1_000, args.frames):
         for name, src in trees.items():  # alternating
             res[name][frames] = run(src, args.segments, frames, repeat=args.repeat,
-                                    jobs=args.jobs, seed=args.seed)
+                                    jobs=args.jobs, seed=args.seed,
+                                    score_only=args.score_only)
     print(f"scorer, {args.segments} segments ({pairs} hypothesis x object pairs), "
           f"jobs {args.jobs}, seed {args.seed}, medians of {args.repeat} "
           f"(load average {os.getloadavg()[0]:.1f})")
     for name, by in res.items():
         small, big = by[1_000], by[args.frames]
-        print(f"  {name:8s} 1,000 frames: score {small['score']:6.3f} s, +evidence "
-              f"{small['evidence'] - small['score']:6.3f} s")
+        ev_small = ("" if args.score_only else
+                    f", +evidence {small['evidence'] - small['score']:6.3f} s")
+        print(f"  {name:8s} 1,000 frames: score {small['score']:6.3f} s{ev_small}")
+        ev_big = ("" if args.score_only else
+                  f", +evidence {big['evidence'] - big['score']:6.3f} s")
         print(f"  {name:8s} {args.frames:,} frames: score {big['score']:6.3f} s "
-              f"({1e3 * big['score'] / pairs:.1f} ms per pair), +evidence "
-              f"{big['evidence'] - big['score']:6.3f} s; growth {args.frames // 1000}x "
-              f"frames -> {big['score'] / small['score']:.2f}x time; pick {big['pick']}")
+              f"({1e3 * big['score'] / pairs:.1f} ms per pair){ev_big}; growth "
+              f"{args.frames // 1000}x frames -> {big['score'] / small['score']:.2f}x time; "
+              f"pick {big['pick']}")
     if "baseline" in res:
         b, t = res["baseline"][args.frames], res["this"][args.frames]
         print("speedups (baseline / this):")
         print(f"  scoring (analyze --json's work): {b['score'] / t['score']:.2f}x")
-        print(f"  evidence over time (added):      "
-              f"{(b['evidence'] - b['score']) / max(t['evidence'] - t['score'], 1e-9):.2f}x")
-        print(f"  scoring with evidence (report):  {b['evidence'] / t['evidence']:.2f}x")
+        if not args.score_only:
+            print(f"  evidence over time (added):      "
+                  f"{(b['evidence'] - b['score']) / max(t['evidence'] - t['score'], 1e-9):.2f}x")
+            print(f"  scoring with evidence (report):  {b['evidence'] / t['evidence']:.2f}x")
         print("speedups in CPU time (this process only; steadier on a shared machine):")
         ev_b = b["evidence_cpu"] - b["score_cpu"]
         ev_t = t["evidence_cpu"] - t["score_cpu"]
+        ev_cpu = ("" if args.score_only else
+                  f"; evidence (added): {ev_b / max(ev_t, 1e-9):.2f}x "
+                  f"({ev_b:.2f} s -> {ev_t:.2f} s)")
         print(f"  scoring: {b['score_cpu'] / t['score_cpu']:.2f}x "
-              f"({b['score_cpu']:.2f} s -> {t['score_cpu']:.2f} s); evidence (added): "
-              f"{ev_b / max(ev_t, 1e-9):.2f}x ({ev_b:.2f} s -> {ev_t:.2f} s)")
+              f"({b['score_cpu']:.2f} s -> {t['score_cpu']:.2f} s){ev_cpu}")
     return 0
 
 
