@@ -170,3 +170,25 @@ def test_a_family_over_part_of_its_hypothesis_equals_the_plain_computation() -> 
         np.testing.assert_array_equal(fam.omega_ok, w_ok)
         np.testing.assert_allclose(fam.omega_h, w_h, atol=1e-8)
         np.testing.assert_allclose(fam.omega_o, w_o, atol=1e-8)
+
+
+def test_an_interpolated_family_equals_the_plain_computation() -> None:
+    # another clock (offset by a third of a frame): k is resampled at h's stamps
+    from bgrerun.core.family import quat_to_matrix
+    from readers.pairing import pair_tracks
+
+    segs = _scene(77).recording.segments
+    moved = dataclasses.replace(segs[1], stamps_ns=segs[1].stamps_ns + 16_000_000)
+    th, tk = prepare_track(segs[0]), prepare_track(moved)
+    fam = pair_family(th, tk, interpolate=True)
+    paired = pair_tracks(th.as_segment(), tk.as_segment(), interpolate=True)
+    assert paired.interpolated
+    assert fam.frames == paired.frames > 1000
+    r_o = quat_to_matrix(paired.quat_a) @ quat_to_matrix(paired.quat_b).transpose(0, 2, 1)
+    np.testing.assert_allclose(fam.r_o, r_o, atol=1e-12)
+    np.testing.assert_allclose(fam.u, (r_o @ paired.pos_b[:, :, None])[:, :, 0], atol=1e-12)
+    w_o, ok = angular_velocity(r_o, paired.stamps_ns, OMEGA_LAG)
+    np.testing.assert_array_equal(fam.omega_ok, ok)
+    np.testing.assert_allclose(fam.omega_o, w_o, atol=1e-8)
+    # and the criteria score it
+    assert np.isfinite(_scores(fam)["independence"].value)
