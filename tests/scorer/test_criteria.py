@@ -229,5 +229,7 @@ def test_heading_residual_equals_the_plain_scatter() -> None:
         s = (w / speed[:, None]).T @ w / speed.sum()
         want.append(1.0 - np.linalg.eigvalsh(s)[-1])
     np.testing.assert_allclose(residual(a, b, grid), want, rtol=1e-12, atol=1e-14)
+    for lm, v in zip(grid, want, strict=True):  # one scale at a time (the refinement's path)
+        np.testing.assert_allclose(residual(a, b, np.array([lm])), [v], rtol=1e-12, atol=1e-14)
     # one velocity alone has one direction: no residual
     np.testing.assert_allclose(residual(a[:1], b[:1], grid), 0.0, atol=1e-14)

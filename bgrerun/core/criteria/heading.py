@@ -226,6 +226,13 @@ def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
     With ``w = A - m B`` the scatter is ``sum_n w w^T / |w| / sum_n |w|``.
     """
     m = np.exp(log_m)
+    if m.shape[0] == 1:
+        # one scale (the refinement's calls): the scatter as one 3 x n by n x 3 product
+        w1 = a_body - m[0] * b_body
+        sp = np.sqrt(np.einsum("ij,ij->i", w1, w1))
+        s1 = (w1 / np.maximum(sp, 1e-300)[:, None]).T @ w1
+        s1 /= max(float(sp.sum()), 1e-300)
+        return np.asarray([1.0 - np.linalg.eigvalsh(s1)[-1]], dtype=np.float64)
     # axis-major (3, G, n): the six distinct entries of every scatter as dot products of
     # contiguous rows (a batched 3 x n by n x 3 product is slower)
     at, bt = np.ascontiguousarray(a_body.T), np.ascontiguousarray(b_body.T)
