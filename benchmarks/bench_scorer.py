@@ -4,6 +4,7 @@ frames at 20 Hz), with and without the evidence over time.
     python benchmarks/bench_scorer.py [--segments 8] [--frames 25000] [--repeat 3]
                                       [--jobs 1] [--seed 0] [--baseline-src DIR]
                                       [--score-only]
+    python benchmarks/bench_scorer.py --cli --baseline-src DIR [--frames 25000] [--repeat 3]
 
 Every measurement is a fresh process that builds the seeded scene, then times
 ``analyze`` (medians of ``--repeat`` runs in that process, wall and CPU time; scene
@@ -18,6 +19,12 @@ Baselines named in the same run:
 - with ``--baseline-src DIR`` (a checkout of another revision, e.g. ``git worktree add
   --detach /tmp/base main``), the same measurements with that revision's code, alternating
   with this one's, and the speedups (baseline time / this time).
+
+``--cli`` (with ``--baseline-src``): instead, through the command line as a user runs it,
+on ``bench_end_to_end.py``'s recording (8 segments x ``--frames`` frames, ROS 2 MCAP):
+``python -m bgrerun.cli.main analyze FILE --json OUT`` of this tree and of the baseline
+(each a fresh process in its own checkout) and ``rerun mcap convert FILE``, alternating
+``--repeat`` times; medians and the ratios to the convert of the same minutes.
 """
 
 from __future__ import annotations
@@ -70,6 +77,44 @@ def run(src: Path, segments: int, frames: int, *, repeat: int, jobs: int, seed: 
     return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
 
 
+def run_cli(baseline: Path, frames: int, repeat: int, seed: int) -> int:
+    """``--cli``: ``analyze --json`` of both trees and ``rerun mcap convert``, alternating."""
+    import statistics
+    import tempfile
+    import time
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_end_to_end import make_recording
+
+    rerun = str(Path(sys.executable).with_name("rerun"))
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        mcap, _, _ = make_recording(folder, frames, seed)
+        trees = {"this": ROOT, "baseline": baseline.resolve()}
+        walls: dict[str, list[float]] = {k: [] for k in (*trees, "convert")}
+        for _ in range(repeat):
+            for name, src in trees.items():
+                env = dict(os.environ, PYTHONPATH=str(src))
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "bgrerun.cli.main", "analyze", str(mcap),
+                                "--json", str(folder / f"{name}.json"), "--quiet"],
+                               check=True, env=env, cwd=src)
+                walls[name].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            subprocess.run([rerun, "mcap", "convert", str(mcap), "-o", str(folder / "x.rrd")],
+                           check=True, capture_output=True)
+            walls["convert"].append(time.perf_counter() - t0)
+        med = {k: statistics.median(v) for k, v in walls.items()}
+    print(f"analyze --json, 8 segments x {frames:,} frames (ROS 2 MCAP), medians of {repeat} "
+          f"alternating runs (load average {os.getloadavg()[0]:.1f}):")
+    for name, ws in walls.items():
+        runs = ", ".join(f"{w:.2f}" for w in ws)
+        ratio = "" if name == "convert" else f" ({med[name] / med['convert']:.2f}x convert)"
+        print(f"  {name:8s} {med[name]:6.2f} s{ratio}   runs {runs}")
+    print(f"speedup (baseline / this): {med['baseline'] / med['this']:.2f}x")
+    return 0
+
+
 def main() -> int:
     """Run and print."""
     ap = argparse.ArgumentParser(description=__doc__,
@@ -83,7 +128,14 @@ def main() -> int:
                     help="another revision's source tree to compare with")
     ap.add_argument("--score-only", action="store_true",
                     help="time the scoring alone (no evidence over time)")
+    ap.add_argument("--cli", action="store_true",
+                    help="through the command line on bench_end_to_end.py's MCAP, against "
+                         "--baseline-src and rerun mcap convert")
     args = ap.parse_args()
+    if args.cli:
+        if args.baseline_src is None:
+            ap.error("--cli needs --baseline-src")
+        return run_cli(args.baseline_src, args.frames, args.repeat, args.seed)
     trees = {"this": ROOT}
     if args.baseline_src is not None:
         trees["baseline"] = args.baseline_src.resolve()
