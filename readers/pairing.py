@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from readers.records import F64, I64, SegmentTrack
 
@@ -60,7 +61,23 @@ def median_period_ns(stamps_ns: I64) -> int:
     """Median difference between consecutive stamps (0 for fewer than two stamps)."""
     if stamps_ns.shape[0] < 2:
         return 0
-    return int(np.median(np.diff(stamps_ns)))
+    return int(median_of(np.diff(stamps_ns)))
+
+
+def median_of(x: NDArray[np.float64] | NDArray[np.int64]) -> float:
+    """``np.median(x)`` of a non-empty 1-D array without NaNs. Where the middle value is
+    repeated (the steps of a regular clock) two counting passes prove it the median, with no
+    partition; else the plain median."""
+    n = x.shape[0]
+    k = n // 2
+    c = x[k]
+    below = int(np.count_nonzero(x < c))
+    above = int(np.count_nonzero(x > c))
+    # the sorted k-th value (odd n), or both the (k-1)-th and k-th (even n), are c
+    top = k if n % 2 == 1 else k - 1
+    if below <= top and above <= top:
+        return float(c)
+    return float(np.median(x))
 
 
 def default_tolerance_ns(a: I64, b: I64) -> int:
@@ -87,6 +104,10 @@ def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty.copy()
     j = np.searchsorted(b, a)
+    if j[-1] < b.shape[0] and np.array_equal(b[np.minimum(j, b.shape[0] - 1)], a):
+        # fast path: every stamp of a is one of b's (the same clock, b a superset): the
+        # nearest match is the exact one, and stamps increase strictly, so it is one-to-one
+        return np.arange(a.shape[0], dtype=np.int64), j.astype(np.int64)
     lo = np.clip(j - 1, 0, b.shape[0] - 1)
     hi = np.clip(j, 0, b.shape[0] - 1)
     d_lo = np.abs(a - b[lo])
@@ -97,8 +118,9 @@ def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
     ia = np.flatnonzero(ok).astype(np.int64)
     ib = pick[ok].astype(np.int64)
     dist = dist[ok]
-    if ib.shape[0] > 1:
-        # one-to-one: for each b index keep the a with the smallest distance
+    if ib.shape[0] > 1 and not bool(np.all(ib[1:] > ib[:-1])):
+        # one-to-one: for each b index keep the a with the smallest distance (nothing to do
+        # when no b index is taken twice, the common case of one clock)
         order = np.lexsort((dist, ib))
         first = np.ones(order.shape[0], dtype=bool)
         first[1:] = ib[order][1:] != ib[order][:-1]

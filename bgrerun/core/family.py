@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from bgrerun.errors import ScoringError
-from readers.pairing import median_period_ns, pair_tracks
+from readers.pairing import match_stamps, median_of, median_period_ns, pair_tracks
 from readers.records import SegmentTrack
 
 F64 = NDArray[np.float64]
@@ -84,6 +84,59 @@ def rotation_log(r: F64) -> F64:
         ax[:, 2] *= np.where(rp[:, 0, 2] + rp[:, 2, 0] >= 0, 1.0, -1.0)
         out[near_pi] = ax * ang[near_pi, None]
     return out
+
+
+def quat_mul(p: F64, q: F64) -> F64:
+    """Hamilton products ``p q`` row-wise of quaternions ``(N, 4)`` ``x, y, z, w``:
+    ``R(p q) = R(p) R(q)``."""
+    x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((p.shape[0], 4))
+    out[:, 0] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[:, 1] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[:, 2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    out[:, 3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    return out
+
+
+def quat_mul_conj(p: F64, q: F64) -> F64:
+    """``p q^*`` row-wise (``R(p) R(q)^T``), without forming the conjugate: the products of
+    :func:`quat_mul` with ``q``'s vector part negated."""
+    x1, y1, z1, w1 = p[:, 0], p[:, 1], p[:, 2], p[:, 3]
+    x2, y2, z2, w2 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((p.shape[0], 4))
+    out[:, 0] = x1 * w2 - w1 * x2 - y1 * z2 + z1 * y2
+    out[:, 1] = y1 * w2 - w1 * y2 + x1 * z2 - z1 * x2
+    out[:, 2] = z1 * w2 - w1 * z2 - x1 * y2 + y1 * x2
+    out[:, 3] = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    return out
+
+
+def quat_conj(q: F64) -> F64:
+    """Conjugates ``(N, 4)`` (the inverse rotations of unit quaternions)."""
+    out = q.copy()
+    out[:, :3] *= -1.0
+    return out
+
+
+def quat_log(q: F64) -> F64:
+    """Rotation vectors ``(N, 3)`` of unit quaternions ``(N, 4)`` (angle in ``[0, pi]``,
+    as :func:`rotation_log` of their matrices; well conditioned at every angle)."""
+    v = q[:, :3]
+    w = q[:, 3]
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    # q and -q are one rotation: take the half-angle in [0, pi/2]
+    sign = np.where(w < 0.0, -1.0, 1.0)
+    ang = 2.0 * np.arctan2(s, np.abs(w))
+    small = s < 1e-12
+    factor = np.where(small, 2.0 / np.maximum(np.abs(w), 1e-300),
+                      ang / np.where(small, 1.0, s)) * sign
+    return np.asarray(v * factor[:, None], dtype=np.float64)
+
+
+def rotate(r: F64, x: F64) -> F64:
+    """``r_i x_i`` row-wise: rotations ``(N, 3, 3)`` applied to vectors ``(N, 3)``."""
+    return np.asarray(np.einsum("nij,nj->ni", r, x), dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,7 +217,7 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
         return np.zeros(n, dtype=bool)
     med = rolling_median(pos, window)
     r = np.linalg.norm(pos - med, axis=1)
-    mad = float(np.median(r))
+    mad = _median_1d(r.copy())
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
 
@@ -178,7 +231,9 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
     motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
-    ang = np.linalg.norm(rotation_log(mean.T @ rot), axis=1)
+    # the angles of mean^T R alone, from their traces (one product, no logarithms)
+    tr = rot.reshape(-1, 9) @ mean.reshape(9)
+    ang = np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
     return motion, float(np.rad2deg(np.percentile(ang, 90)))
 
 
@@ -201,7 +256,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
     centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
     rel = seg.position - centroid
-    scale = float(np.median(np.linalg.norm(rel, axis=1))) if seg.frames else 1.0
+    scale = _median_1d(np.linalg.norm(rel, axis=1)) if seg.frames else 1.0
     if not np.isfinite(scale) or scale <= 1e-12:
         # a camera sitting on the centroid (or no usable samples): fall back to the spread
         spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
@@ -244,7 +299,7 @@ OMEGA_LAG = 3
 def _lag_steps(stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
     """Seconds spanned by every ``lag`` frames ``(M - lag,)``, and where that spans no gap."""
     dt = (stamps_ns[lag:] - stamps_ns[:-lag]).astype(np.float64) * 1e-9
-    period = float(np.median(dt)) if dt.size else 1.0
+    period = median_of(dt) if dt.size else 1.0
     ok = (dt > 0) & (dt <= 2.0 * period)
     return dt, ok
 
@@ -256,6 +311,25 @@ def _angular_velocity(rot: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F64,
     d = rot[lag:] @ rot[:-lag].transpose(0, 2, 1)
     w = rotation_log(d) / np.maximum(dt, 1e-12)[:, None]
     return w, ok
+
+
+def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F64, Bool]:
+    """:func:`_angular_velocity` from unit quaternions ``(M, 4)`` (the same rotation
+    vectors of ``R(i + lag) R(i)^T``, without 3x3 products)."""
+    if quat.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    dt, ok = steps
+    d = quat_mul_conj(quat[lag:], quat[:-lag])
+    w = quat_log(d) / np.maximum(dt, 1e-12)[:, None]
+    return w, ok
+
+
+def angular_velocity_q(quat: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
+    """:func:`angular_velocity` of the rotations of unit quaternions ``(M, 4)``: what
+    :func:`pair_family` computes (equal within rounding, ``tests/scorer/test_family.py``)."""
+    if quat.shape[0] <= lag:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    return _angular_velocity_q(quat, lag, _lag_steps(stamps_ns, lag))
 
 
 def angular_velocity(rot: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
@@ -278,7 +352,7 @@ def _sg_kernel(window: int, period_ns: int, order: int) -> F64:
 
 def _period_ns(dt_all: I64) -> int:
     """The median frame period of stamp differences (at least 1 ns)."""
-    return max(int(np.median(dt_all)) if dt_all.size else 1, 1)
+    return max(int(median_of(dt_all)) if dt_all.size else 1, 1)
 
 
 def _window_frames(period_ns: int, window_s: float) -> int:
@@ -290,10 +364,25 @@ def derivative_noise_gain(stamps_ns: I64, *, window_s: float = 2.0) -> float:
     """How :func:`derivative` passes white position noise on: per axis, noise of variance
     ``s^2`` becomes velocity noise of variance ``s^2`` times this (1/s^2, the squared norm
     of its Savitzky-Golay kernel for these stamps)."""
-    period = _period_ns(np.diff(stamps_ns))
-    window = _window_frames(period, window_s)
-    kernel = _sg_kernel(window, period, min(SG_ORDER, window - 2))
+    return _noise_gain(_period_ns(np.diff(stamps_ns)), window_s)
+
+
+def _noise_gain(period_ns: int, window_s: float) -> float:
+    window = _window_frames(period_ns, window_s)
+    kernel = _sg_kernel(window, period_ns, min(SG_ORDER, window - 2))
     return float(np.sum(kernel * kernel))
+
+
+#: The key of :func:`noise_gain` in a family's memo.
+_GAIN = "derivative_noise_gain"
+
+
+def noise_gain(fam: PairFamily) -> float:
+    """:func:`derivative_noise_gain` of the family's stamps and window: seeded by
+    :func:`pair_family` from the period its derivative was planned with (no second median
+    of the stamps' differences), else computed once."""
+    return fam.cached(_GAIN, lambda: derivative_noise_gain(fam.stamps_ns,
+                                                           window_s=fam.window_s))
 
 
 def jitter_var(x: F64) -> F64:
@@ -303,9 +392,47 @@ def jitter_var(x: F64) -> F64:
     than 5 frames."""
     if x.shape[0] < 5:
         return np.zeros(x.shape[1])
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+    # per axis, as contiguous rows partitioned in place (what np.median(axis=0) gives,
+    # without its copies)
+    d2 = np.ascontiguousarray((x[2:] - 2.0 * x[1:-1] + x[:-2]).T)
+    dev = np.abs(d2 - _median_rows(d2)[:, None])
+    mad = _median_rows(dev) * (1.4826 / np.sqrt(6.0))
     return np.asarray(mad * mad, dtype=np.float64)
+
+
+def _median_rows(x: F64) -> F64:
+    """``np.median(x, axis=1)`` of a C-contiguous ``(D, n)`` array (``n >= 1``) of finite
+    values (exact; may reorder the rows)."""
+    return np.asarray([_median_1d(row) for row in x], dtype=np.float64)
+
+
+#: Rows from which :func:`_median_1d` selects among candidates near a sample's median.
+_SELECT_ROWS = 4096
+
+
+def _median_1d(row: F64) -> float:
+    """``np.median(row)`` of finite values, exactly: the order statistics are selected
+    among the values between two quantiles of a strided sample (a few percent of them),
+    after counting those below; the whole row is partitioned only when the sample's
+    bracket misses them (then in place)."""
+    n = row.shape[0]
+    k = n // 2
+    ks = [k] if n % 2 == 1 else [k - 1, k]
+    if n >= _SELECT_ROWS:
+        sample = np.sort(row[:: max(1, n // 512)])
+        ns = sample.shape[0]
+        half = int(3.0 * np.sqrt(ns) / 2.0) + 2
+        lo = sample[max(ns // 2 - half, 0)]
+        hi = sample[min(ns // 2 + half, ns - 1)]
+        below = int(np.count_nonzero(row < lo))
+        cand = row[(row >= lo) & (row <= hi)]
+        if below <= ks[0] and ks[-1] < below + cand.shape[0]:
+            idx = [j - below for j in ks]
+            cand.partition(idx)
+            return float(cand[idx[0]]) if len(idx) == 1 else float(
+                (cand[idx[0]] + cand[idx[1]]) / 2.0)
+    row.partition(ks)
+    return float(row[k]) if len(ks) == 1 else float((row[k - 1] + row[k]) / 2.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,6 +442,8 @@ class _DerivativePlan:
 
     runs: tuple[tuple[int, int, F64], ...]
     valid: Bool
+    #: The median frame period the kernels are for (0 for fewer than 5 frames).
+    period_ns: int = 0
 
 
 def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
@@ -340,7 +469,7 @@ def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
         # within half a window of a run's end the padding biases the fit
         valid[s : s + w // 2] = False
         valid[e - w // 2 : e] = False
-    return _DerivativePlan(tuple(runs), valid)
+    return _DerivativePlan(tuple(runs), valid, period)
 
 
 def _apply_plan(x: F64, plan: _DerivativePlan) -> F64:
@@ -383,7 +512,7 @@ def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
         a = (_apply_plan(th.pos, plan) if th.pos.shape[0] >= 5 else np.zeros_like(th.pos))
         steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
                  else (np.zeros(0), np.zeros(0, dtype=bool)))
-        omega, _ = _angular_velocity(th.rot, OMEGA_LAG, steps)
+        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
         return _HypothesisSide(plan=plan, a=a, steps=steps, omega=omega, memo={})
 
     return _memo(th.memo, ("side", float(window_s)), make)
@@ -433,7 +562,8 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
     for n in ns:
         if n > prev:
             blk = z[prev:n] if mask is None else z[prev:n][mask[prev:n]]
-            blk = blk - ref
+            if np.any(ref):
+                blk = blk - ref
             cnt += blk.shape[0]
             s1 = s1 + blk.sum(axis=0)
             s2 = s2 + blk.T @ blk
@@ -441,6 +571,20 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
         c = max(cnt, 1)
         out.append(Moments(count=cnt, ref=ref, s1=s1 / c, s2=s2 / c))
     return out
+
+
+def centred_moments(z: F64, mask: Bool | None) -> Moments:
+    """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
+    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite)."""
+    rows = z if mask is None else np.compress(mask, z, axis=0)
+    n = rows.shape[0]
+    if n == 0:
+        return Moments(count=0, ref=np.zeros(z.shape[1]), s1=np.zeros(z.shape[1]),
+                       s2=np.zeros((z.shape[1], z.shape[1])))
+    # the mean as a product with ones (numpy's mean over the rows is several times slower)
+    ref = (np.ones(n) @ rows) / n
+    c = rows - ref
+    return Moments(count=n, ref=ref, s1=np.zeros(z.shape[1]), s2=(c.T @ c) / n)
 
 
 @dataclass(frozen=True, slots=True)
@@ -551,6 +695,12 @@ class PairFamily:
             pos = np.concatenate([self.t, self.u], axis=1)
             vel = np.concatenate([self.a, self.b], axis=1)
             rot = np.concatenate([self.omega_h, self.omega_o], axis=1)
+            if key == (self.frames,):
+                # all frames (what the criteria score): the Gram matrices of the centred
+                # rows, positive semi-definite however degenerate (a static camera)
+                return FamilyMoments(frames=key, pos=[centred_moments(pos, None)],
+                                     vel=[centred_moments(vel, self.vel_ok)],
+                                     rot=[centred_moments(rot, self.omega_ok)])
             ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)
             zero = np.zeros(6)
             omega_ns = tuple(max(n - OMEGA_LAG, 0) for n in key)
@@ -586,22 +736,28 @@ def pair_family(
         # each track computes once
         periods = [p for p in (th.period_ns, tk.period_ns) if p > 0]
         tol = max(1_000, min(periods) // 4) if periods else 1_000
-    paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
-                         interpolate=interpolate)
-    ia = paired.index_a
-    # the common frames are all of h's (indices increase strictly): share h's side
-    whole = ia.shape[0] == th.frames
-    r_h = th.rot if whole else th.rot[ia]
-    t = th.pos if whole else th.pos[ia]
     if interpolate:
-        r_k = quat_to_matrix(paired.quat_b)
+        paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
+                             interpolate=True)
+        ia = paired.index_a
+        q_k = paired.quat_b
         t_k = paired.pos_b
     else:
-        r_k = tk.rot[paired.index_b]
-        t_k = tk.pos[paired.index_b]
-    r_o = r_h @ r_k.transpose(0, 2, 1)
-    u = (r_o @ t_k[:, :, None])[:, :, 0]
-    stamps = th.stamps_ns if whole else paired.stamps_ns
+        # the indices alone (no poses gathered that the family does not use)
+        ia, ib = match_stamps(th.stamps_ns, tk.stamps_ns, int(cast(int, tol)))
+        # np.take: several times faster than fancy indexing of rows
+        q_k = np.take(tk.quat_xyzw, ib, axis=0)
+        t_k = np.take(tk.pos, ib, axis=0)
+    # the common frames are all of h's (indices increase strictly): share h's side
+    whole = ia.shape[0] == th.frames
+    r_h = th.rot if whole else np.take(th.rot, ia, axis=0)
+    t = th.pos if whole else np.take(th.pos, ia, axis=0)
+    q_h = th.quat_xyzw if whole else np.take(th.quat_xyzw, ia, axis=0)
+    # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
+    q_o = quat_mul_conj(q_h, q_k)
+    r_o = quat_to_matrix(q_o)
+    u = rotate(r_o, t_k)
+    stamps = th.stamps_ns if whole else np.take(th.stamps_ns, ia)
     to_raw = th.scale / tk.scale
     if geometry_only:
         zeros = np.zeros((stamps.shape[0], 6))
@@ -615,7 +771,7 @@ def pair_family(
     if whole:
         side = _hypothesis_side(th, window_s)
         b = (_apply_plan(u, side.plan) if u.shape[0] >= 5 else np.zeros_like(u))
-        omega_o, _ = _angular_velocity(r_o, OMEGA_LAG, side.steps)
+        omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, side.steps)
         fam = PairFamily(
             h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
             a=side.a, b=b, vel_ok=side.plan.valid, to_raw=to_raw,
@@ -623,17 +779,33 @@ def pair_family(
             body_points=tk.body_points,
         )
         object.__setattr__(fam, "_shared", side.memo)
+        if side.plan.period_ns > 0:
+            fam._memo[_GAIN] = _noise_gain(side.plan.period_ns, window_s)
         return fam
-    both = np.concatenate([t, u], axis=1)
-    d, ok = derivative(both, stamps, window_s=window_s)
-    omega_h, omega_ok = angular_velocity(r_h, stamps, OMEGA_LAG)
-    omega_o, _ = angular_velocity(r_o, stamps, OMEGA_LAG)
-    return PairFamily(
+    plan: _DerivativePlan | None = None
+    if stamps.shape[0] >= 5:
+        plan = _derivative_plan(stamps, window_s)
+        d = _apply_plan(np.concatenate([t, u], axis=1), plan)
+        ok = plan.valid
+    else:
+        d, ok = np.zeros((stamps.shape[0], 6)), np.zeros(stamps.shape[0], dtype=bool)
+    if stamps.shape[0] > OMEGA_LAG:
+        # one set of lag steps for both angular velocities (the same stamps)
+        steps = _lag_steps(stamps, OMEGA_LAG)
+        omega_h, omega_ok = _angular_velocity_q(q_h, OMEGA_LAG, steps)
+        omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, steps)
+    else:
+        omega_h = omega_o = np.zeros((0, 3))
+        omega_ok = np.zeros(0, dtype=bool)
+    fam = PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
         body_points=tk.body_points,
     )
+    if plan is not None and plan.period_ns > 0:
+        fam._memo[_GAIN] = _noise_gain(plan.period_ns, window_s)
+    return fam
 
 
 def log_grid(points: int = 241) -> F64:

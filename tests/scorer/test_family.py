@@ -8,10 +8,16 @@ from scipy.spatial.transform import Rotation
 
 from bgrerun.core.family import (
     angular_velocity,
+    angular_velocity_q,
     derivative,
     pair_family,
     prepare_track,
+    quat_conj,
+    quat_log,
+    quat_mul,
+    quat_mul_conj,
     quat_to_matrix,
+    rotate,
     rotation_log,
 )
 from bgrerun.synth.generators import RECIPES, make_scene
@@ -76,6 +82,40 @@ def test_angular_velocity_of_a_steady_turn() -> None:
     np.testing.assert_allclose(w, np.tile([0, 0, 0.3], (97, 1)), atol=1e-9)
 
 
+def test_angular_velocity_from_quaternions_equals_the_matrix_one() -> None:
+    # a rough hand-held rotation track with a gap, angles up to near pi per lag
+    rng = np.random.default_rng(11)
+    n = 2000
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.08, (n, 3)), axis=0))
+    steps = rng.choice([50_000_000, 50_000_000, 50_000_000, 400_000_000], size=n)
+    stamps = np.cumsum(steps).astype(np.int64)
+    q = rot.as_quat()
+    q[::3] *= -1.0  # q and -q are one rotation
+    for lag in (1, 3):
+        w_m, ok_m = angular_velocity(quat_to_matrix(q), stamps, lag)
+        w_q, ok_q = angular_velocity_q(q, stamps, lag)
+        np.testing.assert_array_equal(ok_q, ok_m)
+        np.testing.assert_allclose(w_q, w_m, rtol=1e-9, atol=1e-9)
+    # near a half turn per lag the matrix log falls back to its diagonal: still the same
+    big = Rotation.from_euler("z", np.arange(50)[:, None] * (np.pi - 1e-3)).as_quat()
+    st = np.arange(50, dtype=np.int64) * 50_000_000
+    np.testing.assert_allclose(np.abs(angular_velocity_q(big, st, 1)[0]),
+                               np.abs(angular_velocity(quat_to_matrix(big), st, 1)[0]),
+                               atol=1e-6)
+
+
+def test_quaternion_products_are_rotation_products() -> None:
+    rng = np.random.default_rng(12)
+    a, b = Rotation.random(500, random_state=rng), Rotation.random(500, random_state=rng)
+    qa, qb = a.as_quat(), b.as_quat()
+    np.testing.assert_allclose(quat_to_matrix(quat_mul(qa, quat_conj(qb))),
+                               a.as_matrix() @ b.as_matrix().transpose(0, 2, 1), atol=1e-12)
+    np.testing.assert_allclose(quat_mul_conj(qa, qb), quat_mul(qa, quat_conj(qb)), atol=1e-15)
+    np.testing.assert_allclose(quat_log(qa), a.as_rotvec(), atol=1e-10)
+    x = rng.normal(size=(500, 3))
+    np.testing.assert_allclose(rotate(a.as_matrix(), x), a.apply(x), atol=1e-12)
+
+
 def test_prepare_track_normalises_and_drops_outliers() -> None:
     scene = make_scene("street", rng=np.random.default_rng(5), noise="realistic")
     seg = scene.recording.segments[0]
@@ -105,3 +145,26 @@ def test_scenes_write_in_every_layout(tmp_path) -> None:  # type: ignore[no-unty
             got = rec.segment(seg.name)
             np.testing.assert_array_equal(got.stamps_ns, seg.stamps_ns)
             np.testing.assert_allclose(got.position, seg.position, atol=1e-9)
+
+
+def test_jitter_var_equals_the_plain_medians() -> None:
+    from bgrerun.core.family import jitter_var
+
+    rng = np.random.default_rng(13)
+    for n in (5, 6, 1001, 1002):
+        x = np.cumsum(rng.normal(size=(n, 3)), axis=0) + rng.normal(0, 0.01, (n, 3))
+        d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+        mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * (1.4826 / np.sqrt(6.0))
+        np.testing.assert_array_equal(jitter_var(x), mad * mad)
+        np.testing.assert_array_equal(jitter_var(x[::2]), jitter_var(np.array(x[::2])))
+
+
+def test_the_selecting_median_equals_numpy_median() -> None:
+    from bgrerun.core.family import _median_1d
+
+    rng = np.random.default_rng(14)
+    for n in (1, 2, 3, 4095, 4096, 4097, 25_000, 25_001):
+        for x in (rng.normal(size=n), rng.standard_cauchy(size=n),
+                  np.round(rng.normal(size=n), 1), np.sort(rng.normal(size=n)),
+                  np.full(n, 0.25), np.r_[np.zeros(n // 2), np.ones(n - n // 2)]):
+            assert _median_1d(x.copy()) == float(np.median(x)), (n, x[:5])

@@ -46,3 +46,23 @@ def test_bounded_minimiser_matches_scipy(shift: float) -> None:
     ref = minimize_scalar(f, bounds=(-2.0, 3.0), method="bounded", options={"xatol": 1e-6})
     assert abs(x - ref.x) < 1e-4
     assert abs(fx - ref.fun) < 1e-8
+
+
+@pytest.mark.parametrize("size", [1, 3, 5, 7, 9, 11])
+def test_rolling_median_of_every_window_size_matches_scipy(size: int) -> None:
+    # the sorting network (up to 9) and the general median (above), with ties and short
+    # inputs (shorter than the window)
+    rng = np.random.default_rng(size)
+    for n in (3, 40, 501):
+        x = np.round(rng.normal(size=(n, 3)), 1)
+        np.testing.assert_array_equal(rolling_median(x, size),
+                                      median_filter(x, size=(size, 1), mode="nearest"))
+
+
+@pytest.mark.parametrize(("rows", "window"), [(1, 5), (4, 5), (300, 11), (301, 41)])
+def test_convolution_with_edge_padding_matches_scipy(rows: int, window: int) -> None:
+    rng = np.random.default_rng(rows)
+    x = rng.normal(size=(rows, 4))
+    k = savgol_derivative_kernel(window, 2, 0.05)
+    np.testing.assert_allclose(convolve_nearest(x, k), convolve1d(x, k, axis=0, mode="nearest"),
+                               atol=1e-9)

@@ -45,8 +45,8 @@ from bgrerun.core.criteria.base import (
 from bgrerun.core.family import (
     LOG_M_RANGE,
     PairFamily,
-    derivative_noise_gain,
     jitter_var,
+    noise_gain,
     rotation_log,
 )
 from bgrerun.core.numerics import minimize_bounded
@@ -228,11 +228,25 @@ def residual(a_body: F64, b_body: F64, log_m: F64) -> F64:
 
     With ``w = A - m B`` the scatter is ``sum_n w w^T / |w| / sum_n |w|``.
     """
-    m = np.exp(log_m)[:, None, None]
-    w = a_body[None] - m * b_body[None]  # (G, n, 3)
-    speed = np.sqrt((w * w).sum(axis=2))
-    scaled = w / np.sqrt(np.maximum(speed, 1e-300))[:, :, None]
-    s = np.matmul(scaled.transpose(0, 2, 1), scaled)
+    m = np.exp(log_m)
+    if m.shape[0] == 1:
+        # one scale (the refinement's calls): the scatter as one 3 x n by n x 3 product
+        w1 = a_body - m[0] * b_body
+        sp = np.sqrt(np.einsum("ij,ij->i", w1, w1))
+        s1 = (w1 / np.maximum(sp, 1e-300)[:, None]).T @ w1
+        s1 /= max(float(sp.sum()), 1e-300)
+        return np.asarray([1.0 - np.linalg.eigvalsh(s1)[-1]], dtype=np.float64)
+    # axis-major (3, G, n): the six distinct entries of every scatter as dot products of
+    # contiguous rows (a batched 3 x n by n x 3 product is slower)
+    at, bt = np.ascontiguousarray(a_body.T), np.ascontiguousarray(b_body.T)
+    w = at[:, None, :] - m[None, :, None] * bt[:, None, :]
+    speed = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])  # (G, n)
+    inv = 1.0 / np.maximum(speed, 1e-300)
+    s = np.empty((m.shape[0], 3, 3))
+    for i in range(3):
+        wi = w[i] * inv
+        for j in range(i, 3):
+            s[:, i, j] = s[:, j, i] = np.einsum("gn,gn->g", wi, w[j])
     s /= np.maximum(speed.sum(axis=1), 1e-300)[:, None, None]
     lam = np.linalg.eigvalsh(s)[:, -1]
     return np.asarray(1.0 - lam, dtype=np.float64)
@@ -397,15 +411,14 @@ def beyond_noise(raw: float, noise: float) -> float:
 def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
     jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.jitter_var`) passed through the
-    derivative (:func:`bgrerun.core.family.derivative_noise_gain`). The velocity ``a - m b``
+    derivative (:func:`bgrerun.core.family.noise_gain`). The velocity ``a - m b``
     has ``var_a + m^2 var_b``."""
     if fam.t.shape[0] < 5:
         return 0.0, 0.0
-    # the camera's side is the hypothesis' alone: shared by its families
-    var_a = fam.shared("heading.var_a", lambda: derivative_noise_gain(
-        fam.stamps_ns, window_s=fam.window_s) * float(np.mean(jitter_var(fam.t))))
-    gain = fam.shared("heading.gain", lambda: derivative_noise_gain(
-        fam.stamps_ns, window_s=fam.window_s))
+    # the gain from the period the family's derivative was planned with; the camera's side
+    # is the hypothesis' alone: shared by its families
+    gain = noise_gain(fam)
+    var_a = fam.shared("heading.var_a", lambda: gain * float(np.mean(jitter_var(fam.t))))
     return var_a, fam.cached("heading.var_b", lambda: gain * float(np.mean(jitter_var(fam.u))))
 
 
@@ -444,8 +457,9 @@ def candidates(
     tries = samples * 4
     p = rng.integers(0, n, size=tries)
     q = rng.integers(0, n, size=tries)
-    rel = rot[p].transpose(0, 2, 1) @ rot[q]
-    ang = np.rad2deg(np.linalg.norm(rotation_log(rel), axis=1))
+    # the angle of R_p^T R_q from its trace alone (what the norm of its logarithm gives)
+    tr = np.einsum("nij,nij->n", np.take(rot, p, axis=0), np.take(rot, q, axis=0))
+    ang = np.rad2deg(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
     keep = ang >= MIN_PAIR_ANGLE_DEG
     p, q = p[keep][:samples], q[keep][:samples]
     if p.size == 0:
