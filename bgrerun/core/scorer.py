@@ -74,6 +74,12 @@ Progress = Callable[[str, int, int], None]
 
 #: Pairs x common frames above which the pairs are scored in parallel processes.
 PARALLEL_WORK = 300_000
+#: What a pair costs whatever its frames (the heading fit's sampling, the bootstraps of the
+#: scale intervals, the criteria's grids), in common frames' worth: about 20 ms, what
+#: 20,000 frames take (8 x 25,000 frames at 20 Hz: 41 ms a pair, 1,000 frames: 21 ms).
+#: Without it a long recording of many short pairs (570 pairs of 3-120 s) never reached
+#: the pool: 300,000 frames in all, 12 s of one core.
+PAIR_WORK = 20_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +113,8 @@ class ScoreOptions:
         Span of the Savitzky-Golay window of the velocities, seconds.
     jobs:
         Worker processes for the pairs (0: one per CPU); the pool is used only for long
-        recordings (see :data:`PARALLEL_WORK`) and where processes can be forked safely.
+        recordings (see :data:`PARALLEL_WORK`, :data:`PAIR_WORK`) and where processes can be
+        forked safely.
     window_s:
         Window of the background timeline, seconds (:mod:`bgrerun.core.timeline`).
     switch_penalty:
@@ -277,7 +284,7 @@ def _forked_pair(key: tuple[str, str]) -> _PairResult:
 def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: ScoreOptions,
                ends: np.ndarray, progress: Progress | None) -> list[_PairResult]:
     """Score every pair, in forked worker processes when that pays."""
-    work = sum(min(tracks[h].frames, tracks[k].frames) for h, k in keys)
+    work = sum(min(tracks[h].frames, tracks[k].frames) + PAIR_WORK for h, k in keys)
     jobs = opts.jobs if opts.jobs > 0 else (os.cpu_count() or 1)
     use_pool = (jobs > 1 and len(keys) > 2 and work * (1 + ends.size // 4) > PARALLEL_WORK
                 and "fork" in mp.get_all_start_methods() and threading.active_count() == 1)

@@ -302,3 +302,63 @@ def test_an_interpolated_family_equals_the_plain_computation() -> None:
     np.testing.assert_allclose(fam.omega_o, w_o, atol=1e-8)
     # and the criteria score it
     assert np.isfinite(_scores(fam)["independence"].value)
+
+
+
+class _CountedPool:
+    """``ProcessPoolExecutor`` that counts how often a pool is made."""
+
+    made = 0
+
+    def __new__(cls, *args: object, **kwargs: object) -> object:
+        from concurrent.futures import ProcessPoolExecutor
+
+        _CountedPool.made += 1
+        return ProcessPoolExecutor(*args, **kwargs)  # type: ignore[arg-type]
+
+
+def _pools(monkeypatch: pytest.MonkeyPatch) -> type[_CountedPool]:
+    import multiprocessing as mp
+
+    from bgrerun.core import scorer
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    _CountedPool.made = 0
+    monkeypatch.setattr(scorer, "ProcessPoolExecutor", _CountedPool)
+    return _CountedPool
+
+
+def _untimed(doc: dict[str, object]) -> str:
+    """The analysis JSON without the time it took."""
+    import json
+
+    doc = dict(doc)
+    doc.pop("seconds", None)
+    return json.dumps(doc, sort_keys=True)
+
+
+@pytest.mark.parametrize("evidence", [False, True])
+def test_pairs_in_worker_processes_equal_one_process(evidence: bool,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """The pool gives the one-process analysis exactly: every pair draws from its own seed,
+    whichever process scores it. Many short pairs reach the pool by their count (each pair
+    costs about ``PAIR_WORK`` frames' worth whatever its length): 8 segments of 600 frames
+    (56 pairs, 34,000 frames in all) do, 3 of them (6 pairs) without the evidence do not."""
+    from bgrerun.core import scorer
+
+    recipe = Recipe("pool", "hand-held", ("car", "person", "stairs", "ball", "drone", "car",
+                                          "person"), "pool test scene")
+    scene = make_scene(recipe, rng=np.random.default_rng(82), noise="realistic", frames=600,
+                       rate_hz=20.0, partial=True)
+    assert len(scene.recording.segments) == 8
+    pools = _pools(monkeypatch)
+    one = scorer.analyze(scene.recording, scorer.ScoreOptions(evidence=evidence, jobs=1))
+    assert pools.made == 0
+    pooled = scorer.analyze(scene.recording, scorer.ScoreOptions(evidence=evidence, jobs=2))
+    assert pools.made == 1
+    assert _untimed(pooled.to_json()) == _untimed(one.to_json())
+    if not evidence:  # (the evidence's prefixes multiply the work)
+        few = dataclasses.replace(scene.recording, segments=scene.recording.segments[:3])
+        scorer.analyze(few, scorer.ScoreOptions(jobs=2))
+        assert pools.made == 1
