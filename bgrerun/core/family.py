@@ -446,7 +446,8 @@ class _DerivativePlan:
     period_ns: int = 0
 
 
-def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
+def _derivative_plan(stamps_ns: I64, window_s: float, sg_order: int = SG_ORDER
+                     ) -> _DerivativePlan:
     m = stamps_ns.shape[0]
     valid = np.zeros(m, dtype=bool)
     if m < 5:
@@ -463,8 +464,7 @@ def _derivative_plan(stamps_ns: I64, window_s: float) -> _DerivativePlan:
         w = min(window, n if n % 2 == 1 else n - 1)
         if w < 5:
             continue
-        order = min(SG_ORDER, w - 2)
-        runs.append((int(s), int(e), _sg_kernel(w, period, order)))
+        runs.append((int(s), int(e), _sg_kernel(w, period, min(sg_order, w - 2))))
         valid[s:e] = True
         # within half a window of a run's end the padding biases the fit
         valid[s : s + w // 2] = False
@@ -477,6 +477,18 @@ def _apply_plan(x: F64, plan: _DerivativePlan) -> F64:
     for s, e, kernel in plan.runs:
         out[s:e] = convolve_nearest(x[s:e], kernel)
     return out
+
+
+def derivative_of_order(x: F64, stamps_ns: I64, *, window_s: float, order: int
+                        ) -> tuple[F64, float]:
+    """:func:`derivative` of ``x`` ``(M, D)`` (``M >= 5``) under a Savitzky-Golay filter of
+    another polynomial ``order``, over the same runs and windows, and the largest ratio over
+    the runs of its noise gain to :func:`derivative`'s (what it does to white noise)."""
+    plan = _derivative_plan(stamps_ns, window_s, order)
+    plain = _derivative_plan(stamps_ns, window_s)
+    gains = [float(np.sum(k ** 2) / max(np.sum(k0 ** 2), 1e-300))
+             for (_, _, k), (_, _, k0) in zip(plan.runs, plain.runs, strict=True)]
+    return _apply_plan(x, plan), max(gains) if gains else 1.0
 
 
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:

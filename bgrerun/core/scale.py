@@ -44,7 +44,6 @@ wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -59,8 +58,14 @@ from bgrerun.core.criteria.heading import (
     lever_bounds,
     velocity_noise,
 )
-from bgrerun.core.family import LOG_M_RANGE, SG_ORDER, PairFamily, jitter_var
-from bgrerun.core.numerics import blas_one_thread, convolve_nearest, savgol_derivative_kernel
+from bgrerun.core.family import (
+    LOG_M_RANGE,
+    SG_ORDER,
+    PairFamily,
+    derivative_of_order,
+    jitter_var,
+)
+from bgrerun.core.numerics import blas_one_thread
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -344,26 +349,11 @@ def _scale_velocities(fam: PairFamily, order: int) -> tuple[F64, F64, float]:
     same window (runs split at gaps as the scorer's are; valid where the scorer's are), and
     the ratio of its noise gain to the scorer's."""
     def make() -> tuple[F64, F64, float]:
-        m = fam.frames
-        if order == SG_ORDER or m < 5:
+        if order == SG_ORDER or fam.frames < 5:
             return fam.a, fam.b, 1.0
-        dt = np.diff(fam.stamps_ns)
-        period = max(int(np.median(dt)), 1)
-        window = max(5, round(fam.window_s / (period * 1e-9)) | 1)
-        cuts = np.concatenate([[0], np.flatnonzero(dt > 5 * period) + 1, [m]])
-        x = np.concatenate([fam.t, fam.u], axis=1)
-        out = np.zeros_like(x)
-        gains = []
-        for s, e in itertools.pairwise(cuts):
-            n = int(e - s)
-            w = min(window, n if n % 2 == 1 else n - 1)
-            if w < 5:
-                continue
-            sharp = savgol_derivative_kernel(w, min(order, w - 2), period * 1e-9)
-            plain = savgol_derivative_kernel(w, min(SG_ORDER, w - 2), period * 1e-9)
-            out[s:e] = convolve_nearest(x[s:e], sharp)
-            gains.append(float(np.sum(sharp ** 2) / max(np.sum(plain ** 2), 1e-300)))
-        return out[:, :3], out[:, 3:], max(gains) if gains else 1.0
+        d, gain = derivative_of_order(np.concatenate([fam.t, fam.u], axis=1), fam.stamps_ns,
+                                      window_s=fam.window_s, order=order)
+        return d[:, :3], d[:, 3:], gain
 
     return fam.cached(("scale.velocities", order), make)
 
