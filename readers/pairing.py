@@ -94,6 +94,19 @@ def tolerance_from_periods(period_a: int, period_b: int) -> int:
     return max(1_000, min(periods) // 4)
 
 
+def nearest(a: I64, b: I64, j: I64 | None = None) -> tuple[I64, I64]:
+    """For each stamp of ``a``, the index of the nearest stamp of ``b`` (non-empty, sorted
+    ascending; the earlier one on a tie) and the distance to it. ``j`` is
+    ``np.searchsorted(b, a)`` where the caller has it."""
+    if j is None:
+        j = np.searchsorted(b, a)
+    lo = np.clip(j - 1, 0, b.shape[0] - 1)
+    hi = np.clip(j, 0, b.shape[0] - 1)
+    d_lo = np.abs(a - b[lo])
+    d_hi = np.abs(b[hi] - a)
+    return np.where(d_hi < d_lo, hi, lo), np.minimum(d_lo, d_hi)
+
+
 def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
     """Indices ``(ia, ib)`` of one-to-one nearest matches within ``tolerance_ns``.
 
@@ -108,12 +121,7 @@ def match_stamps(a: I64, b: I64, tolerance_ns: int) -> tuple[I64, I64]:
         # fast path: every stamp of a is one of b's (the same clock, b a superset): the
         # nearest match is the exact one, and stamps increase strictly, so it is one-to-one
         return np.arange(a.shape[0], dtype=np.int64), j.astype(np.int64)
-    lo = np.clip(j - 1, 0, b.shape[0] - 1)
-    hi = np.clip(j, 0, b.shape[0] - 1)
-    d_lo = np.abs(a - b[lo])
-    d_hi = np.abs(b[hi] - a)
-    pick = np.where(d_hi < d_lo, hi, lo)
-    dist = np.minimum(d_lo, d_hi)
+    pick, dist = nearest(a, b, j)
     ok = dist <= tolerance_ns
     ia = np.flatnonzero(ok).astype(np.int64)
     ib = pick[ok].astype(np.int64)

@@ -26,7 +26,13 @@ from numpy.typing import NDArray
 
 from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
 from bgrerun.errors import ScoringError
-from readers.pairing import match_stamps, median_of, median_period_ns, pair_tracks
+from readers.pairing import (
+    match_stamps,
+    median_of,
+    median_period_ns,
+    pair_tracks,
+    tolerance_from_periods,
+)
 from readers.records import SegmentTrack
 
 F64 = NDArray[np.float64]
@@ -746,8 +752,7 @@ def pair_family(
     if tol is None and not interpolate:
         # the pairing's default (a quarter of the shorter median period), from the periods
         # each track computes once
-        periods = [p for p in (th.period_ns, tk.period_ns) if p > 0]
-        tol = max(1_000, min(periods) // 4) if periods else 1_000
+        tol = tolerance_from_periods(th.period_ns, tk.period_ns)
     if interpolate:
         paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
                              interpolate=True)

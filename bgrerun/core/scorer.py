@@ -67,7 +67,13 @@ from bgrerun.core.verdict import (
     default_model,
 )
 from bgrerun.errors import ScoringError, TooFewCommonFrames, TooFewSegments
-from readers.pairing import PairedFrames, median_period_ns, pair_tracks, tolerance_from_periods
+from readers.pairing import (
+    PairedFrames,
+    median_period_ns,
+    nearest,
+    pair_tracks,
+    tolerance_from_periods,
+)
 from readers.records import Recording
 
 Progress = Callable[[str, int, int], None]
@@ -380,12 +386,8 @@ def _held_pairing(th: Track, tk: Track, ia: np.ndarray) -> PairedFrames:
     their nearest ``tk`` frames: what :func:`readers.pairing.pair_tracks` gave the family
     (each kept match is the nearest stamp, as :func:`readers.pairing.match_stamps` picks
     it), without matching every frame again."""
-    sb = tk.stamps_ns
     a = th.stamps_ns[ia]
-    j = np.searchsorted(sb, a)
-    lo = np.clip(j - 1, 0, sb.shape[0] - 1)
-    hi = np.clip(j, 0, sb.shape[0] - 1)
-    ib = np.where(np.abs(sb[hi] - a) < np.abs(a - sb[lo]), hi, lo).astype(np.int64)
+    ib = nearest(a, tk.stamps_ns)[0].astype(np.int64)
     return PairedFrames(stamps_ns=a, index_a=ia, index_b=ib, quat_a=th.quat_xyzw[ia],
                         pos_a=th.pos[ia], quat_b=tk.quat_xyzw[ib], pos_b=tk.pos[ib],
                         interpolated=False)
