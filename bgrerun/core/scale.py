@@ -401,19 +401,14 @@ def heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     state = rng.bit_generator.state
     best: tuple[Interval, Interval | None] | None = None
     for order in dict.fromkeys((SG_ORDER, SCALE_SG_ORDER)):
-        # the same bootstrap draws for every fit (the spread of one estimate)
+        # the same bootstrap draws for every filter (the spread of one estimate)
         rng.bit_generator.state = state
-        joint = joint_heading_interval(fam, log_m, rng, misfit=misfit,
-                                       replicates=replicates, order=order)
-        if joint is None:
+        fits = _heading_fits(fam, log_m, rng, misfit=misfit, replicates=replicates,
+                             lever=True, order=order)
+        if fits is None:
             return None
-        centroid = None
-        if joint.lever_range != (0.0, 0.0):
-            rng.bit_generator.state = state
-            centroid = joint_heading_interval(fam, log_m, rng, misfit=misfit,
-                                              replicates=replicates, lever=False, order=order)
-        if best is None or joint.level < best[0].level:
-            best = (joint, centroid)
+        if best is None or fits[0].level < best[0].level:
+            best = fits
     assert best is not None
     joint, centroid = best
     if centroid is None or LEVER_ESTIMATE:
@@ -425,6 +420,22 @@ def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generat
                            *, misfit: float = 0.0, replicates: int = REPLICATES,
                            lever: bool = True, order: int = SG_ORDER) -> Interval | None:
     """The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
+    with where along the heading the point that obeys it lies (with ``lever``; else at the
+    centroid): the first of :func:`_heading_fits`."""
+    fits = _heading_fits(fam, log_m, rng, misfit=misfit, replicates=replicates, lever=lever,
+                         order=order)
+    return None if fits is None else fits[0]
+
+
+def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, misfit: float,
+                  replicates: int, lever: bool, order: int
+                  ) -> tuple[Interval, Interval | None] | None:
+    """Heading's intervals from one set of bootstrap moments: the fit profiled over the
+    admissible lever arms, and the centroid's (``alpha = 0``) beside it; the second is
+    ``None`` where there is no lever arm to profile (``lever`` off, or the body has no
+    extent), and the first is then the centroid's.
+
+    The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
     with where along the heading the point that obeys it lies.
 
     The objective is heading's residual weighted by what each frame's direction is worth:
@@ -493,22 +504,38 @@ def joint_heading_interval(fam: PairFamily, log_m: float, rng: np.random.Generat
     outer = np.concatenate(blocks6, axis=1)  # (n, 36): term-major
     wts = _weights(idx.size, block, replicates, rng)
     mom = (wts @ outer).reshape(-1, 6, 6)  # (B + 1, term, entry)
-    m = np.exp(grid)[:, None]  # (G, 1)
-    beta = m * alphas[None, :]  # (G, L)
-    ones = np.ones_like(beta)
-    # each term's coefficient on the (G, L) grid: 1, -m, m^2, beta, -m beta, beta^2
-    coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
-    # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
-    s6 = (mom.transpose(2, 0, 1).reshape(-1, 6) @ coef.reshape(6, -1)).reshape(
-        6, mom.shape[0], *beta.shape)
-    trace = s6[0] + s6[3] + s6[5]
-    top = _sym_top_eig(s6)
     tot = np.maximum(wts @ g, 1e-300)[:, None, None]  # (B + 1, 1, 1): the rows' total weights
     v = var[None, :, None]
-    perp = (trace - top) / tot - 2.0 * v
-    whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
+    m = np.exp(grid)[:, None]  # (G, 1)
+    flat = mom.transpose(2, 0, 1).reshape(-1, 6)
+
+    def ratios(lever_arms: F64) -> F64:
+        """The curves ``(B + 1, G, L)`` on the lever arms ``(L,)``: the scatter's share
+        across the heading, noise taken out."""
+        beta = m * lever_arms[None, :]  # (G, L)
+        ones = np.ones_like(beta)
+        # each term's coefficient on the (G, L) grid: 1, -m, m^2, beta, -m beta, beta^2
+        coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
+        # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
+        s6 = (flat @ coef.reshape(6, -1)).reshape(6, mom.shape[0], *beta.shape)
+        trace = s6[0] + s6[3] + s6[5]
+        top = _sym_top_eig(s6)
+        perp = (trace - top) / tot - 2.0 * v
+        whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
+        return np.asarray(perp / whole, dtype=np.float64)
+
+    joint = _profiled_interval(ratios(alphas), alphas, grid, blocks)
+    if alphas.size == 1:
+        return joint, None
+    # the centroid's from the same moments (only the product with its coefficients again)
+    return joint, _profiled_interval(ratios(np.zeros(1)), np.zeros(1), grid, blocks)
+
+
+def _profiled_interval(ratio: F64, alphas: F64, grid: F64, blocks: int) -> Interval:
+    """:func:`_interval` of heading's curves ``(B + 1, G, L)`` on the lever arms
+    ``alphas`` ``(L,)``, profiled over them, with the estimate's lever arm."""
     step = float(alphas[1] - alphas[0]) if alphas.size > 1 else 0.0
-    curves, where = _profile(perp / whole)  # (B + 1, G)
+    curves, where = _profile(ratio)  # (B + 1, G)
     iv = _interval(curves, grid, blocks)
     i = int(np.argmin(np.where(np.isfinite(curves[0]), curves[0], np.inf)))
     at = float(alphas[0] + where[0, i] * step) if alphas.size > 1 else 0.0
