@@ -107,7 +107,24 @@ class McapSink:
         self.file.close()
 
 
-class Ros1BagSink:
+class _RosbagsSink:
+    """What rosbags' two writers share: messages by connection, close, abort. Subclasses
+    open ``writer`` and add each channel's connection to ``connections``."""
+
+    writer: Any
+    connections: list[Any]
+
+    def write(self, channel: int, log_time: int, data: bytes) -> None:
+        self.writer.write(self.connections[channel], log_time, data)
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def abort(self) -> None:
+        self.writer.abort()
+
+
+class Ros1BagSink(_RosbagsSink):
     def __init__(
         self, path: Path, encoder: RosEncoder, *, compression: str, chunk_size: int | None
     ) -> None:
@@ -134,17 +151,8 @@ class Ros1BagSink:
         self.connections.append(conn)
         return len(self.connections) - 1
 
-    def write(self, channel: int, log_time: int, data: bytes) -> None:
-        self.writer.write(self.connections[channel], log_time, data)
 
-    def close(self) -> None:
-        self.writer.close()
-
-    def abort(self) -> None:
-        self.writer.abort()
-
-
-class Ros2BagSink:
+class Ros2BagSink(_RosbagsSink):
     def __init__(
         self, path: Path, encoder: RosEncoder, *, storage: str, compression: str, version: int
     ) -> None:
@@ -181,12 +189,3 @@ class Ros2BagSink:
         )
         self.connections.append(conn)
         return len(self.connections) - 1
-
-    def write(self, channel: int, log_time: int, data: bytes) -> None:
-        self.writer.write(self.connections[channel], log_time, data)
-
-    def close(self) -> None:
-        self.writer.close()
-
-    def abort(self) -> None:
-        self.writer.abort()
