@@ -46,8 +46,10 @@ class PairingSource(Protocol):
     """Families that can hand out a pair's common frames without being rebuilt (the
     scorer's :class:`~bgrerun.core.scorer.Families`)."""
 
-    def pairing(self, key: tuple[str, str]) -> PairedFrames:
-        """The common frames of ``key = (h, k)``, paired as the scorer paired them."""
+    def pairing(self, key: tuple[str, str], *,
+                select: Callable[[np.ndarray], np.ndarray] | None = None) -> PairedFrames:
+        """The common frames of ``key = (h, k)``, paired as the scorer paired them (only
+        the rows ``select`` picks from the common stamps, when given)."""
         ...
 
 
@@ -182,7 +184,9 @@ class Analysis:
             m = choice.m if choice is not None and choice.m is not None else th.scale / tk.scale
         fams = self.families
         if isinstance(fams, PairingSource) and (h, k) in fams:
-            paired = fams.pairing((h, k))
+            # only the rows wanted are paired and gathered
+            paired = fams.pairing((h, k), select=select)
+            select = None
         elif (h, k) in fams:
             fam = fams[(h, k)]
             rows = (np.arange(fam.frames) if select is None

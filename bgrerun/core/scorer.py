@@ -349,21 +349,30 @@ class Families(Mapping[tuple[str, str], PairFamily]):
             self._cache.move_to_end(key)
         return fam
 
-    def pairing(self, key: tuple[str, str]) -> PairedFrames:
+    def pairing(self, key: tuple[str, str], *,
+                select: Callable[[np.ndarray], np.ndarray] | None = None) -> PairedFrames:
         """The common frames of ``key``, paired as its family was (no family built: what
-        placing things needs, :meth:`~bgrerun.analysis.Analysis.object_poses`)."""
+        placing things needs, :meth:`~bgrerun.analysis.Analysis.object_poses`).
+
+        ``select`` receives the common stamps and returns the rows wanted (indices,
+        ascending): only those are paired and gathered (a kept pairing: the same rows of
+        the whole pairing, as each row's match is its own nearest stamp)."""
         if key not in self._set:
             raise KeyError(key)
         h, k = key
         th, tk = self._tracks[h], self._tracks[k]
         held = self._common.get(key)
         if held is not None:
-            return _held_pairing(th, tk, held.astype(np.int64))
+            ia = held.astype(np.int64)
+            if select is not None:
+                ia = ia[np.asarray(select(th.stamps_ns[ia]), dtype=np.int64)]
+            return _held_pairing(th, tk, ia)
         tol = self._opts.tolerance_ns
         if tol is None and not self._opts.interpolate:
             tol = tolerance_from_periods(self._period(h), self._period(k))
-        return pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
-                           interpolate=self._opts.interpolate)
+        paired = pair_tracks(th.as_segment(), tk.as_segment(), tolerance_ns=tol,
+                             interpolate=self._opts.interpolate)
+        return paired if select is None else _rows(paired, select(paired.stamps_ns))
 
     def _period(self, name: str) -> int:
         p = self._periods.get(name)
@@ -379,6 +388,14 @@ class Families(Mapping[tuple[str, str], PairFamily]):
 
     def __contains__(self, key: object) -> bool:
         return key in self._set
+
+
+def _rows(p: PairedFrames, rows: np.ndarray) -> PairedFrames:
+    """``p`` on its rows ``rows``."""
+    r = np.asarray(rows, dtype=np.int64)
+    return PairedFrames(stamps_ns=p.stamps_ns[r], index_a=p.index_a[r], index_b=p.index_b[r],
+                        quat_a=p.quat_a[r], pos_a=p.pos_a[r], quat_b=p.quat_b[r],
+                        pos_b=p.pos_b[r], interpolated=p.interpolated)
 
 
 def _held_pairing(th: Track, tk: Track, ia: np.ndarray) -> PairedFrames:

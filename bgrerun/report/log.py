@@ -513,7 +513,10 @@ class _Bars:
         self.widths: list[np.ndarray] = []
         self.colors: list[int] = []
 
-    def add(self, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
+    def add(self, path: str, x: F64, y: F64, *, width: float | F64,
+            color: list[int]) -> bool:
+        """One bar chart: bars at ``x`` of heights ``y``, ``width`` wide (one for all, or
+        one each); non-finite bars left out."""
         ok = np.isfinite(x) & np.isfinite(y)
         if not np.any(ok):
             return False
@@ -521,7 +524,8 @@ class _Bars:
         self.paths.append(path)
         self.x.append(np.asarray(x[ok], dtype=np.float64))
         self.y.append(np.asarray(y[ok], dtype=np.float64))
-        self.widths.append(np.full(n, width, dtype=np.float32))
+        w = np.asarray(width, dtype=np.float32)
+        self.widths.append(np.full(n, w, dtype=np.float32) if w.ndim == 0 else w[ok])
         r, g, b = color[0], color[1], color[2]
         a = color[3] if len(color) > 3 else 255
         self.colors.append((r << 24) | (g << 16) | (b << 8) | a)
@@ -530,12 +534,16 @@ class _Bars:
     def send(self, lg: _Logger) -> None:
         if not self.paths:
             return
-        ref = {b.component_descriptor().component: b for b in rr.BarChart(
-            [0.0], abscissa=[0.0], widths=[1.0], color=[0, 0, 0, 0]).as_component_batches()}
-        desc = {name: b.component_descriptor() for name, b in ref.items()}
-        tensor = _TensorBuilder(ref["BarChart:values"].as_arrow_array().type)
+        # the descriptors and the tensor type from the SDK's own definitions (an example
+        # ``BarChart`` would convert a tensor, which imports ``pyarrow.compute``: 0.1 s)
+        bc = rr.BarChart
+        desc = {"BarChart:values": bc.descriptor_values(),
+                "BarChart:abscissa": bc.descriptor_abscissa(),
+                "BarChart:widths": bc.descriptor_widths(),
+                "BarChart:color": bc.descriptor_color()}
+        tensor = _TensorBuilder(rr.components.TensorDataBatch._ARROW_DATATYPE)
         unit = np.array([0, 1], dtype=np.int32)
-        colors = pa.array(np.asarray(self.colors, dtype=np.uint32), type=pa.uint32())
+        colors = np.asarray(self.colors, dtype=np.uint32)
         for i, path in enumerate(self.paths):
             # one unsliced array per entity: the SDK's Arrow import takes a slice of a
             # union as the union's start
@@ -547,8 +555,9 @@ class _Bars:
                     unit, tensor.one(self.x[i]))),
                 _Column(desc["BarChart:widths"], pa.ListArray.from_arrays(
                     n, pa.array(self.widths[i], type=pa.float32()))),
+                # (not ``pa.Array.take``: it imports ``pyarrow.compute``, 0.1 s)
                 _Column(desc["BarChart:color"], pa.ListArray.from_arrays(
-                    unit, colors.take(pa.array([i])))),
+                    unit, pa.array(colors[i : i + 1], type=pa.uint32()))),
             ]
             lg.rec.send_columns(path, indexes=[], columns=cast(list[rr.ComponentColumn], cols))
             lg.entities.add(path)
@@ -584,67 +593,97 @@ class _TensorBuilder:
         return pa.StructArray.from_arrays([shape, self.names, buffer], fields=self.fields)
 
 
-def _bar(lg: _Logger, path: str, x: F64, y: F64, *, width: float, color: list[int]) -> bool:
-    return lg.bars.add(path, x, y, width=width, color=color)
+#: The criterion's own optimum, drawn in its curve's bar chart: a thin bar this much taller
+#: than the curve (or its floor), so it stands out of the curve at the optimum.
+OWN_MARK_HEIGHT = 1.15
 
 
-def _curve(lg: _Logger, path: str, curve: Curve, color: list[int]) -> float | None:
+def _curve(lg: _Logger, path: str, curve: Curve, color: list[int], *,
+           own_m: float | None = None, floor: float = 0.0) -> float | None:
+    """A curve over the relative scale as one bar chart, with the criterion's own optimum
+    ``own_m`` as one more thin bar standing out of it (one entity for both: the bar charts
+    are most of the report's entities). Returns the curve's top (``None``: nothing
+    finite, nothing drawn)."""
     x = np.log10(curve.m_raw)
     y = np.asarray(curve.value, dtype=np.float64)
-    width = float(np.median(np.diff(x))) if x.size > 1 else 0.1
-    if not _bar(lg, path, x, y, width=width, color=color):
+    finite = y[np.isfinite(x) & np.isfinite(y)]
+    if not finite.size:
         return None
-    finite = y[np.isfinite(y)]
-    return float(finite.max()) if finite.size else None
+    width = float(np.median(np.diff(x))) if x.size > 1 else 0.1
+    top = float(finite.max())
+    return _bars_with_mark(lg, path, x, y, width=width, color=color, own_m=own_m,
+                           top=max(top, floor))
 
 
-def _marks(lg: _Logger, base: str, own_m: float | None, chosen_m: float | None, *,
-           height: float, width: float = 0.03) -> None:
-    for name, m, color in (("m_criterion", own_m, MARK_CRITERION),
-                           ("m_chosen", chosen_m, MARK_CHOSEN)):
-        if m is None or not np.isfinite(m) or m <= 0:
-            continue
-        _bar(lg, f"{base}/{name}", np.array([np.log10(m)]), np.array([height]), width=width,
-             color=_rgba(color))
+def _bars_with_mark(lg: _Logger, path: str, x: F64, y: F64, *, width: float,
+                    color: list[int], own_m: float | None, top: float) -> float:
+    """Bars ``(x, y)`` of one width, and, for a valid ``own_m``, a bar of
+    :data:`MARK_WIDTH` at ``log10 own_m`` :data:`OWN_MARK_HEIGHT` times ``top`` high."""
+    widths: float | F64 = width
+    if own_m is not None and np.isfinite(own_m) and own_m > 0:
+        x = np.append(x, np.log10(own_m))
+        y = np.append(y, OWN_MARK_HEIGHT * top)
+        widths = np.append(np.full(x.shape[0] - 1, width), MARK_WIDTH)
+    lg.bars.add(path, x, y, width=widths, color=color)
+    return top
 
 
-#: Opacity of the shaded 90 % intervals of the relative scale behind the curves.
-BAND_ALPHA = 60
+#: Opacity of a mark shared with a shaded 90 % interval (one bar chart, one colour: the mark
+#: inside the interval is drawn over it, so it shows brighter than the shading).
+BAND_ALPHA = 110
+MARK_WIDTH = 0.03
 
 
-def _band(lg: _Logger, path: str, interval: object, *, height: float, color: RGB,
-          limits: tuple[float, float]) -> None:
-    """One translucent bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10 axis); an
-    unbounded side (0, ``None``, infinite) reaches the edge of the curve, ``limits``."""
+def _interval_bar(interval: object, limits: tuple[float, float]) -> tuple[float, float] | None:
+    """``(abscissa, width)`` of a bar spanning a 90 % interval ``[lo, hi]`` of ``m`` (log10
+    axis; the viewer draws a bar from its abscissa rightwards); an unbounded side (0,
+    ``None``, infinite) reaches the edge of the curve, ``limits``."""
     if not (isinstance(interval, list | tuple) and len(interval) == 2):
-        return
+        return None
     lo, hi = (float(x) if isinstance(x, int | float) else float("nan") for x in interval)
     lo = lo if np.isfinite(lo) and lo > 0 else limits[0]
     hi = hi if np.isfinite(hi) and hi > 0 else limits[1]
     lo, hi = max(lo, limits[0]), min(hi, limits[1])
     if not hi >= lo > 0:
-        return
-    x0, x1 = np.log10(lo), np.log10(hi)
-    # the viewer draws a bar from its abscissa rightwards, ``width`` wide
-    _bar(lg, path, np.array([x0]), np.array([height]), width=max(x1 - x0, 0.01),
-         color=_rgba(color, BAND_ALPHA))
+        return None
+    x0, x1 = float(np.log10(lo)), float(np.log10(hi))
+    return x0, max(x1 - x0, 0.01)
 
 
-def _scale_bands(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | None, *,
+def _marks(lg: _Logger, base: str, *, own_interval: object,
+           chosen: tuple[float | None, object], height: float,
+           limits: tuple[float, float] | None) -> None:
+    """A criterion's marks behind its curve (whose own bar chart marks its optimum), one
+    bar chart per colour: ``own`` (white: the criterion's 90 % interval of ``m``, the
+    curve's flat region at the pair's noise) and ``chosen`` (red: the relative scale
+    chosen for the replay and its interval, ``(m, interval)``, either ``None``; opaque
+    when there is no interval)."""
+    for name, (m, interval), color in (("own", (None, own_interval), MARK_CRITERION),
+                                       ("chosen", chosen, MARK_CHOSEN)):
+        xs: list[float] = []
+        ws: list[float] = []
+        band = _interval_bar(interval, limits) if limits is not None else None
+        if band is not None:
+            xs.append(band[0])
+            ws.append(band[1])
+        if m is not None and np.isfinite(m) and m > 0:
+            xs.append(float(np.log10(m)))
+            ws.append(MARK_WIDTH)
+        if xs:
+            lg.bars.add(f"{base}/{name}", np.asarray(xs), np.full(len(xs), height),
+                        width=np.asarray(ws),
+                        color=_rgba(color, BAND_ALPHA if band is not None else 255))
+
+
+def _scale_marks(lg: _Logger, base: str, p: PairScore, chosen: ScaleChoice | None, *,
                  height: float) -> None:
-    """Shade, behind a criterion's curve, its own 90 % interval of ``m`` (the curve's flat
-    region at the pair's noise: ``m_interval``, white) and the chosen scale's interval
-    (``m_chosen_interval``, red)."""
-    if p.curve is None:
-        return
-    grid = p.curve.m_raw
-    limits = (float(grid.min()), float(grid.max()))
-    _band(lg, f"{base}/m_interval", p.scale.m_interval if p.scale is not None else None,
-          height=height,
-          color=MARK_CRITERION, limits=limits)
-    if chosen is not None and chosen.interval is not None:
-        _band(lg, f"{base}/m_chosen_interval", chosen.interval, height=height,
-              color=MARK_CHOSEN, limits=limits)
+    """:func:`_marks` of a criterion with a curve over the grid (its intervals limited to
+    the curve's range)."""
+    limits = ((float(p.curve.m_raw.min()), float(p.curve.m_raw.max()))
+              if p.curve is not None else None)
+    _marks(lg, base, own_interval=p.scale.m_interval if p.scale is not None else None,
+           chosen=(chosen.m, chosen.interval) if chosen is not None else (None, None),
+           height=height, limits=limits)
 
 
 def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
@@ -653,52 +692,49 @@ def _curves(lg: _Logger, a: Analysis, paths: Paths, colors: dict[str, RGB],
         if h not in shown:
             continue  # a hypothesis without a tab (a timeline replays only a few)
         ch = a.scales.get(h, {}).get(k)
-        chosen = ch.m if ch is not None else None
+        chosen_m = (ch.m if ch is not None else None, None)
         color = _rgba(colors.get(k, (255, 255, 255)), 220)
         ind = a.criteria.get("independence")
         p = ind.pairs.get((h, k)) if ind else None
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "independence_rv")
-            top = _curve(lg, f"{base}/curve", p.curve, color)
-            _marks(lg, base, p.m, chosen,
-                   height=1.0 if top is None else max(top, 1.0))
-            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
+            top = _curve(lg, f"{base}/curve", p.curve, color, own_m=p.m, floor=1.0)
+            _scale_marks(lg, base, p, ch, height=1.0 if top is None else top)
             di = independence.detail_of(p)
             if di is not None:
                 base = paths.curve_group(h, k, "independence_paper")
-                top = _curve(lg, f"{base}/curve", di.paper_curve, color)
-                _marks(lg, base, di.m_paper, chosen,
-                       height=3.0 if top is None else max(top, 1.0))
+                top = _curve(lg, f"{base}/curve", di.paper_curve, color, own_m=di.m_paper,
+                             floor=1.0)
+                _marks(lg, base, own_interval=None, chosen=chosen_m,
+                       height=3.0 if top is None else top, limits=None)
         pl = a.criteria.get("planarity")
         p = pl.pairs.get((h, k)) if pl else None
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "planarity")
-            top = _curve(lg, f"{base}/curve", p.curve, color)
+            top = _curve(lg, f"{base}/curve", p.curve, color, own_m=p.m, floor=1.0)
             dp = planarity.detail_of(p)
             if dp is not None:
                 _curve(lg, f"{base}/linearity", dp.linearity_curve, _rgba(SECOND_SERIES, 50))
-            _marks(lg, base, p.m, chosen,
-                   height=1.0 if top is None else max(top, 1.0))
-            _scale_bands(lg, base, p, ch, height=1.0 if top is None else max(top, 1.0))
+            _scale_marks(lg, base, p, ch, height=1.0 if top is None else top)
         hd = a.criteria.get("heading")
         p = hd.pairs.get((h, k)) if hd else None
         if p is not None and p.curve is not None:
             base = paths.curve_group(h, k, "heading")
-            top = _curve(lg, f"{base}/curve", p.curve, color)
-            _marks(lg, base, p.m, chosen,
-                   height=1.0 if top is None else top)
-            _scale_bands(lg, base, p, ch, height=1.0 if top is None else top)
+            top = _curve(lg, f"{base}/curve", p.curve, color, own_m=p.m)
+            _scale_marks(lg, base, p, ch, height=1.0 if top is None else top)
         if p is not None and p.histogram is not None and p.histogram.counts.size:
             base = paths.curve_group(h, k, "heading_histogram")
             hist = p.histogram
             centres = 0.5 * (hist.edges_log_m[1:] + hist.edges_log_m[:-1]) * LOG10E
             width = float(np.median(np.diff(hist.edges_log_m))) * LOG10E
             counts = np.asarray(hist.counts, dtype=np.float64)
-            if _bar(lg, f"{base}/curve", centres, counts, width=width, color=color):
-                dh = p.detail
-                _marks(lg, base, dh.peak_m if isinstance(dh, heading.HeadingDetail) else None,
-                       chosen,
-                       height=max(float(counts.max()), 1.0))
+            dh = p.detail
+            peak = dh.peak_m if isinstance(dh, heading.HeadingDetail) else None
+            if np.isfinite(counts).any():
+                top = _bars_with_mark(lg, f"{base}/curve", centres, counts, width=width,
+                                      color=color, own_m=peak,
+                                      top=max(float(np.nanmax(counts)), 1.0))
+                _marks(lg, base, own_interval=None, chosen=chosen_m, height=top, limits=None)
         lg.doc(paths.pair_note(h, k), pair_note(a, h, k))
 
 

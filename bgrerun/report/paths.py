@@ -14,7 +14,12 @@
     {prefix}/hypotheses/{h}/world/segments/{k}/path  LineStrips3D (centroid path)
     {prefix}/hypotheses/{h}/world/segments/{k}/trail LineStrips3D per frame (recent trail)
     {prefix}/evidence/{probability,<criterion>}/{h} Scalars on frame/time, SeriesLines
-    {prefix}/curves/{h}/{k}/{group}/{curve,m_*}    BarChart over log10 m (static)
+    {prefix}/curves/{h}/{k}/{group}/curve          BarChart over log10 m (static): the
+                                                   curve and its own optimum (a thin bar
+                                                   standing out of it)
+    {prefix}/curves/{h}/{k}/{group}/{own,chosen}   BarChart (static): the criterion's own
+                                                   90 % interval (white); the chosen
+                                                   scale and its interval (red)
     {prefix}/curves/{h}/{k}/note                   TextDocument
     {prefix}/timeline/replay                       the followed replay of a timeline: as a
                                                    hypothesis' replay (world/camera,
@@ -30,8 +35,10 @@ from dataclasses import dataclass
 import rerun as rr
 
 #: The curve groups drawn per (hypothesis, object) pair, one view each; every group holds a
-#: ``curve`` (planarity also a faint ``linearity``) and the marks ``m_criterion`` (the
-#: criterion's own optimum) and ``m_chosen`` (the relative scale chosen for the replay).
+#: ``curve`` with the criterion's own optimum as one more bar (planarity also a faint
+#: ``linearity``), and where there is one to draw, ``own`` (the criterion's 90 % interval of
+#: ``m``, white) and ``chosen`` (the relative scale chosen for the replay and its interval,
+#: red): one bar chart per colour.
 CURVE_GROUPS = ("independence_rv", "independence_paper", "planarity", "heading",
                 "heading_histogram")
 

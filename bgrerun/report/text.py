@@ -378,8 +378,9 @@ def pair_note(a: Analysis, h: str, k: str) -> str:
     ch = a.scales.get(h, {}).get(k)
     lines = [f"## {k} seen from {h}", ""]
     if ch is not None:
-        own = ("the white bar is each criterion's own optimum, its 90 % interval (the "
-               "curve's flat region at this pair's noise) shaded white.")
+        own = ("the thin bar standing out of each curve is the criterion's own optimum, "
+               "its 90 % interval (the curve's flat region at this pair's noise) shaded "
+               "white.")
         if ch.m is None:
             lines.append(f"The relative scale is **{format_scale(ch)}**: no red bar; {own}")
         else:

@@ -35,6 +35,11 @@ def demo_rrd(demo: Analysis, tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ------------------------------------------------------------------ file structure
 
 
+def _tensor(value: dict[str, Any]) -> np.ndarray:
+    """A 1-D ``TensorData`` as read back (its buffer: the union's chosen list)."""
+    return np.asarray(value["buffer"], dtype=np.float64)
+
+
 def test_rrd_verifies(demo_rrd: Path) -> None:
     res = subprocess.run([str(RERUN), "rrd", "verify", str(demo_rrd)], capture_output=True,
                          text=True, timeout=120, check=False)
@@ -113,21 +118,35 @@ def test_curves_have_the_grid(demo: Analysis, demo_rrd: Path) -> None:
         assert len(values) == 1
         n_finite = int(np.isfinite(p.curve.value).sum())
         assert n_finite > 0
-        assert values[0][0]["shape"] == [n_finite]
+        # the curve's own bar chart also holds its optimum: one more, thin, bar standing out
+        marked = p.m is not None and math.isfinite(p.m) and p.m > 0
+        assert values[0][0]["shape"] == [n_finite + marked]
+        if marked:
+            abscissa = component_values(demo_rrd, f"{base}/curve", "BarChart:abscissa")
+            assert _tensor(abscissa[0][0])[-1] == pytest.approx(math.log10(p.m))
+            heights = _tensor(values[0][0])
+            assert heights[-1] > np.nanmax(heights[:-1])
         for group in CURVE_GROUPS:
             entities = [e for e in s if e.startswith(f"{paths.curve_group(h, k, group)}/")]
             assert f"{paths.curve_group(h, k, group)}/curve" in entities, (h, k, group)
-        # the chosen scale (red) and its 90 % interval, shaded, only where it is observable
+        # the chosen scale (red) and its 90 % interval, shaded, only where it is observable:
+        # one bar chart (the interval, then the mark)
         chosen = demo.scales[h][k]
         base = paths.curve_group(h, k, "independence_rv")
-        assert (f"{base}/m_chosen" in s) == (chosen.m is not None), (h, k)
-        assert (f"{base}/m_chosen_interval" in s) == (chosen.interval is not None), (h, k)
+        bars = (chosen.m is not None) + (chosen.interval is not None)
+        assert (f"{base}/chosen" in s) == (bars > 0), (h, k)
+        if bars:
+            red = component_values(demo_rrd, f"{base}/chosen", "BarChart:values")
+            assert red[0][0]["shape"] == [bars], (h, k)
+            if chosen.m is not None:
+                at = component_values(demo_rrd, f"{base}/chosen", "BarChart:abscissa")
+                assert _tensor(at[0][0])[-1] == pytest.approx(math.log10(chosen.m))
         # every criterion's own interval (its curve's flat region) behind its curve
         for crit, group in (("heading", "heading"), ("planarity", "planarity"),
                             ("independence", "independence_rv")):
             if demo.criteria[crit].pairs[(h, k)].scale is not None:
                 band = component_values(demo_rrd, f"{paths.curve_group(h, k, group)}"
-                                        "/m_interval", "BarChart:values")
+                                        "/own", "BarChart:values")
                 assert len(band) == 1, (h, k, crit)
         assert "TextDocument:text" in s[paths.pair_note(h, k)].components
 
