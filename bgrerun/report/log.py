@@ -225,15 +225,12 @@ def _trail(lg: _Logger, entity: str, path: F64, *, frames: I64, stamps_ns: I64, 
            keep: np.ndarray, color: list[int], radius: float) -> None:
     """The path as one short segment per drawn frame, so that a visible time range on the
     entity (the blueprint's) draws the recent trail behind a moving segment."""
-    seg_from: list[int] = []
-    seg_to: list[int] = []
-    for s, e in runs:
-        sel = np.flatnonzero(keep[s:e]) + s
-        seg_from.extend(sel[:-1].tolist())
-        seg_to.extend(sel[1:].tolist())
-    if not seg_to:
+    sels = [np.flatnonzero(keep[s:e]) + s for s, e in runs]
+    sels = [sel for sel in sels if sel.shape[0] >= 2]
+    if not sels:
         return
-    i, j = np.asarray(seg_from), np.asarray(seg_to)
+    i = np.concatenate([sel[:-1] for sel in sels])
+    j = np.concatenate([sel[1:] for sel in sels])
     pts = np.stack([path[i], path[j]], axis=1)
     lg.columns(entity, frames[j], stamps_ns[j], _segments_column(pts))
     lg.static(entity, rr.LineStrips3D.from_fields(colors=color,
@@ -322,9 +319,9 @@ def _paths(lg: _Logger, entity: str, path: F64, at: I64, runs: I64, *, color: li
 
 def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             colors: dict[str, RGB], view: View, budget: dict[str, int],
-            segments: list[str]) -> set[int]:
-    """One hypothesis' 3D replay; returns the drawn frame indices."""
-    drawn: set[int] = set()
+            segments: list[str]) -> np.ndarray:
+    """One hypothesis' 3D replay; returns which frames it drew (a mask over the frames)."""
+    drawn = np.zeros(frames.count, dtype=bool)
     lg.static(paths.hypothesis(h), rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     lg.static(paths.world(h), rr.Transform3D(translation=-(view.level @ view.centre),
                                              mat3x3=view.level))
@@ -332,7 +329,7 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
     stamps, rot, centre = a.camera_poses(h)
     fidx = frames.index(stamps)
     keep = frames.keep(fidx)
-    drawn.update(fidx[keep].tolist())
+    drawn[fidx[keep]] = True
     quat = quaternions(rot[keep])
     lg.columns(paths.camera(h), fidx[keep], stamps[keep],
                rr.Transform3D.columns(translation=centre[keep], quaternion=quat))
@@ -363,7 +360,7 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
             continue
         if pl.frames.shape[0] == 0:
             continue
-        drawn.update(pl.frames.tolist())
+        drawn[pl.frames] = True
         _draw_object(lg, pl, np.full(pl.frames.shape[0], pl.m), body=paths.body(h, k),
                      path=paths.path(h, k), trail=paths.trail(h, k), pts=pts, color=color,
                      label=label, frames=frames)
@@ -372,14 +369,14 @@ def _replay(lg: _Logger, a: Analysis, h: str, *, paths: Paths, frames: Frames,
 
 def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, paths: Paths,
                      frames: Frames, colors: dict[str, RGB], budget: dict[str, int],
-                     segments: list[str]) -> set[int]:
+                     segments: list[str]) -> np.ndarray:
     """The replay of a timeline in the frame of whichever background segment is current
     (:func:`~bgrerun.report.geometry.followed_spans`): the camera and every object tracked
     during a span drawn in that span's segment's frame, carried into one display frame
     (chained at a handover with overlap, a cut without); each span's background points
     appear when it starts and stay faded ("last seen") after a chained handover, or go at a
-    cut. Returns the drawn frame indices."""
-    drawn: set[int] = set()
+    cut. Returns which frames it drew (a mask over the frames)."""
+    drawn = np.zeros(frames.count, dtype=bool)
     if not spans:
         return drawn
     lg.static(paths.followed, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
@@ -390,7 +387,7 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
     stamps, rot, centre, runs = followed_camera(a, spans, frames)
     if stamps.shape[0]:
         fidx = frames.index(stamps)
-        drawn.update(fidx.tolist())
+        drawn[fidx] = True
         cam = f"{paths.followed_world}/camera"
         lg.columns(cam, fidx, stamps, rr.Transform3D.columns(
             translation=centre, quaternion=quaternions(rot)))
@@ -445,7 +442,7 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         pl = followed_placement(a, spans, k, frames)
         if pl is None or pl.frames.shape[0] == 0:
             continue
-        drawn.update(pl.frames.tolist())
+        drawn[pl.frames] = True
         pts = subsample(a.recording.segment(k).points, budget.get(k, 0))
         _draw_object(lg, pl, pl.scales, body=f"{paths.followed_segment(k)}/body",
                      path=f"{paths.followed_segment(k)}/path", trail=paths.followed_trail(k),
@@ -853,7 +850,7 @@ def log_report(
     lg.doc(paths.table("scales"), scales_table(a))
     _evidence(lg, a, paths, frames, colors)
     log_timeline(a, paths, frames, send=lg.columns, static=lg.static)
-    drawn: set[int] = set()
+    drawn = np.zeros(frames.count, dtype=bool)
     for h in hyps:
         lg.doc(paths.note(h), hypothesis_note(a, h))
         drawn |= _replay(lg, a, h, paths=paths, frames=frames, colors=colors,
@@ -877,7 +874,7 @@ def log_report(
         lg.doc(paths.summary, summary(a, frames, colors, drawing))
     return ReportStats(
         entities=tuple(sorted(lg.entities)), hypotheses=tuple(hyps), frames=frames.count,
-        stride=frames.stride, drawn_frames=len(drawn), points_total=drawing.points_total,
+        stride=frames.stride, drawn_frames=int(drawn.sum()), points_total=drawing.points_total,
         points_drawn=drawing.points_drawn, seconds=time.perf_counter() - started,
         camera=cam, warnings=tuple(problems),
     )
