@@ -385,12 +385,15 @@ def _analysis(rec: rr.RecordingStream, recording: Recording, score: Any, *, path
     import rerun as rr
 
     from bgrerun.api import analyze_recording
+    from bgrerun.cli.commands._common import import_while_scoring
     from bgrerun.errors import BgrerunError
     from bgrerun.messages import error_message
-    from bgrerun.report import log_report, report_blueprint
 
     try:
-        analysis = analyze_recording(recording, score=score)
+        # the report's modules (its blueprint's half of rerun) imported while the pairs
+        # are scored in worker processes
+        analysis = analyze_recording(recording, score=score,
+                                     progress=import_while_scoring(("bgrerun.report",)))
     except BgrerunError as err:
         # the trajectories are in the viewer already: say there why nothing follows
         why = error_message(err)
@@ -400,6 +403,8 @@ def _analysis(rec: rr.RecordingStream, recording: Recording, score: Any, *, path
             f"read, are under `{root}/trajectories`.", media_type=rr.MediaType.MARKDOWN),
             static=True)
         return f"{path}: trajectories only, nothing to analyse ({why})"
+    from bgrerun.report import log_report, report_blueprint
+
     rec.send_blueprint(report_blueprint(analysis, prefix=prefix), make_active=False,
                        make_default=True)
     log_report(analysis, rec, prefix=prefix, extra_times=extra_times, recording_name=False)

@@ -119,3 +119,53 @@ def test_a_closed_pipe_is_not_a_traceback(recording) -> None:  # type: ignore[no
     _, err = proc.communicate()
     assert b"Traceback" not in err
     assert proc.returncode in (0, 141)
+
+
+def test_report_modules_are_imported_while_pairs_are_scored() -> None:
+    """``import_while_scoring`` imports once, at the first pair's result while others are
+    outstanding (never at the last one, nor at another stage), and passes every call on."""
+    from bgrerun.cli.commands._common import import_while_scoring
+
+    sys.modules.pop("colorsys", None)
+    seen: list[tuple[str, int, int]] = []
+    after: list[bool] = []
+    call = import_while_scoring(("colorsys",), lambda *a: seen.append(a),
+                                then=lambda: after.append("colorsys" in sys.modules))
+    call("bodies", 1, 1)
+    call("criteria", 4, 4)
+    assert "colorsys" not in sys.modules
+    call("criteria", 1, 4)
+    assert "colorsys" in sys.modules
+    assert after == [True]
+    call("criteria", 2, 4)
+    assert after == [True]  # once
+    assert seen == [("bodies", 1, 1), ("criteria", 4, 4), ("criteria", 1, 4), ("criteria", 2, 4)]
+
+
+def test_analyze_rrd_imports_the_report_while_scoring(recording, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``analyze --rrd`` has rerun imported before the scorer is done (while the pairs are
+    scored), and ``--json`` never imports it."""
+    path, _ = recording
+    code = (
+        "import sys\n"
+        "import bgrerun.core.scorer as s\n"
+        "seen = []\n"
+        "orig = s._aggregate\n"
+        "def spy(*a, **k):\n"
+        "    seen.append('rerun' in sys.modules)\n"
+        "    return orig(*a, **k)\n"
+        "s._aggregate = spy\n"
+        "from bgrerun.cli.main import main\n"
+        "rc = main(sys.argv[1:])\n"
+        "print(rc, seen[:1], 'rerun' in sys.modules)\n"
+    )
+    rrd = [sys.executable, "-c", code, "analyze", str(path), "--rrd", str(tmp_path / "r.rrd"),
+           "--quiet"]
+    res = subprocess.run(rrd, capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split("\n")[-2] == "0 [True] True", res.stdout
+    js = [sys.executable, "-c", code, "analyze", str(path), "--json", str(tmp_path / "a.json"),
+          "--quiet"]
+    res = subprocess.run(js, capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split("\n")[-2] == "0 [False] False", res.stdout

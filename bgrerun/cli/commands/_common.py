@@ -25,6 +25,7 @@ __all__ = [
     "atomic_output",
     "error_line",
     "guarded",
+    "import_while_scoring",
 ]
 from readers.errors import ReaderError
 
@@ -260,3 +261,32 @@ class Progress:
         if self._shown:
             self._stream.write("\r\x1b[K")
             self._stream.flush()
+
+
+def import_while_scoring(modules: tuple[str, ...],
+                         progress: Callable[[str, int, int], None] | None = None, *,
+                         then: Callable[[], None] | None = None,
+                         ) -> Callable[[str, int, int], None]:
+    """A scorer ``progress`` callback (calling ``progress`` too, when given) that imports
+    ``modules`` (then calls ``then``) once, when the first pair's scores come in and others
+    are still being scored: with the pairs in worker processes the main process only waits
+    for them then, so the import (``rerun``'s half second for a report) overlaps the
+    scoring instead of following it. The workers were forked before (the pool forks them
+    all at once, when the work is submitted); without a pool the import only happens
+    earlier."""
+    pending: list[str | Callable[[], None]] = [*modules, *([then] if then else [])]
+
+    def call(stage: str, done: int, total: int) -> None:
+        if progress is not None:
+            progress(stage, done, total)
+        if pending and stage == "criteria" and done < total:
+            import importlib
+
+            while pending:
+                item = pending.pop(0)
+                if isinstance(item, str):
+                    importlib.import_module(item)
+                else:
+                    item()
+
+    return call

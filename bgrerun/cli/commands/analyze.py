@@ -16,8 +16,18 @@ from bgrerun.cli.commands._common import (
     add_scorer_arguments,
     analysis_options,
     guarded,
+    import_while_scoring,
 )
 from bgrerun.options import AnalysisOptions
+
+#: What a report needs, imported while the scorer's workers score (rerun: half a second).
+REPORT_MODULES = ("rerun", "rerun.blueprint", "bgrerun.report")
+
+
+def _skip_pandas_probe() -> None:
+    from bgrerun.cli.arrow import skip_pandas_probe
+
+    skip_pandas_probe()
 
 DESCRIPTION = """\
 Decide which motion segment of a multi-body SfM recording is the static background.
@@ -100,7 +110,9 @@ def run(
                 analysis = analyze(paths[0] if len(paths) == 1 else paths,
                                    read=options.read_options(),
                                    score=options.score_options(evidence=want_report),
-                                   progress=progress)
+                                   progress=(import_while_scoring(
+                                       REPORT_MODULES, progress, then=_skip_pandas_probe)
+                                             if want_report else progress))
             finally:
                 progress.done()
             doc = analysis.to_json()
