@@ -460,14 +460,20 @@ def _evidence(lg: _Logger, a: Analysis, paths: Paths, frames: Frames,
     fidx = frames.index(ev.stamps_ns)
     groups: dict[str, dict[str, F64]] = {"probability": ev.probabilities, **ev.scores}
     for group, per_h in groups.items():
-        for h, values in per_h.items():
-            y = np.asarray(values, dtype=np.float64)
-            ok = np.isfinite(y)
-            path = paths.series(group, h)
-            lg.columns(path, fidx[ok], ev.stamps_ns[ok], rr.Scalars.columns(scalars=y[ok]))
-            lg.static(path, rr.SeriesLines(
-                colors=_rgba(colors.get(h, (255, 255, 255))), names=h,
-                widths=3.0 if h == target else 1.5))
+        # one entity per group, one series per hypothesis (a row holds every hypothesis'
+        # value, NaN where it has none: the viewer leaves a gap there), styled per series
+        hyps = list(per_h)
+        if not hyps:
+            continue
+        y = np.stack([np.asarray(per_h[h], dtype=np.float64) for h in hyps], axis=1)
+        ok = np.isfinite(y).any(axis=1)
+        if not ok.any():
+            continue
+        path = paths.hypotheses_series(group)
+        lg.columns(path, fidx[ok], ev.stamps_ns[ok], rr.Scalars.columns(scalars=y[ok]))
+        lg.static(path, rr.SeriesLines(
+            colors=[_rgba(colors.get(h, (255, 255, 255))) for h in hyps], names=hyps,
+            widths=[3.0 if h == target else 1.5 for h in hyps]))
     both = np.array([0, frames.count - 1], dtype=np.int64)
     thr = paths.series("probability", "undecided_below")
     lg.columns(thr, both, frames.stamps_ns[both],

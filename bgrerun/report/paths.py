@@ -13,7 +13,11 @@
     {prefix}/hypotheses/{h}/world/camera_trail     LineStrips3D per frame (recent trail)
     {prefix}/hypotheses/{h}/world/segments/{k}/path  LineStrips3D (centroid path)
     {prefix}/hypotheses/{h}/world/segments/{k}/trail LineStrips3D per frame (recent trail)
-    {prefix}/evidence/{probability,<criterion>}/{h} Scalars on frame/time, SeriesLines
+    {prefix}/evidence/{probability,<criterion>}/hypotheses
+                                                   Scalars on frame/time, one series per
+                                                   hypothesis (NaN: none), SeriesLines
+    {prefix}/evidence/probability/{undecided_below,settles}
+                                                   Scalars: the threshold, the settling
     {prefix}/curves/{h}/{k}/{group}/curve          BarChart over log10 m (static): the
                                                    curve and its own optimum (a thin bar
                                                    standing out of it)
@@ -122,8 +126,13 @@ class Paths:
     def evidence(self) -> str:
         return f"{self.root}/evidence"
 
-    def series(self, group: str, h: str) -> str:
-        return f"{self.evidence}/{group}/{part(h)}"
+    def series(self, group: str, name: str) -> str:
+        """One series of ``group`` (``probability``: ``undecided_below``, ``settles``)."""
+        return f"{self.evidence}/{group}/{part(name)}"
+
+    def hypotheses_series(self, group: str) -> str:
+        """Every hypothesis' series of ``group`` (one entity, a series per hypothesis)."""
+        return f"{self.evidence}/{group}/hypotheses"
 
     def curves(self, h: str, k: str) -> str:
         return f"{self.root}/curves/{part(h)}/{part(k)}"

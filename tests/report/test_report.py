@@ -156,15 +156,27 @@ def test_evidence_series(demo: Analysis, demo_rrd: Path) -> None:
     paths = Paths()
     ev = demo.evidence
     assert ev is not None
-    for h, probs in ev.probabilities.items():
-        e = s[paths.series("probability", h)]
-        assert e.rows["Scalars:scalars"] == int(np.isfinite(probs).sum())
+    for group, per_h in {"probability": ev.probabilities, **ev.scores}.items():
+        # one entity per group: a series per hypothesis, in one row per step with a value
+        path = paths.hypotheses_series(group)
+        hyps = list(per_h)
+        y = np.stack([per_h[h] for h in hyps], axis=1)
+        steps = int(np.isfinite(y).any(axis=1).sum())
+        if not steps:
+            assert path not in s
+            continue
+        e = s[path]
         assert e.timelines == {"frame", "time"}
-        assert "SeriesLines:names" in e.components
-        for crit, per_h in ev.scores.items():
-            rows = s[paths.series(crit, h)].rows["Scalars:scalars"] if np.isfinite(
-                per_h[h]).any() else 0
-            assert rows == int(np.isfinite(per_h[h]).sum())
+        assert component_values(demo_rrd, path, "SeriesLines:names") == [hyps]
+        rows = component_values(demo_rrd, path, "Scalars:scalars")
+        assert len(rows) == steps
+        got = np.array(rows, dtype=np.float64)
+        want = y[np.isfinite(y).any(axis=1)]
+        assert np.array_equal(np.isnan(got), np.isnan(want)), group
+        assert np.allclose(got[~np.isnan(got)], want[~np.isnan(want)]), group
+        widths = component_values(demo_rrd, path, "SeriesLines:widths")[0]
+        target = demo.verdict.background
+        assert [w == 3.0 for w in widths] == [h == target for h in hyps]
     assert paths.series("probability", "undecided_below") in s
 
 
