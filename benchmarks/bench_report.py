@@ -4,7 +4,8 @@
 
 Each run is a fresh process that analyses ``FILE`` (with the evidence over time) and times
 ``write_rrd`` only; the two checkouts alternate (the other one imported through
-``PYTHONPATH``, with this environment's packages), medians printed with their ratio. The
+``PYTHONPATH``, with this environment's packages), medians of the wall and CPU times (the
+process' own, every thread) printed with their ratios. The
 time is what ``bgrerun analyze --rrd`` pays for its report: the first conversion of
 pyarrow in the process included (it imports pandas, where installed, unless the checkout's
 command line skips that probe: :mod:`bgrerun.cli.arrow`).
@@ -35,9 +36,9 @@ else:
 opts = AnalysisOptions()
 a = analyze(sys.argv[1], read=opts.read_options(), score=opts.score_options(evidence=True))
 with tempfile.TemporaryDirectory() as d:
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     report.write_rrd(a, d + "/r.rrd")
-    print(time.perf_counter() - t)
+    print(time.perf_counter() - t, time.process_time() - c)
 """
 
 
@@ -50,6 +51,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
     runs: dict[str, list[float]] = {"this": [], "baseline": []}
+    cpu: dict[str, list[float]] = {"this": [], "baseline": []}
     for _ in range(args.repeat):
         for name, times in runs.items():
             env = dict(os.environ)
@@ -57,13 +59,19 @@ def main() -> int:
                 env["PYTHONPATH"] = str(args.baseline.resolve())
             out = subprocess.run([sys.executable, "-c", ONE, str(args.file)], env=env,
                                  capture_output=True, text=True, check=True)
-            times.append(float(out.stdout.strip().splitlines()[-1]))
+            wall, used = (float(x) for x in out.stdout.strip().splitlines()[-1].split())
+            times.append(wall)
+            cpu[name].append(used)
     med = {k: statistics.median(v) for k, v in runs.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     load = os.getloadavg()[0]
-    print(f"write_rrd, medians of {args.repeat} alternating runs (load average {load:.1f}):")
+    print(f"write_rrd, medians of {args.repeat} alternating runs (load average {load:.1f}); "
+          "CPU: the process' own, every thread (what a busy machine moves less):")
     for name, v in med.items():
-        print(f"  {name:9s} {v:6.2f} s  ({', '.join(f'{x:.2f}' for x in runs[name])})")
-    print(f"  this / baseline: {med['this'] / med['baseline']:.2f}x")
+        print(f"  {name:9s} {v:6.2f} s  ({', '.join(f'{x:.2f}' for x in runs[name])}), "
+              f"CPU {med_cpu[name]:.2f} s ({', '.join(f'{x:.2f}' for x in cpu[name])})")
+    print(f"  this / baseline: {med['this'] / med['baseline']:.2f}x wall, "
+          f"{med_cpu['this'] / med_cpu['baseline']:.2f}x CPU")
     return 0
 
 

@@ -272,12 +272,14 @@ def _draw_object(lg: _Logger, pl: Placement, scales: F64, *, body: str, path: st
                          n_pts, axis=0)
         rf = np.asarray([f for f, _ in rows], np.int64)
         rt = frames.stamps_ns[rf]
-        lg.columns(body, rf, rt, rr.Points3D.columns(
-            positions=np.tile(np.asarray(pts, np.float32), (len(shown), 1)), colors=rgba,
-        ).partition(lengths))
-        lg.columns(body, rf, rt, rr.Points3D.columns(
-            labels=[label if al == 255 else f"{label} (last seen)" for _, al in shown],
-        ).partition([1 if al else 0 for _, al in rows]))
+        # the points and their labels in one chunk (each column partitioned its own way)
+        lg.columns(body, rf, rt, rr.ComponentColumnList([
+            *rr.Points3D.columns(
+                positions=np.tile(np.asarray(pts, np.float32), (len(shown), 1)),
+                colors=rgba).partition(lengths),
+            *rr.Points3D.columns(
+                labels=[label if al == 255 else f"{label} (last seen)" for _, al in shown],
+            ).partition([1 if al else 0 for _, al in rows])]))
         lg.static(body, rr.Points3D.from_fields(radii=rr.Radius.ui_points(2.0),
                                                 show_labels=True))
     _paths(lg, path, pl.centroid_path, pl.frames, pl.runs, color=_rgba(color, PATH_ALPHA),
@@ -424,14 +426,16 @@ def _followed_replay(lg: _Logger, a: Analysis, spans: list[FollowedSpan], *, pat
         ent = paths.followed_background(g)
         fr = np.array([r[0] for r in items], dtype=np.int64)
         lengths = [int(r[1].shape[0]) for r in items]
-        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
-            positions=np.concatenate([r[1] for r in items]).astype(np.float32),
-            colors=np.concatenate([np.tile(np.array(_rgba(color, r[2]), np.uint8),
-                                           (r[1].shape[0], 1)) for r in items]),
-        ).partition(lengths))
-        # one label per row (the first point of the row carries it)
-        lg.columns(ent, fr, frames.stamps_ns[fr], rr.Points3D.columns(
-            labels=[r[3] for r in items if r[3]]).partition([1 if r[3] else 0 for r in items]))
+        # the points, and one label per row (the first point of the row carries it), in
+        # one chunk
+        lg.columns(ent, fr, frames.stamps_ns[fr], rr.ComponentColumnList([
+            *rr.Points3D.columns(
+                positions=np.concatenate([r[1] for r in items]).astype(np.float32),
+                colors=np.concatenate([np.tile(np.array(_rgba(color, r[2]), np.uint8),
+                                               (r[1].shape[0], 1)) for r in items]),
+            ).partition(lengths),
+            *rr.Points3D.columns(labels=[r[3] for r in items if r[3]]).partition(
+                [1 if r[3] else 0 for r in items])]))
         lg.static(ent, rr.Points3D.from_fields(radii=rr.Radius.ui_points(1.5),
                                                show_labels=True))
     # every object, under whichever segment is the background while it is tracked
