@@ -93,13 +93,14 @@ print(f"imports {t1 - t0:.2f} s, read {t2 - t1:.2f} s, score {t3 - t2:.2f} s, "
 """
 
 
-def profile_split(path: Path, repeat: int, env: dict[str, str] | None = None) -> str:
+def profile_split(path: Path, repeat: int, env: dict[str, str] | None = None,
+                  cwd: Path | None = None) -> str:
     """``analyze --rrd``'s time by stage, in one fresh process (median of ``repeat``):
     imports, read, score (without evidence), evidence (scoring with it, minus without),
     report (``write_rrd``)."""
     runs = []
     for _ in range(repeat):
-        proc = subprocess.run([sys.executable, "-c", PROFILE_SPLIT, str(path)],
+        proc = subprocess.run([sys.executable, "-c", PROFILE_SPLIT, str(path)], cwd=cwd,
                               capture_output=True, text=True, check=True, env=env)
         runs.append(proc.stdout.strip().splitlines()[-1])
     figures = [[float(x) for x in re.findall(r"[+]?(\d+\.\d+) s", line)] for line in runs]
@@ -148,11 +149,13 @@ def make_recording(folder: Path, frames: int, seed: int = 0) -> tuple[Path, Path
     return mcap, bag, decoded
 
 
-def measure(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+def measure(cmd: list[str], env: dict[str, str] | None = None,
+            cwd: Path | None = None) -> tuple[float, float]:
     """Wall seconds and peak RSS (MB) of one fresh process."""
     timer = shutil.which("time") or "/usr/bin/time"
     t0 = time.perf_counter()
     proc = subprocess.run([timer, "-v", *cmd], capture_output=True, text=True, check=False,
+                          cwd=cwd,
                           env=env)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
@@ -163,13 +166,13 @@ def measure(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, f
     return wall, rss
 
 
-def measure_stream(cmd: list[str], env: dict[str, str] | None = None
-                   ) -> tuple[float, float, float, float]:
+def measure_stream(cmd: list[str], env: dict[str, str] | None = None,
+                   cwd: Path | None = None) -> tuple[float, float, float, float]:
     """Seconds to the first byte on stdout, to the first MB, to the end of the stream (the
     process gone), and the peak RSS (MB) of one fresh process whose stdout is a pipe."""
     timer = shutil.which("time") or "/usr/bin/time"
     t0 = time.perf_counter()
-    proc = subprocess.Popen([timer, "-v", *cmd], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([timer, "-v", *cmd], stdout=subprocess.PIPE, cwd=cwd,
                             stderr=subprocess.PIPE, env=env)
     assert proc.stdout is not None
     assert proc.stderr is not None
@@ -256,7 +259,9 @@ def run_baseline(folder: Path, mcap: Path, bag: Path, baseline: Path, repeat: in
     """``analyze --rrd`` on the MCAP, the importer on the bag and ``rerun mcap convert``,
     this checkout and ``baseline`` (another checkout, imported through ``PYTHONPATH`` with
     this environment's packages) alternating, ``repeat`` times each; medians, the speedups
-    (baseline / this) and each checkout's profile split (a busy machine slows both alike)."""
+    (baseline / this) and each checkout's profile split (a busy machine slows both alike).
+    Each child runs in its own checkout: ``python -m`` and ``-c`` put the working directory
+    before ``PYTHONPATH``, so a child started in this tree would import this tree's code."""
     py = sys.executable
     trees = {"this": ROOT, "baseline": baseline.resolve()}
     envs = {k: {**os.environ, "PYTHONPATH": str(v)} for k, v in trees.items()}
@@ -271,20 +276,20 @@ def run_baseline(folder: Path, mcap: Path, bag: Path, baseline: Path, repeat: in
     for _ in range(repeat):
         conv.append(measure(convert)[0])
         for name, env in envs.items():
-            walls[name].append(measure(rrd, env)[0])
-            streams[name].append(measure_stream(importer, env))
+            walls[name].append(measure(rrd, env, cwd=trees[name])[0])
+            streams[name].append(measure_stream(importer, env, cwd=trees[name]))
     load = os.getloadavg()[0]
     c = statistics.median(conv)
     print(f"against {baseline} ({repeat} alternating runs, load average {load:.1f}; "
           f"rerun mcap convert {c:.2f} s):")
     med: dict[str, tuple[float, float, float]] = {}
-    for name in trees:
+    for name, tree in trees.items():
         w = statistics.median(walls[name])
         first, done = (statistics.median(s[i] for s in streams[name]) for i in (0, 2))
         med[name] = (w, first, done)
         print(f"  {name:9s} analyze --rrd {w:6.2f} s ({w / c:.2f}x convert); importer first "
               f"byte {first:.2f} s, complete {done:.2f} s ({done / c:.2f}x convert); split: "
-              f"{profile_split(mcap, 1, envs[name])}")
+              f"{profile_split(mcap, 1, envs[name], cwd=tree)}")
     (w0, f0, d0), (w1, f1, d1) = med["baseline"], med["this"]
     print(f"  speedups (baseline / this): analyze --rrd {w0 / w1:.2f}x, importer first byte "
           f"{f0 / f1:.2f}x, importer complete {d0 / d1:.2f}x")

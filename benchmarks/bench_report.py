@@ -21,6 +21,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parent.parent
+
 ONE = r"""
 import sys, time, tempfile
 import bgrerun
@@ -52,13 +54,14 @@ def main() -> int:
     args = ap.parse_args()
     runs: dict[str, list[float]] = {"this": [], "baseline": []}
     cpu: dict[str, list[float]] = {"this": [], "baseline": []}
+    # each child in its own checkout: ``-c`` puts the working directory before PYTHONPATH
+    trees = {"this": ROOT, "baseline": args.baseline.resolve()}
     for _ in range(args.repeat):
         for name, times in runs.items():
-            env = dict(os.environ)
-            if name == "baseline":
-                env["PYTHONPATH"] = str(args.baseline.resolve())
-            out = subprocess.run([sys.executable, "-c", ONE, str(args.file)], env=env,
-                                 capture_output=True, text=True, check=True)
+            env = dict(os.environ, PYTHONPATH=str(trees[name]))
+            out = subprocess.run([sys.executable, "-c", ONE, str(args.file.resolve())],
+                                 env=env, cwd=trees[name], capture_output=True, text=True,
+                                 check=True)
             wall, used = (float(x) for x in out.stdout.strip().splitlines()[-1].split())
             times.append(wall)
             cpu[name].append(used)
