@@ -406,6 +406,14 @@ def jitter_var(x: F64) -> F64:
     return np.asarray(mad * mad, dtype=np.float64)
 
 
+def path_jitter(fam: PairFamily) -> tuple[float, float]:
+    """The mean over the axes of :func:`jitter_var` of ``fam.t`` and of ``fam.u``, each
+    computed once per family (``t``'s shared with the hypothesis' other families over the
+    same frames): heading's velocity noise and planarity's interval both use them."""
+    jt = fam.shared("jitter.t", lambda: float(np.mean(jitter_var(fam.t))))
+    return jt, fam.cached("jitter.u", lambda: float(np.mean(jitter_var(fam.u))))
+
+
 def _median_rows(x: F64) -> F64:
     """``np.median(x, axis=1)`` of a C-contiguous ``(D, n)`` array (``n >= 1``) of finite
     values (exact; may reorder the rows)."""
@@ -528,12 +536,39 @@ def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
     def make() -> _HypothesisSide:
         plan = _derivative_plan(th.stamps_ns, window_s)
         a = (_apply_plan(th.pos, plan) if th.pos.shape[0] >= 5 else np.zeros_like(th.pos))
-        steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
-                 else (np.zeros(0), np.zeros(0, dtype=bool)))
-        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
+        steps, omega = _hypothesis_omega(th)
         return _HypothesisSide(plan=plan, a=a, steps=steps, omega=omega, memo={})
 
     return _memo(th.memo, ("side", float(window_s)), make)
+
+
+def _hypothesis_omega(th: Track) -> tuple[tuple[F64, Bool], F64]:
+    """The lag steps and angular velocities of ``th`` over all its frames (computed once)."""
+    def make() -> tuple[tuple[F64, Bool], F64]:
+        steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
+                 else (np.zeros(0), np.zeros(0, dtype=bool)))
+        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
+        return steps, omega
+
+    return _memo(th.memo, "omega", make)
+
+
+def _gathered_omega(th: Track, ia: I64, q_h: F64, steps: tuple[F64, Bool]) -> F64:
+    """:func:`_angular_velocity_q` of ``q_h`` (``th``'s quaternions at its frames ``ia``,
+    increasing) over :data:`OMEGA_LAG` frames with the lag ``steps`` of those frames: where
+    the lag spans consecutive frames of ``th`` (all but a few: a pair misses only the frames
+    the other segment dropped) the same rotation vectors ``th`` has over all its frames,
+    taken from there (the same products of the same numbers), the rest computed."""
+    dt, _ = steps
+    _, full = _hypothesis_omega(th)
+    start = ia[:-OMEGA_LAG]
+    out = np.take(full, start, axis=0)
+    # a stretch of lag+1 consecutive frames of th, th's own lag step there
+    apart = np.flatnonzero(ia[OMEGA_LAG:] - start != OMEGA_LAG)
+    if apart.size:
+        d = quat_mul_conj(q_h[apart + OMEGA_LAG], q_h[apart])
+        out[apart] = quat_log(d) / np.maximum(dt[apart], 1e-12)[:, None]
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -807,9 +842,11 @@ def pair_family(
     else:
         d, ok = np.zeros((stamps.shape[0], 6)), np.zeros(stamps.shape[0], dtype=bool)
     if stamps.shape[0] > OMEGA_LAG:
-        # one set of lag steps for both angular velocities (the same stamps)
+        # one set of lag steps for both angular velocities (the same stamps); the camera's
+        # mostly from its hypothesis' own, shared by its pairs
         steps = _lag_steps(stamps, OMEGA_LAG)
-        omega_h, omega_ok = _angular_velocity_q(q_h, OMEGA_LAG, steps)
+        omega_ok = steps[1]
+        omega_h = _gathered_omega(th, ia, q_h, steps)
         omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, steps)
     else:
         omega_h = omega_o = np.zeros((0, 3))

@@ -63,7 +63,7 @@ from bgrerun.core.family import (
     SG_ORDER,
     PairFamily,
     derivative_of_order,
-    jitter_var,
+    path_jitter,
 )
 from bgrerun.core.numerics import blas_one_thread
 
@@ -206,10 +206,9 @@ def sym3_eigvalsh(s: F64) -> F64:
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
     p = np.sqrt(p2 / 6.0)
-    safe = np.where(p > 0, p, 1.0)
     det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
            + a02 * (a01 * a12 - b11 * a02))
-    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
+    r = np.clip(det / (2.0 * _cube_of_positive(p)), -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     e2 = q + 2.0 * p * np.cos(phi)
     e0 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
@@ -229,11 +228,20 @@ def _sym_top_eig(six: F64) -> F64:
     p1 = a01 * a01 + a02 * a02 + a12 * a12
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    safe = np.where(p > 0, p, 1.0)
     det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
            + a02 * (a01 * a12 - b11 * a02))
-    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
-    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r) / 3.0), dtype=np.float64)
+    r = np.clip(det / (2.0 * _cube_of_positive(p)), -1.0, 1.0, out=det)
+    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r, out=r) / 3.0), dtype=np.float64)
+
+
+def _cube_of_positive(p: F64) -> F64:
+    """``p ** 3`` where ``p > 0``, 1 elsewhere, as two products (``**`` calls ``pow``: about
+    40 times slower; equal within an ulp)."""
+    safe = p.copy()
+    safe[p <= 0] = 1.0
+    cube = safe * safe
+    cube *= safe
+    return cube
 
 
 def _symmetric(six: F64) -> F64:
@@ -568,8 +576,8 @@ def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     if DEBIAS:
         # the scatter of the position noise, (var_t + m^2 var_u) I, lifts the smallest
         # eigenvalue more at large m
-        var = float(np.mean(jitter_var(fam.t))) + np.exp(2.0 * grid) * float(
-            np.mean(jitter_var(fam.u)))
+        jt, ju = path_jitter(fam)
+        var = jt + np.exp(2.0 * grid) * ju
         s = s - var[None, :, None, None] * np.eye(3)
     ev = sym3_eigvalsh(s)
     curves = ev[..., 0] / np.maximum(ev[..., 1], 1e-300)

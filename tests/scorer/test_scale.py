@@ -212,3 +212,23 @@ def test_intervals_cover_the_truth_at_hard_noise() -> None:
     # an estimate far off has a wide interval: errors beyond the interval's whole width
     # are rare
     assert np.mean(np.array(errors) > np.array(widths)) <= 0.15
+
+
+def test_closed_form_eigenvalues_equal_lapacks() -> None:
+    # the bootstrap's closed-form eigenvalues (p^3 as two products, not pow) against LAPACK
+    # on scatter matrices of every shape: well spread, nearly degenerate, rank one, zero
+    from bgrerun.core.scale import _sym_top_eig, sym3_eigvalsh
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(4000, 3, 3)) * rng.uniform(0.0, 2.0, size=(4000, 1, 3))
+    s = x @ x.transpose(0, 2, 1)
+    s[:10] = np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
+    s[10:20] = np.eye(3) * 2.5 + 1e-9 * s[10:20]
+    s[20:30] = 0.0
+    ref = np.linalg.eigvalsh(s)
+    scale = np.maximum(ref[:, -1:], 1e-300)
+    np.testing.assert_allclose(sym3_eigvalsh(s) / scale, ref / scale, atol=1e-7)
+    six = np.stack([s[:, 0, 0], s[:, 0, 1], s[:, 0, 2], s[:, 1, 1], s[:, 1, 2], s[:, 2, 2]])
+    top = _sym_top_eig(six)
+    np.testing.assert_allclose(top / scale[:, 0], ref[:, -1] / scale[:, 0], atol=1e-12)
+    assert np.all(top[20:30] == 0.0)

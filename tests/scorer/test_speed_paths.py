@@ -362,3 +362,44 @@ def test_pairs_in_worker_processes_equal_one_process(evidence: bool,
         few = dataclasses.replace(scene.recording, segments=scene.recording.segments[:3])
         scorer.analyze(few, scorer.ScoreOptions(jobs=2))
         assert pools.made == 1
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_camera_angular_velocities_gathered_from_the_hypothesis_equal_the_pairs_own(
+        interpolate: bool) -> None:
+    # each segment drops its own outliers (and a partial overlap): a pair misses some of its
+    # hypothesis' frames, and takes the camera's angular velocities from the hypothesis'
+    # over all its frames where the lag spans consecutive frames of it, computing the rest:
+    # bit for bit what the pair computes on its own frames
+    from bgrerun.core.family import _angular_velocity_q, _lag_steps
+
+    segs = _scene(78, partial=True).recording.segments
+    tracks = {s.name: prepare_track(s) for s in segs}
+    th = tracks[segs[0].name]
+    gaps = 0
+    for other in segs[1:]:
+        tk = tracks[other.name]
+        if interpolate:
+            tk = dataclasses.replace(tk, stamps_ns=tk.stamps_ns + 16_000_000)
+        fam = pair_family(th, tk, interpolate=interpolate)
+        if fam.frames == th.frames:
+            continue  # all of the hypothesis' frames: its side is shared as a whole
+        ia = np.searchsorted(th.stamps_ns, fam.stamps_ns)
+        gaps += int(np.count_nonzero(ia[OMEGA_LAG:] - ia[:-OMEGA_LAG] != OMEGA_LAG))
+        q_h = th.quat_xyzw[ia]
+        w, ok = _angular_velocity_q(q_h, OMEGA_LAG, _lag_steps(fam.stamps_ns, OMEGA_LAG))
+        np.testing.assert_array_equal(fam.omega_h, w)
+        np.testing.assert_array_equal(fam.omega_ok, ok)
+    assert gaps > 0  # some lags span frames the pair misses: those were computed
+
+
+def test_path_jitter_is_the_mean_jitter_of_both_paths() -> None:
+    from bgrerun.core.family import jitter_var, path_jitter
+
+    segs = _scene(79, partial=True).recording.segments
+    th, tk = prepare_track(segs[0]), prepare_track(segs[1])
+    fam = pair_family(th, tk)
+    jt, ju = path_jitter(fam)
+    assert jt == float(np.mean(jitter_var(fam.t))) > 0
+    assert ju == float(np.mean(jitter_var(fam.u))) > 0
+    assert path_jitter(fam) == (jt, ju)

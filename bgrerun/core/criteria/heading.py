@@ -45,8 +45,8 @@ from bgrerun.core.criteria.base import (
 from bgrerun.core.family import (
     LOG_M_RANGE,
     PairFamily,
-    jitter_var,
     noise_gain,
+    path_jitter,
     rotation_log,
 )
 from bgrerun.core.numerics import minimize_bounded
@@ -410,7 +410,7 @@ def beyond_noise(raw: float, noise: float) -> float:
 
 def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
-    jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.jitter_var`) passed through the
+    jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.path_jitter`) passed through the
     derivative (:func:`bgrerun.core.family.noise_gain`). The velocity ``a - m b``
     has ``var_a + m^2 var_b``."""
     if fam.t.shape[0] < 5:
@@ -418,8 +418,8 @@ def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     # the gain from the period the family's derivative was planned with; the camera's side
     # is the hypothesis' alone: shared by its families
     gain = noise_gain(fam)
-    var_a = fam.shared("heading.var_a", lambda: gain * float(np.mean(jitter_var(fam.t))))
-    return var_a, fam.cached("heading.var_b", lambda: gain * float(np.mean(jitter_var(fam.u))))
+    jt, ju = path_jitter(fam)
+    return gain * jt, gain * ju
 
 
 #: Rotations :func:`turn_span` compares (evenly spaced): all pairs of them.
