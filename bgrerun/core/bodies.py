@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bgrerun.core.family import F64, Track, jitter_var, rotation_log
+from bgrerun.core.numerics import row_norms, row_squares
 from bgrerun.core.timeline import common_frames_bound
 from readers.pairing import match_stamps, tolerance_from_periods
 
@@ -110,22 +111,22 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     ta, tb = np.take(a.pos, ia, axis=0), np.take(b.pos, ib, axis=0)
     rel = ra @ rb.transpose(0, 2, 1)
     q = mean_rotation(rel)
-    dev = np.rad2deg(np.linalg.norm(rotation_log(q.T @ rel), axis=1))
+    dev = np.rad2deg(row_norms(rotation_log(q.T @ rel)))
     qtb = tb @ q.T
     ac = ta - ta.mean(axis=0)
     bc = qtb - qtb.mean(axis=0)
     den = float(np.sum(bc * bc))
-    spread = float(np.sqrt(np.mean(np.sum(ac * ac, axis=1))))
+    spread = float(np.sqrt(np.mean(row_squares(ac))))
     if den < 1e-18 or spread < 1e-12:
         return Similarity(a.name, b.name, float("nan"), float("nan"),
                           float(np.percentile(dev, 90)), float("inf"), frames)
     s = float(np.sum(ac * bc)) / den
-    rms = float(np.sqrt(np.mean(np.sum((ac - s * bc) ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(row_squares(ac - s * bc))))
     # the same fit the other way round (``a`` onto ``b``, in ``b``'s units): a body that
     # moves little is explained by any other only one way, and the test must not depend
     # on which of the two a recording lists first
     s_back = float(np.sum(ac * bc)) / float(np.sum(ac * ac))
-    rms_back = float(np.sqrt(np.mean(np.sum((bc - s_back * ac) ** 2, axis=1))))
+    rms_back = float(np.sqrt(np.mean(row_squares(bc - s_back * ac))))
     return Similarity(
         a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
         rotation_dev_deg=float(np.percentile(dev, 90)), residual=rms / spread,

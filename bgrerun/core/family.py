@@ -24,7 +24,13 @@ from typing import Any, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
+from bgrerun.core.numerics import (
+    convolve_nearest,
+    rolling_median,
+    row_norms,
+    row_squares,
+    savgol_derivative_kernel,
+)
 from bgrerun.errors import ScoringError
 from readers.pairing import (
     match_stamps,
@@ -222,7 +228,7 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
     if n < 2 * window + 1:
         return np.zeros(n, dtype=bool)
     med = rolling_median(pos, window)
-    r = np.linalg.norm(pos - med, axis=1)
+    r = row_norms(pos - med)
     mad = _median_1d(r.copy())
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
@@ -234,7 +240,7 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
         return 0.0, 0.0
     size = min(7, pos.shape[0] - (1 - pos.shape[0] % 2))
     smooth = rolling_median(pos, max(size, 1))
-    motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
+    motion = float(np.sqrt(np.mean(row_squares(smooth - smooth.mean(axis=0)))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
     # the angles of mean^T R alone, from their traces (one product, no logarithms)
@@ -254,7 +260,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     if not (np.all(np.isfinite(seg.position)) and np.all(np.isfinite(seg.quat_xyzw))):
         msg = f"segment {seg.name!r} holds non-finite poses"
         raise ScoringError(msg)
-    norms = np.linalg.norm(seg.quat_xyzw, axis=1)
+    norms = row_norms(seg.quat_xyzw)
     if np.any(norms < 1e-6):
         msg = f"segment {seg.name!r} holds zero quaternions"
         raise ScoringError(msg)
@@ -262,7 +268,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
     centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
     rel = seg.position - centroid
-    scale = _median_1d(np.linalg.norm(rel, axis=1)) if seg.frames else 1.0
+    scale = _median_1d(row_norms(rel)) if seg.frames else 1.0
     if not np.isfinite(scale) or scale <= 1e-12:
         # a camera sitting on the centroid (or no usable samples): fall back to the spread
         spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))

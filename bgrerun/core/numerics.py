@@ -8,6 +8,7 @@ carries its own:
 - :func:`savgol_derivative_kernel`: the Savitzky-Golay first-derivative filter;
 - :func:`convolve_nearest`: convolution along axis 0 with edge padding;
 - :func:`rolling_median`: a centred running median along axis 0;
+- :func:`row_squares`, :func:`row_norms`: sums of squares and norms of short rows;
 - :func:`blas_one_thread`: BLAS on one thread for a while;
 - :func:`minimize_bounded`: a bounded scalar minimiser (golden section with parabolic
   steps, i.e. Brent's method as SciPy's ``minimize_scalar(method="bounded")``).
@@ -71,6 +72,19 @@ def rolling_median(x: F64, size: int) -> F64:
     padded with the edge values (SciPy's ``median_filter(size=(size, 1), mode="nearest")``)."""
     half = size // 2
     padded = np.pad(x, ((half, half), (0, 0)), mode="edge")
+    if size == 7:
+        # the scorer's window: a median-selection network (13 exchanges, 20 minima and
+        # maxima where only one side is used later, against the sort's 42; exact)
+        m = x.shape[0]
+        p = [padded[i : i + m] for i in range(7)]
+        for i, j, keep in _MEDIAN7:
+            lo = np.minimum(p[i], p[j]) if keep != "max" else None
+            hi = np.maximum(p[i], p[j]) if keep != "min" else None
+            if lo is not None:
+                p[i] = lo
+            if hi is not None:
+                p[j] = hi
+        return np.asarray(p[3], dtype=np.float64)
     if size % 2 == 1 and size <= SORTING_NETWORK_SIZE:
         # small windows (the scorer's 7): an odd-even transposition sort of the window's
         # shifted copies, element-wise minima and maxima (exact, about 5x faster)
@@ -87,6 +101,31 @@ def rolling_median(x: F64, size: int) -> F64:
 
 #: The largest window :func:`rolling_median` sorts with a network of minima and maxima.
 SORTING_NETWORK_SIZE = 9
+#: The median of 7 by compare-exchanges ``(i, j)`` (``i`` gets the minimum, ``j`` the
+#: maximum) after which the median is element 3 (N. Devillard, "Fast median search", 1998:
+#: ``opt_med7``); ``"min"`` / ``"max"``: only that side is used later.
+_MEDIAN7: tuple[tuple[int, int, str], ...] = (
+    (0, 5, "both"), (0, 3, "both"), (1, 6, "both"), (2, 4, "both"), (0, 1, "max"),
+    (3, 5, "both"), (2, 6, "both"), (2, 3, "max"), (3, 6, "min"), (4, 5, "min"),
+    (1, 4, "both"), (1, 3, "max"), (3, 4, "min"),
+)
+
+
+def row_squares(x: F64) -> F64:
+    """``np.sum(x ** 2, axis=1)`` of ``(N, D)`` rows, bit for bit for ``D`` at most 7 (numpy
+    sums fewer than 8 values in order), without its reduction over short rows (several
+    times slower)."""
+    if x.ndim != 2 or not 1 <= x.shape[1] <= 7:
+        return np.asarray(np.sum(x ** 2, axis=1), dtype=np.float64)
+    sq = x[:, 0] * x[:, 0]
+    for j in range(1, x.shape[1]):
+        sq += x[:, j] * x[:, j]
+    return np.asarray(sq, dtype=np.float64)
+
+
+def row_norms(x: F64) -> F64:
+    """``np.linalg.norm(x, axis=1)`` of ``(N, D)`` rows, bit for bit (:func:`row_squares`)."""
+    return np.asarray(np.sqrt(row_squares(x)), dtype=np.float64)
 
 
 _GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))

@@ -12,6 +12,8 @@ from bgrerun.core.numerics import (
     convolve_nearest,
     minimize_bounded,
     rolling_median,
+    row_norms,
+    row_squares,
     savgol_derivative_kernel,
 )
 
@@ -66,3 +68,29 @@ def test_convolution_with_edge_padding_matches_scipy(rows: int, window: int) -> 
     k = savgol_derivative_kernel(window, 2, 0.05)
     np.testing.assert_allclose(convolve_nearest(x, k), convolve1d(x, k, axis=0, mode="nearest"),
                                atol=1e-9)
+
+
+def test_the_median_of_seven_network_selects_the_median_of_every_order() -> None:
+    # every ordering of 7 distinct values (then, by the 0-1 principle, of any values) as
+    # seven columns of one window: the network's element 3 is the median
+    import itertools
+
+    from bgrerun.core.numerics import _MEDIAN7
+
+    perms = np.array(list(itertools.permutations(range(7))), dtype=np.float64)
+    p = [perms[:, i].copy() for i in range(7)]
+    for i, j, _ in _MEDIAN7:
+        p[i], p[j] = np.minimum(p[i], p[j]), np.maximum(p[i], p[j])
+    np.testing.assert_array_equal(p[3], 3.0)
+    # and on paths with ties, the pruned exchanges included
+    x = np.round(np.random.default_rng(4).normal(size=(2000, 3)), 1)
+    np.testing.assert_array_equal(rolling_median(x, 7),
+                                  median_filter(x, size=(7, 1), mode="nearest"))
+
+
+@pytest.mark.parametrize("cols", [1, 3, 4, 7, 9])
+def test_row_norms_are_numpys_bit_for_bit(cols: int) -> None:
+    rng = np.random.default_rng(cols)
+    x = rng.normal(size=(5000, cols)) * 10.0 ** rng.integers(-8, 8, size=(5000, 1))
+    np.testing.assert_array_equal(row_squares(x), np.sum(x ** 2, axis=1))
+    np.testing.assert_array_equal(row_norms(x), np.linalg.norm(x, axis=1))

@@ -49,7 +49,7 @@ from bgrerun.core.family import (
     path_jitter,
     rotation_log,
 )
-from bgrerun.core.numerics import minimize_bounded
+from bgrerun.core.numerics import minimize_bounded, row_norms
 
 NAME = "heading"
 FLOOR = 0.005
@@ -269,7 +269,7 @@ def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
 def _principal(w: F64) -> tuple[F64, F64]:
     """The main direction ``(3,)`` of velocities ``w`` ``(n, 3)`` (the top eigenvector of
     their speed-weighted scatter, as in :func:`residual`), and their speeds ``(n,)``."""
-    speed = np.linalg.norm(w, axis=1)
+    speed = row_norms(w)
     s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
     return np.linalg.eigh(s)[1][:, -1], speed
 
@@ -387,7 +387,7 @@ def noise_residual(w: F64, velocity_var: float) -> float:
     """The heading residual that noise alone gives to velocities ``w`` ``(n, 3)`` whose
     per-axis noise variance is ``velocity_var``: ``2 velocity_var sum(1/|w|) / sum(|w|)``
     (the direction of a slow velocity is the noisier)."""
-    speed = np.linalg.norm(w, axis=1)
+    speed = row_norms(w)
     speed = speed[speed > 0]
     if speed.size == 0:
         return 0.0
@@ -536,8 +536,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
     ref = rot[idx.size // 2]
-    turn = float(np.rad2deg(np.linalg.norm(
-        rotation_log(ref.T @ rot), axis=1).max()))
+    turn = float(np.rad2deg(row_norms(rotation_log(ref.T @ rot)).max()))
     # What pose noise alone gives: a slow camera's direction is noisier, which would
     # favour frames in which it moves fast (another car's) over the true one.
     var_a, var_b = velocity_noise(fam)
