@@ -222,24 +222,77 @@ _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 def _sym_top_eig(six: F64) -> F64:
     """The largest eigenvalue ``(...)`` of symmetric 3x3 matrices given by their upper
     triangles ``(6, ...)`` (``00 01 02 11 12 22``), in closed form (as
-    :func:`sym3_eigvalsh`)."""
-    a00, a01, a02, a11, a12, a22 = six
-    q = (a00 + a11 + a22) / 3.0
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    b00, b11, b22 = a00 - q, a11 - q, a22 - q
-    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
-           + a02 * (a01 * a12 - b11 * a02))
-    r = np.clip(det / (2.0 * _cube_of_positive(p)), -1.0, 1.0, out=det)
-    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r, out=r) / 3.0), dtype=np.float64)
+    :func:`sym3_eigvalsh`), :data:`EIG_CHUNK` matrices at a time in a few buffers that stay
+    in cache (the bootstrap's hundred thousand at once made a fresh array of each of some
+    thirty temporaries: the same numbers, several times slower)."""
+    flat = six.reshape(6, -1)
+    n = flat.shape[1]
+    out = np.empty(n)
+    size = min(n, EIG_CHUNK)
+    bufs = np.empty((9, size))
+    for s in range(0, n, EIG_CHUNK):
+        e = min(s + EIG_CHUNK, n)
+        a00, a01, a02, a11, a12, a22 = flat[:, s:e]
+        q, p1, b00, b11, b22, p, det, t, u = bufs[:, : e - s]
+        # q = (a00 + a11 + a22) / 3
+        np.add(a00, a11, out=q)
+        q += a22
+        q /= 3.0
+        # p1 = a01 a01 + a02 a02 + a12 a12
+        np.multiply(a01, a01, out=p1)
+        p1 += np.multiply(a02, a02, out=t)
+        p1 += np.multiply(a12, a12, out=t)
+        np.subtract(a00, q, out=b00)
+        np.subtract(a11, q, out=b11)
+        np.subtract(a22, q, out=b22)
+        # p = sqrt((b00 b00 + b11 b11 + b22 b22 + 2 p1) / 6)
+        np.multiply(b00, b00, out=p)
+        p += np.multiply(b11, b11, out=t)
+        p += np.multiply(b22, b22, out=t)
+        p += np.multiply(p1, 2.0, out=t)
+        p /= 6.0
+        np.sqrt(p, out=p)
+        # det = b00 (b11 b22 - a12 a12) - a01 (a01 b22 - a12 a02) + a02 (a01 a12 - b11 a02)
+        np.multiply(b11, b22, out=det)
+        det -= np.multiply(a12, a12, out=t)
+        det *= b00
+        np.multiply(a01, b22, out=t)
+        t -= np.multiply(a12, a02, out=u)
+        t *= a01
+        det -= t
+        np.multiply(a01, a12, out=t)
+        t -= np.multiply(b11, a02, out=u)
+        t *= a02
+        det += t
+        # r = clip(det / (2 p^3), -1, 1) (p^3 as 1 where p is 0)
+        _cube_of_positive(p, out=u, work=t)
+        u *= 2.0
+        det /= u
+        np.clip(det, -1.0, 1.0, out=det)
+        # q + 2 p cos(arccos(r) / 3)
+        np.arccos(det, out=det)
+        det /= 3.0
+        np.cos(det, out=det)
+        np.multiply(p, 2.0, out=t)
+        t *= det
+        np.add(q, t, out=out[s:e])
+    return out.reshape(six.shape[1:])
 
 
-def _cube_of_positive(p: F64) -> F64:
+#: Matrices :func:`_sym_top_eig` works on at a time.
+EIG_CHUNK = 8192
+
+
+def _cube_of_positive(p: F64, *, out: F64 | None = None, work: F64 | None = None) -> F64:
     """``p ** 3`` where ``p > 0``, 1 elsewhere, as two products (``**`` calls ``pow``: about
-    40 times slower; equal within an ulp)."""
-    safe = p.copy()
+    40 times slower; equal within an ulp), into ``out`` (``work`` a buffer like ``p``)."""
+    if work is None:
+        safe = p.copy()
+    else:
+        np.copyto(work, p)
+        safe = work
     safe[p <= 0] = 1.0
-    cube = safe * safe
+    cube = np.multiply(safe, safe, out=out)
     cube *= safe
     return cube
 
@@ -527,10 +580,15 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
         # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
         s6 = (flat @ coef.reshape(6, -1)).reshape(6, mom.shape[0], *beta.shape)
         trace = s6[0] + s6[3] + s6[5]
-        top = _sym_top_eig(s6)
-        perp = (trace - top) / tot - 2.0 * v
-        whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
-        return np.asarray(perp / whole, dtype=np.float64)
+        # in place: perp = (trace - top) / tot - 2 v over whole = max(trace / tot - 3 v, tiny)
+        perp = np.subtract(trace, _sym_top_eig(s6), out=s6[1])
+        perp /= tot
+        perp -= 2.0 * v
+        whole = np.divide(trace, tot, out=trace)
+        whole -= 3.0 * v
+        np.maximum(whole, 1e-300, out=whole)
+        perp /= whole
+        return np.asarray(perp, dtype=np.float64)
 
     joint = _profiled_interval(ratios(alphas), alphas, grid, blocks)
     if alphas.size == 1:
