@@ -632,17 +632,19 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
     return out
 
 
-def centred_moments(z: F64, mask: Bool | None) -> Moments:
+def centred_moments(z: F64, mask: Bool | None, *, scratch: bool = False) -> Moments:
     """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
-    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite)."""
+    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite).
+    ``scratch``: ``z`` is the caller's to overwrite (centred in place)."""
     rows = z if mask is None else np.compress(mask, z, axis=0)
+    own = scratch or mask is not None
     n = rows.shape[0]
     if n == 0:
         return Moments(count=0, ref=np.zeros(z.shape[1]), s1=np.zeros(z.shape[1]),
                        s2=np.zeros((z.shape[1], z.shape[1])))
     # the mean as a product with ones (numpy's mean over the rows is several times slower)
     ref = (np.ones(n) @ rows) / n
-    c = rows - ref
+    c = np.subtract(rows, ref, out=rows) if own else rows - ref
     return Moments(count=n, ref=ref, s1=np.zeros(z.shape[1]), s2=(c.T @ c) / n)
 
 
@@ -757,7 +759,7 @@ class PairFamily:
             if key == (self.frames,):
                 # all frames (what the criteria score): the Gram matrices of the centred
                 # rows, positive semi-definite however degenerate (a static camera)
-                return FamilyMoments(frames=key, pos=[centred_moments(pos, None)],
+                return FamilyMoments(frames=key, pos=[centred_moments(pos, None, scratch=True)],
                                      vel=[centred_moments(vel, self.vel_ok)],
                                      rot=[centred_moments(rot, self.omega_ok)])
             ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)

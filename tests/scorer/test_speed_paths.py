@@ -403,3 +403,20 @@ def test_path_jitter_is_the_mean_jitter_of_both_paths() -> None:
     assert jt == float(np.mean(jitter_var(fam.t))) > 0
     assert ju == float(np.mean(jitter_var(fam.u))) > 0
     assert path_jitter(fam) == (jt, ju)
+
+
+def test_moments_centred_in_place_equal_the_copying_ones() -> None:
+    from bgrerun.core.family import centred_moments
+
+    rng = np.random.default_rng(80)
+    z = rng.normal(size=(3000, 6)) * [1.0, 2.0, 3.0, 1e-3, 1e3, 5.0] + 7.0
+    mask = rng.random(3000) > 0.1
+    keep = z.copy()
+    plain = centred_moments(z, None)
+    masked = centred_moments(z, mask)
+    np.testing.assert_array_equal(z, keep)  # neither overwrote the caller's rows
+    scratch = centred_moments(z.copy(), None, scratch=True)
+    np.testing.assert_array_equal(scratch.s2, plain.s2)
+    np.testing.assert_array_equal(scratch.ref, plain.ref)
+    ref = centred_moments(np.ascontiguousarray(z[mask]), None)
+    np.testing.assert_array_equal(masked.s2, ref.s2)
