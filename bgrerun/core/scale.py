@@ -579,9 +579,11 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
         coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
         # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
         s6 = (flat @ coef.reshape(6, -1)).reshape(6, mom.shape[0], *beta.shape)
-        trace = s6[0] + s6[3] + s6[5]
+        top = _sym_top_eig(s6)
         # in place: perp = (trace - top) / tot - 2 v over whole = max(trace / tot - 3 v, tiny)
-        perp = np.subtract(trace, _sym_top_eig(s6), out=s6[1])
+        trace = np.add(s6[0], s6[3], out=s6[0])
+        trace += s6[5]
+        perp = np.subtract(trace, top, out=top)
         perp /= tot
         perp -= 2.0 * v
         whole = np.divide(trace, tot, out=trace)
