@@ -37,9 +37,10 @@ development scenes by ``benchmarks/fit_scale_intervals.py``.
 :func:`choose_scale` combines them: the criteria of a physical model that can fix ``m``
 in this pair (heading where the object obeys heading, planarity where the path is planar
 at a real dip) are averaged in ``log m`` with inverse-variance weights when their
-intervals agree, independence (at a real dip) only where neither gives an interval narrow
-enough; the pair is *unobservable* when nothing is left, when the combined interval is
-wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
+intervals agree, independence (at a real dip, and where the object moves slower than the
+camera: :data:`MAX_SPEED_RATIO`) only where neither gives an interval narrow enough; the
+pair is *unobservable* when nothing is left, when the combined interval is wider than
+:data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
 """
 
 from __future__ import annotations
@@ -94,8 +95,11 @@ QUANTILES = (0.05, 0.95)
 #: seeds 300000-300059 of every tier, Argoverse 2 seeds 0-2, checked log by log), never on
 #: the seeds ``benchmarks/bench_accuracy.py`` reports. Heading's (with the interval that
 #: covers the admissible lever arms, :func:`heading_interval`) was 1.7 and 0 at the
-#: centroid alone; planarity's minimum width adds nothing (``k`` 0).
-SPREAD = {"heading": (1.2, 0.5), "planarity": (3.5, 0.0), "independence": (2.0, 1.2)}
+#: centroid alone; planarity's minimum width adds nothing (``k`` 0). Independence's was
+#: 2.0 and 1.2 when its estimates for objects as fast as the camera were still used
+#: (:data:`MAX_SPEED_RATIO`): those are left out of the fit too, and the rest covers 90 %
+#: in every tier (0.82-0.94 on each Argoverse 2 log when fitted without it).
+SPREAD = {"heading": (1.2, 0.5), "planarity": (3.5, 0.0), "independence": (0.8, 1.6)}
 #: Take out of each curve what pose noise alone adds to it (it depends on ``m``, so it
 #: moves the minimum: the larger the noise, the more).
 DEBIAS = True
@@ -140,6 +144,21 @@ MIN_MISFIT = 1e-4
 #: Correlation assumed between the errors of two criteria's estimates of one object's scale
 #: when they are averaged (they see the same frames and the same misfit).
 CORRELATION = 0.5
+#: Independence fixes ``m`` only where the object moves slower than the camera (its mean
+#: speed in the hypothesis' frame at the estimate, over the camera's: :func:`speed_ratio`).
+#: Its premise, an object's motion independent of the camera's, is a statement about the
+#: coupling ``(m_true - m) b`` a wrong scale adds to the object's own motion; where the
+#: object's own motion is as large as the camera's, that motion decides where the curve's
+#: minimum lies, and any dependence between the two (traffic: cars that brake and speed up
+#: with the vehicle carrying the camera, on the same road) moves the minimum by as much as
+#: a factor of 2.8 while the bootstrap, which resamples the same dependence, sees nothing.
+#: 1: the object as fast as the camera, set from that argument, not fitted. On the
+#: development scenes (``fit_scale_intervals.py``, simulated seeds 300000-300059, Argoverse
+#: 2 seeds 0-2) every limit from 0.6 to 1.2 gives the same medians (Argoverse 2 0.038 ->
+#: 0.030, at hard noise 0.055 -> 0.042; the simulated tiers unchanged or better: what it
+#: removes were independence's worst estimates in every tier, errors of 0.2-2.6 in
+#: ``log m``).
+MAX_SPEED_RATIO = 1.0
 #: Heading residual below which an object counts as obeying heading for its scale.
 HEADING_OBEYS = 0.05
 #: Non-planarity below which a path counts as planar for its scale.
@@ -606,7 +625,21 @@ def independence_interval(fam: PairFamily, log_m: float, rng: np.random.Generato
     return _interval(curves, grid, idx.size // block)
 
 
-def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str) -> None:
+def speed_ratio(fam: PairFamily, log_m: float) -> float:
+    """The object's mean speed in the hypothesis' frame at ``log m`` (normalised), over
+    the camera's: the means of ``|a - m b|`` and ``|a|`` over the frames with velocities
+    (infinite for a camera that does not move; NaN without velocities)."""
+    idx = np.flatnonzero(fam.vel_ok)
+    if idx.size == 0:
+        return float("nan")
+    a, b = fam.a[idx], fam.b[idx]
+    obj = float(np.mean(np.linalg.norm(a - np.exp(log_m) * b, axis=1)))
+    cam = float(np.mean(np.linalg.norm(a, axis=1)))
+    return obj / cam if cam > 0.0 else float("inf")
+
+
+def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str,
+            ratio: float | None = None) -> None:
     """Put ``iv`` into ``p.scale``, its 90 % interval from ``name``'s :data:`SPREAD`."""
     if iv is None:
         return
@@ -614,7 +647,7 @@ def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str) -> None
     p.scale = ScaleEvidence(scale_m=float(np.exp(iv.log_m) * to_raw),
                             m_interval=(float(np.exp(lo) * to_raw), float(np.exp(hi) * to_raw)),
                             flat=iv.flat, blocks=iv.blocks,
-                            spread=(iv.q_lo, iv.q_hi, iv.misfit))
+                            spread=(iv.q_lo, iv.q_hi, iv.misfit), speed_ratio=ratio)
 
 
 def scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
@@ -652,8 +685,9 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
     if _independence_counts(ind):
         assert ind is not None
         assert ind.m is not None
-        _attach(ind, independence_interval(fam, float(np.log(ind.m / fam.to_raw)), rng),
-                fam.to_raw, "independence")
+        iv = independence_interval(fam, float(np.log(ind.m / fam.to_raw)), rng)
+        _attach(ind, iv, fam.to_raw, "independence",
+                None if iv is None else speed_ratio(fam, iv.log_m))
 
 
 def _heading_counts(p: PairScore | None) -> bool:
@@ -678,6 +712,7 @@ class _Estimate:
     lo: float
     hi: float
     blocks: int
+    speed_ratio: float | None = None
 
     @property
     def width(self) -> float:
@@ -693,7 +728,14 @@ def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
     lo, hi = (float(np.log(v)) if 0.0 < v < np.inf else (-np.inf if v <= 0 else np.inf)
               for v in ev.m_interval)
     return _Estimate(name=name, log_m=float(np.log(ev.scale_m)), lo=lo, hi=hi,
-                     blocks=int(ev.blocks))
+                     blocks=int(ev.blocks), speed_ratio=ev.speed_ratio)
+
+
+def _too_fast(e: _Estimate) -> bool:
+    """Whether ``e`` is independence's where the object moves at least as fast as the
+    camera (:data:`MAX_SPEED_RATIO`; a ratio that could not be measured counts too)."""
+    return e.name == "independence" and e.speed_ratio is not None and not (
+        e.speed_ratio < MAX_SPEED_RATIO)
 
 
 def _bounded(e: _Estimate) -> bool:
@@ -718,15 +760,17 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
 
     The criteria that may fix ``m``: heading where the object obeys it (residual below
     :data:`HEADING_OBEYS`), planarity where the path is planar (below
-    :data:`PLANAR_FOR_SCALE`) at a real dip, and independence at a real dip. Every one
-    whose interval is bounded on both sides, from at least :data:`MIN_BLOCKS` blocks of
-    frames, and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence only when
-    neither of the others does): they are averaged in ``log m`` with inverse-variance
+    :data:`PLANAR_FOR_SCALE`) at a real dip, and independence at a real dip where the
+    object moves slower than the camera (:data:`MAX_SPEED_RATIO`). Every one whose
+    interval is bounded on both sides, from at least :data:`MIN_BLOCKS` blocks of frames,
+    and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence only when neither of
+    the others does): they are averaged in ``log m`` with inverse-variance
     weights (each interval a Gaussian's 90 % range; errors correlated by
     :data:`CORRELATION`). An estimate that misses the sharpest one is dropped when it is
     much vaguer (at least twice as wide) and makes the scale unobservable otherwise.
     Unobservable reasons: ``too few frames``, ``no turn``, ``straight co-driving``,
-    ``criteria disagree``, ``flat minimum``.
+    ``criteria disagree``, ``flat minimum``, ``as fast as the camera`` (independence alone
+    was narrow enough, but the object moves as fast as the camera or faster).
     """
     hd = per_criterion.get("heading")
     seen: list[_Estimate] = []
@@ -736,7 +780,9 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
         e = _estimate(name, p) if counts(p) else None
         if e is not None:
             seen.append(e)
-    bounded = [e for e in seen if _bounded(e) and e.width <= MAX_LOG_WIDTH]
+    narrow = [e for e in seen if _bounded(e) and e.width <= MAX_LOG_WIDTH]
+    # independence only where the object is slower than the camera (MAX_SPEED_RATIO)
+    bounded = [e for e in narrow if not _too_fast(e)]
     # independence only where the criteria of a physical model (a heading, a plane) give
     # nothing narrow enough: its premise, motions independent of each other, holds only
     # statistically, and where it fails (cars on one road) its estimate is biased
@@ -744,6 +790,8 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     if not usable:
         usable = sorted(bounded, key=lambda e: e.width)
     if not usable:
+        if any(_too_fast(e) for e in narrow):
+            return _unobservable("as fast as the camera")
         return _unobservable(_why_not(hd, seen))
     best = usable[0]
     agree = [best]

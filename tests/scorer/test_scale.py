@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -127,7 +129,7 @@ def test_format_and_json() -> None:
 
 def _straight_co_driving(seed: int) -> Scene:
     """A vehicle's camera driving straight, a car driving straight beside it at another
-    speed: no turn anywhere, so nothing fixes the car's scale (the issue's 500x case)."""
+    speed: no turn anywhere, so heading cannot fix the car's scale (the issue's 500x case)."""
     rng = np.random.default_rng(seed)
     n = 120
     t = np.arange(n) / 10.0
@@ -150,16 +152,23 @@ def _straight_co_driving(seed: int) -> Scene:
                        noise="realistic", source="straight co-driving")
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_straight_co_driving_is_unobservable(seed: int) -> None:
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_straight_co_driving_is_unobservable_or_covered(seed: int) -> None:
     scene = _straight_co_driving(seed)
     a = analyze(scene.recording)
     ch = a.scales["background"]["car"]
-    assert ch.m is None, ch
-    assert ch.reason in ("straight co-driving", "no turn")
     entry = a.to_json()["hypotheses"]["background"]["objects"]["car"]
-    assert entry["relative_scale"] is None
-    assert entry["scale_observable"] is False
+    if ch.m is None:
+        assert ch.reason in ("straight co-driving", "no turn")
+        assert entry["relative_scale"] is None
+        assert entry["scale_observable"] is False
+        return
+    # only independence can say anything here (the car's speed changes, the camera's do
+    # not), and then with an interval that covers the truth
+    assert ch.source == "independence"
+    assert ch.interval is not None
+    assert ch.interval[0] <= scene.truth.relative_scale["car"] <= ch.interval[1]
+    assert entry["scale_observable"] is True
 
 
 def test_intervals_cover_the_truth_on_simulated_scenes() -> None:
@@ -212,3 +221,43 @@ def test_intervals_cover_the_truth_at_hard_noise() -> None:
     # an estimate far off has a wide interval: errors beyond the interval's whole width
     # are rare
     assert np.mean(np.array(errors) > np.array(widths)) <= 0.15
+
+
+def test_independence_gives_no_scale_for_an_object_as_fast_as_the_camera() -> None:
+    ind = _pair(3.0, 2.5, 3.5, value=0.2)
+    wide = _pair(2.0, 0.2, 20.0)
+    slow = replace(ind, scale=replace(ind.scale, speed_ratio=0.4))
+    assert choose_scale({"heading": wide, "independence": slow}).source == "independence"
+    fast = replace(ind, scale=replace(ind.scale, speed_ratio=1.3))
+    ch = choose_scale({"heading": wide, "independence": fast})
+    assert ch.m is None
+    assert ch.reason == "as fast as the camera"
+    # a sharp physical criterion still gives the scale
+    assert choose_scale({"heading": _pair(2.0, 1.9, 2.1), "independence": fast}).source == \
+        "heading"
+    assert fast.scale is not None
+    assert fast.scale.to_json()["scale_speed_ratio"] == 1.3
+    assert "scale_speed_ratio" not in wide.scale.to_json()  # type: ignore[union-attr]
+
+
+
+@pytest.mark.parametrize("noise", ["clean", "realistic"])
+def test_independence_gives_no_scale_for_a_ball_faster_than_the_camera(
+        noise: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A thrown ball that moves faster than the hand-held camera filming it (a development
+    scene, seed 300026): independence's minimum is set by the ball's own motion, its
+    estimate misses the truth by a factor of 2 with an interval that says otherwise; the
+    scale is unobservable, and says why."""
+    scene = random_scene(300026, noise=noise)
+    bg = scene.truth.background
+    truth = scene.truth.relative_scale["ball"]
+    ch = analyze(scene.recording).scales[bg]["ball"]
+    assert ch.m is None, ch
+    assert ch.reason == "as fast as the camera"
+    # without the premise check: a wrong scale with a confident interval
+    monkeypatch.setattr("bgrerun.core.scale.MAX_SPEED_RATIO", np.inf)
+    wrong = analyze(scene.recording).scales[bg]["ball"]
+    assert wrong.m is not None and wrong.interval is not None, wrong
+    assert wrong.source == "independence"
+    assert abs(np.log(wrong.m / truth)) > 0.4
+    assert not wrong.interval[0] <= truth <= wrong.interval[1]

@@ -95,6 +95,10 @@ class ScaleEvidence:
         What the interval is made of (``log m``): the bootstrap's distances down and up
         from the estimate (``inf`` when unbounded) and the width of the curve's minimum at
         its own level (:class:`bgrerun.core.scale.Interval`), or ``None``.
+    speed_ratio:
+        Independence's premise check: the object's mean speed in the hypothesis' frame at
+        the estimate over the camera's (:func:`bgrerun.core.scale.speed_ratio`); ``None``
+        for the other criteria.
     """
 
     scale_m: float
@@ -102,6 +106,7 @@ class ScaleEvidence:
     flat: float
     blocks: int
     spread: tuple[float, float, float] | None = None
+    speed_ratio: float | None = None
 
     def to_json(self) -> dict[str, JsonValue]:
         """The keys the pair's JSON entry carries after the criterion's detail."""
@@ -110,6 +115,8 @@ class ScaleEvidence:
                                      "scale_flat": self.flat, "scale_blocks": self.blocks}
         if self.spread is not None:
             out["scale_spread"] = list(self.spread)
+        if self.speed_ratio is not None:
+            out["scale_speed_ratio"] = self.speed_ratio
         return out
 
 
