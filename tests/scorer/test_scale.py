@@ -257,7 +257,8 @@ def test_independence_gives_no_scale_for_a_ball_faster_than_the_camera(
     # without the premise check: a wrong scale with a confident interval
     monkeypatch.setattr("bgrerun.core.scale.MAX_SPEED_RATIO", np.inf)
     wrong = analyze(scene.recording).scales[bg]["ball"]
-    assert wrong.m is not None and wrong.interval is not None, wrong
+    assert wrong.m is not None, wrong
+    assert wrong.interval is not None
     assert wrong.source == "independence"
     assert abs(np.log(wrong.m / truth)) > 0.4
     assert not wrong.interval[0] <= truth <= wrong.interval[1]
