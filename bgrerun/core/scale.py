@@ -310,7 +310,7 @@ def _cube_of_positive(p: F64, *, out: F64 | None = None, work: F64 | None = None
     else:
         np.copyto(work, p)
         safe = work
-    safe[p <= 0] = 1.0
+    safe[~(p > 0)] = 1.0  # as np.where(p > 0, p, 1): NaN too
     cube = np.multiply(safe, safe, out=out)
     cube *= safe
     return cube
