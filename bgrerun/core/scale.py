@@ -64,7 +64,7 @@ from bgrerun.core.family import (
     SG_ORDER,
     PairFamily,
     derivative_of_order,
-    jitter_var,
+    path_jitter,
 )
 from bgrerun.core.numerics import blas_one_thread
 
@@ -225,10 +225,9 @@ def sym3_eigvalsh(s: F64) -> F64:
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
     p = np.sqrt(p2 / 6.0)
-    safe = np.where(p > 0, p, 1.0)
     det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
            + a02 * (a01 * a12 - b11 * a02))
-    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
+    r = np.clip(det / (2.0 * _cube_of_positive(p)), -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     e2 = q + 2.0 * p * np.cos(phi)
     e0 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
@@ -242,17 +241,79 @@ _UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
 def _sym_top_eig(six: F64) -> F64:
     """The largest eigenvalue ``(...)`` of symmetric 3x3 matrices given by their upper
     triangles ``(6, ...)`` (``00 01 02 11 12 22``), in closed form (as
-    :func:`sym3_eigvalsh`)."""
-    a00, a01, a02, a11, a12, a22 = six
-    q = (a00 + a11 + a22) / 3.0
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    b00, b11, b22 = a00 - q, a11 - q, a22 - q
-    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    safe = np.where(p > 0, p, 1.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
-           + a02 * (a01 * a12 - b11 * a02))
-    r = np.clip(det / (2.0 * safe ** 3), -1.0, 1.0)
-    return np.asarray(q + 2.0 * p * np.cos(np.arccos(r) / 3.0), dtype=np.float64)
+    :func:`sym3_eigvalsh`), :data:`EIG_CHUNK` matrices at a time in a few buffers that stay
+    in cache (the bootstrap's hundred thousand at once made a fresh array of each of some
+    thirty temporaries: the same numbers, several times slower)."""
+    flat = six.reshape(6, -1)
+    n = flat.shape[1]
+    out = np.empty(n)
+    size = min(n, EIG_CHUNK)
+    bufs = np.empty((9, size))
+    for s in range(0, n, EIG_CHUNK):
+        e = min(s + EIG_CHUNK, n)
+        a00, a01, a02, a11, a12, a22 = flat[:, s:e]
+        q, p1, b00, b11, b22, p, det, t, u = bufs[:, : e - s]
+        # q = (a00 + a11 + a22) / 3
+        np.add(a00, a11, out=q)
+        q += a22
+        q /= 3.0
+        # p1 = a01 a01 + a02 a02 + a12 a12
+        np.multiply(a01, a01, out=p1)
+        p1 += np.multiply(a02, a02, out=t)
+        p1 += np.multiply(a12, a12, out=t)
+        np.subtract(a00, q, out=b00)
+        np.subtract(a11, q, out=b11)
+        np.subtract(a22, q, out=b22)
+        # p = sqrt((b00 b00 + b11 b11 + b22 b22 + 2 p1) / 6)
+        np.multiply(b00, b00, out=p)
+        p += np.multiply(b11, b11, out=t)
+        p += np.multiply(b22, b22, out=t)
+        p += np.multiply(p1, 2.0, out=t)
+        p /= 6.0
+        np.sqrt(p, out=p)
+        # det = b00 (b11 b22 - a12 a12) - a01 (a01 b22 - a12 a02) + a02 (a01 a12 - b11 a02)
+        np.multiply(b11, b22, out=det)
+        det -= np.multiply(a12, a12, out=t)
+        det *= b00
+        np.multiply(a01, b22, out=t)
+        t -= np.multiply(a12, a02, out=u)
+        t *= a01
+        det -= t
+        np.multiply(a01, a12, out=t)
+        t -= np.multiply(b11, a02, out=u)
+        t *= a02
+        det += t
+        # r = clip(det / (2 p^3), -1, 1) (p^3 as 1 where p is 0)
+        _cube_of_positive(p, out=u, work=t)
+        u *= 2.0
+        det /= u
+        np.clip(det, -1.0, 1.0, out=det)
+        # q + 2 p cos(arccos(r) / 3)
+        np.arccos(det, out=det)
+        det /= 3.0
+        np.cos(det, out=det)
+        np.multiply(p, 2.0, out=t)
+        t *= det
+        np.add(q, t, out=out[s:e])
+    return out.reshape(six.shape[1:])
+
+
+#: Matrices :func:`_sym_top_eig` works on at a time.
+EIG_CHUNK = 8192
+
+
+def _cube_of_positive(p: F64, *, out: F64 | None = None, work: F64 | None = None) -> F64:
+    """``p ** 3`` where ``p > 0``, 1 elsewhere, as two products (``**`` calls ``pow``: about
+    40 times slower; equal within an ulp), into ``out`` (``work`` a buffer like ``p``)."""
+    if work is None:
+        safe = p.copy()
+    else:
+        np.copyto(work, p)
+        safe = work
+    safe[~(p > 0)] = 1.0  # as np.where(p > 0, p, 1): NaN too
+    cube = np.multiply(safe, safe, out=out)
+    cube *= safe
+    return cube
 
 
 def _symmetric(six: F64) -> F64:
@@ -537,11 +598,18 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
         coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
         # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
         s6 = (flat @ coef.reshape(6, -1)).reshape(6, mom.shape[0], *beta.shape)
-        trace = s6[0] + s6[3] + s6[5]
         top = _sym_top_eig(s6)
-        perp = (trace - top) / tot - 2.0 * v
-        whole = np.maximum(trace / tot - 3.0 * v, 1e-300)
-        return np.asarray(perp / whole, dtype=np.float64)
+        # in place: perp = (trace - top) / tot - 2 v over whole = max(trace / tot - 3 v, tiny)
+        trace = np.add(s6[0], s6[3], out=s6[0])
+        trace += s6[5]
+        perp = np.subtract(trace, top, out=top)
+        perp /= tot
+        perp -= 2.0 * v
+        whole = np.divide(trace, tot, out=trace)
+        whole -= 3.0 * v
+        np.maximum(whole, 1e-300, out=whole)
+        perp /= whole
+        return np.asarray(perp, dtype=np.float64)
 
     joint = _profiled_interval(ratios(alphas), alphas, grid, blocks)
     if alphas.size == 1:
@@ -587,8 +655,8 @@ def planarity_interval(fam: PairFamily, log_m: float, rng: np.random.Generator,
     if DEBIAS:
         # the scatter of the position noise, (var_t + m^2 var_u) I, lifts the smallest
         # eigenvalue more at large m
-        var = float(np.mean(jitter_var(fam.t))) + np.exp(2.0 * grid) * float(
-            np.mean(jitter_var(fam.u)))
+        jt, ju = path_jitter(fam)
+        var = jt + np.exp(2.0 * grid) * ju
         s = s - var[None, :, None, None] * np.eye(3)
     ev = sym3_eigvalsh(s)
     curves = ev[..., 0] / np.maximum(ev[..., 1], 1e-300)

@@ -45,11 +45,11 @@ from bgrerun.core.criteria.base import (
 from bgrerun.core.family import (
     LOG_M_RANGE,
     PairFamily,
-    jitter_var,
     noise_gain,
+    path_jitter,
     rotation_log,
 )
-from bgrerun.core.numerics import minimize_bounded
+from bgrerun.core.numerics import minimize_bounded, row_norms
 
 NAME = "heading"
 FLOOR = 0.005
@@ -269,7 +269,7 @@ def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
 def _principal(w: F64) -> tuple[F64, F64]:
     """The main direction ``(3,)`` of velocities ``w`` ``(n, 3)`` (the top eigenvector of
     their speed-weighted scatter, as in :func:`residual`), and their speeds ``(n,)``."""
-    speed = np.linalg.norm(w, axis=1)
+    speed = row_norms(w)
     s = (w / np.maximum(speed, 1e-300)[:, None]).T @ w
     return np.linalg.eigh(s)[1][:, -1], speed
 
@@ -387,7 +387,7 @@ def noise_residual(w: F64, velocity_var: float) -> float:
     """The heading residual that noise alone gives to velocities ``w`` ``(n, 3)`` whose
     per-axis noise variance is ``velocity_var``: ``2 velocity_var sum(1/|w|) / sum(|w|)``
     (the direction of a slow velocity is the noisier)."""
-    speed = np.linalg.norm(w, axis=1)
+    speed = row_norms(w)
     speed = speed[speed > 0]
     if speed.size == 0:
         return 0.0
@@ -410,7 +410,7 @@ def beyond_noise(raw: float, noise: float) -> float:
 
 def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     """Per-axis noise variances of the smoothed velocities ``a`` and ``b`` of ``fam``: the
-    jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.jitter_var`) passed through the
+    jitter of ``t`` and ``u`` (:func:`bgrerun.core.family.path_jitter`) passed through the
     derivative (:func:`bgrerun.core.family.noise_gain`). The velocity ``a - m b``
     has ``var_a + m^2 var_b``."""
     if fam.t.shape[0] < 5:
@@ -418,8 +418,8 @@ def velocity_noise(fam: PairFamily) -> tuple[float, float]:
     # the gain from the period the family's derivative was planned with; the camera's side
     # is the hypothesis' alone: shared by its families
     gain = noise_gain(fam)
-    var_a = fam.shared("heading.var_a", lambda: gain * float(np.mean(jitter_var(fam.t))))
-    return var_a, fam.cached("heading.var_b", lambda: gain * float(np.mean(jitter_var(fam.u))))
+    jt, ju = path_jitter(fam)
+    return gain * jt, gain * ju
 
 
 #: Rotations :func:`turn_span` compares (evenly spaced): all pairs of them.
@@ -536,8 +536,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
     ref = rot[idx.size // 2]
-    turn = float(np.rad2deg(np.linalg.norm(
-        rotation_log(ref.T @ rot), axis=1).max()))
+    turn = float(np.rad2deg(row_norms(rotation_log(ref.T @ rot)).max()))
     # What pose noise alone gives: a slow camera's direction is noisier, which would
     # favour frames in which it moves fast (another car's) over the true one.
     var_a, var_b = velocity_noise(fam)
