@@ -107,7 +107,7 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
     # a uniform subsample is plenty for one similarity
     step = max(1, frames // 3000)
     ia, ib = ia_all[::step], ib_all[::step]
-    ra, rb = np.take(a.rot, ia, axis=0), np.take(b.rot, ib, axis=0)
+    ra, rb = a.rot_at(ia), b.rot_at(ib)
     ta, tb = np.take(a.pos, ia, axis=0), np.take(b.pos, ib, axis=0)
     rel = ra @ rb.transpose(0, 2, 1)
     q = mean_rotation(rel)

@@ -161,8 +161,6 @@ class Track:
         Segment name.
     stamps_ns:
         ``(N,)`` stamps of the kept samples.
-    rot:
-        ``(N, 3, 3)`` camera -> segment rotations.
     pos:
         ``(N, 3)`` normalised camera centres ``(t - centroid) / scale``.
     centroid:
@@ -179,7 +177,8 @@ class Track:
     rotation_deg:
         90th percentile of the camera's rotation from its mean orientation, degrees.
     quat_xyzw:
-        ``(N, 4)`` the kept orientations as unit quaternions (the same as ``rot``).
+        ``(N, 4)`` the kept orientations as unit quaternions (camera -> segment; as
+        matrices: :attr:`rot`).
     body_points:
         ``(P, 3)`` at most :data:`BODY_POINTS` of the segment's points, ``(x - centroid) /
         scale`` (normalised like ``pos``; empty without points): the body's extent, which
@@ -188,7 +187,6 @@ class Track:
 
     name: str
     stamps_ns: I64
-    rot: F64
     pos: F64
     centroid: F64
     scale: float
@@ -206,6 +204,18 @@ class Track:
     def frames(self) -> int:
         """Number of kept samples."""
         return int(self.stamps_ns.shape[0])
+
+    @property
+    def rot(self) -> F64:
+        """``(N, 3, 3)`` camera -> segment rotations, from :attr:`quat_xyzw` on each use:
+        not kept (72 bytes a frame, more than the segment's decoded poses), as most users
+        want a few rows (:meth:`rot_at`)."""
+        return quat_to_matrix(self.quat_xyzw)
+
+    def rot_at(self, rows: np.ndarray) -> F64:
+        """The rotations of :attr:`rot` at ``rows`` (indices), equal to ``rot[rows]`` bit
+        for bit (each matrix depends on its own quaternion only)."""
+        return quat_to_matrix(np.take(self.quat_xyzw, rows, axis=0))
 
     @property
     def period_ns(self) -> int:
@@ -275,13 +285,12 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         scale = spread if spread > 1e-12 else 1.0
     pos = rel / scale
     keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
-    rot = quat_to_matrix(q[keep])
+    q = q[keep]
     pos = pos[keep]
-    motion, rotation_deg = _robust_motion(pos, rot)
+    motion, rotation_deg = _robust_motion(pos, quat_to_matrix(q))
     return Track(
         name=seg.name,
         stamps_ns=seg.stamps_ns[keep],
-        rot=rot,
         pos=pos,
         centroid=centroid,
         scale=scale,
@@ -289,7 +298,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         has_points=has_points,
         motion=motion,
         rotation_deg=rotation_deg,
-        quat_xyzw=q[keep],
+        quat_xyzw=q,
         body_points=_body_points(seg.points, centroid, scale) if has_points
         else np.zeros((0, 3)),
     )
@@ -810,7 +819,8 @@ def pair_family(
         t_k = np.take(tk.pos, ib, axis=0)
     # the common frames are all of h's (indices increase strictly): share h's side
     whole = ia.shape[0] == th.frames
-    r_h = th.rot if whole else np.take(th.rot, ia, axis=0)
+    r_h = (_memo(th.memo, "rot", lambda: th.rot) if whole  # shared by h's pairs
+           else th.rot_at(ia))
     t = th.pos if whole else np.take(th.pos, ia, axis=0)
     q_h = th.quat_xyzw if whole else np.take(th.quat_xyzw, ia, axis=0)
     # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)

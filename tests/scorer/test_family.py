@@ -168,3 +168,24 @@ def test_the_selecting_median_equals_numpy_median() -> None:
                   np.round(rng.normal(size=n), 1), np.sort(rng.normal(size=n)),
                   np.full(n, 0.25), np.r_[np.zeros(n // 2), np.ones(n - n // 2)]):
             assert _median_1d(x.copy()) == float(np.median(x)), (n, x[:5])
+
+
+def test_tracks_keep_quaternions_and_give_the_same_matrices() -> None:
+    """A track keeps its orientations as quaternions only (the matrices are 72 bytes a
+    frame, more than the decoded poses: issue 12's memory); its matrices, whole or at some
+    rows, equal bit for bit what storing them gave, and the scorer's results do not move."""
+    from dataclasses import fields
+
+    scene = make_scene("street", rng=np.random.default_rng(3), noise="realistic")
+    seg = scene.recording.segments[0]
+    tr = prepare_track(seg)
+    assert "rot" not in {f.name for f in fields(tr)}
+    assert tr.outliers > 0  # rows dropped: the kept quaternions are a selection
+    q = seg.quat_xyzw / np.linalg.norm(seg.quat_xyzw, axis=1)[:, None]
+    keep = np.isin(seg.stamps_ns, tr.stamps_ns)
+    stored = quat_to_matrix(q[keep])
+    assert np.array_equal(tr.rot, stored)
+    rows = np.array([0, 5, 7, tr.frames - 1])
+    assert np.array_equal(tr.rot_at(rows), stored[rows])
+    ref = Rotation.from_quat(tr.quat_xyzw).as_matrix()
+    assert np.allclose(tr.rot, ref, atol=1e-12)
