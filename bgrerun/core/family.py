@@ -24,7 +24,13 @@ from typing import Any, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from bgrerun.core.numerics import convolve_nearest, rolling_median, savgol_derivative_kernel
+from bgrerun.core.numerics import (
+    convolve_nearest,
+    rolling_median,
+    row_norms,
+    row_squares,
+    savgol_derivative_kernel,
+)
 from bgrerun.errors import ScoringError
 from readers.pairing import (
     match_stamps,
@@ -155,8 +161,6 @@ class Track:
         Segment name.
     stamps_ns:
         ``(N,)`` stamps of the kept samples.
-    rot:
-        ``(N, 3, 3)`` camera -> segment rotations.
     pos:
         ``(N, 3)`` normalised camera centres ``(t - centroid) / scale``.
     centroid:
@@ -173,7 +177,8 @@ class Track:
     rotation_deg:
         90th percentile of the camera's rotation from its mean orientation, degrees.
     quat_xyzw:
-        ``(N, 4)`` the kept orientations as unit quaternions (the same as ``rot``).
+        ``(N, 4)`` the kept orientations as unit quaternions (camera -> segment; as
+        matrices: :attr:`rot`).
     body_points:
         ``(P, 3)`` at most :data:`BODY_POINTS` of the segment's points, ``(x - centroid) /
         scale`` (normalised like ``pos``; empty without points): the body's extent, which
@@ -182,7 +187,6 @@ class Track:
 
     name: str
     stamps_ns: I64
-    rot: F64
     pos: F64
     centroid: F64
     scale: float
@@ -200,6 +204,18 @@ class Track:
     def frames(self) -> int:
         """Number of kept samples."""
         return int(self.stamps_ns.shape[0])
+
+    @property
+    def rot(self) -> F64:
+        """``(N, 3, 3)`` camera -> segment rotations, from :attr:`quat_xyzw` on each use:
+        not kept (72 bytes a frame, more than the segment's decoded poses), as most users
+        want a few rows (:meth:`rot_at`)."""
+        return quat_to_matrix(self.quat_xyzw)
+
+    def rot_at(self, rows: np.ndarray) -> F64:
+        """The rotations of :attr:`rot` at ``rows`` (indices), equal to ``rot[rows]`` bit
+        for bit (each matrix depends on its own quaternion only)."""
+        return quat_to_matrix(np.take(self.quat_xyzw, rows, axis=0))
 
     @property
     def period_ns(self) -> int:
@@ -222,7 +238,7 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
     if n < 2 * window + 1:
         return np.zeros(n, dtype=bool)
     med = rolling_median(pos, window)
-    r = np.linalg.norm(pos - med, axis=1)
+    r = row_norms(pos - med)
     mad = _median_1d(r.copy())
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
@@ -234,7 +250,7 @@ def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
         return 0.0, 0.0
     size = min(7, pos.shape[0] - (1 - pos.shape[0] % 2))
     smooth = rolling_median(pos, max(size, 1))
-    motion = float(np.sqrt(np.mean(np.sum((smooth - smooth.mean(axis=0)) ** 2, axis=1))))
+    motion = float(np.sqrt(np.mean(row_squares(smooth - smooth.mean(axis=0)))))
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
     # the angles of mean^T R alone, from their traces (one product, no logarithms)
@@ -254,7 +270,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     if not (np.all(np.isfinite(seg.position)) and np.all(np.isfinite(seg.quat_xyzw))):
         msg = f"segment {seg.name!r} holds non-finite poses"
         raise ScoringError(msg)
-    norms = np.linalg.norm(seg.quat_xyzw, axis=1)
+    norms = row_norms(seg.quat_xyzw)
     if np.any(norms < 1e-6):
         msg = f"segment {seg.name!r} holds zero quaternions"
         raise ScoringError(msg)
@@ -262,20 +278,19 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
     centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
     rel = seg.position - centroid
-    scale = _median_1d(np.linalg.norm(rel, axis=1)) if seg.frames else 1.0
+    scale = _median_1d(row_norms(rel)) if seg.frames else 1.0
     if not np.isfinite(scale) or scale <= 1e-12:
         # a camera sitting on the centroid (or no usable samples): fall back to the spread
         spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
         scale = spread if spread > 1e-12 else 1.0
     pos = rel / scale
     keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
-    rot = quat_to_matrix(q[keep])
+    q = q[keep]
     pos = pos[keep]
-    motion, rotation_deg = _robust_motion(pos, rot)
+    motion, rotation_deg = _robust_motion(pos, quat_to_matrix(q))
     return Track(
         name=seg.name,
         stamps_ns=seg.stamps_ns[keep],
-        rot=rot,
         pos=pos,
         centroid=centroid,
         scale=scale,
@@ -283,7 +298,7 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         has_points=has_points,
         motion=motion,
         rotation_deg=rotation_deg,
-        quat_xyzw=q[keep],
+        quat_xyzw=q,
         body_points=_body_points(seg.points, centroid, scale) if has_points
         else np.zeros((0, 3)),
     )
@@ -404,6 +419,14 @@ def jitter_var(x: F64) -> F64:
     dev = np.abs(d2 - _median_rows(d2)[:, None])
     mad = _median_rows(dev) * (1.4826 / np.sqrt(6.0))
     return np.asarray(mad * mad, dtype=np.float64)
+
+
+def path_jitter(fam: PairFamily) -> tuple[float, float]:
+    """The mean over the axes of :func:`jitter_var` of ``fam.t`` and of ``fam.u``, each
+    computed once per family (``t``'s shared with the hypothesis' other families over the
+    same frames): heading's velocity noise and planarity's interval both use them."""
+    jt = fam.shared("jitter.t", lambda: float(np.mean(jitter_var(fam.t))))
+    return jt, fam.cached("jitter.u", lambda: float(np.mean(jitter_var(fam.u))))
 
 
 def _median_rows(x: F64) -> F64:
@@ -528,12 +551,39 @@ def _hypothesis_side(th: Track, window_s: float) -> _HypothesisSide:
     def make() -> _HypothesisSide:
         plan = _derivative_plan(th.stamps_ns, window_s)
         a = (_apply_plan(th.pos, plan) if th.pos.shape[0] >= 5 else np.zeros_like(th.pos))
-        steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
-                 else (np.zeros(0), np.zeros(0, dtype=bool)))
-        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
+        steps, omega = _hypothesis_omega(th)
         return _HypothesisSide(plan=plan, a=a, steps=steps, omega=omega, memo={})
 
     return _memo(th.memo, ("side", float(window_s)), make)
+
+
+def _hypothesis_omega(th: Track) -> tuple[tuple[F64, Bool], F64]:
+    """The lag steps and angular velocities of ``th`` over all its frames (computed once)."""
+    def make() -> tuple[tuple[F64, Bool], F64]:
+        steps = (_lag_steps(th.stamps_ns, OMEGA_LAG) if th.frames > OMEGA_LAG
+                 else (np.zeros(0), np.zeros(0, dtype=bool)))
+        omega, _ = _angular_velocity_q(th.quat_xyzw, OMEGA_LAG, steps)
+        return steps, omega
+
+    return _memo(th.memo, "omega", make)
+
+
+def _gathered_omega(th: Track, ia: I64, q_h: F64, steps: tuple[F64, Bool]) -> F64:
+    """:func:`_angular_velocity_q` of ``q_h`` (``th``'s quaternions at its frames ``ia``,
+    increasing) over :data:`OMEGA_LAG` frames with the lag ``steps`` of those frames: where
+    the lag spans consecutive frames of ``th`` (all but a few: a pair misses only the frames
+    the other segment dropped) the same rotation vectors ``th`` has over all its frames,
+    taken from there (the same products of the same numbers), the rest computed."""
+    dt, _ = steps
+    _, full = _hypothesis_omega(th)
+    start = ia[:-OMEGA_LAG]
+    out = np.take(full, start, axis=0)
+    # a stretch of lag+1 consecutive frames of th, th's own lag step there
+    apart = np.flatnonzero(ia[OMEGA_LAG:] - start != OMEGA_LAG)
+    if apart.size:
+        d = quat_mul_conj(q_h[apart + OMEGA_LAG], q_h[apart])
+        out[apart] = quat_log(d) / np.maximum(dt[apart], 1e-12)[:, None]
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -591,17 +641,19 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
     return out
 
 
-def centred_moments(z: F64, mask: Bool | None) -> Moments:
+def centred_moments(z: F64, mask: Bool | None, *, scratch: bool = False) -> Moments:
     """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
-    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite)."""
+    ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite).
+    ``scratch``: ``z`` is the caller's to overwrite (centred in place)."""
     rows = z if mask is None else np.compress(mask, z, axis=0)
+    own = scratch or mask is not None
     n = rows.shape[0]
     if n == 0:
         return Moments(count=0, ref=np.zeros(z.shape[1]), s1=np.zeros(z.shape[1]),
                        s2=np.zeros((z.shape[1], z.shape[1])))
     # the mean as a product with ones (numpy's mean over the rows is several times slower)
     ref = (np.ones(n) @ rows) / n
-    c = rows - ref
+    c = np.subtract(rows, ref, out=rows) if own else rows - ref
     return Moments(count=n, ref=ref, s1=np.zeros(z.shape[1]), s2=(c.T @ c) / n)
 
 
@@ -716,7 +768,7 @@ class PairFamily:
             if key == (self.frames,):
                 # all frames (what the criteria score): the Gram matrices of the centred
                 # rows, positive semi-definite however degenerate (a static camera)
-                return FamilyMoments(frames=key, pos=[centred_moments(pos, None)],
+                return FamilyMoments(frames=key, pos=[centred_moments(pos, None, scratch=True)],
                                      vel=[centred_moments(vel, self.vel_ok)],
                                      rot=[centred_moments(rot, self.omega_ok)])
             ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)
@@ -767,7 +819,8 @@ def pair_family(
         t_k = np.take(tk.pos, ib, axis=0)
     # the common frames are all of h's (indices increase strictly): share h's side
     whole = ia.shape[0] == th.frames
-    r_h = th.rot if whole else np.take(th.rot, ia, axis=0)
+    r_h = (_memo(th.memo, "rot", lambda: th.rot) if whole  # shared by h's pairs
+           else th.rot_at(ia))
     t = th.pos if whole else np.take(th.pos, ia, axis=0)
     q_h = th.quat_xyzw if whole else np.take(th.quat_xyzw, ia, axis=0)
     # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
@@ -807,9 +860,11 @@ def pair_family(
     else:
         d, ok = np.zeros((stamps.shape[0], 6)), np.zeros(stamps.shape[0], dtype=bool)
     if stamps.shape[0] > OMEGA_LAG:
-        # one set of lag steps for both angular velocities (the same stamps)
+        # one set of lag steps for both angular velocities (the same stamps); the camera's
+        # mostly from its hypothesis' own, shared by its pairs
         steps = _lag_steps(stamps, OMEGA_LAG)
-        omega_h, omega_ok = _angular_velocity_q(q_h, OMEGA_LAG, steps)
+        omega_ok = steps[1]
+        omega_h = _gathered_omega(th, ia, q_h, steps)
         omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, steps)
     else:
         omega_h = omega_o = np.zeros((0, 3))
