@@ -204,14 +204,14 @@ class Analysis:
             paired = pair_tracks(th.as_segment(), tk.as_segment())
         rows = (np.arange(paired.frames) if select is None
                 else np.asarray(select(paired.stamps_ns), dtype=np.int64))
-        r_h = th.rot[paired.index_a[rows]]
+        r_h = th.rot_at(paired.index_a[rows])
         if paired.interpolated:
             from bgrerun.core.family import quat_to_matrix
 
             r_k = quat_to_matrix(paired.quat_b[rows])
             pos_k = paired.pos_b[rows]
         else:
-            r_k = tk.rot[paired.index_b[rows]]
+            r_k = tk.rot_at(paired.index_b[rows])
             pos_k = tk.pos[paired.index_b[rows]]
         r_o = r_h @ r_k.transpose(0, 2, 1)
         t_h = th.pos[paired.index_a[rows]] * th.scale + th.centroid

@@ -455,7 +455,7 @@ def segment_similarity(analysis: Analysis, a: str, b: str) -> tuple[int, float, 
     n = paired.frames
     if n < CHAIN_FRAMES:
         return n, float("nan"), np.eye(3), np.zeros(3)
-    ra, rb = ta.rot[paired.index_a], tb.rot[paired.index_b]
+    ra, rb = ta.rot_at(paired.index_a), tb.rot_at(paired.index_b)
     u, _, vt = np.linalg.svd((ra @ rb.transpose(0, 2, 1)).sum(axis=0))
     d = float(np.sign(np.linalg.det(u @ vt)))
     q = np.asarray(u @ np.diag([1.0, 1.0, d]) @ vt, dtype=np.float64)
