@@ -340,9 +340,14 @@ def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F
     if quat.shape[0] <= lag:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     dt, ok = steps
-    d = quat_mul_conj(quat[lag:], quat[:-lag])
-    w = quat_log(d) / np.maximum(dt, 1e-12)[:, None]
-    return w, ok
+    return _rotation_rates(quat[lag:], quat[:-lag], dt), ok
+
+
+def _rotation_rates(q_end: F64, q_start: F64, dt: F64) -> F64:
+    """The rotation vectors of ``R(end) R(start)^T`` from unit quaternions ``(n, 4)``, over
+    the seconds ``dt`` ``(n,)`` between them (rad/s)."""
+    return np.asarray(quat_log(quat_mul_conj(q_end, q_start))
+                      / np.maximum(dt, 1e-12)[:, None], dtype=np.float64)
 
 
 def angular_velocity_q(quat: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
@@ -581,8 +586,7 @@ def _gathered_omega(th: Track, ia: I64, q_h: F64, steps: tuple[F64, Bool]) -> F6
     # a stretch of lag+1 consecutive frames of th, th's own lag step there
     apart = np.flatnonzero(ia[OMEGA_LAG:] - start != OMEGA_LAG)
     if apart.size:
-        d = quat_mul_conj(q_h[apart + OMEGA_LAG], q_h[apart])
-        out[apart] = quat_log(d) / np.maximum(dt[apart], 1e-12)[:, None]
+        out[apart] = _rotation_rates(q_h[apart + OMEGA_LAG], q_h[apart], dt[apart])
     return out
 
 
