@@ -181,8 +181,7 @@ def bare_intervals(pairs: list[Pair]) -> dict[str, list[Bare]]:
         for c, s in scores.items():
             if s.scale is None or s.scale.spread is None:
                 continue
-            if (s.scale.speed_ratio is not None
-                    and not s.scale.speed_ratio < scale.MAX_SPEED_RATIO):
+            if scale.too_fast(s.scale):
                 continue  # never used for the scale (choose_scale)
             q_lo, q_hi, misfit = s.scale.spread
             out[c].append(Bare(tier=p.tier, source=p.source,

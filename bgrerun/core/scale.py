@@ -333,19 +333,35 @@ def _local_grid(log_m: float) -> F64:
 
 def _argmin_refined(curves: F64, grid: F64) -> tuple[F64, F64]:
     """Per row of ``curves`` ``(B, G)``: the minimiser on ``grid`` refined by a parabola
-    through its neighbours, and whether it lies on the grid's edge."""
-    v = np.where(np.isfinite(curves), curves, np.inf)
-    i = np.argmin(v, axis=1)
-    edge = (i == 0) | (i == grid.size - 1)
-    j = np.clip(i, 1, grid.size - 2)
-    rows = np.arange(v.shape[0])
-    y0, y1, y2 = v[rows, j - 1], v[rows, j], v[rows, j + 1]
-    den = y0 - 2.0 * y1 + y2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        shift = np.where((den > 0) & np.isfinite(den), 0.5 * (y0 - y2) / den, 0.0)
-    x = grid[j] + np.clip(shift, -1.0, 1.0) * (grid[1] - grid[0])
-    x = np.where(edge, grid[i], x)
+    through its neighbours (:func:`_parabola`), and whether it lies on the grid's edge."""
+    j, shift, _ = _parabola(curves)
+    edge = (j == 0) | (j == grid.size - 1)
+    x = grid[j] + shift * (grid[1] - grid[0])
     return np.asarray(x, dtype=np.float64), np.asarray(edge, dtype=np.float64)
+
+
+def _parabola(curves: F64) -> tuple[np.ndarray, F64, F64]:
+    """Where each curve of ``curves`` ``(..., n)`` is smallest along its last axis: the grid
+    index ``j`` of its smallest finite value, the shift (in grid steps, within one) of the
+    vertex of the parabola through it and its neighbours, and the curve's value there (the
+    smallest value itself where the parabola does not open upwards). On either edge of the
+    grid, or with fewer than three points, the shift is 0."""
+    v = np.where(np.isfinite(curves), curves, np.inf)
+    n = v.shape[-1]
+    j = np.argmin(v, axis=-1)
+    best = np.take_along_axis(v, j[..., None], axis=-1)[..., 0]
+    if n < 3:
+        return j, np.zeros(best.shape), best
+    jc = np.clip(j, 1, n - 2)
+    y0 = np.take_along_axis(v, (jc - 1)[..., None], axis=-1)[..., 0]
+    y1 = np.take_along_axis(v, jc[..., None], axis=-1)[..., 0]
+    y2 = np.take_along_axis(v, (jc + 1)[..., None], axis=-1)[..., 0]
+    den = y0 - 2.0 * y1 + y2
+    inner = (j == jc) & (den > 0) & np.isfinite(den)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(inner, np.clip(0.5 * (y0 - y2) / np.where(inner, den, 1.0), -1, 1), 0.0)
+        low = np.where(inner, y1 + 0.5 * shift * (y2 - y0) + 0.5 * shift * shift * den, best)
+    return j, shift, np.minimum(low, best)
 
 
 def _interval(curves: F64, grid: F64, blocks: int) -> Interval:
@@ -403,25 +419,11 @@ def _block_frames(fam: PairFamily, idx: np.ndarray) -> int:
 
 
 def _profile(curves: F64) -> tuple[F64, F64]:
-    """The minimum over the last axis of ``curves`` ``(..., L)`` (a grid of lever arms of
-    spacing ``step``), refined by a parabola through the neighbours of the smallest, and
+    """The minimum over the last axis of ``curves`` ``(..., L)`` (a grid of lever arms),
+    refined by a parabola through the neighbours of the smallest (:func:`_parabola`), and
     where it lies (in grid steps from the first)."""
-    v = np.where(np.isfinite(curves), curves, np.inf)
-    n = v.shape[-1]
-    j = np.argmin(v, axis=-1)
-    best = np.take_along_axis(v, j[..., None], axis=-1)[..., 0]
-    if n < 3:
-        return best, j.astype(np.float64)
-    jc = np.clip(j, 1, n - 2)
-    y0 = np.take_along_axis(v, (jc - 1)[..., None], axis=-1)[..., 0]
-    y1 = np.take_along_axis(v, jc[..., None], axis=-1)[..., 0]
-    y2 = np.take_along_axis(v, (jc + 1)[..., None], axis=-1)[..., 0]
-    den = y0 - 2.0 * y1 + y2
-    inner = (j == jc) & (den > 0) & np.isfinite(den)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        shift = np.where(inner, np.clip(0.5 * (y0 - y2) / np.where(inner, den, 1.0), -1, 1), 0.0)
-        low = np.where(inner, y1 + 0.5 * shift * (y2 - y0) + 0.5 * shift * shift * den, best)
-    return np.minimum(low, best), j + shift
+    j, shift, low = _parabola(curves)
+    return low, j + shift
 
 
 def _scale_velocities(fam: PairFamily, order: int) -> tuple[F64, F64, float]:
@@ -514,9 +516,6 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
     admissible lever arms, and the centroid's (``alpha = 0``) beside it; the second is
     ``None`` where there is no lever arm to profile (``lever`` off, or the body has no
     extent), and the first is then the centroid's.
-
-    The bootstrap interval of heading's minimiser around ``log_m`` (normalised), jointly
-    with where along the heading the point that obeys it lies.
 
     The objective is heading's residual weighted by what each frame's direction is worth:
     the component of the body-frame velocity ``w = A - m B`` across the heading ``f``
@@ -780,7 +779,7 @@ class _Estimate:
     lo: float
     hi: float
     blocks: int
-    speed_ratio: float | None = None
+    too_fast: bool = False
 
     @property
     def width(self) -> float:
@@ -796,14 +795,14 @@ def _estimate(name: str, p: PairScore | None) -> _Estimate | None:
     lo, hi = (float(np.log(v)) if 0.0 < v < np.inf else (-np.inf if v <= 0 else np.inf)
               for v in ev.m_interval)
     return _Estimate(name=name, log_m=float(np.log(ev.scale_m)), lo=lo, hi=hi,
-                     blocks=int(ev.blocks), speed_ratio=ev.speed_ratio)
+                     blocks=int(ev.blocks), too_fast=too_fast(ev))
 
 
-def _too_fast(e: _Estimate) -> bool:
-    """Whether ``e`` is independence's where the object moves at least as fast as the
-    camera (:data:`MAX_SPEED_RATIO`; a ratio that could not be measured counts too)."""
-    return e.name == "independence" and e.speed_ratio is not None and not (
-        e.speed_ratio < MAX_SPEED_RATIO)
+def too_fast(ev: ScaleEvidence) -> bool:
+    """Whether ``ev`` is independence's for an object that moves at least as fast as the
+    camera (:data:`MAX_SPEED_RATIO`; a ratio that could not be measured counts too), which
+    :func:`choose_scale` never uses; the other criteria carry no ratio."""
+    return ev.speed_ratio is not None and not ev.speed_ratio < MAX_SPEED_RATIO
 
 
 def _bounded(e: _Estimate) -> bool:
@@ -850,7 +849,7 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
             seen.append(e)
     narrow = [e for e in seen if _bounded(e) and e.width <= MAX_LOG_WIDTH]
     # independence only where the object is slower than the camera (MAX_SPEED_RATIO)
-    bounded = [e for e in narrow if not _too_fast(e)]
+    bounded = [e for e in narrow if not e.too_fast]
     # independence only where the criteria of a physical model (a heading, a plane) give
     # nothing narrow enough: its premise, motions independent of each other, holds only
     # statistically, and where it fails (cars on one road) its estimate is biased
@@ -858,7 +857,7 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     if not usable:
         usable = sorted(bounded, key=lambda e: e.width)
     if not usable:
-        if any(_too_fast(e) for e in narrow):
+        if any(e.too_fast for e in narrow):
             return _unobservable("as fast as the camera")
         return _unobservable(_why_not(hd, seen))
     best = usable[0]
