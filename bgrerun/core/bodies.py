@@ -60,6 +60,10 @@ class Similarity:
     (``b`` fitted onto ``a`` in ``a``'s normalised units, and ``a`` onto ``b`` in ``b``'s), so
     the co-moving tests do not depend on which segment comes first. ``rotation_dev_deg`` is
     symmetric already.
+
+    ``scale_log_bound`` bounds how far (in ``log``) ``scale`` may be from the scale of one
+    rigid body, were ``b`` in truth a second body translating along with the camera's path
+    (:func:`straight_path_bound`); ``inf`` when ``a``'s path over the common frames is a line.
     """
 
     a: str
@@ -70,6 +74,7 @@ class Similarity:
     residual: float
     frames: int
     residual_abs: float = float("nan")
+    scale_log_bound: float = float("inf")
 
 
 def mean_rotation(r: F64) -> F64:
@@ -90,6 +95,32 @@ def co_moving_limit(jitter_a: float, jitter_b: float) -> float:
     jitters (:func:`jitter`) to be one body."""
     noise = float(np.hypot(jitter_a, jitter_b))
     return min(CO_MOVING_RESIDUAL, max(CO_MOVING_FLOOR, CO_MOVING_JITTER * noise))
+
+
+def straight_path_bound(centred: F64, residual: float) -> float:
+    """How far in ``log`` a similarity's scale may be off when the second segment is another
+    body that translates along with the camera, given the first segment's camera path
+    ``centred`` ``(n, 3)`` (centred, over the common frames) and the fit's relative RMS
+    ``residual`` (over the path's RMS spread).
+
+    A body that does not rotate and moves by ``beta`` times the camera's progress along a
+    direction ``n`` sees the camera's path stretched by ``1 - beta`` along ``n``. Where the
+    path is a line along ``n`` (a straight drive) that is an exact similarity of scale
+    ``1 - beta``: a car in the next lane, a person walking beside it, fit as one body with
+    the background, at a scale off by ``log(1 - beta)``. Where the path also spreads across
+    ``n``, the stretch leaves a residual: with the path's scatter eigenvalues ``l1 >= l2 >=
+    l3`` (``T`` their sum) and the stretch along ``n`` (``p = n^T S n / T``), the scale is off
+    by ``beta p`` and the relative residual is ``beta sqrt(p (1 - p))``; their ratio is
+    largest along the main axis. The fit's own residual bounds that residual (noise adds to
+    it), so the scale is off by at most ``residual sqrt(l1 / (l2 + l3))``.
+    """
+    if not np.isfinite(residual) or centred.shape[0] < 3:
+        return float("inf")
+    ev = np.linalg.eigvalsh(centred.T @ centred / centred.shape[0])
+    across = float(ev[0] + ev[1])
+    if not across > 1e-12 * max(float(ev[2]), 1e-300):
+        return float("inf")
+    return float(residual * np.sqrt(max(float(ev[2]), 0.0) / across))
 
 
 def fit_similarity(a: Track, b: Track, *, min_frames: int,
@@ -131,6 +162,7 @@ def fit_similarity(a: Track, b: Track, *, min_frames: int,
         a=a.name, b=b.name, scale=s, scale_raw=s * a.scale / b.scale,
         rotation_dev_deg=float(np.percentile(dev, 90)), residual=rms / spread,
         frames=frames, residual_abs=max(rms, rms_back),
+        scale_log_bound=straight_path_bound(ac, rms / spread),
     )
 
 

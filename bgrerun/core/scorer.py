@@ -37,6 +37,7 @@ from bgrerun.core.analysis import Analysis, Evidence, ScaleChoice, SegmentSummar
 from bgrerun.core.bodies import (
     CO_MOVING_ROTATION_DEG,
     Bodies,
+    Similarity,
     co_moving_limit,
     find_bodies,
     fit_similarity,
@@ -47,7 +48,7 @@ from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore, 
 from bgrerun.core.defaults import COMMON_FRAMES
 from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
 from bgrerun.core.numerics import one_native_thread
-from bgrerun.core.scale import choose_scale, scale_evidence
+from bgrerun.core.scale import MAX_LOG_WIDTH, MIN_HALF_WIDTH, choose_scale, scale_evidence
 from bgrerun.core.timeline import (
     MIN_WINDOWS,
     SWITCH_PENALTY,
@@ -416,20 +417,39 @@ def _aggregate(
     return {c.name: c.aggregate(pairs.get(c.name, {}), hypotheses) for c in registry()}
 
 
-def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, factor: float,
+#: Why a co-moving segment's scale is unobservable where the camera drove straight.
+STRAIGHT_PATH = "co-moving along a straight path"
+
+
+def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, sim: Similarity,
                      rep: str) -> ScaleChoice:
     """The scale of a segment moving rigidly with ``rep``: ``rep``'s scale (1 when ``rep``
-    is the hypothesis itself) times the similarity between the two (its interval scaled
-    alike; the similarity's own error is far smaller)."""
+    is the hypothesis itself) times the similarity between the two, its interval ``rep``'s
+    scaled alike and widened by what the camera's path leaves open
+    (:func:`bgrerun.core.bodies.straight_path_bound`: a body translating along a straight
+    camera path fits a similarity as well as one rigid body does, at another scale);
+    unobservable (``co-moving along a straight path``) where that makes the interval wider
+    than :data:`bgrerun.core.scale.MAX_LOG_WIDTH`."""
     source = f"co-moving with {rep}"
+    factor = sim.scale_raw
+    bound = max(sim.scale_log_bound, MIN_HALF_WIDTH)
     if is_hypothesis:
-        return ScaleChoice(m=factor, source=source, interval=(factor, factor))
-    if base is None or base.m is None:
+        centre, lo, hi = float(np.log(factor)), bound, bound
+    elif base is None or base.m is None:
         return ScaleChoice(m=None, source=source,
                            reason=base.reason if base is not None else "unobservable")
-    iv = base.interval
-    return ScaleChoice(m=base.m * factor, source=source,
-                       interval=None if iv is None else (iv[0] * factor, iv[1] * factor))
+    else:
+        centre = float(np.log(base.m * factor))
+        iv = base.interval
+        below, above = ((0.0, 0.0) if iv is None else
+                        (float(np.log(base.m / iv[0])), float(np.log(iv[1] / base.m))))
+        lo, hi = float(np.hypot(below, bound)), float(np.hypot(above, bound))
+    if not lo + hi <= MAX_LOG_WIDTH:
+        return ScaleChoice(m=None, source=source, reason=STRAIGHT_PATH)
+    m = base.m * factor if base is not None and base.m is not None and not is_hypothesis \
+        else factor
+    return ScaleChoice(m=m, source=source,
+                       interval=(float(np.exp(centre - lo)), float(np.exp(centre + hi))))
 
 
 def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
@@ -845,8 +865,8 @@ def analyze(
                     scales[h][member] = ScaleChoice(m=None, source="co-moving (no overlap)",
                                                     reason="co-moving, no overlap")
                     continue
-                scales[h][member] = _co_moving_scale(scales[h].get(rep), rep == h,
-                                                     sim.scale_raw, rep)
+                scales[h][member] = _co_moving_scale(scales[h].get(rep), rep == h, sim,
+                                                     rep)
     evidence = None
     if opts.evidence and timeline is not None:
         evidence = _timeline_evidence(timeline, tracks)

@@ -282,3 +282,75 @@ def test_closed_form_eigenvalues_equal_lapacks() -> None:
     top = _sym_top_eig(six)
     np.testing.assert_allclose(top / scale[:, 0], ref[:, -1] / scale[:, 0], atol=1e-12)
     assert np.all(top[20:30] == 0.0)
+
+
+def _person_beside_a_straight_drive(seed: int) -> Scene:
+    """A vehicle's camera driving straight at 12 m/s, a person walking the same way at a
+    steady 1.5 m/s on the pavement: seen from the camera, the person's reconstruction is the
+    background's at a scale off by ``12 / 10.5``, and no turn tells the two apart."""
+    rng = np.random.default_rng(seed)
+    n = 150
+    t = np.arange(n) / 10.0
+    cam_pos = np.column_stack([12.0 * t, np.zeros(n), np.full(n, 1.5)])
+    cam_q = look_at(cam_pos, cam_pos + np.array([20.0, 0.0, -1.0]))
+    camera = CameraMotion(stamps_ns=(t * 1e9).astype(np.int64), quat_xyzw=cam_q,
+                          position=cam_pos, kind="vehicle")
+    ident = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    bg = BodyMotion(name="background", kind="background", quat_xyzw=ident,
+                    position=np.zeros((n, 3)), points_body=background_points(rng, 800, 60.0),
+                    visible=np.ones(n, bool))
+    person_pos = np.column_stack([15.0 + 1.5 * t, np.full(n, 4.0), np.full(n, 0.9)])
+    person = BodyMotion(name="person", kind="person", quat_xyzw=ident, position=person_pos,
+                        points_body=box_points(rng, (0.5, 0.4, 1.8), 200),
+                        visible=np.ones(n, bool), heading=True)
+    # and a car turning across the road ahead, a body of its own
+    ang = 0.12 * t
+    car_pos = np.column_stack([60.0 + 25.0 * np.sin(ang), 25.0 * (1.0 - np.cos(ang)) - 8.0,
+                               np.full(n, 0.75)])
+    car_q = np.column_stack([np.zeros(n), np.zeros(n), np.sin(ang / 2), np.cos(ang / 2)])
+    car = BodyMotion(name="car", kind="car", quat_xyzw=car_q, position=car_pos,
+                     points_body=box_points(rng, (4.5, 1.8, 1.5), 300),
+                     visible=np.ones(n, bool), heading=True, planar=True)
+    return reconstruct(camera, (bg, person, car), background="background", rng=rng,
+                       noise="realistic", source="person beside a straight drive")
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_a_body_moving_along_a_straight_drive_gives_no_co_moving_scale(seed: int) -> None:
+    """The one-body test cannot tell a body translating along a straight camera path from a
+    piece of the background: the similarity fits, at the wrong scale. That scale is then
+    unobservable, not a point with an interval of zero width."""
+    scene = _person_beside_a_straight_drive(seed)
+    a = analyze(scene.recording)
+    group = a.bodies.group_of("background")
+    assert sorted(group) == ["background", "person"]
+    rep, member = group
+    sim = a.bodies.similarities[member]
+    want = scene.truth.relative_scale["person"] ** (1 if rep == "background" else -1)
+    # the fit is good and wrong, by about log(12 / 10.5)
+    assert sim.residual < 0.05
+    assert abs(np.log(sim.scale_raw / want)) > 0.08
+    assert not np.isfinite(sim.scale_log_bound) or sim.scale_log_bound > 0.7
+    ch = a.scales[rep][member]
+    assert ch.m is None
+    assert ch.interval is None
+    assert ch.reason == "co-moving along a straight path"
+    entry = a.to_json()["hypotheses"][rep]["objects"][member]
+    assert entry["relative_scale"] is None
+    assert entry["scale_observable"] is False
+    assert entry["scale_unobservable_reason"] == "co-moving along a straight path"
+
+
+def test_a_background_in_two_pieces_keeps_a_covering_co_moving_scale() -> None:
+    """Where the camera's path turns, the similarity fixes the second piece's scale: its
+    interval covers the truth and stays narrow (development scene 300044, realistic)."""
+    scene = random_scene(300044, noise="realistic")
+    a = analyze(scene.recording)
+    assert ("background", "background_b") in a.bodies.co_moving
+    ch = a.scales["background"]["background_b"]
+    want = scene.truth.relative_scale["background_b"]
+    assert ch.m is not None
+    assert ch.interval is not None
+    assert ch.interval[0] <= want <= ch.interval[1]
+    assert ch.interval[0] < ch.m < ch.interval[1]
+    assert np.log(ch.interval[1] / ch.interval[0]) < 0.2
