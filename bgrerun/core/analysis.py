@@ -63,7 +63,7 @@ class ScaleChoice:
     observable scale has one (for an unobservable one it may bound what the criteria
     say). ``reason`` says why the scale is unobservable (``no turn``, ``straight
     co-driving``, ``too few frames``, ``criteria disagree``, ``flat minimum``,
-    ``static camera``, ...).
+    ``as fast as the camera``, ``static camera``, ``co-moving along a straight path``, ...).
     """
 
     m: float | None

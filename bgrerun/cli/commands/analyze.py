@@ -45,8 +45,9 @@ own confidence; the summary prints the spans and the JSON lists them as
 
 Each object's relative scale is printed with its 90 % interval, '2.35 [2.1, 2.6]', or as
 'unobservable (reason)' when the motion cannot fix it (no turn, straight co-driving, too
-few frames, criteria disagree, flat minimum, as fast as the camera, static camera); in the
-JSON:
+few frames, criteria disagree, flat minimum, as fast as the camera, static camera,
+co-moving along a straight path: a segment that moves rigidly with another while the camera
+drives straight may be a body moving along with it); in the JSON:
 relative_scale (null when unobservable), relative_scale_interval, scale_observable and
 scale_unobservable_reason.
 
