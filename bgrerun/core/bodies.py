@@ -48,6 +48,10 @@ STATIC_RELATIVE = 0.2
 #: Two co-moving segments whose common stamps cover less than this fraction of the
 #: shorter one's stamps follow each other in time: chained, not merged.
 CHAIN_OVERLAP = 0.5
+#: A body's members tracked for at least this share of its longest member's frames count
+#: as tracked throughout: among them ``find_bodies``' ``view`` key names the body (frame
+#: counts that differ by the few outlier poses each segment drops say nothing).
+TRACKED_THROUGHOUT = 0.9
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,11 +228,16 @@ class Bodies:
 def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 tolerance_ns: int | None = None,
                 rank: Callable[[str], tuple[float, ...]] | None = None,
-                together: bool = False) -> Bodies:
+                together: bool = False,
+                view: Callable[[str], tuple[float, ...]] | None = None) -> Bodies:
     """Group segments into bodies (union-find over co-moving pairs).
 
-    The representative of a group is the member with the most frames (then most points,
-    then name), or the first by ``rank`` (lowest key first) when given. With ``together``,
+    The representative of a group is the first by ``rank`` (lowest key first) when given;
+    else, among the members tracked throughout (at least :data:`TRACKED_THROUGHOUT` of the
+    longest member's frames), the first by ``view`` when given (the scorer's: the widest
+    view, as a person walking beside a camera that drives straight joins the static
+    scene, and must not name it), then the one with the most frames (then most points,
+    then name). With ``together``,
     only segments tracked together over most of the longer one's life are merged (in a
     timeline, a person standing through a map restart would otherwise join the maps before
     and after it into one body that lives only as long as its representative); the other
@@ -285,7 +294,16 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     groups: list[tuple[str, ...]] = []
     sims: dict[str, Similarity] = {}
     for group in members.values():
-        order = sorted(group, key=lambda n: (*(rank(n) if rank else ()), -tracks[n].frames,
+        longest = max(tracks[n].frames for n in group)
+
+        def first(n: str, longest: int = longest) -> tuple[float, ...]:
+            if rank is not None:
+                return rank(n)
+            if view is not None:
+                return (float(tracks[n].frames < TRACKED_THROUGHOUT * longest), *view(n))
+            return ()
+
+        order = sorted(group, key=lambda n: (*first(n), -tracks[n].frames,
                                              not tracks[n].has_points, n))
         rep = order[0]
         groups.append(tuple(order))

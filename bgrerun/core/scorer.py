@@ -762,9 +762,11 @@ def analyze(
     # in a timeline a body's name is its widest part: a person standing still while
     # tracked moves rigidly with the static scene, and must not give it its name
     timeline_like = long_form(seg_life, opts)
-    rank = _widest(recording, tracks) if timeline_like else None
+    widest = _widest(recording, tracks)
     bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
-                         tolerance_ns=opts.tolerance_ns, rank=rank, together=timeline_like)
+                         tolerance_ns=opts.tolerance_ns,
+                         rank=widest if timeline_like else None, together=timeline_like,
+                         view=widest)
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)

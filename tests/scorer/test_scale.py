@@ -322,11 +322,13 @@ def test_a_body_moving_along_a_straight_drive_gives_no_co_moving_scale(seed: int
     unobservable, not a point with an interval of zero width."""
     scene = _person_beside_a_straight_drive(seed)
     a = analyze(scene.recording)
-    group = a.bodies.group_of("background")
-    assert sorted(group) == ["background", "person"]
-    rep, member = group
+    # one body with the background, named by it (the widest view of the two, both tracked
+    # throughout: seed 3's person keeps more of its frames than the background does)
+    assert a.bodies.group_of("background") == ("background", "person")
+    assert a.verdict.background == "background"
+    rep, member = "background", "person"
     sim = a.bodies.similarities[member]
-    want = scene.truth.relative_scale["person"] ** (1 if rep == "background" else -1)
+    want = scene.truth.relative_scale["person"]
     # the fit is good and wrong, by about log(12 / 10.5)
     assert sim.residual < 0.05
     assert abs(np.log(sim.scale_raw / want)) > 0.08
