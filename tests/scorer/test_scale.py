@@ -127,11 +127,11 @@ def test_format_and_json() -> None:
     assert scale_json(no)["scale_observable"] is False
 
 
-def _straight_co_driving(seed: int) -> Scene:
-    """A vehicle's camera driving straight, a car driving straight beside it at another
-    speed: no turn anywhere, so heading cannot fix the car's scale (the issue's 500x case)."""
-    rng = np.random.default_rng(seed)
-    n = 120
+def _straight_drive(rng: np.random.Generator, n: int
+                    ) -> tuple[np.ndarray, CameraMotion, BodyMotion, np.ndarray]:
+    """A vehicle's camera driving straight at 12 m/s for ``n`` frames at 10 Hz and the
+    static scene: the stamps in seconds, the camera, the background, ``n`` identity
+    quaternions."""
     t = np.arange(n) / 10.0
     cam_pos = np.column_stack([12.0 * t, np.zeros(n), np.full(n, 1.5)])
     cam_q = look_at(cam_pos, cam_pos + np.array([20.0, 0.0, -1.0]))
@@ -141,6 +141,15 @@ def _straight_co_driving(seed: int) -> Scene:
     bg = BodyMotion(name="background", kind="background", quat_xyzw=ident,
                     position=np.zeros((n, 3)), points_body=background_points(rng, 800, 60.0),
                     visible=np.ones(n, bool))
+    return t, camera, bg, ident
+
+
+def _straight_co_driving(seed: int) -> Scene:
+    """A vehicle's camera driving straight, a car driving straight beside it at another
+    speed: no turn anywhere, so heading cannot fix the car's scale (the issue's 500x case)."""
+    rng = np.random.default_rng(seed)
+    n = 120
+    t, camera, bg, ident = _straight_drive(rng, n)
     # the car speeds up and slows down (so that its path seen from the camera is not the
     # camera's own path at another scale: the two are not one body)
     car_pos = np.column_stack([10.0 + 9.0 * t + 6.0 * np.sin(0.6 * t), np.full(n, 3.5),
@@ -290,15 +299,7 @@ def _person_beside_a_straight_drive(seed: int) -> Scene:
     background's at a scale off by ``12 / 10.5``, and no turn tells the two apart."""
     rng = np.random.default_rng(seed)
     n = 150
-    t = np.arange(n) / 10.0
-    cam_pos = np.column_stack([12.0 * t, np.zeros(n), np.full(n, 1.5)])
-    cam_q = look_at(cam_pos, cam_pos + np.array([20.0, 0.0, -1.0]))
-    camera = CameraMotion(stamps_ns=(t * 1e9).astype(np.int64), quat_xyzw=cam_q,
-                          position=cam_pos, kind="vehicle")
-    ident = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-    bg = BodyMotion(name="background", kind="background", quat_xyzw=ident,
-                    position=np.zeros((n, 3)), points_body=background_points(rng, 800, 60.0),
-                    visible=np.ones(n, bool))
+    t, camera, bg, ident = _straight_drive(rng, n)
     person_pos = np.column_stack([15.0 + 1.5 * t, np.full(n, 4.0), np.full(n, 0.9)])
     person = BodyMotion(name="person", kind="person", quat_xyzw=ident, position=person_pos,
                         points_body=box_points(rng, (0.5, 0.4, 1.8), 200),
