@@ -35,12 +35,13 @@ development scenes by ``benchmarks/fit_scale_intervals.py``.
 :func:`scale_evidence` attaches the interval to each criterion's :class:`PairScore`
 (:attr:`PairScore.scale`, a :class:`ScaleEvidence`, in recording units);
 :func:`choose_scale` combines them: the criteria of a physical model that can fix ``m``
-in this pair (heading where the object obeys heading, planarity where the path is planar
-at a real dip) are averaged in ``log m`` with inverse-variance weights when their
-intervals agree, independence (at a real dip, and where the object moves slower than the
-camera: :data:`MAX_SPEED_RATIO`) only where neither gives an interval narrow enough; the
-pair is *unobservable* when nothing is left, when the combined interval is wider than
-:data:`MAX_LOG_WIDTH`, or when comparably sharp estimates disagree.
+in this pair (heading where the object obeys heading and it or the camera turns,
+planarity where the path is planar at a real dip) are averaged in ``log m`` with
+inverse-variance weights when their intervals agree, independence (at a real dip, and
+where the object moves slower than the camera: :data:`MAX_SPEED_RATIO`) only where
+neither gives an interval narrow enough; the pair is *unobservable* when nothing is left,
+when the combined interval is wider than :data:`MAX_LOG_WIDTH`, or when comparably sharp
+estimates disagree.
 """
 
 from __future__ import annotations
@@ -729,7 +730,8 @@ def scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
 def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
                     rng: np.random.Generator) -> None:
     # only the criteria that choose_scale may use get an interval (the bootstrap is most of
-    # a pair's cost): heading where the object obeys it, planarity where the path is planar
+    # a pair's cost): heading where the object obeys it and it or the camera turns (_turns),
+    # planarity where the path is planar
     # at a dip, independence at a real dip
     hd = scores.get("heading")
     if _heading_counts(hd):
@@ -759,7 +761,20 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
 
 def _heading_counts(p: PairScore | None) -> bool:
     return (p is not None and p.m is not None and bool(np.isfinite(p.value))
-            and p.value < HEADING_OBEYS)
+            and p.value < HEADING_OBEYS and _turns(p))
+
+
+def _turns(p: PairScore) -> bool:
+    """Whether the object or the camera turns (by :data:`MIN_TURN_DEG` or more) over the
+    pair's frames. Where neither does, a wrong ``m`` only adds to the object's velocity
+    some of the camera's, along the camera's one direction: the sum keeps one direction
+    wherever the two speeds keep their ratio, so heading's minimum rests on how the two
+    speed profiles differ (independence's premise, not heading's), and on a road they do
+    not differ by much (``straight co-driving``)."""
+    d = p.detail
+    turn = float(d.turn_deg) if isinstance(d, HeadingDetail) else 0.0
+    camera = float(d.camera_turn_deg) if isinstance(d, HeadingCamera) else 0.0
+    return turn >= MIN_TURN_DEG or camera >= MIN_TURN_DEG
 
 
 def _planarity_counts(p: PairScore | None) -> bool:
@@ -826,9 +841,10 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     every criterion that can fix it says (see the module docstring).
 
     The criteria that may fix ``m``: heading where the object obeys it (residual below
-    :data:`HEADING_OBEYS`), planarity where the path is planar (below
-    :data:`PLANAR_FOR_SCALE`) at a real dip, and independence at a real dip where the
-    object moves slower than the camera (:data:`MAX_SPEED_RATIO`). Every one whose
+    :data:`HEADING_OBEYS`) and it or the camera turns (:func:`_turns`), planarity where
+    the path is planar (below :data:`PLANAR_FOR_SCALE`) at a real dip, and independence
+    at a real dip where the object moves slower than the camera (:data:`MAX_SPEED_RATIO`).
+    Every one whose
     interval is bounded on both sides, from at least :data:`MIN_BLOCKS` blocks of frames,
     and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence only when neither of
     the others does): they are averaged in ``log m`` with inverse-variance

@@ -112,6 +112,19 @@ def test_reasons_when_nothing_fixes_the_scale() -> None:
     assert choose_scale({"heading": no_turn}).reason == "no turn"
     few = _pair(2.0, 1.9, 2.1, blocks=1)
     assert choose_scale({"heading": few}).reason == "too few frames"
+    # a sharp heading minimum where neither the object nor the camera turns rests on the
+    # two speed profiles alone: not heading's scale (independence may still give one)
+    sharp_straight = _pair(2.0, 1.9, 2.1, turn_deg=3.0, camera_turn_deg=2.0)
+    assert choose_scale({"heading": sharp_straight}).reason == "straight co-driving"
+    ind = _pair(3.0, 2.5, 3.5, value=0.2)
+    assert choose_scale({"heading": sharp_straight, "independence": ind}).source == \
+        "independence"
+    # either turning is enough: the camera's turn (an object that keeps its course while
+    # the ego vehicle turns) or the object's own
+    for turn, camera in ((3.0, 40.0), (40.0, 2.0)):
+        ch = choose_scale({"heading": _pair(2.0, 1.9, 2.1, turn_deg=turn,
+                                            camera_turn_deg=camera)})
+        assert ch.source == "heading"
     # a body that does not obey heading says nothing about its scale through heading
     assert choose_scale({"heading": _pair(2.0, 1.9, 2.1, value=0.3)}).m is None
 
