@@ -243,14 +243,18 @@ def _outlier_mask(pos: F64, window: int = 7, k: float = 6.0, floor: float = 0.02
     return np.asarray(r > max(k * 1.4826 * mad, floor), dtype=bool)
 
 
-def _robust_motion(pos: F64, rot: F64) -> tuple[float, float]:
+def _robust_motion(pos: F64, quat: F64) -> tuple[float, float]:
     """RMS spread of the median-smoothed camera centres, and the 90th percentile of the
-    camera's rotation from its mean orientation (degrees): robust to pose noise."""
+    camera's rotation from its mean orientation (degrees; ``quat``: the unit quaternions):
+    robust to pose noise."""
     if pos.shape[0] == 0:
         return 0.0, 0.0
     size = min(7, pos.shape[0] - (1 - pos.shape[0] % 2))
     smooth = rolling_median(pos, max(size, 1))
     motion = float(np.sqrt(np.mean(row_squares(smooth - smooth.mean(axis=0)))))
+    del smooth
+    # the matrices made after the median's temporaries are gone (they are the larger part)
+    rot = quat_to_matrix(quat)
     u, _, vt = np.linalg.svd(rot.sum(axis=0))
     mean = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
     # the angles of mean^T R alone, from their traces (one product, no logarithms)
@@ -274,7 +278,6 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
     if np.any(norms < 1e-6):
         msg = f"segment {seg.name!r} holds zero quaternions"
         raise ScoringError(msg)
-    q = seg.quat_xyzw / norms[:, None]
     has_points = seg.points.shape[0] > 0 and bool(np.all(np.isfinite(seg.points)))
     centroid = seg.points.mean(axis=0) if has_points else np.zeros(3)
     rel = seg.position - centroid
@@ -284,10 +287,13 @@ def prepare_track(seg: SegmentTrack, *, drop_outliers: bool = True) -> Track:
         spread = float(np.sqrt(np.mean(np.sum((rel - rel.mean(axis=0)) ** 2, axis=1))))
         scale = spread if spread > 1e-12 else 1.0
     pos = rel / scale
+    del rel
     keep = ~_outlier_mask(pos) if drop_outliers else np.ones(seg.frames, dtype=bool)
-    q = q[keep]
+    # the kept rows only, each normalised as on its own (the same values as normalising
+    # every row and dropping some): no array of every row held while the mask is made
+    q = seg.quat_xyzw[keep] / norms[keep, None]
     pos = pos[keep]
-    motion, rotation_deg = _robust_motion(pos, quat_to_matrix(q))
+    motion, rotation_deg = _robust_motion(pos, q)
     return Track(
         name=seg.name,
         stamps_ns=seg.stamps_ns[keep],

@@ -67,6 +67,7 @@ from bgrerun.core.verdict import (
     default_model,
 )
 from bgrerun.errors import ScoringError, TooFewCommonFrames, TooFewSegments
+from readers.heap import release_free_heap
 from readers.pairing import (
     PairedFrames,
     median_period_ns,
@@ -284,6 +285,13 @@ def _forked_pair(key: tuple[str, str]) -> _PairResult:
     tracks = cast(dict[str, Track], _FORKED["tracks"])
     opts = cast(ScoreOptions, _FORKED["opts"])
     ends = cast(np.ndarray, _FORKED["ends"])
+    # the pairs come hypothesis by hypothesis: what this worker kept for the previous
+    # hypothesis' pairs (its track's memo: angular velocities, derivative plans) is not
+    # wanted again here, and the worker's own copy goes (the parent's is untouched)
+    last = _FORKED.get("hypothesis")
+    if last is not None and last != key[0]:
+        tracks[cast(str, last)].memo.clear()
+    _FORKED["hypothesis"] = key[0]
     return _work_pair(key[0], key[1], tracks, opts, ends)
 
 
@@ -297,6 +305,8 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
     results: list[_PairResult] = []
     if use_pool:
         _FORKED.update(tracks=tracks, opts=opts, ends=ends)
+        # each worker starts with the parent's resident pages: not with the heap's freed ones
+        release_free_heap()
         try:
             with ProcessPoolExecutor(max_workers=min(jobs, len(keys)),
                                      mp_context=mp.get_context("fork"),
@@ -733,6 +743,7 @@ def analyze(
         if not tr.has_points:
             pointless.append(seg.name)
         tracks[seg.name] = tr
+    release_free_heap()  # the tracks' temporaries (a few MB a segment), not kept resident
     warnings.extend(_segment_warnings(few, dropped, pointless, opts.min_common_frames))
     if len(tracks) < 2:
         msg = (f"fewer than two segments have at least {opts.min_common_frames} frames "
