@@ -36,6 +36,7 @@ from readers.decode.points import Cloud
 from readers.decode.ros import RosPoseDecoder, decode_path, decode_pointcloud2, message_stamp
 from readers.decode.vector import I32, Buffer, DecodeError
 from readers.errors import ReaderError
+from readers.heap import release_free_heap
 from readers.images import ImageCollector
 from readers.records import F64, I64, PointsMode, ReadOptions
 from readers.sources.base import ChannelDesc, Sink
@@ -294,6 +295,11 @@ def supported(desc: ChannelDesc) -> str | None:
     return None
 
 
+#: Samples of a pose topic from which :meth:`Collector.finish` returns the memory its
+#: batches held (about 100 bytes a sample) before the next topic's: a millisecond a call.
+TRIM_SAMPLES = 10_000
+
+
 class Collector:
     """Chooses sinks during the scan and turns them into decoded topics afterwards."""
 
@@ -384,7 +390,11 @@ class Collector:
         for topic, (desc, sink) in self.sinks.items():
             kind = mt.kind_of(desc.type)
             if isinstance(sink, PoseSink):
-                poses[topic] = sink.finish()
+                poses[topic] = got = sink.finish()
+                if got.size >= TRIM_SAMPLES:
+                    # its batches, let go field by field, back to the system before the
+                    # next topic's joined fields take pages of their own
+                    release_free_heap()
             elif kind == "path" and isinstance(sink, LatestSink):
                 poses[topic] = self._finish_path(desc, sink)
             elif isinstance(sink, LatestSink):

@@ -483,9 +483,12 @@ def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarra
 
 
 def _evidence_ends(tracks: dict[str, Track], opts: ScoreOptions) -> tuple[np.ndarray, np.ndarray]:
-    """The end stamps of the evidence prefixes, and every distinct stamp."""
+    """The end stamps of the evidence prefixes, and every distinct stamp (none without the
+    evidence: not made, nor held while the pairs score)."""
+    if not opts.evidence:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     stamps = np.unique(np.concatenate([t.stamps_ns for t in tracks.values()]))
-    if not opts.evidence or stamps.size < 2:
+    if stamps.size < 2:
         return np.zeros(0, np.int64), stamps
     lo = stamps[min(len(stamps) - 1, max(opts.min_common_frames, len(stamps) // 8))]
     ends = np.unique(np.linspace(float(lo), float(stamps[-1]), opts.evidence_steps)
