@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from pathlib import Path
 
 from readers import msgtypes as mt
@@ -13,9 +12,9 @@ from readers.collect import Collector
 from readers.containers import FILE_KINDS, InputKind, detect
 from readers.discover import discover
 from readers.errors import ReaderError
-from readers.heap import outside_heap, release_free_heap
+from readers.heap import release_free_heap
 from readers.images import mask_labels
-from readers.records import Provenance, ReadOptions, Recording, SegmentDetection, SegmentTrack
+from readers.records import Provenance, ReadOptions, Recording, SegmentDetection
 from readers.sources import open_source
 from readers.sources.inflate import InflateLimits
 from readers.sources.inflate import limits as inflate_limits
@@ -185,25 +184,9 @@ def open_recording(
             raise  # our own ValueError, KeyError, ...: a bug, not a bad file
         where = getattr(err, "filename", None) or (paths[0] if paths else "-")
         raise ReaderError(where, describe_error(err)) from err
-    # what the decoders freed goes back to the system before the copy adds its pages, then
-    # the heap copies of the segments' arrays, gone with the recording they were in
-    release_free_heap()
-    recording = replace(recording, segments=_outside_heap(recording.segments))
+    # what the decoders freed goes back to the system
     release_free_heap()
     return recording
-
-
-def _outside_heap(segments: Sequence[SegmentTrack]) -> tuple[SegmentTrack, ...]:
-    """The segments with their arrays (the same values) in one block outside the heap
-    (:func:`readers.heap.outside_heap`): they pin no freed memory in the heap, and the
-    scorer's forked workers, which never read them, do not count them as resident."""
-    arrays = iter(outside_heap(
-        [a for s in segments for a in (s.stamps_ns, s.quat_xyzw, s.position, s.points)]))
-    return tuple(
-        replace(s, stamps_ns=next(arrays), quat_xyzw=next(arrays), position=next(arrays),
-                points=next(arrays))
-        for s in segments
-    )
 
 
 def inspect_recording(
