@@ -49,9 +49,15 @@ STATIC_RELATIVE = 0.2
 #: shorter one's stamps follow each other in time: chained, not merged.
 CHAIN_OVERLAP = 0.5
 #: A body's members tracked for at least this share of its longest member's frames count
-#: as tracked throughout: among them ``find_bodies``' ``view`` key names the body (frame
-#: counts that differ by the few outlier poses each segment drops say nothing).
+#: as tracked throughout (frame counts that differ by the few outlier poses each segment
+#: drops say nothing), ...
 TRACKED_THROUGHOUT = 0.9
+#: ... and of those, one whose view (``find_bodies``' ``view``) is narrower than this share
+#: of the widest one's is a compact body beside the static scene, not a piece of it: it
+#: does not name the body. A piece of a background split in two still sees the scene
+#: around the camera (simulated pieces: 0.39-1.0 of the wider one's view); a person
+#: walking along with the camera is a few per cent of it (0.009-0.027).
+COMPACT_VIEW = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,15 +235,17 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 tolerance_ns: int | None = None,
                 rank: Callable[[str], tuple[float, ...]] | None = None,
                 together: bool = False,
-                view: Callable[[str], tuple[float, ...]] | None = None) -> Bodies:
+                view: Callable[[str], float] | None = None) -> Bodies:
     """Group segments into bodies (union-find over co-moving pairs).
 
     The representative of a group is the first by ``rank`` (lowest key first) when given;
-    else, among the members tracked throughout (at least :data:`TRACKED_THROUGHOUT` of the
-    longest member's frames), the first by ``view`` when given (the scorer's: the widest
-    view, as a person walking beside a camera that drives straight joins the static
-    scene, and must not name it), then the one with the most frames (then most points,
-    then name). With ``together``,
+    else the member with the most frames (then most points, then name), but with ``view``
+    (how wide a member's view is; the scorer's: the spread of its points over their
+    distance) not one that is compact
+    (narrower than :data:`COMPACT_VIEW` of the widest) beside a member tracked throughout
+    (at least :data:`TRACKED_THROUGHOUT` of the longest member's frames) that is not: a
+    person walking beside a camera that drives straight joins the static scene, and must
+    not name it. With ``together``,
     only segments tracked together over most of the longer one's life are merged (in a
     timeline, a person standing through a map restart would otherwise join the maps before
     and after it into one body that lives only as long as its representative); the other
@@ -295,12 +303,17 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     sims: dict[str, Similarity] = {}
     for group in members.values():
         longest = max(tracks[n].frames for n in group)
+        spread = {n: view(n) for n in group} if view is not None else {}
+        widest = max(spread.values(), default=0.0)
+        # members that may name the body: tracked throughout and not compact
+        naming = {n for n in group if tracks[n].frames >= TRACKED_THROUGHOUT * longest
+                  and spread.get(n, 0.0) >= COMPACT_VIEW * widest}
 
-        def first(n: str, longest: int = longest) -> tuple[float, ...]:
+        def first(n: str, naming: set[str] = naming) -> tuple[float, ...]:
             if rank is not None:
                 return rank(n)
-            if view is not None:
-                return (float(tracks[n].frames < TRACKED_THROUGHOUT * longest), *view(n))
+            if view is not None and naming:
+                return (float(n not in naming),)
             return ()
 
         order = sorted(group, key=lambda n: (*first(n), -tracks[n].frames,

@@ -76,14 +76,14 @@ MAX_FRAMES = 300
 #: Half-width (``log m``) and step of the local grid the replicates are minimised on.
 LOCAL_HALF_WIDTH = 1.5
 LOCAL_STEP = 0.04
-#: Every interval is at least this wide on each side of its estimate (``log m``): the floor
-#: of the misfit between a model (heading, a plane) and a body that noise-free scenes
-#: still show, and what the parabolic refinement on the local grid resolves. Measured on
-#: the development scenes with no floor at all: the 20 noise-free objects (and 5
-#: realistic ones) whose interval came out narrower than 0.02 on both sides had errors of
-#: 0.0025 (median) and 0.009 (90th percentile); with 0.02 (half the grid's step, as it was)
-#: such intervals covered every one of them, and the clean tier's 95-100 %.
-MIN_HALF_WIDTH = 0.01
+#: Every interval is at least this wide on each side of its estimate (``log m``): half the
+#: local grid's step, what the parabolic refinement resolves, and the floor of the misfit
+#: between a model (heading, a plane) and a real body that noise-free scenes still show.
+#: (0.01 was tried: on the development scenes the 20 noise-free objects whose interval
+#: came out narrower than 0.02 had errors of 0.009 at the 90th percentile, but on fresh
+#: scenes, simulated 440000-440039 and Argoverse 2 seeds 23-24, four objects of 0.011-0.02
+#: error fell outside, in the clean, realistic and Argoverse 2 tiers.)
+MIN_HALF_WIDTH = 0.02
 #: Fewest blocks of independent-ish frames for an interval to mean anything.
 MIN_BLOCKS = 2
 #: Quantiles of the 90 % interval.

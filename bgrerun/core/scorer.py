@@ -589,17 +589,16 @@ def _listed(hypotheses: list[str], scored_h: list[str], spans: tuple[Span, ...],
     return tuple(h for h in hypotheses if h in scored_h or h in named)
 
 
-def _widest(recording: Recording, tracks: dict[str, Track]
-            ) -> Callable[[str], tuple[float, ...]]:
-    """Rank key of a body's members: the widest view first (the RMS spread of a segment's
-    points over its median viewing distance)."""
+def _views(recording: Recording, tracks: dict[str, Track]) -> dict[str, float]:
+    """How wide each segment's view is: the RMS spread of its points over its median
+    viewing distance (0 without points)."""
     view: dict[str, float] = {}
     for name, tr in tracks.items():
         pts = recording.segment(name).points
         spread = (float(np.sqrt(np.mean(np.sum((pts - tr.centroid) ** 2, axis=1))))
                   if pts.shape[0] else 0.0)
         view[name] = spread / max(tr.scale, 1e-12)
-    return lambda n: (-view.get(n, 0.0),)
+    return view
 
 
 def _pairs_left_out(skipped: int, hypotheses: int, short: list[_PairResult],
@@ -776,11 +775,11 @@ def analyze(
     # in a timeline a body's name is its widest part: a person standing still while
     # tracked moves rigidly with the static scene, and must not give it its name
     timeline_like = long_form(seg_life, opts)
-    widest = _widest(recording, tracks)
+    views = _views(recording, tracks)
     bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
                          tolerance_ns=opts.tolerance_ns,
-                         rank=widest if timeline_like else None, together=timeline_like,
-                         view=widest)
+                         rank=(lambda n: (-views[n],)) if timeline_like else None,
+                         together=timeline_like, view=views.__getitem__)
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
