@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -62,6 +63,26 @@ def _wait_for_rows(proc: subprocess.Popen[str], out: Path, n: int) -> None:
         time.sleep(0.02)
 
 
+def _interrupted(inputs: Path, tmp_path: Path, rows: int,
+                 send: Callable[[subprocess.Popen[str]], None]
+                 ) -> tuple[subprocess.Popen[str], Path, set[int], str]:
+    """A batch over ``inputs`` that ``send`` interrupts once its index holds ``rows`` rows:
+    the process (ended), its output folder, the worker processes seen before the signal
+    and its stderr. On a loaded machine the test itself may only see the rows once the
+    batch has done everything, and the signal then comes after the end: that run does not
+    test an interruption, and the scene is played again (at most three times)."""
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        proc = _start(inputs, out)
+        _wait_for_rows(proc, out, rows)
+        workers = descendants(proc.pid)
+        send(proc)
+        _, err = proc.communicate(timeout=30)
+        if not (proc.returncode == 0 and _rows(out) == COPIES):
+            break
+    return proc, out, workers, err
+
+
 def _gone(pids: set[int], timeout: float = 15.0) -> set[int]:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -73,12 +94,8 @@ def _gone(pids: set[int], timeout: float = 15.0) -> set[int]:
 
 
 def test_sigkill_then_rerun_continues(many: Path, tmp_path: Path) -> None:
-    out = tmp_path / "out"
-    proc = _start(many, out)
-    _wait_for_rows(proc, out, 3)
-    workers = descendants(proc.pid)
-    proc.kill()
-    proc.communicate()
+    proc, out, workers, _ = _interrupted(many, tmp_path, 3, lambda p: p.kill())
+    assert proc.returncode == -signal.SIGKILL
     assert workers, "no worker processes seen"
     # The workers notice that the batch is gone and end themselves.
     assert not _gone(workers), "workers outlived the killed batch"
@@ -105,17 +122,17 @@ def test_sigkill_then_rerun_continues(many: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("how", ["SIGTERM to the batch", "Ctrl-C on the terminal"])
 def test_sigterm_and_ctrl_c_stop_cleanly(how: str, many: Path, tmp_path: Path) -> None:
-    out = tmp_path / "out"
-    proc = _start(many, out)
-    _wait_for_rows(proc, out, 2)
-    workers = descendants(proc.pid)
     if how.startswith("SIGTERM"):
         sig = signal.SIGTERM
-        proc.send_signal(sig)
+
+        def send(proc: subprocess.Popen[str]) -> None:
+            proc.send_signal(sig)
     else:  # a terminal sends SIGINT to the whole foreground process group
         sig = signal.SIGINT
-        os.killpg(proc.pid, sig)
-    _, err = proc.communicate(timeout=30)
+
+        def send(proc: subprocess.Popen[str]) -> None:
+            os.killpg(proc.pid, sig)
+    proc, out, workers, err = _interrupted(many, tmp_path, 2, send)
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err
     assert "bgrerun: error: interrupted:" in err
