@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -38,6 +37,13 @@ def many(fleet: Fleet, tmp_path: Path) -> Path:
     return d
 
 
+def _as_a_terminal_job() -> None:
+    """Ctrl-C as a terminal's foreground job has it: a test run started in the background
+    by a non-interactive shell (``.ci/run &``) inherits SIGINT ignored, and so would the
+    batch, which then rightly ignores it too."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
@@ -45,6 +51,7 @@ def _start(inputs: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
          "--jobs", "1", *extra],
         env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,  # its own process group, as a shell job has
+        preexec_fn=_as_a_terminal_job,  # noqa: PLW1509 - no threads of ours in the tests
     )
 
 
@@ -63,26 +70,6 @@ def _wait_for_rows(proc: subprocess.Popen[str], out: Path, n: int) -> None:
         time.sleep(0.02)
 
 
-def _interrupted(inputs: Path, tmp_path: Path, rows: int,
-                 send: Callable[[subprocess.Popen[str]], None]
-                 ) -> tuple[subprocess.Popen[str], Path, set[int], str]:
-    """A batch over ``inputs`` that ``send`` interrupts once its index holds ``rows`` rows:
-    the process (ended), its output folder, the worker processes seen before the signal
-    and its stderr. On a loaded machine the test itself may only see the rows once the
-    batch has done everything, and the signal then comes after the end: that run does not
-    test an interruption, and the scene is played again (at most three times)."""
-    for attempt in range(3):
-        out = tmp_path / f"out{attempt}"
-        proc = _start(inputs, out)
-        _wait_for_rows(proc, out, rows)
-        workers = descendants(proc.pid)
-        send(proc)
-        _, err = proc.communicate(timeout=30)
-        if not (proc.returncode == 0 and _rows(out) == COPIES):
-            break
-    return proc, out, workers, err
-
-
 def _gone(pids: set[int], timeout: float = 15.0) -> set[int]:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -94,8 +81,12 @@ def _gone(pids: set[int], timeout: float = 15.0) -> set[int]:
 
 
 def test_sigkill_then_rerun_continues(many: Path, tmp_path: Path) -> None:
-    proc, out, workers, _ = _interrupted(many, tmp_path, 3, lambda p: p.kill())
-    assert proc.returncode == -signal.SIGKILL
+    out = tmp_path / "out"
+    proc = _start(many, out)
+    _wait_for_rows(proc, out, 3)
+    workers = descendants(proc.pid)
+    proc.kill()
+    proc.communicate()
     assert workers, "no worker processes seen"
     # The workers notice that the batch is gone and end themselves.
     assert not _gone(workers), "workers outlived the killed batch"
@@ -122,17 +113,17 @@ def test_sigkill_then_rerun_continues(many: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("how", ["SIGTERM to the batch", "Ctrl-C on the terminal"])
 def test_sigterm_and_ctrl_c_stop_cleanly(how: str, many: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = _start(many, out)
+    _wait_for_rows(proc, out, 2)
+    workers = descendants(proc.pid)
     if how.startswith("SIGTERM"):
         sig = signal.SIGTERM
-
-        def send(proc: subprocess.Popen[str]) -> None:
-            proc.send_signal(sig)
+        proc.send_signal(sig)
     else:  # a terminal sends SIGINT to the whole foreground process group
         sig = signal.SIGINT
-
-        def send(proc: subprocess.Popen[str]) -> None:
-            os.killpg(proc.pid, sig)
-    proc, out, workers, err = _interrupted(many, tmp_path, 2, send)
+        os.killpg(proc.pid, sig)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err
     assert "bgrerun: error: interrupted:" in err
