@@ -231,6 +231,29 @@ class Bodies:
         raise KeyError(name)
 
 
+def _member_order(group: list[str], tracks: dict[str, Track],
+                  rank: Callable[[str], tuple[float, ...]] | None,
+                  view: Callable[[str], float] | None) -> list[str]:
+    """The members of one body, the one that names it first (:func:`find_bodies`); ``rank``
+    and ``view`` are only asked about bodies of more than one segment."""
+    if len(group) == 1:
+        return list(group)
+    lead: dict[str, tuple[float, ...]]
+    if rank is not None:
+        lead = {n: rank(n) for n in group}
+    elif view is not None:
+        # those that may name the body: tracked throughout and not compact
+        longest = max(tracks[n].frames for n in group)
+        spread = {n: view(n) for n in group}
+        widest = max(spread.values())
+        lead = {n: (float(not (tracks[n].frames >= TRACKED_THROUGHOUT * longest
+                               and spread[n] >= COMPACT_VIEW * widest)),) for n in group}
+    else:
+        lead = dict.fromkeys(group, ())
+    return sorted(group, key=lambda n: (*lead[n], -tracks[n].frames,
+                                        not tracks[n].has_points, n))
+
+
 def find_bodies(tracks: dict[str, Track], *, min_frames: int,
                 tolerance_ns: int | None = None,
                 rank: Callable[[str], tuple[float, ...]] | None = None,
@@ -302,22 +325,7 @@ def find_bodies(tracks: dict[str, Track], *, min_frames: int,
     groups: list[tuple[str, ...]] = []
     sims: dict[str, Similarity] = {}
     for group in members.values():
-        longest = max(tracks[n].frames for n in group)
-        spread = {n: view(n) for n in group} if view is not None else {}
-        widest = max(spread.values(), default=0.0)
-        # members that may name the body: tracked throughout and not compact
-        naming = {n for n in group if tracks[n].frames >= TRACKED_THROUGHOUT * longest
-                  and spread.get(n, 0.0) >= COMPACT_VIEW * widest}
-
-        def first(n: str, naming: set[str] = naming) -> tuple[float, ...]:
-            if rank is not None:
-                return rank(n)
-            if view is not None and naming:
-                return (float(n not in naming),)
-            return ()
-
-        order = sorted(group, key=lambda n: (*first(n), -tracks[n].frames,
-                                             not tracks[n].has_points, n))
+        order = _member_order(group, tracks, rank, view)
         rep = order[0]
         groups.append(tuple(order))
         for other in order[1:]:

@@ -29,6 +29,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from functools import cache
 from typing import cast
 
 import numpy as np
@@ -589,15 +590,18 @@ def _listed(hypotheses: list[str], scored_h: list[str], spans: tuple[Span, ...],
     return tuple(h for h in hypotheses if h in scored_h or h in named)
 
 
-def _views(recording: Recording, tracks: dict[str, Track]) -> dict[str, float]:
-    """How wide each segment's view is: the RMS spread of its points over its median
-    viewing distance (0 without points)."""
-    view: dict[str, float] = {}
-    for name, tr in tracks.items():
+def _views(recording: Recording, tracks: dict[str, Track]) -> Callable[[str], float]:
+    """How wide a segment's view is: the RMS spread of its points over its median viewing
+    distance (0 without points), computed when first asked (only bodies of several
+    segments ask)."""
+    @cache
+    def view(name: str) -> float:
+        tr = tracks[name]
         pts = recording.segment(name).points
         spread = (float(np.sqrt(np.mean(np.sum((pts - tr.centroid) ** 2, axis=1))))
                   if pts.shape[0] else 0.0)
-        view[name] = spread / max(tr.scale, 1e-12)
+        return spread / max(tr.scale, 1e-12)
+
     return view
 
 
@@ -775,11 +779,11 @@ def analyze(
     # in a timeline a body's name is its widest part: a person standing still while
     # tracked moves rigidly with the static scene, and must not give it its name
     timeline_like = long_form(seg_life, opts)
-    views = _views(recording, tracks)
+    view = _views(recording, tracks)
     bodies = find_bodies(tracks, min_frames=opts.min_common_frames,
                          tolerance_ns=opts.tolerance_ns,
-                         rank=(lambda n: (-views[n],)) if timeline_like else None,
-                         together=timeline_like, view=views.__getitem__)
+                         rank=(lambda n: (-view(n),)) if timeline_like else None,
+                         together=timeline_like, view=view)
     hypotheses = list(bodies.representatives)
     if progress:
         progress("bodies", 1, 1)
