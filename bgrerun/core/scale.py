@@ -735,8 +735,7 @@ def _scale_evidence(fam: PairFamily, scores: dict[str, PairScore],
                     rng: np.random.Generator) -> None:
     # only the criteria that choose_scale may use get an interval (the bootstrap is most of
     # a pair's cost): heading where the object obeys it and it or the camera turns (_turns),
-    # planarity where the path is planar
-    # at a dip, independence at a real dip
+    # planarity where the path is planar at a dip, independence at a real dip
     hd = scores.get("heading")
     if _heading_counts(hd):
         assert hd is not None
@@ -775,10 +774,16 @@ def _turns(p: PairScore) -> bool:
     wherever the two speeds keep their ratio, so heading's minimum rests on how the two
     speed profiles differ (independence's premise, not heading's), and on a road they do
     not differ by much (``straight co-driving``)."""
-    d = p.detail
-    turn = float(d.turn_deg) if isinstance(d, HeadingDetail) else 0.0
-    camera = float(d.camera_turn_deg) if isinstance(d, HeadingCamera) else 0.0
+    turn, camera = _turn_angles(p)
     return turn >= MIN_TURN_DEG or camera >= MIN_TURN_DEG
+
+
+def _turn_angles(p: PairScore) -> tuple[float, float]:
+    """How far heading saw the object and the camera turn over the pair's frames (degrees;
+    0 where its detail does not say)."""
+    d = p.detail
+    return (float(d.turn_deg) if isinstance(d, HeadingDetail) else 0.0,
+            float(d.camera_turn_deg) if isinstance(d, HeadingCamera) else 0.0)
 
 
 def _planarity_counts(p: PairScore | None) -> bool:
@@ -848,11 +853,10 @@ def choose_scale(per_criterion: dict[str, PairScore]) -> ScaleChoice:
     :data:`HEADING_OBEYS`) and it or the camera turns (:func:`_turns`), planarity where
     the path is planar (below :data:`PLANAR_FOR_SCALE`) at a real dip, and independence
     at a real dip where the object moves slower than the camera (:data:`MAX_SPEED_RATIO`).
-    Every one whose
-    interval is bounded on both sides, from at least :data:`MIN_BLOCKS` blocks of frames,
-    and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence only when neither of
-    the others does): they are averaged in ``log m`` with inverse-variance
-    weights (each interval a Gaussian's 90 % range; errors correlated by
+    Every one whose interval is bounded on both sides, from at least :data:`MIN_BLOCKS`
+    blocks of frames, and spanning at most :data:`MAX_LOG_WIDTH`, counts (independence
+    only when neither of the others does): they are averaged in ``log m`` with
+    inverse-variance weights (each interval a Gaussian's 90 % range; errors correlated by
     :data:`CORRELATION`). An estimate that misses the sharpest one is dropped when it is
     much vaguer (at least twice as wide) and makes the scale unobservable otherwise.
     Unobservable reasons: ``too few frames``, ``no turn``, ``straight co-driving``,
@@ -910,10 +914,7 @@ def _why_not(hd: PairScore | None, seen: list[_Estimate]) -> str:
         return "too few frames"
     if hd is None or not np.isfinite(hd.value):
         return "too few frames"
-    d = hd.detail
-    turn = float(d.turn_deg) if isinstance(d, HeadingDetail) else 0.0
+    turn, camera = _turn_angles(hd)
     if turn < MIN_TURN_DEG:
-        if (float(d.camera_turn_deg) if isinstance(d, HeadingCamera) else 0.0) < MIN_TURN_DEG:
-            return "straight co-driving"
-        return "no turn"
+        return "straight co-driving" if camera < MIN_TURN_DEG else "no turn"
     return "flat minimum"

@@ -442,23 +442,21 @@ def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, sim: Similar
     unobservable (``co-moving along a straight path``) where that makes the interval wider
     than :data:`bgrerun.core.scale.MAX_LOG_WIDTH`."""
     source = f"co-moving with {rep}"
-    factor = sim.scale_raw
     bound = max(sim.scale_log_bound, MIN_HALF_WIDTH)
     if is_hypothesis:
-        centre, lo, hi = float(np.log(factor)), bound, bound
+        m, lo, hi = sim.scale_raw, bound, bound
     elif base is None or base.m is None:
         return ScaleChoice(m=None, source=source,
                            reason=base.reason if base is not None else "unobservable")
     else:
-        centre = float(np.log(base.m * factor))
+        m = base.m * sim.scale_raw
         iv = base.interval
         below, above = ((0.0, 0.0) if iv is None else
                         (float(np.log(base.m / iv[0])), float(np.log(iv[1] / base.m))))
         lo, hi = float(np.hypot(below, bound)), float(np.hypot(above, bound))
     if not lo + hi <= MAX_LOG_WIDTH:
         return ScaleChoice(m=None, source=source, reason=STRAIGHT_PATH)
-    m = base.m * factor if base is not None and base.m is not None and not is_hypothesis \
-        else factor
+    centre = float(np.log(m))
     return ScaleChoice(m=m, source=source,
                        interval=(float(np.exp(centre - lo)), float(np.exp(centre + hi))))
 
