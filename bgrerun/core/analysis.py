@@ -191,7 +191,7 @@ class Analysis:
             fam = fams[(h, k)]
             rows = (np.arange(fam.frames) if select is None
                     else np.asarray(select(fam.stamps_ns), dtype=np.int64))
-            r_o = fam.r_o[rows]
+            r_o = fam.rot_o(rows)
             t_h = fam.t[rows] * th.scale + th.centroid
             # fam.u = R_o (t_k - c_k) / s_k, so R_o t_k = s_k u + R_o c_k
             ro_tk = fam.u[rows] * tk.scale + r_o @ tk.centroid

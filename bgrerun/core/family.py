@@ -17,7 +17,7 @@ This module is numpy only and does no I/O.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar, cast
 
@@ -149,6 +149,22 @@ def quat_log(q: F64) -> F64:
 def rotate(r: F64, x: F64) -> F64:
     """``r_i x_i`` row-wise: rotations ``(N, 3, 3)`` applied to vectors ``(N, 3)``."""
     return np.asarray(np.einsum("nij,nj->ni", r, x), dtype=np.float64)
+
+
+#: Rows a time that :func:`rotate_by_quat` turns into matrices.
+ROTATE_CHUNK = 4096
+
+
+def rotate_by_quat(q: F64, x: F64) -> F64:
+    """``R(q_i) x_i`` row-wise for unit quaternions ``(N, 4)``: :func:`rotate` of their
+    matrices (:func:`quat_to_matrix`, the same numbers bit for bit), made
+    :data:`ROTATE_CHUNK` rows at a time so that the matrices of all rows (72 bytes a row)
+    are never held."""
+    out = np.empty((q.shape[0], 3))
+    for lo in range(0, q.shape[0], ROTATE_CHUNK):
+        hi = lo + ROTATE_CHUNK
+        out[lo:hi] = rotate(quat_to_matrix(q[lo:hi]), x[lo:hi])
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -352,8 +368,9 @@ def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F
 def _rotation_rates(q_end: F64, q_start: F64, dt: F64) -> F64:
     """The rotation vectors of ``R(end) R(start)^T`` from unit quaternions ``(n, 4)``, over
     the seconds ``dt`` ``(n,)`` between them (rad/s)."""
-    return np.asarray(quat_log(quat_mul_conj(q_end, q_start))
-                      / np.maximum(dt, 1e-12)[:, None], dtype=np.float64)
+    rates = quat_log(quat_mul_conj(q_end, q_start))
+    rates /= np.maximum(dt, 1e-12)[:, None]  # in place: no second (n, 3) array
+    return rates
 
 
 def angular_velocity_q(quat: F64, stamps_ns: I64, lag: int) -> tuple[F64, Bool]:
@@ -515,20 +532,22 @@ def _derivative_plan(stamps_ns: I64, window_s: float, sg_order: int = SG_ORDER
 def _apply_plan(x: F64, plan: _DerivativePlan) -> F64:
     out = np.zeros_like(x)
     for s, e, kernel in plan.runs:
-        out[s:e] = convolve_nearest(x[s:e], kernel)
+        convolve_nearest(x[s:e], kernel, out=out[s:e])
     return out
 
 
-def derivative_of_order(x: F64, stamps_ns: I64, *, window_s: float, order: int
-                        ) -> tuple[F64, float]:
-    """:func:`derivative` of ``x`` ``(M, D)`` (``M >= 5``) under a Savitzky-Golay filter of
-    another polynomial ``order``, over the same runs and windows, and the largest ratio over
-    the runs of its noise gain to :func:`derivative`'s (what it does to white noise)."""
+def derivative_of_order(xs: Sequence[F64], stamps_ns: I64, *, window_s: float, order: int
+                        ) -> tuple[list[F64], float]:
+    """:func:`derivative` of each of ``xs`` (each ``(M, D)``, ``M >= 5``) under a
+    Savitzky-Golay filter of another polynomial ``order``, over the same runs and windows,
+    and the largest ratio over the runs of its noise gain to :func:`derivative`'s (what it
+    does to white noise). Each series on its own: column by column the same numbers as
+    joining them, without the joined copy."""
     plan = _derivative_plan(stamps_ns, window_s, order)
     plain = _derivative_plan(stamps_ns, window_s)
     gains = [float(np.sum(k ** 2) / max(np.sum(k0 ** 2), 1e-300))
              for (_, _, k), (_, _, k0) in zip(plan.runs, plain.runs, strict=True)]
-    return _apply_plan(x, plan), max(gains) if gains else 1.0
+    return [_apply_plan(x, plan) for x in xs], max(gains) if gains else 1.0
 
 
 def derivative(x: F64, stamps_ns: I64, *, window_s: float = 2.0) -> tuple[F64, Bool]:
@@ -704,10 +723,11 @@ class PairFamily:
         ``(M, 3)`` camera centre in ``h``'s frame.
     u:
         ``(M, 3)`` ``R_o (t_k - c_k)`` (normalised by ``k``'s scale).
-    r_o:
-        ``(M, 3, 3)`` object rotation in ``h``'s frame.
-    r_h:
-        ``(M, 3, 3)`` camera rotation in ``h``'s frame.
+    q_o:
+        ``(M, 4)`` object rotation in ``h``'s frame, unit quaternions ``x, y, z, w``
+        (``R_o = R_h R_k^T``; as matrices: :meth:`rot_o`).
+    q_h:
+        ``(M, 4)`` camera rotation in ``h``'s frame, unit quaternions (:meth:`rot_h`).
     a, b:
         ``(M, 3)`` time derivatives of ``t`` and ``u`` (per second).
     vel_ok:
@@ -732,8 +752,8 @@ class PairFamily:
     stamps_ns: I64
     t: F64
     u: F64
-    r_o: F64
-    r_h: F64
+    q_o: F64
+    q_h: F64
     a: F64
     b: F64
     vel_ok: Bool
@@ -756,12 +776,22 @@ class PairFamily:
         """Common frames ``M``."""
         return int(self.stamps_ns.shape[0])
 
+    def rot_o(self, rows: np.ndarray | None = None) -> F64:
+        """``(n, 3, 3)`` the object's rotations in ``h``'s frame at ``rows`` (indices; all
+        frames without), made from :attr:`q_o` on each call: a family keeps 4 floats a
+        frame, not 9, and most users want a subsample."""
+        return quat_to_matrix(self.q_o if rows is None else np.take(self.q_o, rows, axis=0))
+
+    def rot_h(self, rows: np.ndarray | None = None) -> F64:
+        """``(n, 3, 3)`` the camera's rotations in ``h``'s frame at ``rows`` (:meth:`rot_o`)."""
+        return quat_to_matrix(self.q_h if rows is None else np.take(self.q_h, rows, axis=0))
+
     def cached(self, key: object, make: Callable[[], T]) -> T:
         """A quantity of this family, made by ``make()`` on first use."""
         return _memo(self._memo, key, make)
 
     def shared(self, key: object, make: Callable[[], T]) -> T:
-        """A quantity of the hypothesis' side alone (``t``, ``r_h``, ``a``, ``omega_h``,
+        """A quantity of the hypothesis' side alone (``t``, ``q_h``, ``a``, ``omega_h``,
         ``vel_ok``, the stamps), made by ``make()`` on first use and shared with every
         family of the same hypothesis over the same (all of its) frames."""
         return _memo(self._shared, key, make)
@@ -772,15 +802,21 @@ class PairFamily:
         key = (self.frames,) if ns is None else tuple(int(n) for n in ns)
 
         def make() -> FamilyMoments:
+            if key == (self.frames,):
+                # all frames (what the criteria score): the Gram matrices of the centred
+                # rows, positive semi-definite however degenerate (a static camera); each
+                # pair of series joined only while its moments are taken
+                return FamilyMoments(
+                    frames=key,
+                    pos=[centred_moments(np.concatenate([self.t, self.u], axis=1), None,
+                                         scratch=True)],
+                    vel=[centred_moments(np.concatenate([self.a, self.b], axis=1),
+                                         self.vel_ok)],
+                    rot=[centred_moments(np.concatenate([self.omega_h, self.omega_o], axis=1),
+                                         self.omega_ok)])
             pos = np.concatenate([self.t, self.u], axis=1)
             vel = np.concatenate([self.a, self.b], axis=1)
             rot = np.concatenate([self.omega_h, self.omega_o], axis=1)
-            if key == (self.frames,):
-                # all frames (what the criteria score): the Gram matrices of the centred
-                # rows, positive semi-definite however degenerate (a static camera)
-                return FamilyMoments(frames=key, pos=[centred_moments(pos, None, scratch=True)],
-                                     vel=[centred_moments(vel, self.vel_ok)],
-                                     rot=[centred_moments(rot, self.omega_ok)])
             ref = pos.mean(axis=0) if pos.shape[0] else np.zeros(6)
             zero = np.zeros(6)
             omega_ns = tuple(max(n - OMEGA_LAG, 0) for n in key)
@@ -829,21 +865,19 @@ def pair_family(
         t_k = np.take(tk.pos, ib, axis=0)
     # the common frames are all of h's (indices increase strictly): share h's side
     whole = ia.shape[0] == th.frames
-    r_h = (_memo(th.memo, "rot", lambda: th.rot) if whole  # shared by h's pairs
-           else th.rot_at(ia))
     t = th.pos if whole else np.take(th.pos, ia, axis=0)
     q_h = th.quat_xyzw if whole else np.take(th.quat_xyzw, ia, axis=0)
     # R_o = R_h R_k^T from the quaternions (one product of 4-vectors, not of 3x3 matrices)
     q_o = quat_mul_conj(q_h, q_k)
-    r_o = quat_to_matrix(q_o)
-    u = rotate(r_o, t_k)
+    u = rotate_by_quat(q_o, t_k)
+    del q_k, t_k  # the gathered poses of k: not held while the derivatives are made
     stamps = th.stamps_ns if whole else np.take(th.stamps_ns, ia)
     to_raw = th.scale / tk.scale
     if geometry_only:
         zeros = np.zeros((stamps.shape[0], 6))
         none = np.zeros((0, 3))
         return PairFamily(
-            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, q_o=q_o, q_h=q_h,
             a=zeros[:, :3], b=zeros[:, 3:], vel_ok=np.zeros(stamps.shape[0], dtype=bool),
             to_raw=to_raw, omega_h=none, omega_o=none,
             omega_ok=np.zeros(0, dtype=bool), body_points=tk.body_points,
@@ -853,7 +887,7 @@ def pair_family(
         b = (_apply_plan(u, side.plan) if u.shape[0] >= 5 else np.zeros_like(u))
         omega_o, _ = _angular_velocity_q(q_o, OMEGA_LAG, side.steps)
         fam = PairFamily(
-            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+            h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, q_o=q_o, q_h=q_h,
             a=side.a, b=b, vel_ok=side.plan.valid, to_raw=to_raw,
             omega_h=side.omega, omega_o=omega_o, omega_ok=side.steps[1], window_s=window_s,
             body_points=tk.body_points,
@@ -880,7 +914,7 @@ def pair_family(
         omega_h = omega_o = np.zeros((0, 3))
         omega_ok = np.zeros(0, dtype=bool)
     fam = PairFamily(
-        h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, r_o=r_o, r_h=r_h,
+        h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, q_o=q_o, q_h=q_h,
         a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
         body_points=tk.body_points,

@@ -50,20 +50,23 @@ def savgol_derivative_kernel(window: int, order: int, delta: float) -> F64:
     return np.asarray(slope[::-1], dtype=np.float64)
 
 
-def convolve_nearest(x: F64, kernel: F64) -> F64:
+def convolve_nearest(x: F64, kernel: F64, *, out: F64 | None = None) -> F64:
     """Convolve every column of ``x`` ``(M, D)`` with ``kernel`` (odd length), padding the
-    ends with the edge values (SciPy's ``mode="nearest"``)."""
+    ends with the edge values (SciPy's ``mode="nearest"``); into ``out`` ``(M, D)`` where
+    given (a caller's rows, so that no second result is made and copied)."""
     half = kernel.shape[0] // 2
     m, d = x.shape
-    # every column as a contiguous row, its edge values repeated (np.pad is far slower)
-    padded = np.empty((d, m + 2 * half))
-    padded[:, half : half + m] = x.T
-    if m:
-        padded[:, :half] = x[:1].T
-        padded[:, half + m :] = x[-1:].T
-    out = np.empty((m, d))
+    if out is None:
+        out = np.empty((m, d))
+    # one column at a time as a contiguous row, its edge values repeated (np.pad is far
+    # slower): one column's copy held, not all of them
+    padded = np.empty(m + 2 * half)
     for j in range(d):
-        out[:, j] = np.convolve(padded[j], kernel, mode="valid")
+        padded[half : half + m] = x[:, j]
+        if m:
+            padded[:half] = x[0, j]
+            padded[half + m :] = x[-1, j]
+        out[:, j] = np.convolve(padded, kernel, mode="valid")
     return out
 
 

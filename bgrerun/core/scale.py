@@ -56,7 +56,7 @@ from bgrerun.core.criteria.heading import (
     MIN_TURN_DEG,
     HeadingCamera,
     HeadingDetail,
-    body_rates,
+    body_rates_at,
     lever_bounds,
     velocity_noise,
 )
@@ -305,6 +305,8 @@ def _sym_top_eig(six: F64) -> F64:
 
 #: Matrices :func:`_sym_top_eig` works on at a time.
 EIG_CHUNK = 8192
+#: Bootstrap replicates whose heading curves :func:`_heading_fits` makes at a time.
+REPLICATE_CHUNK = 16
 
 
 def _cube_of_positive(p: F64, *, out: F64 | None = None, work: F64 | None = None) -> F64:
@@ -351,7 +353,10 @@ def _parabola(curves: F64) -> tuple[np.ndarray, F64, F64]:
     vertex of the parabola through it and its neighbours, and the curve's value there (the
     smallest value itself where the parabola does not open upwards). On either edge of the
     grid, or with fewer than three points, the shift is 0."""
-    v = np.where(np.isfinite(curves), curves, np.inf)
+    finite = np.isfinite(curves)
+    # a copy only where some value is not finite (the bootstrap's curves: 0.8 MB a pair)
+    v = curves if bool(finite.all()) else np.where(finite, curves, np.inf)
+    del finite
     n = v.shape[-1]
     j = np.argmin(v, axis=-1)
     best = np.take_along_axis(v, j[..., None], axis=-1)[..., 0]
@@ -438,9 +443,9 @@ def _scale_velocities(fam: PairFamily, order: int) -> tuple[F64, F64, float]:
     def make() -> tuple[F64, F64, float]:
         if order == SG_ORDER or fam.frames < 5:
             return fam.a, fam.b, 1.0
-        d, gain = derivative_of_order(np.concatenate([fam.t, fam.u], axis=1), fam.stamps_ns,
-                                      window_s=fam.window_s, order=order)
-        return d[:, :3], d[:, 3:], gain
+        (a, b), gain = derivative_of_order((fam.t, fam.u), fam.stamps_ns,
+                                           window_s=fam.window_s, order=order)
+        return a, b, gain
 
     return fam.cached(("scale.velocities", order), make)
 
@@ -552,7 +557,7 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
     blocks = idx.size // block
     if idx.size < 10:
         return None
-    rot = fam.r_o[idx]
+    rot = fam.rot_o(idx)
     vel_a, vel_b, gain = _scale_velocities(fam, order)
     a_body = (rot.transpose(0, 2, 1) @ vel_a[idx][:, :, None])[:, :, 0]
     b_body = (rot.transpose(0, 2, 1) @ vel_b[idx][:, :, None])[:, :, 0]
@@ -569,8 +574,8 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
     # the heading at the start (the lever arm moves w across it only) and the body's turn
     f = np.linalg.eigh((w0 * g[:, None]).T @ w0)[1][:, -1]
     f = f if float(np.sum(g * (w0 @ f))) >= 0.0 else -f  # forward: alpha > 0 ahead
-    omega = fam.cached("scale.body_rates", lambda: body_rates(
-        fam.r_o, fam.stamps_ns.astype(np.float64)))[idx]
+    omega = fam.cached(("scale.body_rates", idx.size), lambda: body_rates_at(
+        fam.q_o, fam.stamps_ns, idx))
     c = np.cross(omega, f)
     alphas = _lever_grid(fam, f) if lever else np.zeros(1)
     x = np.concatenate([a_body, b_body, c], axis=1)  # (n, 9)
@@ -591,29 +596,36 @@ def _heading_fits(fam: PairFamily, log_m: float, rng: np.random.Generator, *, mi
     tot = np.maximum(wts @ g, 1e-300)[:, None, None]  # (B + 1, 1, 1): the rows' total weights
     v = var[None, :, None]
     m = np.exp(grid)[:, None]  # (G, 1)
-    flat = mom.transpose(2, 0, 1).reshape(-1, 6)
 
     def ratios(lever_arms: F64) -> F64:
         """The curves ``(B + 1, G, L)`` on the lever arms ``(L,)``: the scatter's share
-        across the heading, noise taken out."""
+        across the heading, noise taken out; :data:`REPLICATE_CHUNK` replicates at a time
+        (all of them at once held the scatters of every replicate, m and lever arm: some
+        5 MB a pair, the peak of a worker's memory)."""
         beta = m * lever_arms[None, :]  # (G, L)
         ones = np.ones_like(beta)
         # each term's coefficient on the (G, L) grid: 1, -m, m^2, beta, -m beta, beta^2
-        coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta, beta * beta])
-        # the scatter's six entries (00 01 02 11 12 22), each contiguous (B + 1, G, L)
-        s6 = (flat @ coef.reshape(6, -1)).reshape(6, mom.shape[0], *beta.shape)
-        top = _sym_top_eig(s6)
-        # in place: perp = (trace - top) / tot - 2 v over whole = max(trace / tot - 3 v, tiny)
-        trace = np.add(s6[0], s6[3], out=s6[0])
-        trace += s6[5]
-        perp = np.subtract(trace, top, out=top)
-        perp /= tot
-        perp -= 2.0 * v
-        whole = np.divide(trace, tot, out=trace)
-        whole -= 3.0 * v
-        np.maximum(whole, 1e-300, out=whole)
-        perp /= whole
-        return np.asarray(perp, dtype=np.float64)
+        coef = np.stack([ones, -m * ones, m * m * ones, beta, -m * beta,
+                         beta * beta]).reshape(6, -1)
+        out = np.empty((mom.shape[0], *beta.shape))
+        for r0 in range(0, mom.shape[0], REPLICATE_CHUNK):
+            r1 = min(r0 + REPLICATE_CHUNK, mom.shape[0])
+            flat = mom[r0:r1].transpose(2, 0, 1).reshape(-1, 6)
+            # the scatter's six entries (00 01 02 11 12 22), each contiguous (b, G, L)
+            s6 = (flat @ coef).reshape(6, r1 - r0, *beta.shape)
+            top = _sym_top_eig(s6)
+            # in place: perp = (trace - top) / tot - 2 v over
+            # whole = max(trace / tot - 3 v, tiny)
+            trace = np.add(s6[0], s6[3], out=s6[0])
+            trace += s6[5]
+            perp = np.subtract(trace, top, out=top)
+            perp /= tot[r0:r1]
+            perp -= 2.0 * v
+            whole = np.divide(trace, tot[r0:r1], out=trace)
+            whole -= 3.0 * v
+            np.maximum(whole, 1e-300, out=whole)
+            np.divide(perp, whole, out=out[r0:r1])
+        return out
 
     joint = _profiled_interval(ratios(alphas), alphas, grid, blocks)
     if alphas.size == 1:

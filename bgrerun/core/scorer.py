@@ -186,7 +186,7 @@ def _select(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarr
     """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
     return replace(
         fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],
-        r_o=fam.r_o[frames], r_h=fam.r_h[frames], a=fam.a[frames], b=fam.b[frames],
+        q_o=fam.q_o[frames], q_h=fam.q_h[frames], a=fam.a[frames], b=fam.b[frames],
         vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
         omega_ok=fam.omega_ok[omega],
     )

@@ -189,3 +189,43 @@ def test_tracks_keep_quaternions_and_give_the_same_matrices() -> None:
     assert np.array_equal(tr.rot_at(rows), stored[rows])
     ref = Rotation.from_quat(tr.quat_xyzw).as_matrix()
     assert np.allclose(tr.rot, ref, atol=1e-12)
+
+
+def test_families_keep_quaternions_and_give_the_same_matrices() -> None:
+    """A pair's family keeps its rotations as quaternions only (9 floats a frame fewer each,
+    issue 12's memory); what the criteria made of the matrices before comes out bit for bit:
+    the rotated path ``u`` (made a chunk of rows at a time), the matrices at any rows and the
+    body rates at the bootstrap's subsample (from the neighbouring rotations alone)."""
+    from dataclasses import fields
+
+    from bgrerun.core import family
+    from bgrerun.core.criteria.heading import body_rates, body_rates_at
+    from bgrerun.core.family import rotate_by_quat
+
+    scene = make_scene("street", rng=np.random.default_rng(5), noise="realistic")
+    a, b = (prepare_track(s) for s in scene.recording.segments[:2])
+    fam = pair_family(a, b)
+    names = {f.name for f in fields(fam)}
+    assert {"q_o", "q_h"} <= names
+    assert not {"r_o", "r_h"} & names
+    r_o = quat_to_matrix(fam.q_o)
+    rows = np.array([0, 1, 2, 9, fam.frames // 2, fam.frames - 2, fam.frames - 1])
+    assert np.array_equal(fam.rot_o(), r_o)
+    assert np.array_equal(fam.rot_o(rows), r_o[rows])
+    assert np.array_equal(fam.rot_h(rows), quat_to_matrix(fam.q_h)[rows])
+    # R_o = R_h R_k^T, and u made from the matrices of all rows at once
+    assert np.allclose(r_o, fam.rot_h() @ quat_to_matrix(b.quat_xyzw[np.searchsorted(
+        b.stamps_ns, fam.stamps_ns)]).transpose(0, 2, 1), atol=1e-12)
+    t_k = np.random.default_rng(0).normal(size=(fam.frames, 3))
+    old = family.ROTATE_CHUNK
+    try:
+        family.ROTATE_CHUNK = 7  # many chunks, one short
+        assert np.array_equal(rotate_by_quat(fam.q_o, t_k), rotate(r_o, t_k))
+    finally:
+        family.ROTATE_CHUNK = old
+    stamps = fam.stamps_ns
+    every = body_rates(r_o, stamps.astype(np.float64))
+    assert np.array_equal(body_rates_at(fam.q_o, stamps, rows), every[rows])
+    assert np.abs(every).max() > 0.01  # the body turns: the rates are not all zero
+    few = np.arange(4)
+    assert np.array_equal(body_rates_at(fam.q_o[:4], stamps[:4], few), np.zeros((4, 3)))

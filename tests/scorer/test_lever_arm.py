@@ -61,8 +61,11 @@ def _car(seed: int, *, yaw_amp: float, noise: float, n: int = 400, camera_speed:
     # the body's points around its centroid, in the segment's own units (hypothesis / m)
     pts = box_points(rng, (LENGTH, 1.8, 1.5), 400) * METRES
     pts = (pts - pts.mean(axis=0)) / M_TRUE
-    fam = PairFamily(h="background", k="car", stamps_ns=stamps, t=pos_t, u=pos_u, r_o=r_o,
-                     r_h=r_h, a=vel[:, :3], b=vel[:, 3:], vel_ok=ok, to_raw=1.0,
+    # the family keeps quaternions: yaw about z, and the camera's identity
+    q_o = np.column_stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)])
+    q_h = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    fam = PairFamily(h="background", k="car", stamps_ns=stamps, t=pos_t, u=pos_u, q_o=q_o,
+                     q_h=q_h, a=vel[:, :3], b=vel[:, 3:], vel_ok=ok, to_raw=1.0,
                      omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, body_points=pts)
     return fam, -d / M_TRUE
 

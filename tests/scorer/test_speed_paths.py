@@ -90,8 +90,8 @@ def test_a_replaced_family_shares_nothing() -> None:
     _scores(fam)  # fills the shared side
     n = fam.frames // 2
     part = dataclasses.replace(
-        fam, stamps_ns=fam.stamps_ns[:n], t=fam.t[:n], u=fam.u[:n], r_o=fam.r_o[:n],
-        r_h=fam.r_h[:n], a=fam.a[:n], b=fam.b[:n], vel_ok=fam.vel_ok[:n],
+        fam, stamps_ns=fam.stamps_ns[:n], t=fam.t[:n], u=fam.u[:n], q_o=fam.q_o[:n],
+        q_h=fam.q_h[:n], a=fam.a[:n], b=fam.b[:n], vel_ok=fam.vel_ok[:n],
         omega_h=fam.omega_h[: n - OMEGA_LAG], omega_o=fam.omega_o[: n - OMEGA_LAG],
         omega_ok=fam.omega_ok[: n - OMEGA_LAG])
     # the same half built from copies (no memo at all)
@@ -158,7 +158,7 @@ def _plain_prefix(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
     om = idx[idx < lag_n]
     return PairFamily(
         h=fam.h, k=fam.k, stamps_ns=fam.stamps_ns[idx].copy(), t=fam.t[idx].copy(),
-        u=fam.u[idx].copy(), r_o=fam.r_o[idx].copy(), r_h=fam.r_h[idx].copy(),
+        u=fam.u[idx].copy(), q_o=fam.q_o[idx].copy(), q_h=fam.q_h[idx].copy(),
         a=fam.a[idx].copy(), b=fam.b[idx].copy(), vel_ok=fam.vel_ok[idx].copy(),
         to_raw=fam.to_raw, omega_h=fam.omega_h[om].copy(), omega_o=fam.omega_o[om].copy(),
         omega_ok=fam.omega_ok[om].copy(), window_s=fam.window_s)
@@ -269,7 +269,7 @@ def test_a_family_over_part_of_its_hypothesis_equals_the_plain_computation() -> 
         r_h, r_k = quat_to_matrix(paired.quat_a), quat_to_matrix(paired.quat_b)
         r_o = r_h @ r_k.transpose(0, 2, 1)
         u = (r_o @ paired.pos_b[:, :, None])[:, :, 0]
-        np.testing.assert_allclose(fam.r_o, r_o, atol=1e-12)
+        np.testing.assert_allclose(fam.rot_o(), r_o, atol=1e-12)
         np.testing.assert_allclose(fam.u, u, atol=1e-12)
         d, ok = derivative(np.concatenate([paired.pos_a, u], axis=1), paired.stamps_ns)
         np.testing.assert_array_equal(fam.vel_ok, ok)
@@ -295,7 +295,7 @@ def test_an_interpolated_family_equals_the_plain_computation() -> None:
     assert paired.interpolated
     assert fam.frames == paired.frames > 1000
     r_o = quat_to_matrix(paired.quat_a) @ quat_to_matrix(paired.quat_b).transpose(0, 2, 1)
-    np.testing.assert_allclose(fam.r_o, r_o, atol=1e-12)
+    np.testing.assert_allclose(fam.rot_o(), r_o, atol=1e-12)
     np.testing.assert_allclose(fam.u, (r_o @ paired.pos_b[:, :, None])[:, :, 0], atol=1e-12)
     w_o, ok = angular_velocity(r_o, paired.stamps_ns, OMEGA_LAG)
     np.testing.assert_array_equal(fam.omega_ok, ok)

@@ -47,6 +47,7 @@ from bgrerun.core.family import (
     PairFamily,
     noise_gain,
     path_jitter,
+    quat_to_matrix,
     rotation_log,
 )
 from bgrerun.core.numerics import minimize_bounded, row_norms
@@ -264,6 +265,24 @@ def body_rates(rot: F64, stamps_ns: F64, *, lag: int = 2) -> F64:
     out[:lag] = out[lag]
     out[-lag:] = out[-lag - 1]
     return out
+
+
+def body_rates_at(quat: F64, stamps_ns: NDArray[np.int64], rows: NDArray[np.intp], *,
+                  lag: int = 2) -> F64:
+    """``body_rates(quat_to_matrix(quat), stamps_ns.astype(float))[rows]`` (bit for bit)
+    from the rotations next to ``rows`` alone: each row's rate is the central difference of
+    the rotations ``lag`` frames either side (the first and last ``lag`` rows repeat their
+    neighbour's), so only those are made into matrices."""
+    n = quat.shape[0]
+    if n <= 2 * lag:
+        return np.zeros((rows.shape[0], 3))
+    c = np.clip(rows, lag, n - lag - 1)
+    lo, hi = c - lag, c + lag
+    rel = (quat_to_matrix(np.take(quat, lo, axis=0)).transpose(0, 2, 1)
+           @ quat_to_matrix(np.take(quat, hi, axis=0)))
+    t = stamps_ns.astype(np.float64)
+    dt = (t[hi] - t[lo]) * 1e-9
+    return np.asarray(rotation_log(rel) / np.maximum(dt, 1e-12)[:, None], dtype=np.float64)
 
 
 def _principal(w: F64) -> tuple[F64, F64]:
@@ -503,18 +522,19 @@ def _peak(samples: F64) -> tuple[float, float, float]:
 def _camera_side(fam: PairFamily, idx: NDArray[np.intp], var_a: float
                  ) -> tuple[float, float, float]:
     """The camera's own heading residual beyond noise, how far it turns and how forward it
-    looks, over the frames ``idx`` (the hypothesis' side alone: ``r_h``, ``a``, stamps)."""
+    looks, over the frames ``idx`` (the hypothesis' side alone: ``q_h``, ``a``, stamps)."""
     # the camera itself: on a vehicle it obeys heading in the background's frame (no scale)
     cidx = idx[:: max(1, idx.size // AUX_FRAMES)]
-    cam_body = (fam.r_h[cidx].transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
-    cam_omega = body_rates(fam.r_h[cidx], fam.stamps_ns[cidx].astype(np.float64))
+    r_h = fam.rot_h(cidx)
+    cam_body = (r_h.transpose(0, 2, 1) @ fam.a[cidx][:, :, None])[:, :, 0]
+    cam_omega = body_rates(r_h, fam.stamps_ns[cidx].astype(np.float64))
     camera_raw, cam_arm = camera_heading(cam_body, cam_omega)
     camera_residual = beyond_noise(camera_raw, noise_residual(
         cam_body - _skew(cam_omega) @ cam_arm, var_a))
     camera_forward = _forward(cam_body)
     # how far the camera turns in h's frame over these frames: obeying heading while
     # turning is what tells a vehicle's frame (driving straight, anything complies)
-    camera_turn = turn_span(fam.r_h[cidx])
+    camera_turn = turn_span(r_h)
     return camera_residual, camera_turn, camera_forward
 
 
@@ -532,7 +552,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     if idx.size < 10:
         return PairScore(value=float("nan"), informative=False,
                          reasons=("too few frames with velocities",))
-    rot = fam.r_o[idx]
+    rot = fam.rot_o(idx)
     a_body = (rot.transpose(0, 2, 1) @ fam.a[idx][:, :, None])[:, :, 0]
     b_body = (rot.transpose(0, 2, 1) @ fam.b[idx][:, :, None])[:, :, 0]
     ref = rot[idx.size // 2]
