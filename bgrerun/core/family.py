@@ -452,9 +452,15 @@ def jitter_var(x: F64) -> F64:
 def path_jitter(fam: PairFamily) -> tuple[float, float]:
     """The mean over the axes of :func:`jitter_var` of ``fam.t`` and of ``fam.u``, each
     computed once per family (``t``'s shared with the hypothesis' other families over the
-    same frames): heading's velocity noise and planarity's interval both use them."""
-    jt = fam.shared("jitter.t", lambda: float(np.mean(jitter_var(fam.t))))
-    return jt, fam.cached("jitter.u", lambda: float(np.mean(jitter_var(fam.u))))
+    same frames, :func:`camera_jitter`): heading's velocity noise and planarity's interval
+    both use them."""
+    return camera_jitter(fam), fam.cached("jitter.u", lambda: float(np.mean(jitter_var(fam.u))))
+
+
+def camera_jitter(fam: PairFamily) -> float:
+    """The mean over the axes of :func:`jitter_var` of ``fam.t`` (the camera's side alone),
+    once per family and shared with the hypothesis' other families over the same frames."""
+    return fam.shared("jitter.t", lambda: float(np.mean(jitter_var(fam.t))))
 
 
 def _median_rows(x: F64) -> F64:
@@ -921,6 +927,26 @@ def pair_family(
     )
     if plan is not None and plan.period_ns > 0:
         fam._memo[_GAIN] = _noise_gain(plan.period_ns, window_s)
+    return fam
+
+
+def hypothesis_family(th: Track, window_s: float = 2.0) -> PairFamily:
+    """``th`` over all its frames as a family's hypothesis side (``t``, ``q_h``, ``a``,
+    ``vel_ok``, ``omega_h``, the stamps: what :func:`pair_family` shares between the
+    hypothesis' families), for what is computed from that side alone; the object's side is
+    the camera's own (``k`` is ``h``, the object's rotation the camera's), which such
+    callers do not read. Its hypothesis-side memo is the one every family over all of
+    ``th``'s frames shares."""
+    side = _hypothesis_side(th, window_s)
+    fam = PairFamily(
+        h=th.name, k=th.name, stamps_ns=th.stamps_ns, t=th.pos, u=th.pos,
+        q_o=th.quat_xyzw, q_h=th.quat_xyzw, a=side.a, b=side.a, vel_ok=side.plan.valid,
+        to_raw=1.0, omega_h=side.omega, omega_o=side.omega, omega_ok=side.steps[1],
+        window_s=window_s, body_points=th.body_points,
+    )
+    object.__setattr__(fam, "_shared", side.memo)
+    if side.plan.period_ns > 0:
+        fam._memo[_GAIN] = _noise_gain(side.plan.period_ns, window_s)
     return fam
 
 

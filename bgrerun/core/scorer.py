@@ -47,7 +47,16 @@ from bgrerun.core.bodies import (
 from bgrerun.core.criteria import heading, names, registry
 from bgrerun.core.criteria.base import CriterionResult, PairContext, PairScore, PrefixScoring
 from bgrerun.core.defaults import COMMON_FRAMES
-from bgrerun.core.family import OMEGA_LAG, PairFamily, Track, log_grid, pair_family, prepare_track
+from bgrerun.core.family import (
+    OMEGA_LAG,
+    PairFamily,
+    Track,
+    camera_jitter,
+    hypothesis_family,
+    log_grid,
+    pair_family,
+    prepare_track,
+)
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.core.scale import MAX_LOG_WIDTH, MIN_HALF_WIDTH, choose_scale, scale_evidence
 from bgrerun.core.timeline import (
@@ -220,20 +229,64 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
     scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
                            grid_h=log_grid(opts.heading_grid_points),
                            samples=opts.heading_samples)
-    evidence = _prefix_evidence(fam, ends, opts) if ends.size else []
+    evidence = _prefix_evidence(fam, ends, opts, tracks[h]) if ends.size else []
     common = (np.searchsorted(tracks[h].stamps_ns, fam.stamps_ns).astype(np.int32)
               if opts.evidence and not opts.interpolate else None)
     return _PairResult((h, k), fam.frames, scores, evidence, common)
 
 
-def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
-                     ) -> list[dict[str, PairScore] | None]:
+#: Share of the hypothesis' frames a pair must hold for the evidence to take the camera's
+#: side of each prefix from the hypothesis' own frames (:func:`_camera_prefixes`).
+CAMERA_COVER = 0.98
+
+
+def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
+                     ) -> dict[int, dict[object, object]]:
+    """Per end stamp, what heading's quick score computes from the camera alone on the
+    prefix of ``th`` up to it (a uniform subsample of :data:`EVIDENCE_FRAMES` of its own
+    frames): its heading, turn and forwardness
+    (:func:`bgrerun.core.criteria.heading.camera_side`) and its jitter, as hypothesis-side
+    memo entries (none where the prefix has too few frames). Computed once per hypothesis
+    and kept in its track's memo (a few numbers; a worker drops it with the hypothesis);
+    the hypothesis' own velocities made for it are not kept unless they were there."""
+    key = ("evidence.camera", tuple(int(e) for e in ends), EVIDENCE_FRAMES,
+           opts.velocity_window_s)
+    if key in th.memo:
+        return cast(dict[int, dict[object, object]], th.memo[key])
+    side_key = ("side", float(opts.velocity_window_s))
+    had_side = side_key in th.memo
+    own = hypothesis_family(th, opts.velocity_window_s)
+    out: dict[int, dict[object, object]] = {}
+    for end in ends:
+        n = int(np.searchsorted(th.stamps_ns, end, side="right"))
+        if n < opts.min_common_frames:
+            continue
+        part = _prefix_part(own, n, EVIDENCE_FRAMES)
+        camera = heading.camera_side(part)
+        if camera is not None:
+            out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
+    if not had_side:
+        th.memo.pop(side_key, None)
+    th.memo[key] = out
+    return out
+
+
+def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
+                     th: Track | None = None) -> list[dict[str, PairScore] | None]:
     """The quick scores of the pair on the frames up to every end stamp (``None`` where too
     few): from running sums for the criteria that offer it (every frame of the prefix,
     exactly), else on a uniform subsample of :data:`EVIDENCE_FRAMES` of the prefix
-    (:func:`_prefix_part`, whose hypothesis-side quantities the hypothesis' pairs share)."""
+    (:func:`_prefix_part`, whose hypothesis-side quantities the hypothesis' pairs share).
+
+    With the hypothesis' track ``th``, where the pair holds nearly all of its frames
+    (:data:`CAMERA_COVER`: a segment's own dropped outliers, one clock), heading's view of
+    the camera on each prefix is the hypothesis' own (:func:`_camera_prefixes`), computed
+    once for all its pairs instead of on each pair's subsample (a few frames apart); it
+    was over half of the evidence's time."""
     grid, grid_h = log_grid(81), log_grid(31)
     ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
+    camera = (_camera_prefixes(th, ends, opts)
+              if th is not None and fam.frames >= CAMERA_COVER * th.frames else {})
     live = tuple(n for n in ns if n >= opts.min_common_frames)
     crits = registry()
     seeds = _pair_seeds(opts.seed, fam.h, fam.k)
@@ -242,7 +295,7 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
     running = {c.name: dict(zip(live, c.score_prefixes(fam, live, ctx), strict=True))
                for c in crits if isinstance(c, PrefixScoring)}
     out: list[dict[str, PairScore] | None] = []
-    for n in ns:
+    for end, n in zip(ends, ns, strict=True):
         if n < opts.min_common_frames:
             out.append(None)
             continue
@@ -257,6 +310,8 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions
                 part = (_prefix_part(fam, n, EVIDENCE_FRAMES),
                         PairContext(grid=grid, heading_grid=grid_h, rng=_rng_of(seeds),
                                     heading_samples=0, quick=True))
+                for key, value in camera.get(int(end), {}).items():
+                    part[0]._shared.setdefault(key, value)
             scores[c.name] = c.score(*part)
         out.append(scores)
     return out

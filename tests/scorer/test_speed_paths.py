@@ -213,6 +213,70 @@ def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
     assert whole == (0 if outliers else len(segs) - 1) or partial
 
 
+@pytest.mark.parametrize(("seed", "partial"), [(82, False), (83, True)])
+def test_prefix_evidence_takes_the_camera_from_its_hypothesis(seed: int, partial: bool) -> None:
+    """With the hypothesis' track (as the scorer calls it), heading's view of the camera on
+    each prefix (its heading, turn, forwardness and jitter) is the hypothesis' own, computed
+    once on its own frames, wherever a pair holds nearly all of them (a segment's dropped
+    outliers): every such pair then reports the same camera at each prefix, equal to the
+    camera on a plain subsample of the hypothesis' own prefix, and the rest of heading's
+    prefix score is re-scoring the pair's own subsample with that camera. A pair that holds
+    only part of the hypothesis' frames (partial overlap) keeps its own, as before."""
+    from bgrerun.core.criteria import heading
+    from bgrerun.core.family import camera_jitter, hypothesis_family
+    from bgrerun.core.scorer import (
+        CAMERA_COVER,
+        EVIDENCE_FRAMES,
+        ScoreOptions,
+        _evidence_ends,
+        _prefix_evidence,
+    )
+
+    segs = _scene(seed, partial=partial, frames=2500).recording.segments
+    tracks = {s.name: prepare_track(s) for s in segs}  # outliers dropped: no pair whole
+    opts = ScoreOptions(evidence=True)
+    ends, _ = _evidence_ends(tracks, opts)
+    ctx = PairContext(grid=log_grid(81), heading_grid=log_grid(31),
+                      rng=np.random.default_rng(0), heading_samples=0, quick=True)
+    h = segs[0].name
+    th = tracks[h]
+    own = hypothesis_family(th, opts.velocity_window_s)
+    rescore = next(c for c in registry() if c.name == "heading")
+    shared = own_kept = 0
+    for other in segs[1:]:
+        fam = pair_family(th, tracks[other.name])
+        assert fam.frames < th.frames
+        covers = fam.frames >= CAMERA_COVER * th.frames
+        got = _prefix_evidence(fam, ends, opts, th)
+        alone = _prefix_evidence(pair_family(th, tracks[other.name]), ends, opts)
+        ns = np.searchsorted(fam.stamps_ns, ends, side="right")
+        for end, n, g, a in zip(ends, ns, got, alone, strict=True):
+            if g is None:
+                assert a is None
+                continue
+            assert a is not None
+            plain = _plain_prefix(fam, int(n), EVIDENCE_FRAMES)
+            if covers:
+                n_h = int(np.searchsorted(th.stamps_ns, end, side="right"))
+                mine = _plain_prefix(own, n_h, EVIDENCE_FRAMES)
+                camera = heading.camera_side(mine)
+                assert camera is not None
+                d = g["heading"].detail
+                assert (d.camera_residual, d.camera_turn_deg, d.camera_forward) == camera
+                plain._shared.update({"heading.camera": camera,
+                                      "jitter.t": camera_jitter(mine)})
+                shared += 1
+            else:
+                _same_score(g["heading"], a["heading"])
+                own_kept += 1
+            _same_score(g["heading"], rescore.score(plain, ctx))
+            for c in registry():
+                if c.name != "heading":
+                    _same_score(g[c.name], a[c.name])
+    assert shared > 0
+    assert (own_kept > 0) == partial
+
+
 @pytest.mark.parametrize(("seed", "partial", "tolerance_ns"),
                          [(79, False, None), (80, True, None), (81, False, 20_000_000)])
 def test_held_pairing_equals_pairing_again(seed: int, partial: bool,

@@ -45,6 +45,7 @@ from bgrerun.core.criteria.base import (
 from bgrerun.core.family import (
     LOG_M_RANGE,
     PairFamily,
+    camera_jitter,
     noise_gain,
     path_jitter,
     quat_to_matrix,
@@ -538,6 +539,28 @@ def _camera_side(fam: PairFamily, idx: NDArray[np.intp], var_a: float
     return camera_residual, camera_turn, camera_forward
 
 
+def _velocity_frames(fam: PairFamily) -> NDArray[np.intp]:
+    """The frames heading scores ``fam`` on: those with velocities, a uniform subsample of
+    at most :data:`MAX_FRAMES` (velocities are smoothed over seconds: it loses nothing)."""
+    idx = np.flatnonzero(fam.vel_ok)
+    if idx.size > MAX_FRAMES:
+        idx = idx[:: int(np.ceil(idx.size / MAX_FRAMES))]
+    return idx
+
+
+def camera_side(fam: PairFamily) -> tuple[float, float, float] | None:
+    """What heading sees of the camera alone over ``fam``'s frames, as :func:`score_pair`
+    computes it (its own heading residual beyond noise, how far it turns, how forward it
+    looks; ``None`` with too few frames), kept in the family's hypothesis-side memo under
+    the key :func:`score_pair` reads: a caller may compute it on another family over the
+    same hypothesis frames and hand it on (the scorer's evidence over time does)."""
+    idx = _velocity_frames(fam)
+    if idx.size < 10:
+        return None
+    var_a = noise_gain(fam) * camera_jitter(fam)
+    return fam.shared("heading.camera", lambda: _camera_side(fam, idx, var_a))
+
+
 def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
                *, samples: int = 400, quick: bool = False) -> PairScore:
     """Heading compliance of ``fam.k`` under hypothesis ``fam.h``.
@@ -545,10 +568,7 @@ def score_pair(fam: PairFamily, grid: F64, rng: np.random.Generator,
     ``quick`` (for the evidence over time) skips the two-frame candidates, the refinement
     and the lever arm: the value is the residual curve's minimum on the grid.
     """
-    idx = np.flatnonzero(fam.vel_ok)
-    if idx.size > MAX_FRAMES:
-        # velocities are smoothed over seconds: a uniform subsample loses nothing
-        idx = idx[:: int(np.ceil(idx.size / MAX_FRAMES))]
+    idx = _velocity_frames(fam)
     if idx.size < 10:
         return PairScore(value=float("nan"), informative=False,
                          reasons=("too few frames with velocities",))
