@@ -226,6 +226,10 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
     fam = _family(tracks, h, k, opts)
     if fam.frames < opts.min_common_frames:
         return _PairResult((h, k), fam.frames, None, [])
+    if fam.frames >= CAMERA_COVER * tracks[h].frames:
+        # the camera's side is the hypothesis' own (_hypothesis_camera)
+        for key, value in _hypothesis_camera(tracks[h], opts).items():
+            fam._shared.setdefault(key, value)
     scores = _score_family(fam, opts, grid=log_grid(opts.grid_points),
                            grid_h=log_grid(opts.heading_grid_points),
                            samples=opts.heading_samples)
@@ -235,9 +239,39 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
     return _PairResult((h, k), fam.frames, scores, evidence, common)
 
 
-#: Share of the hypothesis' frames a pair must hold for the evidence to take the camera's
-#: side of each prefix from the hypothesis' own frames (:func:`_camera_prefixes`).
+#: Share of the hypothesis' frames a pair must hold for heading to take what it sees of the
+#: camera alone from the hypothesis' own frames (:func:`_hypothesis_camera`,
+#: :func:`_camera_prefixes`) instead of from the pair's: a segment's own dropped outliers
+#: (a percent at most), one clock.
 CAMERA_COVER = 0.98
+
+
+def _own_family(th: Track, opts: ScoreOptions) -> PairFamily:
+    """:func:`bgrerun.core.family.hypothesis_family` of ``th``, once per track (its memo,
+    which a worker drops with the hypothesis)."""
+    key = ("hypothesis family", opts.velocity_window_s)
+    if key not in th.memo:
+        th.memo[key] = hypothesis_family(th, opts.velocity_window_s)
+    return cast(PairFamily, th.memo[key])
+
+
+def _hypothesis_camera(th: Track, opts: ScoreOptions) -> dict[object, object]:
+    """What heading computes from the camera alone (its own heading, turn and forwardness,
+    :func:`bgrerun.core.criteria.heading.camera_side`, and the jitter of its path) on the
+    hypothesis' own frames, as hypothesis-side memo entries, once per hypothesis: the same
+    for every pair that holds nearly all of those frames (:data:`CAMERA_COVER`). Each such
+    pair computed it on its own frames before (only a family holding every frame shared
+    it, which a segment's dropped outliers prevent), a tenth of its scoring time, and the
+    numbers differed from pair to pair by what a few frames move them."""
+    key = ("hypothesis camera", opts.velocity_window_s)
+    if key not in th.memo:
+        own = _own_family(th, opts)
+        camera = heading.camera_side(own)
+        entries: dict[object, object] = {"jitter.t": camera_jitter(own)}
+        if camera is not None:
+            entries["heading.camera"] = camera
+        th.memo[key] = entries
+    return cast(dict[object, object], th.memo[key])
 
 
 def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
@@ -247,15 +281,13 @@ def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
     frames): its heading, turn and forwardness
     (:func:`bgrerun.core.criteria.heading.camera_side`) and its jitter, as hypothesis-side
     memo entries (none where the prefix has too few frames). Computed once per hypothesis
-    and kept in its track's memo (a few numbers; a worker drops it with the hypothesis);
-    the hypothesis' own velocities made for it are not kept unless they were there."""
+    and kept in its track's memo (a worker drops it with the hypothesis, as the scorer's
+    own loop does)."""
     key = ("evidence.camera", tuple(int(e) for e in ends), EVIDENCE_FRAMES,
            opts.velocity_window_s)
     if key in th.memo:
         return cast(dict[int, dict[object, object]], th.memo[key])
-    side_key = ("side", float(opts.velocity_window_s))
-    had_side = side_key in th.memo
-    own = hypothesis_family(th, opts.velocity_window_s)
+    own = _own_family(th, opts)
     out: dict[int, dict[object, object]] = {}
     for end in ends:
         n = int(np.searchsorted(th.stamps_ns, end, side="right"))
@@ -265,8 +297,6 @@ def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
         camera = heading.camera_side(part)
         if camera is not None:
             out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
-    if not had_side:
-        th.memo.pop(side_key, None)
     th.memo[key] = out
     return out
 
@@ -375,7 +405,12 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
         finally:
             _FORKED.clear()
         return results
+    last: str | None = None
     for i, (h, k) in enumerate(keys, 1):
+        if last is not None and last != h:
+            # as a worker does: what was kept for the previous hypothesis' pairs goes
+            tracks[last].memo.clear()
+        last = h
         results.append(_work_pair(h, k, tracks, opts, ends))
         if progress:
             progress("criteria", i, len(keys))
