@@ -213,6 +213,53 @@ def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
     assert whole == (0 if outliers else len(segs) - 1) or partial
 
 
+@pytest.mark.parametrize(("seed", "partial"), [(84, False), (85, True)])
+def test_pairs_take_the_camera_from_their_hypothesis(seed: int, partial: bool) -> None:
+    """Scoring a pair that holds nearly all of its hypothesis' frames (a segment's dropped
+    outliers) takes heading's view of the camera alone (its own heading, turn, forwardness,
+    and the jitter of its path) from the hypothesis' own frames, the same for every such
+    pair; the rest of heading's score is scoring the pair with that camera. A pair that
+    overlaps only part of the hypothesis keeps its own."""
+    from bgrerun.core.criteria import heading
+    from bgrerun.core.family import camera_jitter, hypothesis_family
+    from bgrerun.core.scorer import CAMERA_COVER, ScoreOptions, _pair_rng, _work_pair
+
+    segs = _scene(seed, partial=partial, frames=2000).recording.segments
+    tracks = {s.name: prepare_track(s) for s in segs}  # outliers dropped: no pair whole
+    opts = ScoreOptions()
+    h = segs[0].name
+    own = hypothesis_family(tracks[h], opts.velocity_window_s)
+    camera = heading.camera_side(own)
+    assert camera is not None
+    taken = kept = 0
+    for other in segs[1:]:
+        res = _work_pair(h, other.name, tracks, opts, np.zeros(0, np.int64))
+        assert res.scores is not None
+        d = res.scores["heading"].detail
+        got = (d.camera_residual, d.camera_turn_deg, d.camera_forward)
+        fam = pair_family(tracks[h], tracks[other.name])
+        assert fam.frames < tracks[h].frames
+        mine = heading.camera_side(fam)  # on the pair's own frames
+        if fam.frames >= CAMERA_COVER * tracks[h].frames:
+            assert got == camera
+            taken += 1
+            # the rest: scoring the pair with the hypothesis' camera handed in
+            fresh = pair_family(tracks[h], tracks[other.name])
+            fresh._shared.update({"heading.camera": camera, "jitter.t": camera_jitter(own)})
+            ctx = PairContext(grid=log_grid(opts.grid_points),
+                              heading_grid=log_grid(opts.heading_grid_points),
+                              rng=_pair_rng(opts.seed, h, other.name),
+                              heading_samples=opts.heading_samples)
+            # in the registry's order, as the scorer draws from the pair's generator
+            again = {c.name: c.score(fresh, ctx) for c in registry()}
+            _same_score(res.scores["heading"], again["heading"])
+        else:
+            assert got == mine
+            kept += 1
+    assert taken > 0
+    assert (kept > 0) == partial
+
+
 @pytest.mark.parametrize(("seed", "partial"), [(82, False), (83, True)])
 def test_prefix_evidence_takes_the_camera_from_its_hypothesis(seed: int, partial: bool) -> None:
     """With the hypothesis' track (as the scorer calls it), heading's view of the camera on
