@@ -28,6 +28,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import cache
 from typing import cast
@@ -246,13 +247,18 @@ def _work_pair(h: str, k: str, tracks: dict[str, Track], opts: ScoreOptions,
 CAMERA_COVER = 0.98
 
 
-def _own_family(th: Track, opts: ScoreOptions) -> PairFamily:
-    """:func:`bgrerun.core.family.hypothesis_family` of ``th``, once per track (its memo,
-    which a worker drops with the hypothesis)."""
-    key = ("hypothesis family", opts.velocity_window_s)
-    if key not in th.memo:
-        th.memo[key] = hypothesis_family(th, opts.velocity_window_s)
-    return cast(PairFamily, th.memo[key])
+@contextmanager
+def _own_family(th: Track, opts: ScoreOptions) -> Iterator[PairFamily]:
+    """:func:`bgrerun.core.family.hypothesis_family` of ``th``, for the time of the ``with``:
+    the hypothesis' smoothed velocities it makes over all its frames are let go afterwards
+    unless a family holding all of them had made them (they are kept for those)."""
+    side = ("side", float(opts.velocity_window_s))
+    had = side in th.memo
+    try:
+        yield hypothesis_family(th, opts.velocity_window_s)
+    finally:
+        if not had:
+            th.memo.pop(side, None)
 
 
 def _hypothesis_camera(th: Track, opts: ScoreOptions) -> dict[object, object]:
@@ -265,9 +271,9 @@ def _hypothesis_camera(th: Track, opts: ScoreOptions) -> dict[object, object]:
     numbers differed from pair to pair by what a few frames move them."""
     key = ("hypothesis camera", opts.velocity_window_s)
     if key not in th.memo:
-        own = _own_family(th, opts)
-        camera = heading.camera_side(own)
-        entries: dict[object, object] = {"jitter.t": camera_jitter(own)}
+        with _own_family(th, opts) as own:
+            camera = heading.camera_side(own)
+            entries: dict[object, object] = {"jitter.t": camera_jitter(own)}
         if camera is not None:
             entries["heading.camera"] = camera
         th.memo[key] = entries
@@ -281,22 +287,22 @@ def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
     frames): its heading, turn and forwardness
     (:func:`bgrerun.core.criteria.heading.camera_side`) and its jitter, as hypothesis-side
     memo entries (none where the prefix has too few frames). Computed once per hypothesis
-    and kept in its track's memo (a worker drops it with the hypothesis, as the scorer's
-    own loop does)."""
+    and kept in its track's memo (a few numbers: a worker drops them with the hypothesis,
+    as the scorer's own loop does)."""
     key = ("evidence.camera", tuple(int(e) for e in ends), EVIDENCE_FRAMES,
            opts.velocity_window_s)
     if key in th.memo:
         return cast(dict[int, dict[object, object]], th.memo[key])
-    own = _own_family(th, opts)
     out: dict[int, dict[object, object]] = {}
-    for end in ends:
-        n = int(np.searchsorted(th.stamps_ns, end, side="right"))
-        if n < opts.min_common_frames:
-            continue
-        part = _prefix_part(own, n, EVIDENCE_FRAMES)
-        camera = heading.camera_side(part)
-        if camera is not None:
-            out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
+    with _own_family(th, opts) as own:
+        for end in ends:
+            n = int(np.searchsorted(th.stamps_ns, end, side="right"))
+            if n < opts.min_common_frames:
+                continue
+            part = _prefix_part(own, n, EVIDENCE_FRAMES)
+            camera = heading.camera_side(part)
+            if camera is not None:
+                out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
     th.memo[key] = out
     return out
 
