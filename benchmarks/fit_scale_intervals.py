@@ -3,6 +3,7 @@
     python benchmarks/fit_scale_intervals.py [--seeds 300000-300059] [--av2-seeds 0,1,2]
                                              [--jobs 2] [--cache FILE] [--objects]
                                              [--no-lever] [--lever-estimate] [--sg-order N]
+                                             [--noise-off drift,outliers,...]
 
 The defaults are the development scenes :data:`bgrerun.core.scale.SPREAD` was fitted on (never
 the seeds ``bench_accuracy.py`` reports: simulated 200000 and up, Argoverse 2 seeds 10-12).
@@ -30,6 +31,14 @@ arm's options below act after the scoring, so the cache serves them too: ``--no-
 heading at the centroid alone, ``--lever-estimate`` the joint fit's estimate,
 ``--sg-order 4`` heading also fitted under an order-4 velocity filter; see
 :mod:`bgrerun.core.scale`; ``--use-fit`` checks with the constants just fitted).
+
+``--noise-off`` scores the same scenes with components of every tier's reconstruction noise
+switched off (:data:`NOISE_PARTS`: ``drift``, ``rotation``, ``outliers``, ``position``,
+``points``): each is set to a negligible size rather than to zero, so the generator still
+makes every random draw it makes for the shipped tiers and every other draw is the same
+(the scenes are paired with the shipped ones, object by object). It is how the errors were
+taken apart by their source (the README's section on relative scales); give it its own
+``--cache``.
 """
 
 from __future__ import annotations
@@ -39,7 +48,7 @@ import copy
 import pickle
 import sys
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing import Pool
 from pathlib import Path
 from typing import Any
@@ -51,12 +60,21 @@ from bgrerun.core.criteria import heading, independence, planarity
 from bgrerun.core.criteria.base import PairScore
 from bgrerun.core.family import PairFamily, log_grid, prepare_track
 from bgrerun.core.scorer import ScoreOptions, _family, _pair_rng
+from bgrerun.synth.scene import NOISE_TIERS, NoiseModel
 
 SIM_TIERS = ("clean", "realistic", "hard")
 AV2_TIERS = {"av2": "realistic", "av2-hard": "hard"}
 TIERS = (*SIM_TIERS, *AV2_TIERS)
 #: An Argoverse 2 job's seed is ``av2_seed * AV2_STRIDE + scene index`` (as in bench_accuracy).
 AV2_STRIDE = 1000
+#: The components of a tier's noise ``--noise-off`` can switch off: the name and the
+#: :class:`~bgrerun.synth.scene.NoiseModel` field.
+NOISE_PARTS = {"drift": "drift_rel", "rotation": "rotation_deg", "outliers": "outlier_rel",
+               "position": "position_rel", "points": "points_rel"}
+#: What a switched-off component is set to: negligible, but above zero, so that the generator
+#: still draws the random numbers it draws for it (its draws are conditional on a size above
+#: zero) and every other draw of the scene stays the same.
+NEGLIGIBLE = 1e-12
 
 
 @dataclass
@@ -74,21 +92,31 @@ class Pair:
     scores: dict[str, PairScore]
 
 
-def _scene(tier: str, seed: int) -> Any:
+def noise_model(name: str, off: tuple[str, ...] = ()) -> NoiseModel:
+    """The noise tier ``name`` with the components ``off`` (:data:`NOISE_PARTS`) negligible."""
+    nm = NOISE_TIERS[name]
+    for part in off:
+        field = NOISE_PARTS[part]
+        if getattr(nm, field) > 0:
+            nm = replace(nm, **{field: NEGLIGIBLE})
+    return nm
+
+
+def _scene(tier: str, seed: int, off: tuple[str, ...] = ()) -> Any:
     if tier in AV2_TIERS:
         from av2_scenes import all_av2_scenes
 
         return all_av2_scenes(seed=seed // AV2_STRIDE,
-                              noise=AV2_TIERS[tier])[seed % AV2_STRIDE]
+                              noise=noise_model(AV2_TIERS[tier], off))[seed % AV2_STRIDE]
     from bgrerun.synth.generators import random_scene
 
-    return random_scene(seed, noise=tier)
+    return random_scene(seed, noise=noise_model(tier, off))
 
 
-def harvest(job: tuple[str, int]) -> list[Pair]:
+def harvest(job: tuple[str, int, tuple[str, ...]]) -> list[Pair]:
     """Every object of one scene under the true background, scored as the scorer does."""
-    tier, seed = job
-    sc = _scene(tier, seed)
+    tier, seed, off = job
+    sc = _scene(tier, seed, off)
     opts = ScoreOptions()
     truth = sc.truth
     group = {truth.background}
@@ -130,12 +158,22 @@ def _range(text: str) -> list[int]:
     return out
 
 
+def _parts(text: str) -> list[str]:
+    parts = [p for p in text.split(",") if p]
+    bad = [p for p in parts if p not in NOISE_PARTS]
+    if bad:
+        msg = f"unknown noise part(s) {', '.join(bad)}: choose from {', '.join(NOISE_PARTS)}"
+        raise argparse.ArgumentTypeError(msg)
+    return parts
+
+
 def collect(args: argparse.Namespace) -> list[Pair]:
     """Score the scenes (or read them from ``--cache``)."""
     if args.cache and Path(args.cache).is_file():
         with open(args.cache, "rb") as f:
             return list(pickle.load(f))
-    jobs = [(t, s) for t in SIM_TIERS for s in _range(args.seeds)]
+    off = tuple(args.noise_off)
+    jobs = [(t, s, off) for t in SIM_TIERS for s in _range(args.seeds)]
     if args.av2_seeds:
         from av2_scenes import all_av2_scenes, default_av2_root
 
@@ -145,7 +183,7 @@ def collect(args: argparse.Namespace) -> list[Pair]:
             for av2_seed in _range(args.av2_seeds):
                 for tier, noise in AV2_TIERS.items():
                     n = len(all_av2_scenes(seed=av2_seed, noise=noise))
-                    jobs += [(tier, av2_seed * AV2_STRIDE + i) for i in range(n)]
+                    jobs += [(tier, av2_seed * AV2_STRIDE + i, off) for i in range(n)]
     with Pool(args.jobs) as pool:
         pairs = [p for ps in pool.imap_unordered(harvest, jobs, chunksize=2) for p in ps]
     pairs.sort(key=lambda p: (TIERS.index(p.tier), p.seed, p.name))
@@ -372,7 +410,12 @@ def main() -> int:
                     help="heading's estimate from the joint fit with the lever arm")
     ap.add_argument("--sg-order", type=int, default=scale.SCALE_SG_ORDER,
                     help="a second velocity filter order heading may be fitted under")
+    ap.add_argument("--noise-off", type=_parts, default=[], metavar="PART,PART,...",
+                    help="score the same scenes with these parts of the noise negligible "
+                    f"({', '.join(NOISE_PARTS)}; paired draws)")
     args = ap.parse_args()
+    if args.noise_off:
+        print(f"noise off: {', '.join(args.noise_off)} (every tier)")
     scale.LEVER = not args.no_lever
     scale.LEVER_ESTIMATE = bool(args.lever_estimate)
     scale.SCALE_SG_ORDER = int(args.sg_order)

@@ -370,3 +370,33 @@ def test_a_background_in_two_pieces_keeps_a_covering_co_moving_scale() -> None:
     assert ch.interval[0] <= want <= ch.interval[1]
     assert ch.interval[0] < ch.m < ch.interval[1]
     assert np.log(ch.interval[1] / ch.interval[0]) < 0.2
+
+
+def test_noise_parts_switch_off_with_every_other_draw_kept() -> None:
+    """``fit_scale_intervals.py --noise-off``: a scene with one part of its noise switched
+    off is the shipped scene with that part alone taken out (paired draws), which is what
+    lets the errors be taken apart by their source object by object."""
+    from fit_scale_intervals import noise_model
+
+    seed = 300007
+    shipped = random_scene(seed, noise="hard")
+    same = random_scene(seed, noise=noise_model("hard"))
+    no_drift = random_scene(seed, noise=noise_model("hard", ("drift",)))
+    no_rot = random_scene(seed, noise=noise_model("hard", ("rotation",)))
+    assert noise_model("hard", ("drift",)).drift_rel < 1e-9
+    for a, b, c, d in zip(shipped.recording.segments, same.recording.segments,
+                          no_drift.recording.segments, no_rot.recording.segments, strict=True):
+        assert np.array_equal(a.position, b.position)
+        # drift scales the camera centres about the body only: the rotations (drawn after
+        # the drift's sign) are the same draws, the positions differ by the ramp alone
+        assert np.array_equal(a.quat_xyzw, c.quat_xyzw)
+        assert not np.array_equal(a.position, c.position)
+        # (by about the tier's 3 % of the distance to the body's centroid at most; that
+        # distance measured on the noisy centres and points)
+        shift = np.linalg.norm(a.position - c.position, axis=1)
+        reach = np.linalg.norm(c.position - c.points.mean(axis=0), axis=1)
+        assert np.all(shift <= 1.5 * 0.03 * reach)
+        assert np.quantile(shift / reach, 0.9) > 0.02
+        # rotation noise off: the same positions, other rotations
+        assert np.array_equal(a.position, d.position)
+        assert not np.allclose(a.quat_xyzw, d.quat_xyzw)
