@@ -32,6 +32,17 @@ by a factor per criterion and combined with the width of the curve's minimum at 
 level (the misfit the replicates share and cannot see), :data:`SPREAD`, fitted on
 development scenes by ``benchmarks/fit_scale_intervals.py``.
 
+Two errors remain that no interval from one recording can see (README, "What the
+intervals cannot see"; ``fit_scale_intervals.py --noise-off`` takes them apart):
+
+- a reconstruction's scale drift. The criteria fix ``m`` where their information lies in
+  time, and a path whose scale changes slowly obeys every model about as well;
+- a misfit that varies more slowly than a block, wherever it is correlated with what fixes
+  ``m``. Argoverse 2's annotated yaw is like this: it is interpolated between keyframes
+  and departs from the direction of travel by several degrees for seconds at a time. At
+  the estimate the fit has absorbed that part of the misfit into ``m``, so the misfit
+  term's share is a fitted constant, not a measurement.
+
 :func:`scale_evidence` attaches the interval to each criterion's :class:`PairScore`
 (:attr:`PairScore.scale`, a :class:`ScaleEvidence`, in recording units);
 :func:`choose_scale` combines them: the criteria of a physical model that can fix ``m``
