@@ -18,7 +18,7 @@ This module is numpy only and does no I/O.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -948,6 +948,35 @@ def hypothesis_family(th: Track, window_s: float = 2.0) -> PairFamily:
     if side.plan.period_ns > 0:
         fam._memo[_GAIN] = _noise_gain(side.plan.period_ns, window_s)
     return fam
+
+
+def select_frames(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarray
+            ) -> PairFamily:
+    """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
+    return replace(
+        fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],
+        q_o=fam.q_o[frames], q_h=fam.q_h[frames], a=fam.a[frames], b=fam.b[frames],
+        vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
+        omega_ok=fam.omega_ok[omega],
+    )
+
+
+def prefix_part(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
+    """``fam`` on a uniform subsample of at most ``max_frames`` of its first ``n`` frames
+    (selected in one step), its angular velocities as computed on all frames.
+
+    The part's hypothesis-side memo (:meth:`PairFamily.shared`) is kept in ``fam``'s own
+    under ``n``: a family over all of its hypothesis' frames shares that with every such
+    family of the hypothesis, whose parts at ``n`` have the same frames, so the camera's own
+    heading and noise levels on a prefix are computed once per hypothesis, not per pair."""
+    lag_n = max(n - OMEGA_LAG, 0)
+    if n <= max_frames:
+        part = select_frames(fam, slice(None, n), slice(None, lag_n))
+    else:
+        idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
+        part = select_frames(fam, idx, idx[idx < lag_n])
+    object.__setattr__(part, "_shared", fam.shared(("evidence.prefix", n, max_frames), dict))
+    return part
 
 
 def log_grid(points: int = 241) -> F64:

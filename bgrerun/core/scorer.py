@@ -56,7 +56,9 @@ from bgrerun.core.family import (
     hypothesis_family,
     log_grid,
     pair_family,
+    prefix_part,
     prepare_track,
+    select_frames,
 )
 from bgrerun.core.numerics import one_native_thread
 from bgrerun.core.scale import MAX_LOG_WIDTH, MIN_HALF_WIDTH, choose_scale, scale_evidence
@@ -191,17 +193,6 @@ def _score_family(fam: PairFamily, opts: ScoreOptions, *, grid: np.ndarray,
 EVIDENCE_FRAMES = 300
 
 
-def _select(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarray
-            ) -> PairFamily:
-    """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
-    return replace(
-        fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],
-        q_o=fam.q_o[frames], q_h=fam.q_h[frames], a=fam.a[frames], b=fam.b[frames],
-        vel_ok=fam.vel_ok[frames], omega_h=fam.omega_h[omega], omega_o=fam.omega_o[omega],
-        omega_ok=fam.omega_ok[omega],
-    )
-
-
 @dataclass(frozen=True, eq=False)
 class _PairResult:
     key: tuple[str, str]
@@ -299,7 +290,7 @@ def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
             n = int(np.searchsorted(th.stamps_ns, end, side="right"))
             if n < opts.min_common_frames:
                 continue
-            part = _prefix_part(own, n, EVIDENCE_FRAMES)
+            part = prefix_part(own, n, EVIDENCE_FRAMES)
             camera = heading.camera_side(part)
             if camera is not None:
                 out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
@@ -312,7 +303,8 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
     """The quick scores of the pair on the frames up to every end stamp (``None`` where too
     few): from running sums for the criteria that offer it (every frame of the prefix,
     exactly), else on a uniform subsample of :data:`EVIDENCE_FRAMES` of the prefix
-    (:func:`_prefix_part`, whose hypothesis-side quantities the hypothesis' pairs share).
+    (:func:`bgrerun.core.family.prefix_part`, whose hypothesis-side quantities the
+    hypothesis' pairs share).
 
     With the hypothesis' track ``th``, where the pair holds nearly all of its frames
     (:data:`CAMERA_COVER`: a segment's own dropped outliers, one clock), heading's view of
@@ -343,7 +335,7 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
                 continue
             if part is None:
                 # each prefix its own generator, drawn from in the registry's order
-                part = (_prefix_part(fam, n, EVIDENCE_FRAMES),
+                part = (prefix_part(fam, n, EVIDENCE_FRAMES),
                         PairContext(grid=grid, heading_grid=grid_h, rng=_rng_of(seeds),
                                     heading_samples=0, quick=True))
                 for key, value in camera.get(int(end), {}).items():
@@ -351,24 +343,6 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
             scores[c.name] = c.score(*part)
         out.append(scores)
     return out
-
-
-def _prefix_part(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
-    """``fam`` on a uniform subsample of at most ``max_frames`` of its first ``n`` frames
-    (selected in one step), its angular velocities as computed on all frames.
-
-    The part's hypothesis-side memo (:meth:`PairFamily.shared`) is kept in ``fam``'s own
-    under ``n``: a family over all of its hypothesis' frames shares that with every such
-    family of the hypothesis, whose parts at ``n`` have the same frames, so the camera's own
-    heading and noise levels on a prefix are computed once per hypothesis, not per pair."""
-    lag_n = max(n - OMEGA_LAG, 0)
-    if n <= max_frames:
-        part = _select(fam, slice(None, n), slice(None, lag_n))
-    else:
-        idx = np.unique(np.linspace(0, n - 1, max_frames).round().astype(np.int64))
-        part = _select(fam, idx, idx[idx < lag_n])
-    object.__setattr__(part, "_shared", fam.shared(("evidence.prefix", n, max_frames), dict))
-    return part
 
 
 _FORKED: dict[str, object] = {}
@@ -559,7 +533,7 @@ def _co_moving_scale(base: ScaleChoice | None, is_hypothesis: bool, sim: Similar
 
 def _truncate(fam: PairFamily, end_ns: int) -> PairFamily:
     n = int(np.searchsorted(fam.stamps_ns, end_ns, side="right"))
-    return _select(fam, slice(None, n), slice(None, max(n - OMEGA_LAG, 0)))
+    return select_frames(fam, slice(None, n), slice(None, max(n - OMEGA_LAG, 0)))
 
 
 def _evidence(results: list[_PairResult], hypotheses: list[str], ends: np.ndarray,
