@@ -272,28 +272,26 @@ def _hypothesis_camera(th: Track, opts: ScoreOptions) -> dict[object, object]:
 
 
 def _camera_prefixes(th: Track, ends: np.ndarray, opts: ScoreOptions
-                     ) -> dict[int, dict[object, object]]:
-    """Per end stamp, what heading's quick score computes from the camera alone on the
-    prefix of ``th`` up to it (a uniform subsample of :data:`EVIDENCE_FRAMES` of its own
-    frames): its heading, turn and forwardness
-    (:func:`bgrerun.core.criteria.heading.camera_side`) and its jitter, as hypothesis-side
-    memo entries (none where the prefix has too few frames). Computed once per hypothesis
-    and kept in its track's memo (a few numbers: a worker drops them with the hypothesis,
-    as the scorer's own loop does)."""
-    key = ("evidence.camera", tuple(int(e) for e in ends), EVIDENCE_FRAMES,
+                     ) -> dict[int, tuple[float, float, float]]:
+    """Per end stamp, what heading's evidence sees of the camera alone on the prefix of
+    ``th`` up to it (:func:`bgrerun.core.criteria.heading.camera_side` on a uniform
+    subsample of :data:`~bgrerun.core.criteria.heading.PREFIX_CAMERA_FRAMES` of its own
+    frames; none where the prefix has too few frames). Computed once per hypothesis and
+    kept in its track's memo (a few numbers: a worker drops them with the hypothesis, as
+    the scorer's own loop does)."""
+    key = ("evidence.camera", tuple(int(e) for e in ends), heading.PREFIX_CAMERA_FRAMES,
            opts.velocity_window_s)
     if key in th.memo:
-        return cast(dict[int, dict[object, object]], th.memo[key])
-    out: dict[int, dict[object, object]] = {}
+        return cast(dict[int, tuple[float, float, float]], th.memo[key])
+    out: dict[int, tuple[float, float, float]] = {}
     with _own_family(th, opts) as own:
         for end in ends:
             n = int(np.searchsorted(th.stamps_ns, end, side="right"))
             if n < opts.min_common_frames:
                 continue
-            part = prefix_part(own, n, EVIDENCE_FRAMES)
-            camera = heading.camera_side(part)
+            camera = heading.camera_side(prefix_part(own, n, heading.PREFIX_CAMERA_FRAMES))
             if camera is not None:
-                out[int(end)] = {"heading.camera": camera, "jitter.t": camera_jitter(part)}
+                out[int(end)] = camera
     th.memo[key] = out
     return out
 
@@ -306,15 +304,20 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
     (:func:`bgrerun.core.family.prefix_part`, whose hypothesis-side quantities the
     hypothesis' pairs share).
 
-    With the hypothesis' track ``th``, where the pair holds nearly all of its frames
-    (:data:`CAMERA_COVER`: a segment's own dropped outliers, one clock), heading's view of
-    the camera on each prefix is the hypothesis' own (:func:`_camera_prefixes`), computed
-    once for all its pairs instead of on each pair's subsample (a few frames apart); it
-    was over half of the evidence's time."""
+    Every criterion of the registry offers running sums (heading's since 2026-12-21:
+    :func:`bgrerun.core.criteria.heading.score_prefixes`); the re-scoring of prefixes stays
+    for any that would not. With the hypothesis' track ``th``, where the pair holds nearly
+    all of its frames (:data:`CAMERA_COVER`: a segment's own dropped outliers, one clock),
+    heading's view of the camera on each prefix is the hypothesis' own
+    (:func:`_camera_prefixes`), computed once for all its pairs instead of on each pair's
+    subsample (a few frames apart)."""
     grid, grid_h = log_grid(81), log_grid(31)
     ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
-    camera = (_camera_prefixes(th, ends, opts)
-              if th is not None and fam.frames >= CAMERA_COVER * th.frames else {})
+    if th is not None and fam.frames >= CAMERA_COVER * th.frames:
+        # heading's camera on each prefix: the hypothesis' own
+        for end, cam in _camera_prefixes(th, ends, opts).items():
+            n = int(np.searchsorted(fam.stamps_ns, end, side="right"))
+            fam._shared.setdefault(heading.prefix_camera_key(n), cam)
     live = tuple(n for n in ns if n >= opts.min_common_frames)
     crits = registry()
     seeds = _pair_seeds(opts.seed, fam.h, fam.k)
@@ -323,7 +326,7 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
     running = {c.name: dict(zip(live, c.score_prefixes(fam, live, ctx), strict=True))
                for c in crits if isinstance(c, PrefixScoring)}
     out: list[dict[str, PairScore] | None] = []
-    for end, n in zip(ends, ns, strict=True):
+    for n in ns:
         if n < opts.min_common_frames:
             out.append(None)
             continue
@@ -338,8 +341,6 @@ def _prefix_evidence(fam: PairFamily, ends: np.ndarray, opts: ScoreOptions,
                 part = (prefix_part(fam, n, EVIDENCE_FRAMES),
                         PairContext(grid=grid, heading_grid=grid_h, rng=_rng_of(seeds),
                                     heading_samples=0, quick=True))
-                for key, value in camera.get(int(end), {}).items():
-                    part[0]._shared.setdefault(key, value)
             scores[c.name] = c.score(*part)
         out.append(scores)
     return out

@@ -135,16 +135,21 @@ def test_prefix_scores_from_running_sums_equal_rescoring(seed: int, partial: boo
     ctx = PairContext(grid=log_grid(81), heading_grid=log_grid(31),
                       rng=np.random.default_rng(0), heading_samples=0, quick=True)
     running = [c for c in registry() if isinstance(c, PrefixScoring)]
+    # every criterion: heading's by its own definition (_plain_heading_prefix), the others
+    # exactly what scoring the truncated family gives
     assert {c.name for c in running} == {"independence", "planarity", "rank",
-                                         "rotation_independence"}
+                                         "rotation_independence", "heading"}
     for k in (segs[1].name, segs[3].name):
         fam = pair_family(tracks[segs[0].name], tracks[k])
         ends = fam.stamps_ns[np.linspace(5, fam.frames - 1, 7).astype(int)]
         ns = tuple(int(n) for n in np.searchsorted(fam.stamps_ns, ends, side="right"))
         for c in running:
             got = c.score_prefixes(fam, ns, ctx)
-            for end, g in zip(ends, got, strict=True):
-                _close(g, c.score(_truncate(fam, int(end)), ctx))
+            for end, n, g in zip(ends, ns, got, strict=True):
+                if c.name == "heading":
+                    _close(g, _plain_heading_prefix(fam, n))
+                else:
+                    _close(g, c.score(_truncate(fam, int(end)), ctx))
 
 
 def _plain_prefix(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
@@ -164,6 +169,44 @@ def _plain_prefix(fam: PairFamily, n: int, max_frames: int) -> PairFamily:
         omega_ok=fam.omega_ok[om].copy(), window_s=fam.window_s)
 
 
+def _plain_heading_prefix(fam: PairFamily, n: int) -> PairScore:
+    """Heading's quick score of the first ``n`` frames as its definition says, one prefix
+    at a time: on heading's subsample of the whole pair before ``n``, the residual curve
+    (:func:`heading.residual`), its minimum less the noise at the pair's noise level, the
+    turn from the prefix's middle frame (rotation logarithms), the RMS spin over the
+    prefix's angular velocities; the camera on a uniform subsample of the prefix."""
+    from bgrerun.core.criteria import heading
+    from bgrerun.core.family import prefix_part, rotation_log
+
+    idx = heading._velocity_frames(fam)
+    sub = idx[idx < n]
+    if sub.size < 10:
+        return PairScore(value=float("nan"), informative=False,
+                         reasons=("too few frames with velocities",))
+    rot = fam.rot_o(sub)
+    a_body = np.einsum("nji,nj->ni", rot, fam.a[sub])
+    b_body = np.einsum("nji,nj->ni", rot, fam.b[sub])
+    grid = log_grid(31)
+    curve = heading.residual(a_body, b_body, grid)
+    i = int(np.argmin(curve))
+    m_q = float(np.exp(grid[i]))
+    var_a, var_b = heading.velocity_noise(fam)
+    noise = heading.noise_residual(a_body - m_q * b_body, var_a + m_q * m_q * var_b)
+    ref = rot[sub.size // 2]
+    turn = float(np.rad2deg(np.linalg.norm(rotation_log(ref.T @ rot), axis=1).max()))
+    ok = fam.omega_ok[: max(n - OMEGA_LAG, 0)]
+    w = fam.omega_o[: max(n - OMEGA_LAG, 0)][ok]
+    spin = float(np.rad2deg(np.sqrt(np.mean(np.sum(w * w, axis=1))))) if w.size else 0.0
+    cam = heading.camera_side(prefix_part(fam, n, heading.PREFIX_CAMERA_FRAMES))
+    assert cam is not None
+    return PairScore(
+        value=heading.beyond_noise(float(curve[i]), noise), m=m_q * fam.to_raw,
+        informative=turn >= heading.MIN_TURN_DEG and spin <= heading.MAX_SPIN_DEG_S,
+        detail=heading.HeadingCamera(camera_residual=cam[0], camera_turn_deg=cam[1],
+                                     camera_forward=cam[2],
+                                     spinning=spin > heading.MAX_SPIN_DEG_S))
+
+
 @pytest.mark.parametrize(("seed", "partial", "outliers"),
                          [(76, False, False), (77, True, False), (78, False, True)])
 def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
@@ -171,8 +214,8 @@ def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
     """The scorer's evidence over time (``_prefix_evidence``) of every pair of a hypothesis,
     scored one after the other (sharing the hypothesis' side where the families cover all of
     its frames), against the plain computation: the running-sum criteria re-scoring each
-    truncated family (within 1e-9), heading re-scoring a fresh subsample of
-    ``EVIDENCE_FRAMES`` of each prefix (exactly)."""
+    truncated family (within 1e-9), heading's the plain computation on its subsample's
+    frames before each prefix's end (:func:`_plain_heading_prefix`, within 1e-9)."""
     from bgrerun.core.criteria.base import PrefixScoring
     from bgrerun.core.scorer import (
         EVIDENCE_FRAMES,
@@ -204,7 +247,9 @@ def test_prefix_evidence_equals_rescoring_every_prefix(seed: int, partial: bool,
             assert g is not None
             assert set(g) == {c.name for c in registry()}
             for c in registry():
-                if isinstance(c, PrefixScoring):
+                if c.name == "heading":
+                    _close(g[c.name], _plain_heading_prefix(fam, int(n)))
+                elif isinstance(c, PrefixScoring):
                     _close(g[c.name], c.score(_truncate(fam, int(end)), ctx))
                 else:
                     _same_score(g[c.name], c.score(_plain_prefix(fam, int(n),
@@ -263,32 +308,23 @@ def test_pairs_take_the_camera_from_their_hypothesis(seed: int, partial: bool) -
 @pytest.mark.parametrize(("seed", "partial"), [(82, False), (83, True)])
 def test_prefix_evidence_takes_the_camera_from_its_hypothesis(seed: int, partial: bool) -> None:
     """With the hypothesis' track (as the scorer calls it), heading's view of the camera on
-    each prefix (its heading, turn, forwardness and jitter) is the hypothesis' own, computed
-    once on its own frames, wherever a pair holds nearly all of them (a segment's dropped
-    outliers): every such pair then reports the same camera at each prefix, equal to the
-    camera on a plain subsample of the hypothesis' own prefix, and the rest of heading's
-    prefix score is re-scoring the pair's own subsample with that camera. A pair that holds
-    only part of the hypothesis' frames (partial overlap) keeps its own, as before."""
+    each prefix (its heading, turn, forwardness) is the hypothesis' own, computed once on a
+    subsample of its own frames, wherever a pair holds nearly all of them (a segment's
+    dropped outliers): every such pair then reports the same camera at each prefix, equal
+    to the camera on a plain subsample of the hypothesis' own prefix; the rest of the
+    prefix scores is as without the track. A pair that holds only part of the hypothesis'
+    frames (partial overlap) keeps its own camera, as without the track."""
     from bgrerun.core.criteria import heading
-    from bgrerun.core.family import camera_jitter, hypothesis_family
-    from bgrerun.core.scorer import (
-        CAMERA_COVER,
-        EVIDENCE_FRAMES,
-        ScoreOptions,
-        _evidence_ends,
-        _prefix_evidence,
-    )
+    from bgrerun.core.family import hypothesis_family, prefix_part
+    from bgrerun.core.scorer import CAMERA_COVER, ScoreOptions, _evidence_ends, _prefix_evidence
 
     segs = _scene(seed, partial=partial, frames=2500).recording.segments
     tracks = {s.name: prepare_track(s) for s in segs}  # outliers dropped: no pair whole
     opts = ScoreOptions(evidence=True)
     ends, _ = _evidence_ends(tracks, opts)
-    ctx = PairContext(grid=log_grid(81), heading_grid=log_grid(31),
-                      rng=np.random.default_rng(0), heading_samples=0, quick=True)
     h = segs[0].name
     th = tracks[h]
     own = hypothesis_family(th, opts.velocity_window_s)
-    rescore = next(c for c in registry() if c.name == "heading")
     shared = own_kept = 0
     for other in segs[1:]:
         fam = pair_family(th, tracks[other.name])
@@ -296,30 +332,28 @@ def test_prefix_evidence_takes_the_camera_from_its_hypothesis(seed: int, partial
         covers = fam.frames >= CAMERA_COVER * th.frames
         got = _prefix_evidence(fam, ends, opts, th)
         alone = _prefix_evidence(pair_family(th, tracks[other.name]), ends, opts)
-        ns = np.searchsorted(fam.stamps_ns, ends, side="right")
-        for end, n, g, a in zip(ends, ns, got, alone, strict=True):
+        for end, g, a in zip(ends, got, alone, strict=True):
             if g is None:
                 assert a is None
                 continue
             assert a is not None
-            plain = _plain_prefix(fam, int(n), EVIDENCE_FRAMES)
+            d, e = g["heading"].detail, a["heading"].detail
+            assert isinstance(d, heading.HeadingCamera)
+            assert isinstance(e, heading.HeadingCamera)
             if covers:
                 n_h = int(np.searchsorted(th.stamps_ns, end, side="right"))
-                mine = _plain_prefix(own, n_h, EVIDENCE_FRAMES)
-                camera = heading.camera_side(mine)
-                assert camera is not None
-                d = g["heading"].detail
+                camera = heading.camera_side(prefix_part(own, n_h, heading.PREFIX_CAMERA_FRAMES))
                 assert (d.camera_residual, d.camera_turn_deg, d.camera_forward) == camera
-                plain._shared.update({"heading.camera": camera,
-                                      "jitter.t": camera_jitter(mine)})
                 shared += 1
             else:
-                _same_score(g["heading"], a["heading"])
+                assert d == e
                 own_kept += 1
-            _same_score(g["heading"], rescore.score(plain, ctx))
+            assert d.spinning == e.spinning
             for c in registry():
                 if c.name != "heading":
                     _same_score(g[c.name], a[c.name])
+            for key in ("value", "m", "informative", "reasons"):
+                assert getattr(g["heading"], key) == getattr(a["heading"], key), key
     assert shared > 0
     assert (own_kept > 0) == partial
 

@@ -44,10 +44,12 @@ from bgrerun.core.criteria.base import (
 )
 from bgrerun.core.family import (
     LOG_M_RANGE,
+    OMEGA_LAG,
     PairFamily,
     camera_jitter,
     noise_gain,
     path_jitter,
+    prefix_part,
     quat_to_matrix,
     rotation_log,
 )
@@ -740,6 +742,101 @@ def supported_turn(res: CriterionResult, hypotheses: Sequence[str]) -> dict[str,
     return out
 
 
+#: Frames of a prefix heading's evidence looks at the camera alone on (a uniform subsample
+#: of the prefix, :func:`bgrerun.core.family.prefix_part`).
+PREFIX_CAMERA_FRAMES = 300
+
+
+def prefix_camera_key(n: int) -> tuple[str, int]:
+    """The hypothesis-side memo key (:meth:`PairFamily.shared`) under which
+    :func:`score_prefixes` finds the camera of the prefix of ``n`` frames (a caller that has
+    it from elsewhere, the hypothesis' own frames, hands it in there)."""
+    return ("evidence.camera", int(n))
+
+
+def score_prefixes(fam: PairFamily, grid: F64, ns: Sequence[int]) -> list[PairScore]:
+    """Heading's quick score (:func:`score_pair` with ``quick``) of the pair's first ``n``
+    frames for every ``n`` of ``ns``, from running sums over one subsample.
+
+    The frames are heading's own subsample of the whole pair (:func:`_velocity_frames`), so
+    each prefix's frames are those of it before ``n``: per ``log m`` of ``grid`` and frame,
+    the speed-weighted scatter's six entries of the unit ``A - m B``, its speed and the
+    inverse of its speed are summed cumulatively once, and every prefix's curve, minimum and
+    noise residual (:func:`noise_residual`) are read off at its last frame. The noise level
+    is the pair's over all its frames (:func:`velocity_noise`: pose noise does not change
+    along the recording); the object's spin is the RMS of its angular velocities over the
+    prefix, its turn the largest angle from the prefix's middle frame, as in
+    :func:`score_pair`. What it sees of the camera alone on a prefix is
+    :func:`camera_side` on a uniform subsample of :data:`PREFIX_CAMERA_FRAMES` of the
+    prefix's frames, unless the family's hypothesis-side memo holds it already
+    (:func:`prefix_camera_key`)."""
+    idx = _velocity_frames(fam)
+    out: list[PairScore] = []
+    few = PairScore(value=float("nan"), informative=False,
+                    reasons=("too few frames with velocities",))
+    if idx.size < 10:
+        return [few for _ in ns]
+    rot = fam.rot_o(idx)
+    rt = rot.transpose(0, 2, 1)
+    a_body = (rt @ fam.a[idx][:, :, None])[:, :, 0]
+    b_body = (rt @ fam.b[idx][:, :, None])[:, :, 0]
+    var_a, var_b = velocity_noise(fam)
+    m = np.exp(grid)
+    # (3, G, n): w = A - m B per scale and frame
+    w = a_body.T[:, None, :] - m[None, :, None] * b_body.T[:, None, :]
+    speed = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])  # (G, n)
+    moving = speed > 0
+    inv = np.divide(1.0, speed, out=np.zeros_like(speed), where=moving)
+    iu, ju = (0, 0, 0, 1, 1, 2), (0, 1, 2, 1, 2, 2)
+    six = np.cumsum(np.stack([w[i] * w[j] * inv for i, j in zip(iu, ju, strict=True)]),
+                    axis=-1)  # (6, G, n)
+    speeds = np.cumsum(speed, axis=-1)
+    invs = np.cumsum(inv, axis=-1)
+    flat = rot.reshape(-1, 9)
+    # the object's spin over the prefix, from every valid angular velocity before it
+    spin2 = np.cumsum(np.where(fam.omega_ok, np.sum(fam.omega_o * fam.omega_o, axis=1), 0.0))
+    spins = np.cumsum(fam.omega_ok)
+    for n in ns:
+        c = int(np.searchsorted(idx, n))  # heading's frames before n
+        if c < 10:
+            out.append(few)
+            continue
+        sc = np.empty((grid.size, 3, 3))
+        for e, (i, j) in enumerate(zip(iu, ju, strict=True)):
+            sc[:, i, j] = sc[:, j, i] = six[e, :, c - 1]
+        sc /= np.maximum(speeds[:, c - 1], 1e-300)[:, None, None]
+        curve = 1.0 - np.linalg.eigvalsh(sc)[:, -1]
+        i = int(np.argmin(curve))
+        m_q = float(m[i])
+        noise = (2.0 * (var_a + m_q * m_q * var_b) * float(invs[i, c - 1])
+                 / max(float(speeds[i, c - 1]), 1e-300))
+        # the largest angle from the prefix's middle frame (traces of R_ref^T R)
+        tr = flat[:c] @ flat[c // 2]
+        turn = float(np.rad2deg(np.arccos(np.clip((tr.min() - 1.0) / 2.0, -1.0, 1.0))))
+        lag_n = max(n - OMEGA_LAG, 0)
+        count = int(spins[lag_n - 1]) if lag_n > 0 and fam.omega_ok.size else 0
+        spin = (float(np.rad2deg(np.sqrt(spin2[lag_n - 1] / count))) if count else 0.0)
+        camera = _prefix_camera(fam, n)
+        cam = camera if camera is not None else (float("nan"),) * 3
+        out.append(PairScore(
+            value=beyond_noise(float(curve[i]), noise), m=m_q * fam.to_raw,
+            informative=turn >= MIN_TURN_DEG and spin <= MAX_SPIN_DEG_S,
+            detail=HeadingCamera(camera_residual=cam[0], camera_turn_deg=cam[1],
+                                 camera_forward=cam[2], spinning=spin > MAX_SPIN_DEG_S)))
+    return out
+
+
+def _prefix_camera(fam: PairFamily, n: int) -> tuple[float, float, float] | None:
+    """:func:`camera_side` on a uniform subsample of :data:`PREFIX_CAMERA_FRAMES` of the
+    first ``n`` frames, unless the hypothesis-side memo holds it (:func:`prefix_camera_key`)."""
+    key = prefix_camera_key(n)
+
+    def make() -> tuple[float, float, float] | None:
+        return camera_side(prefix_part(fam, n, PREFIX_CAMERA_FRAMES))
+
+    return fam.shared(key, make)
+
+
 def _extra(get: Callable[[HeadingExtra], dict[str, float]]
            ) -> Callable[[CriterionResult, Sequence[str]], Mapping[str, float]]:
     def values(res: CriterionResult, hypotheses: Sequence[str]) -> Mapping[str, float]:
@@ -771,6 +868,11 @@ class Heading:
         """:func:`score_pair` on the scorer's heading grid with the pair's generator."""
         return score_pair(fam, ctx.heading_grid, ctx.rng, samples=ctx.heading_samples,
                           quick=ctx.quick)
+
+    def score_prefixes(self, fam: PairFamily, ns: tuple[int, ...],
+                       ctx: PairContext) -> list[PairScore]:
+        """:func:`score_prefixes` on the scorer's heading grid."""
+        return score_prefixes(fam, ctx.heading_grid, ns)
 
     def aggregate(self, pairs: dict[tuple[str, str], PairScore],
                   hypotheses: list[str]) -> CriterionResult:
