@@ -368,8 +368,14 @@ def _angular_velocity_q(quat: F64, lag: int, steps: tuple[F64, Bool]) -> tuple[F
 def _rotation_rates(q_end: F64, q_start: F64, dt: F64) -> F64:
     """The rotation vectors of ``R(end) R(start)^T`` from unit quaternions ``(n, 4)``, over
     the seconds ``dt`` ``(n,)`` between them (rad/s)."""
-    rates = quat_log(quat_mul_conj(q_end, q_start))
-    rates /= np.maximum(dt, 1e-12)[:, None]  # in place: no second (n, 3) array
+    rates = np.empty((q_end.shape[0], 3))
+    # a chunk of rows at a time (each row its own): the products and logarithms' temporaries
+    # of a few thousand rows held, not of all
+    for lo in range(0, q_end.shape[0], ROTATE_CHUNK):
+        hi = lo + ROTATE_CHUNK
+        r = quat_log(quat_mul_conj(q_end[lo:hi], q_start[lo:hi]))
+        r /= np.maximum(dt[lo:hi], 1e-12)[:, None]
+        rates[lo:hi] = r
     return rates
 
 
@@ -441,11 +447,18 @@ def jitter_var(x: F64) -> F64:
     than 5 frames."""
     if x.shape[0] < 5:
         return np.zeros(x.shape[1])
-    # per axis, as contiguous rows partitioned in place (what np.median(axis=0) gives,
-    # without its copies)
-    d2 = np.ascontiguousarray((x[2:] - 2.0 * x[1:-1] + x[:-2]).T)
-    dev = np.abs(d2 - _median_rows(d2)[:, None])
-    mad = _median_rows(dev) * (1.4826 / np.sqrt(6.0))
+    # one axis at a time, each a contiguous row partitioned in place (what
+    # np.median(axis=0) gives, without its copies; a row's worth of temporaries held)
+    mad = np.empty(x.shape[1])
+    for j in range(x.shape[1]):
+        col = x[:, j]
+        d2 = col[2:] - 2.0 * col[1:-1]
+        d2 += col[:-2]
+        med = _median_1d(d2)  # reorders d2: the deviations' median does not mind
+        d2 -= med
+        np.abs(d2, out=d2)
+        mad[j] = _median_1d(d2)
+    mad *= 1.4826 / np.sqrt(6.0)
     return np.asarray(mad * mad, dtype=np.float64)
 
 
@@ -676,6 +689,16 @@ def prefix_moments(z: F64, mask: Bool | None, ns: tuple[int, ...], ref: F64
     return out
 
 
+def _joined_rows(x: F64, y: F64, mask: Bool) -> F64:
+    """``np.compress(mask, np.concatenate([x, y], axis=1), axis=0)`` (the same numbers),
+    gathered straight into one array: the joined copy of every row is never made."""
+    count = int(np.count_nonzero(mask))
+    rows = np.empty((count, x.shape[1] + y.shape[1]))
+    np.compress(mask, x, axis=0, out=rows[:, : x.shape[1]])
+    np.compress(mask, y, axis=0, out=rows[:, x.shape[1]:])
+    return rows
+
+
 def centred_moments(z: F64, mask: Bool | None, *, scratch: bool = False) -> Moments:
     """:class:`Moments` of all rows of ``z`` (where ``mask``) about their mean: ``s1`` zero,
     ``s2`` the Gram matrix of the centred rows (the covariance, never indefinite).
@@ -816,10 +839,10 @@ class PairFamily:
                     frames=key,
                     pos=[centred_moments(np.concatenate([self.t, self.u], axis=1), None,
                                          scratch=True)],
-                    vel=[centred_moments(np.concatenate([self.a, self.b], axis=1),
-                                         self.vel_ok)],
-                    rot=[centred_moments(np.concatenate([self.omega_h, self.omega_o], axis=1),
-                                         self.omega_ok)])
+                    vel=[centred_moments(_joined_rows(self.a, self.b, self.vel_ok), None,
+                                         scratch=True)],
+                    rot=[centred_moments(_joined_rows(self.omega_h, self.omega_o,
+                                                      self.omega_ok), None, scratch=True)])
             pos = np.concatenate([self.t, self.u], axis=1)
             vel = np.concatenate([self.a, self.b], axis=1)
             rot = np.concatenate([self.omega_h, self.omega_o], axis=1)
@@ -905,10 +928,12 @@ def pair_family(
     plan: _DerivativePlan | None = None
     if stamps.shape[0] >= 5:
         plan = _derivative_plan(stamps, window_s)
-        d = _apply_plan(np.concatenate([t, u], axis=1), plan)
+        # each series on its own: column by column the same numbers as joining them
+        a, b = _apply_plan(t, plan), _apply_plan(u, plan)
         ok = plan.valid
     else:
-        d, ok = np.zeros((stamps.shape[0], 6)), np.zeros(stamps.shape[0], dtype=bool)
+        a, b = np.zeros((stamps.shape[0], 3)), np.zeros((stamps.shape[0], 3))
+        ok = np.zeros(stamps.shape[0], dtype=bool)
     if stamps.shape[0] > OMEGA_LAG:
         # one set of lag steps for both angular velocities (the same stamps); the camera's
         # mostly from its hypothesis' own, shared by its pairs
@@ -921,7 +946,7 @@ def pair_family(
         omega_ok = np.zeros(0, dtype=bool)
     fam = PairFamily(
         h=th.name, k=tk.name, stamps_ns=stamps, t=t, u=u, q_o=q_o, q_h=q_h,
-        a=d[:, :3], b=d[:, 3:], vel_ok=ok, to_raw=to_raw,
+        a=a, b=b, vel_ok=ok, to_raw=to_raw,
         omega_h=omega_h, omega_o=omega_o, omega_ok=omega_ok, window_s=window_s,
         body_points=tk.body_points,
     )

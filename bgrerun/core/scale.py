@@ -727,10 +727,18 @@ def speed_ratio(fam: PairFamily, log_m: float) -> float:
     idx = np.flatnonzero(fam.vel_ok)
     if idx.size == 0:
         return float("nan")
-    a, b = fam.a[idx], fam.b[idx]
-    obj = float(np.mean(np.linalg.norm(a - np.exp(log_m) * b, axis=1)))
-    cam = float(np.mean(np.linalg.norm(a, axis=1)))
+    m = float(np.exp(log_m))
+    obj = cam = 0.0
+    # a chunk of frames at a time: the velocities of all of them are not copied at once
+    for lo in range(0, idx.size, SPEED_CHUNK):
+        a, b = fam.a[idx[lo:lo + SPEED_CHUNK]], fam.b[idx[lo:lo + SPEED_CHUNK]]
+        obj += float(np.sum(np.linalg.norm(a - m * b, axis=1)))
+        cam += float(np.sum(np.linalg.norm(a, axis=1)))
     return obj / cam if cam > 0.0 else float("inf")
+
+
+#: Frames :func:`speed_ratio` takes at a time.
+SPEED_CHUNK = 8192
 
 
 def _attach(p: PairScore, iv: Interval | None, to_raw: float, name: str,
