@@ -476,12 +476,6 @@ def camera_jitter(fam: PairFamily) -> float:
     return fam.shared("jitter.t", lambda: float(np.mean(jitter_var(fam.t))))
 
 
-def _median_rows(x: F64) -> F64:
-    """``np.median(x, axis=1)`` of a C-contiguous ``(D, n)`` array (``n >= 1``) of finite
-    values (exact; may reorder the rows)."""
-    return np.asarray([_median_1d(row) for row in x], dtype=np.float64)
-
-
 #: Rows from which :func:`_median_1d` selects among candidates near a sample's median.
 _SELECT_ROWS = 4096
 
@@ -975,8 +969,8 @@ def hypothesis_family(th: Track, window_s: float = 2.0) -> PairFamily:
     return fam
 
 
-def select_frames(fam: PairFamily, frames: slice | np.ndarray, omega: slice | np.ndarray
-            ) -> PairFamily:
+def select_frames(fam: PairFamily, frames: slice | np.ndarray,
+                  omega: slice | np.ndarray) -> PairFamily:
     """``fam`` on some of its frames (``frames``) and angular velocities (``omega``)."""
     return replace(
         fam, stamps_ns=fam.stamps_ns[frames], t=fam.t[frames], u=fam.u[frames],

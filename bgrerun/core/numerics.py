@@ -119,6 +119,21 @@ _MEDIAN7: tuple[tuple[int, int, str], ...] = (
 )
 
 
+#: Row and column indices of a symmetric 3x3 matrix's upper triangle, in the order
+#: ``00 01 02 11 12 22``.
+UPPER3 = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
+
+
+def symmetric3(six: F64) -> F64:
+    """Symmetric 3x3 matrices ``(..., 3, 3)`` from their upper triangles ``(..., 6)``
+    (:data:`UPPER3`)."""
+    out = np.empty((*six.shape[:-1], 3, 3))
+    iu, ju = UPPER3
+    out[..., iu, ju] = six
+    out[..., ju, iu] = six
+    return out
+
+
 def row_squares(x: F64) -> F64:
     """``np.sum(x ** 2, axis=1)`` of ``(N, D)`` rows, bit for bit for ``D`` at most 7 (numpy
     sums fewer than 8 values in order), without its reduction over short rows (several

@@ -78,7 +78,7 @@ from bgrerun.core.family import (
     derivative_of_order,
     path_jitter,
 )
-from bgrerun.core.numerics import blas_one_thread
+from bgrerun.core.numerics import UPPER3, blas_one_thread
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -251,7 +251,7 @@ def sym3_eigvalsh(s: F64) -> F64:
     return np.asarray(np.stack([e0, e1, e2], axis=-1), dtype=np.float64)
 
 
-_UPPER = (np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2]))
+_UPPER = UPPER3
 
 
 def _sym_top_eig(six: F64) -> F64:
@@ -332,15 +332,6 @@ def _cube_of_positive(p: F64, *, out: F64 | None = None, work: F64 | None = None
     cube = np.multiply(safe, safe, out=out)
     cube *= safe
     return cube
-
-
-def _symmetric(six: F64) -> F64:
-    """Symmetric 3x3 matrices ``(..., 3, 3)`` from their upper triangles ``(..., 6)``."""
-    out = np.empty((*six.shape[:-1], 3, 3))
-    iu, ju = _UPPER
-    out[..., iu, ju] = six
-    out[..., ju, iu] = six
-    return out
 
 
 def _local_grid(log_m: float) -> F64:

@@ -53,7 +53,7 @@ from bgrerun.core.family import (
     quat_to_matrix,
     rotation_log,
 )
-from bgrerun.core.numerics import minimize_bounded, row_norms
+from bgrerun.core.numerics import UPPER3, minimize_bounded, row_norms, symmetric3
 
 NAME = "heading"
 FLOOR = 0.005
@@ -787,8 +787,7 @@ def score_prefixes(fam: PairFamily, grid: F64, ns: Sequence[int]) -> list[PairSc
     speed = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])  # (G, n)
     moving = speed > 0
     inv = np.divide(1.0, speed, out=np.zeros_like(speed), where=moving)
-    iu, ju = (0, 0, 0, 1, 1, 2), (0, 1, 2, 1, 2, 2)
-    six = np.cumsum(np.stack([w[i] * w[j] * inv for i, j in zip(iu, ju, strict=True)]),
+    six = np.cumsum(np.stack([w[i] * w[j] * inv for i, j in zip(*UPPER3, strict=True)]),
                     axis=-1)  # (6, G, n)
     speeds = np.cumsum(speed, axis=-1)
     invs = np.cumsum(inv, axis=-1)
@@ -801,9 +800,7 @@ def score_prefixes(fam: PairFamily, grid: F64, ns: Sequence[int]) -> list[PairSc
         if c < 10:
             out.append(few)
             continue
-        sc = np.empty((grid.size, 3, 3))
-        for e, (i, j) in enumerate(zip(iu, ju, strict=True)):
-            sc[:, i, j] = sc[:, j, i] = six[e, :, c - 1]
+        sc = symmetric3(six[:, :, c - 1].T)
         sc /= np.maximum(speeds[:, c - 1], 1e-300)[:, None, None]
         curve = 1.0 - np.linalg.eigvalsh(sc)[:, -1]
         i = int(np.argmin(curve))
