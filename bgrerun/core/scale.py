@@ -78,7 +78,7 @@ from bgrerun.core.family import (
     derivative_of_order,
     path_jitter,
 )
-from bgrerun.core.numerics import UPPER3, blas_one_thread
+from bgrerun.core.numerics import UPPER3, blas_one_thread, row_norms
 
 #: Bootstrap replicates per pair and criterion.
 REPLICATES = 100
@@ -723,8 +723,8 @@ def speed_ratio(fam: PairFamily, log_m: float) -> float:
     # a chunk of frames at a time: the velocities of all of them are not copied at once
     for lo in range(0, idx.size, SPEED_CHUNK):
         a, b = fam.a[idx[lo:lo + SPEED_CHUNK]], fam.b[idx[lo:lo + SPEED_CHUNK]]
-        obj += float(np.sum(np.linalg.norm(a - m * b, axis=1)))
-        cam += float(np.sum(np.linalg.norm(a, axis=1)))
+        obj += float(np.sum(row_norms(a - m * b)))
+        cam += float(np.sum(row_norms(a)))
     return obj / cam if cam > 0.0 else float("inf")
 
 

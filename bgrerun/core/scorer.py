@@ -60,7 +60,7 @@ from bgrerun.core.family import (
     prepare_track,
     select_frames,
 )
-from bgrerun.core.numerics import one_native_thread
+from bgrerun.core.numerics import one_native_thread, row_squares
 from bgrerun.core.scale import MAX_LOG_WIDTH, MIN_HALF_WIDTH, choose_scale, scale_evidence
 from bgrerun.core.timeline import (
     MIN_WINDOWS,
@@ -356,11 +356,18 @@ def _forked_pair(key: tuple[str, str]) -> _PairResult:
     # the pairs come hypothesis by hypothesis: what this worker kept for the previous
     # hypothesis' pairs (its track's memo: angular velocities, derivative plans) is not
     # wanted again here, and the worker's own copy goes (the parent's is untouched)
-    last = _FORKED.get("hypothesis")
-    if last is not None and last != key[0]:
-        tracks[cast(str, last)].memo.clear()
-    _FORKED["hypothesis"] = key[0]
+    _FORKED["hypothesis"] = _move_to(key[0], cast("str | None", _FORKED.get("hypothesis")),
+                                     tracks)
     return _work_pair(key[0], key[1], tracks, opts, ends)
+
+
+def _move_to(h: str, last: str | None, tracks: dict[str, Track]) -> str:
+    """Start on hypothesis ``h``'s pairs after ``last``'s: what ``last``'s track kept for
+    its pairs (its memo: angular velocities, derivative plans, its camera) goes when the
+    pairs move on to another hypothesis. Returns ``h``."""
+    if last is not None and last != h:
+        tracks[last].memo.clear()
+    return h
 
 
 def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: ScoreOptions,
@@ -388,10 +395,7 @@ def _run_pairs(keys: list[tuple[str, str]], tracks: dict[str, Track], opts: Scor
         return results
     last: str | None = None
     for i, (h, k) in enumerate(keys, 1):
-        if last is not None and last != h:
-            # as a worker does: what was kept for the previous hypothesis' pairs goes
-            tracks[last].memo.clear()
-        last = h
+        last = _move_to(h, last, tracks)  # as a worker does
         results.append(_work_pair(h, k, tracks, opts, ends))
         if progress:
             progress("criteria", i, len(keys))
@@ -667,7 +671,7 @@ def _views(recording: Recording, tracks: dict[str, Track]) -> Callable[[str], fl
     def view(name: str) -> float:
         tr = tracks[name]
         pts = recording.segment(name).points
-        spread = (float(np.sqrt(np.mean(np.sum((pts - tr.centroid) ** 2, axis=1))))
+        spread = (float(np.sqrt(np.mean(row_squares(pts - tr.centroid))))
                   if pts.shape[0] else 0.0)
         return spread / max(tr.scale, 1e-12)
 

@@ -53,7 +53,7 @@ from bgrerun.core.family import (
     quat_to_matrix,
     rotation_log,
 )
-from bgrerun.core.numerics import UPPER3, minimize_bounded, row_norms, symmetric3
+from bgrerun.core.numerics import UPPER3, minimize_bounded, row_norms, row_squares, symmetric3
 
 NAME = "heading"
 FLOOR = 0.005
@@ -793,7 +793,7 @@ def score_prefixes(fam: PairFamily, grid: F64, ns: Sequence[int]) -> list[PairSc
     invs = np.cumsum(inv, axis=-1)
     flat = rot.reshape(-1, 9)
     # the object's spin over the prefix, from every valid angular velocity before it
-    spin2 = np.cumsum(np.where(fam.omega_ok, np.sum(fam.omega_o * fam.omega_o, axis=1), 0.0))
+    spin2 = np.cumsum(np.where(fam.omega_ok, row_squares(fam.omega_o), 0.0))
     spins = np.cumsum(fam.omega_ok)
     for n in ns:
         c = int(np.searchsorted(idx, n))  # heading's frames before n
